@@ -1,0 +1,9 @@
+"""mp_planner: MultiPath behavior prediction and a chance-constrained MPC ego planner.
+
+Core modules (types, geometry, ...) never import the simulator packages `envs` or `policies`;
+only application entry points such as :mod:`mp_planner.rollout` do.
+"""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"

@@ -1,0 +1,127 @@
+"""Planar geometry on polylines and angles.
+
+All functions work in one Cartesian frame (the world frame of :mod:`mp_planner.types`: highway-env's
+x, y in metres, heading in radians measured from +x towards +y). A polyline is an array
+``[P, 2]`` of vertices with P >= 2 and no repeated consecutive vertex.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wraps angles to [-pi, pi).
+
+    Args:
+        angle: any shape, radians.
+    """
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def arc_length(polyline: np.ndarray) -> np.ndarray:
+    """Cumulative arc length at each vertex.
+
+    Args:
+        polyline: [P, 2] vertices, metres.
+
+    Returns:
+        [P] metres, starting at 0.
+    """
+    seg = np.linalg.norm(np.diff(polyline, axis=0), axis=-1)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def distinct_vertex_mask(polyline: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    """[P] bool, False for each vertex within ``tol`` metres of the one before it."""
+    keep = np.ones(len(polyline), dtype=bool)
+    keep[1:] = np.linalg.norm(np.diff(polyline, axis=0), axis=-1) > tol
+    return keep
+
+
+def project_to_polyline(
+    polyline: np.ndarray, points: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Projects points onto the closest segment of a polyline.
+
+    Points before the start or past the end project onto the extension of the first or last
+    segment, so ``s`` may be negative or exceed the length.
+
+    Args:
+        polyline: [P, 2] vertices, metres.
+        points: [..., 2] metres.
+
+    Returns:
+        s: [...] arc length of the projection, metres.
+        d: [...] signed lateral offset, metres; positive on the +90 degree side of the path
+            direction (towards increasing heading).
+        heading: [...] direction of the segment projected onto, radians.
+    """
+    pts = np.asarray(points, dtype=float)
+    flat = pts.reshape(-1, 2)
+    a = polyline[:-1]  # [S, 2]
+    seg = np.diff(polyline, axis=0)  # [S, 2]
+    seg_len = np.linalg.norm(seg, axis=-1)  # [S]
+    if len(seg) == 0 or not (seg_len > 0).all():
+        raise ValueError("polyline needs >= 2 vertices and no repeated consecutive vertex")
+    unit = seg / seg_len[:, None]
+    rel = flat[:, None, :] - a[None, :, :]  # [Q, S, 2]
+    along = np.einsum("qsk,sk->qs", rel, unit)  # [Q, S]
+    n_seg = len(seg)
+    lo = np.full(n_seg, 0.0)
+    hi = seg_len.copy()
+    lo[0] = -np.inf  # extend the first segment backwards
+    hi[-1] = np.inf  # and the last one forwards
+    along_c = np.clip(along, lo, hi)
+    closest = a[None] + along_c[..., None] * unit[None]
+    dist2 = np.sum((flat[:, None, :] - closest) ** 2, axis=-1)
+    best = np.argmin(dist2, axis=1)  # [Q]
+    q = np.arange(len(flat))
+    cum = arc_length(polyline)
+    s = cum[best] + along_c[q, best]
+    u = unit[best]
+    r = rel[q, best]
+    d = u[:, 0] * r[:, 1] - u[:, 1] * r[:, 0]
+    heading = np.arctan2(u[:, 1], u[:, 0])
+    shape = pts.shape[:-1]
+    return s.reshape(shape), d.reshape(shape), heading.reshape(shape)
+
+
+def interpolate_polyline(
+    polyline: np.ndarray, s: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Position and direction at arc lengths ``s`` (clamped to the polyline).
+
+    Args:
+        polyline: [P, 2] vertices, metres.
+        s: [...] arc lengths, metres.
+
+    Returns:
+        xy: [..., 2] metres; heading: [...] radians.
+    """
+    cum = arc_length(polyline)
+    s_arr = np.clip(np.asarray(s, dtype=float), 0.0, cum[-1])
+    idx = np.clip(np.searchsorted(cum, s_arr, side="right") - 1, 0, len(polyline) - 2)
+    seg = polyline[idx + 1] - polyline[idx]
+    seg_len = cum[idx + 1] - cum[idx]
+    frac = (s_arr - cum[idx]) / seg_len
+    xy = polyline[idx] + frac[..., None] * seg
+    return xy, np.arctan2(seg[..., 1], seg[..., 0])
+
+
+def resample_polyline(polyline: np.ndarray, spacing: float) -> np.ndarray:
+    """Resamples a polyline at (at most) ``spacing`` metres, keeping both end points.
+
+    Args:
+        polyline: [P, 2] vertices, metres.
+        spacing: metres, > 0.
+
+    Returns:
+        [Q, 2] vertices, Q >= 2.
+    """
+    if spacing <= 0:
+        raise ValueError(f"spacing must be > 0 m, got {spacing}")
+    total = arc_length(polyline)[-1]
+    n = max(int(np.ceil(total / spacing)), 1)
+    xy, _ = interpolate_polyline(polyline, np.linspace(0.0, total, n + 1))
+    return xy

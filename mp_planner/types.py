@@ -1,0 +1,304 @@
+"""Typed records passed between the stages of mp_planner.
+
+Frames and units. The *world frame* is highway-env's own: x and y in metres, with y pointing
+*down* on highway-env's screen, and headings in radians measured from +x towards +y (so they
+turn clockwise on screen). No axis is flipped anywhere, so simulator positions, actions and
+these records agree. Plots invert the y axis to look like highway-env's screen. A lateral
+offset ``d`` of a path is positive on the +y side of the path direction, which is the driver's
+*right* as shown on screen.
+
+Speeds are m/s, times are seconds, the policy step ``dt`` is 0.2 s (5 Hz).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from functools import cached_property
+
+import numpy as np
+
+from mp_planner.geometry import arc_length, interpolate_polyline, project_to_polyline
+
+
+def _fields_equal(a: object, b: object) -> bool:
+    """Field-by-field equality of two records of one class; arrays compare element-wise."""
+    if type(a) is not type(b):
+        return NotImplemented
+    for f in fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if not np.array_equal(x, y):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+class _ArrayRecord:
+    """Mixin: records holding arrays compare field by field and hash by identity."""
+
+    __eq__ = _fields_equal
+    __hash__ = object.__hash__
+
+
+LaneKey = tuple[str, str, int]
+"""highway-env lane index: (from node, to node, lane id)."""
+
+AGENT_FEATURES: tuple[str, ...] = ("x", "y", "heading", "speed", "length", "width")
+"""Per-agent, per-step features of the observation's ``agents`` array, in this order."""
+
+ROUTE_FEATURES: tuple[str, ...] = ("x", "y", "reference_speed")
+"""Per-point features of the observation's ``route`` array, in this order."""
+
+
+@dataclass(frozen=True, eq=False)
+class Lane(_ArrayRecord):
+    """Static geometry of one lane, sampled as polylines.
+
+    Attributes:
+        key: highway-env lane index.
+        centerline: [P, 2] metres, in the driving direction.
+        left_boundary: [P, 2] metres, the driver's left as shown on screen (lateral -width/2).
+        right_boundary: [P, 2] metres, the driver's right as shown on screen (lateral +width/2).
+        line_types: highway-env ``LineType`` of (left, right): 0 none, 1 striped,
+            2 continuous, 3 continuous line.
+        width: metres.
+        speed_limit: m/s.
+        forbidden: True where highway-env forbids changing into this lane.
+    """
+
+    key: LaneKey
+    centerline: np.ndarray
+    left_boundary: np.ndarray
+    right_boundary: np.ndarray
+    line_types: tuple[int, int]
+    width: float
+    speed_limit: float
+    forbidden: bool = False
+
+    @cached_property
+    def length(self) -> float:
+        """Centerline length, metres."""
+        return float(arc_length(self.centerline)[-1])
+
+
+@dataclass(frozen=True, eq=False)
+class RoadMap(_ArrayRecord):
+    """The static road of one scenario: every lane, computed once and cached.
+
+    Attributes:
+        scenario: scenario name, e.g. ``"intersection"``.
+        lanes: all lanes of the road network.
+        allow_lane_changes: whether ego policies may change lanes in this scenario.
+    """
+
+    scenario: str
+    lanes: tuple[Lane, ...]
+    allow_lane_changes: bool = False
+
+    @cached_property
+    def _by_key(self) -> dict[LaneKey, Lane]:
+        return {lane.key: lane for lane in self.lanes}
+
+    def lane(self, key: LaneKey) -> Lane:
+        """The lane with highway-env index ``key``; KeyError names unknown keys."""
+        try:
+            return self._by_key[tuple(key)]
+        except KeyError:
+            raise KeyError(f"no lane {tuple(key)} in the {self.scenario} road map") from None
+
+    def side_lanes(self, key: LaneKey) -> list[Lane]:
+        """Lanes of the same road segment (same from and to nodes) other than ``key``."""
+        return [lane for lane in self.lanes if lane.key[:2] == tuple(key[:2]) and lane.key != key]
+
+    def next_lanes(self, key: LaneKey) -> list[Lane]:
+        """Lanes that start where lane ``key`` ends (their from node is its to node)."""
+        return [lane for lane in self.lanes if lane.key[0] == key[1]]
+
+    def closest_lane(
+        self, xy: np.ndarray, heading: float, candidates: list[Lane] | None = None
+    ) -> Lane:
+        """The lane nearest to ``xy`` among those within 90 degrees of ``heading``.
+
+        Args:
+            xy: [2] metres.
+            heading: radians.
+            candidates: lanes to choose from (default: all).
+        """
+        best, best_cost = None, np.inf
+        for lane in candidates if candidates is not None else self.lanes:
+            s, d, lane_heading = project_to_polyline(lane.centerline, xy)
+            if np.cos(float(lane_heading) - heading) <= 0.0:
+                continue
+            outside = max(-float(s), float(s) - lane.length, 0.0)  # beyond either end
+            cost = abs(float(d)) + outside
+            if cost < best_cost:
+                best, best_cost = lane, cost
+        if best is None:
+            raise ValueError(f"no lane of {self.scenario} runs within 90 degrees of {heading}")
+        return best
+
+    def lane_sequence(self, key: LaneKey, min_length: float) -> np.ndarray:
+        """Centerline of lane ``key`` followed by successors that keep its lane id.
+
+        Stops once ``min_length`` metres are covered or no successor exists.
+
+        Returns:
+            [P, 2] polyline, metres.
+        """
+        lane = self.lane(key)
+        parts, total = [lane.centerline], lane.length
+        while total < min_length:
+            successors = self.next_lanes(lane.key)
+            if not successors:
+                break
+            same_id = [ln for ln in successors if ln.key[2] == lane.key[2]]
+            lane = (same_id or successors)[0]
+            parts.append(lane.centerline[1:])
+            total += lane.length
+        return np.concatenate(parts)
+
+    @cached_property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(x_min, y_min, x_max, y_max) over all lane boundaries, metres."""
+        pts = np.concatenate([np.r_[ln.left_boundary, ln.right_boundary] for ln in self.lanes])
+        return (*pts.min(axis=0), *pts.max(axis=0))
+
+
+@dataclass(frozen=True, eq=False)
+class Route(_ArrayRecord):
+    """The ego's reference path: the centerlines of the lanes to its destination.
+
+    Attributes:
+        lane_keys: lanes the route runs along, in order.
+        points: [R, 2] metres, R >= 2.
+        reference_speed: [R] m/s, the speed to aim for at each point (lane speed limit capped
+            by the scenario's target speed).
+    """
+
+    lane_keys: tuple[LaneKey, ...]
+    points: np.ndarray
+    reference_speed: np.ndarray
+
+    @cached_property
+    def arc_length(self) -> np.ndarray:
+        """[R] cumulative arc length, metres."""
+        return arc_length(self.points)
+
+    @property
+    def length(self) -> float:
+        """Total length, metres."""
+        return float(self.arc_length[-1])
+
+    def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Arc length, lateral offset and path heading of points ``[..., 2]`` on the route."""
+        return project_to_polyline(self.points, xy)
+
+    def sample_ahead(self, s0: float, count: int, spacing: float) -> np.ndarray:
+        """``count`` points from arc length ``s0`` on, ``spacing`` metres apart.
+
+        Points past the end repeat the end point.
+
+        Returns:
+            [count, 3] rows of (x, y, reference_speed) — :data:`ROUTE_FEATURES`.
+        """
+        s = s0 + spacing * np.arange(count)
+        xy, _ = interpolate_polyline(self.points, s)
+        speed = np.interp(s, self.arc_length, self.reference_speed)
+        return np.concatenate([xy, speed[:, None]], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class Scene(_ArrayRecord):
+    """Every vehicle of one policy step with its recent history, in the world frame.
+
+    Agent axis A: the ego first (``ego_index`` 0), then the other vehicles by track id.
+    Time axis H + 1: the H past policy steps, oldest first, then the current step last.
+
+    Attributes:
+        scenario: scenario name.
+        step: policy steps since reset.
+        dt: policy step, seconds.
+        track_ids: [A] int64, persistent within an episode and never reused in it.
+        xy: [A, H+1, 2] centre positions, metres (zero where invalid).
+        heading: [A, H+1] radians (zero where invalid).
+        speed: [A, H+1] m/s (zero where invalid).
+        length: [A] metres.
+        width: [A] metres.
+        valid: [A, H+1] bool, False for steps before the track appeared.
+        route: the ego's reference path.
+        road_map: the scenario's static lanes.
+        ego_index: index of the ego on axis A.
+    """
+
+    scenario: str
+    step: int
+    dt: float
+    track_ids: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    valid: np.ndarray
+    route: Route
+    road_map: RoadMap = field(repr=False)
+    ego_index: int = 0
+
+    @property
+    def time(self) -> float:
+        """Seconds since reset."""
+        return self.step * self.dt
+
+    @property
+    def num_agents(self) -> int:
+        """A, the ego included."""
+        return len(self.track_ids)
+
+    @property
+    def history_length(self) -> int:
+        """H, the number of past steps kept besides the current one."""
+        return self.xy.shape[1] - 1
+
+    @property
+    def ego_track_id(self) -> int:
+        return int(self.track_ids[self.ego_index])
+
+    @property
+    def current_xy(self) -> np.ndarray:
+        """[A, 2] positions now, metres."""
+        return self.xy[:, -1]
+
+    @property
+    def current_velocity(self) -> np.ndarray:
+        """[A, 2] velocities now (speed along heading), m/s."""
+        h, v = self.heading[:, -1], self.speed[:, -1]
+        return np.stack([v * np.cos(h), v * np.sin(h)], axis=-1)
+
+    def validate(self) -> Scene:
+        """Checks shapes, finiteness and invariants; returns self or raises ValueError."""
+        a, t1 = self.valid.shape
+        expected = {
+            "track_ids": (a,),
+            "xy": (a, t1, 2),
+            "heading": (a, t1),
+            "speed": (a, t1),
+            "length": (a,),
+            "width": (a,),
+        }
+        for name, shape in expected.items():
+            got = getattr(self, name).shape
+            if got != shape:
+                raise ValueError(f"Scene.{name} has shape {got}, expected {shape}")
+        for name in ("xy", "heading", "speed", "length", "width"):
+            bad = ~np.isfinite(getattr(self, name))
+            if bad.any():
+                idx = np.argwhere(bad)[0]
+                raise ValueError(f"Scene.{name} is not finite at index {tuple(idx)}")
+        if len(np.unique(self.track_ids)) != a:
+            raise ValueError(f"Scene.track_ids are not unique: {self.track_ids}")
+        if a and not self.valid[:, -1].all():
+            raise ValueError("every agent of a Scene must be valid at the current step")
+        if not 0 <= self.ego_index < max(a, 1):
+            raise ValueError(f"ego_index {self.ego_index} outside [0, {a})")
+        return self

@@ -1,0 +1,268 @@
+"""``idm``: the ego driven like highway-env's IDMVehicle, through continuous actions.
+
+Longitudinal: the Intelligent Driver Model towards the route's reference speed (capped in
+curves so that lateral acceleration stays under ``max_lateral_acc``). Unlike highway-env's
+IDMVehicle, which only follows the vehicle ahead in its own lane, the leader set also holds
+vehicles predicted (at constant velocity) to cross the ego's path ahead before the ego could
+clear the crossing point: those are treated as stopped at the crossing point, so the ego yields.
+
+Lateral: pure pursuit of the path (the route from the observation, or on multi-lane roads the
+centerline of the target lane), converted to a steering angle through highway-env's kinematic
+bicycle (β = atan(½ tan δ), ψ̇ = v sin β / (L/2)).
+
+Lane changes (roads with ``allow_lane_changes``): MOBIL with highway-env's parameters
+(politeness 0, incentive threshold 0.2 m/s², imposed braking at most 2 m/s², 1 s between
+decisions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mp_planner.geometry import (
+    distinct_vertex_mask,
+    interpolate_polyline,
+    project_to_polyline,
+    wrap_angle,
+)
+from mp_planner.types import Lane, RoadMap
+from policies.base import Observation, Policy, register_policy
+
+ACC_LIMIT = 5.0  # [m/s2] ContinuousAction's acceleration range
+STEER_LIMIT = np.pi / 4  # [rad] ContinuousAction's steering range
+DT = 0.2  # [s] policy step
+
+
+@dataclass(frozen=True)
+class IdmParams:
+    """IDM, MOBIL and controller parameters (highway-env's IDMVehicle values where it has one)."""
+
+    comfort_acc: float = 3.0  # [m/s2] a
+    comfort_brake: float = 5.0  # [m/s2] b
+    delta: float = 4.0  # velocity exponent
+    time_headway: float = 1.5  # [s] T
+    min_gap: float = 5.0  # [m] s0, bumper to bumper (highway-env: 10 m centre to centre)
+    max_lateral_acc: float = 4.0  # [m/s2] for the curve speed cap
+    lookahead_time: float = 1.0  # [s] pure pursuit
+    min_lookahead: float = 6.0  # [m]
+    corridor_half_width: float = 2.5  # [m] |lateral offset| that counts as on the path
+    path_range: float = 80.0  # [m] leaders are looked for this far ahead
+    crossing_horizon: float = 4.5  # [s] constant-velocity look-ahead for crossing vehicles
+    crossing_margin: float = 1.0  # [s] the ego must clear a crossing this much earlier
+    politeness: float = 0.0
+    lane_change_threshold: float = 0.2  # [m/s2]
+    max_imposed_brake: float = 2.0  # [m/s2]
+    lane_change_delay: float = 1.0  # [s]
+
+
+def idm_acceleration(
+    p: IdmParams, speed: float, target_speed: float, gap: float | None, lead_speed: float
+) -> float:
+    """IDM acceleration [m/s2] for a follower at ``speed`` behind a leader ``gap`` m ahead
+    (bumper to bumper) driving at ``lead_speed``; ``gap=None`` means a free road."""
+    v0 = max(target_speed, 0.1)
+    acc = p.comfort_acc * (1.0 - (max(speed, 0.0) / v0) ** p.delta)
+    if gap is not None:
+        dv = speed - lead_speed
+        dynamic = speed * p.time_headway + speed * dv / (
+            2.0 * np.sqrt(p.comfort_acc * p.comfort_brake)
+        )
+        desired = p.min_gap + max(0.0, dynamic)
+        acc -= p.comfort_acc * (desired / max(gap, 0.1)) ** 2
+    return float(acc)
+
+
+def _travel_time(distance: float, speed: float, acc: float) -> float:
+    """Seconds to cover ``distance`` m from ``speed`` m/s accelerating at ``acc`` m/s2."""
+    v = max(speed, 0.0)
+    return float((-v + np.sqrt(v * v + 2.0 * acc * max(distance, 0.0))) / acc)
+
+
+@register_policy("idm")
+class IdmPolicy(Policy):
+    """IDM + MOBIL ego with crossing-traffic yielding, as continuous actions.
+
+    Args:
+        params: :class:`IdmParams`.
+    """
+
+    def __init__(self, params: IdmParams | None = None) -> None:
+        self.p = params or IdmParams()
+        self.road_map: RoadMap | None = None
+        self.target_lane: Lane | None = None
+        self._since_change = 0.0
+
+    def reset(self, observation: Observation, road_map: RoadMap) -> None:
+        self.road_map = road_map
+        self._since_change = self.p.lane_change_delay
+        self.target_lane = None
+        if road_map.allow_lane_changes:
+            ego = observation["ego"]
+            self.target_lane = road_map.closest_lane(ego[:2], float(ego[2]))
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    @staticmethod
+    def _others(
+        observation: Observation,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Current (xy [M, 2], heading [M], speed [M], length [M]) of the other valid agents."""
+        valid = observation["agents_valid"][1:, -1].astype(bool)
+        cur = observation["agents"][1:, -1][valid].astype(float)
+        length = cur[:, 4]
+        return cur[:, :2], cur[:, 2], cur[:, 3], length
+
+    def _leader(
+        self, path: np.ndarray, ego: np.ndarray, others, *, with_crossing: bool
+    ) -> tuple[float | None, float]:
+        """(gap [m], leader speed [m/s]) of the nearest leader on ``path``; gap None if free."""
+        p = self.p
+        xy, heading, speed, length = others
+        s_e, _, _ = project_to_polyline(path, ego[:2])
+        s_e = float(s_e)
+        best_gap, best_speed = None, 0.0
+        if len(xy) == 0:
+            return best_gap, best_speed
+        s, d, path_heading = project_to_polyline(path, xy)
+        ahead = (s > s_e) & (s - s_e < p.path_range) & (np.abs(d) < p.corridor_half_width)
+        for i in np.flatnonzero(ahead):
+            gap = float(s[i] - s_e - (length[i] + ego[4]) / 2)
+            along = float(speed[i] * np.cos(wrap_angle(heading[i] - path_heading[i])))
+            if best_gap is None or gap < best_gap:
+                best_gap, best_speed = gap, max(along, 0.0)
+        if not with_crossing:
+            return best_gap, best_speed
+        taus = np.arange(1, round(p.crossing_horizon / DT) + 1) * DT
+        for i in np.flatnonzero(~ahead & (np.abs(d) >= p.corridor_half_width)):
+            vel = speed[i] * np.array([np.cos(heading[i]), np.sin(heading[i])])
+            future = xy[i][None] + taus[:, None] * vel[None]
+            fs, fd, _ = project_to_polyline(path, future)
+            inside = (np.abs(fd) < p.corridor_half_width) & (fs > s_e) & (fs - s_e < p.path_range)
+            if not inside.any():
+                continue
+            k = int(np.argmax(inside))
+            s_c, t_in = float(fs[k]), float(taus[k])
+            clear_time = _travel_time(
+                s_c - s_e + (ego[4] + length[i]) / 2 + p.corridor_half_width,
+                float(ego[3]),
+                p.comfort_acc,
+            )
+            if clear_time < t_in - p.crossing_margin:
+                continue  # the ego is past the crossing well before the other car arrives
+            gap = s_c - s_e - (length[i] + ego[4]) / 2
+            if best_gap is None or gap < best_gap:
+                best_gap, best_speed = gap, 0.0
+        return best_gap, best_speed
+
+    def _target_speed(self, path: np.ndarray, ego: np.ndarray, reference: float) -> float:
+        s_e, _, _ = project_to_polyline(path, ego[:2])
+        s = float(s_e) + np.arange(0.0, 35.0, 5.0)
+        _, h = interpolate_polyline(path, s)
+        kappa = np.abs(wrap_angle(np.diff(h))) / 5.0
+        k_max = float(kappa.max()) if len(kappa) else 0.0
+        if k_max < 1e-4:
+            return reference
+        return min(reference, float(np.sqrt(self.p.max_lateral_acc / k_max)))
+
+    def _steering(self, path: np.ndarray, ego: np.ndarray) -> float:
+        speed = max(float(ego[3]), 0.0)
+        lookahead = max(self.p.min_lookahead, self.p.lookahead_time * speed)
+        s_e, _, _ = project_to_polyline(path, ego[:2])
+        target, _ = interpolate_polyline(path, float(s_e) + lookahead)
+        rel = target - ego[:2]
+        h = float(ego[2])
+        x = np.cos(h) * rel[0] + np.sin(h) * rel[1]
+        y = -np.sin(h) * rel[0] + np.cos(h) * rel[1]
+        alpha = np.arctan2(y, x)
+        kappa = 2.0 * np.sin(alpha) / max(np.hypot(x, y), 1e-3)
+        half_length = float(ego[4]) / 2.0
+        sin_beta = np.clip(kappa * half_length, -0.99, 0.99)
+        beta = np.arcsin(sin_beta)
+        return float(np.arctan(2.0 * np.tan(beta)))
+
+    def _lane_path(self, lane: Lane) -> np.ndarray:
+        return self.road_map.lane_sequence(lane.key, self.p.path_range + 100.0)
+
+    def _mobil(self, ego: np.ndarray, others, current_acc: float, reference: float) -> None:
+        p = self.p
+        current = self.target_lane
+        _s_cur, d_cur, _ = project_to_polyline(current.centerline, ego[:2])
+        if self._since_change < p.lane_change_delay or abs(float(d_cur)) > 0.5:
+            return
+        xy, _heading, speed, length = others
+        best_gain, best_lane = p.lane_change_threshold, None
+        for lane in self.road_map.side_lanes(current.key):
+            if lane.forbidden or abs(lane.key[2] - current.key[2]) != 1:
+                continue
+            path = self._lane_path(lane)
+            gap, lead_speed = self._leader(path, ego, others, with_crossing=False)
+            new_acc = idm_acceleration(p, float(ego[3]), reference, gap, lead_speed)
+            # the new follower: nearest car behind the ego in the candidate lane
+            if len(xy):
+                s, d, _ = project_to_polyline(path, xy)
+                s_e, _, _ = project_to_polyline(path, ego[:2])
+                behind = (s <= s_e) & (np.abs(d) < p.corridor_half_width)
+                if behind.any():
+                    j = np.flatnonzero(behind)[np.argmax(s[behind])]
+                    f_gap = float(s_e - s[j] - (length[j] + ego[4]) / 2)
+                    if f_gap <= 0.0:
+                        continue
+                    f_speed = float(speed[j])
+                    f_acc = idm_acceleration(p, f_speed, max(f_speed, 1.0), f_gap, float(ego[3]))
+                    if f_acc < -p.max_imposed_brake:
+                        continue
+            if gap is not None and gap <= 0.0:
+                continue
+            gain = new_acc - current_acc
+            if gain > best_gain:
+                best_gain, best_lane = gain, lane
+        if best_lane is not None:
+            self.target_lane = best_lane
+            self._since_change = 0.0
+
+    # -- Policy API ------------------------------------------------------------------------
+
+    def act(self, observation: Observation) -> np.ndarray:
+        if self.road_map is None:
+            raise RuntimeError("IdmPolicy.act called before reset()")
+        ego = observation["ego"].astype(float)
+        others = self._others(observation)
+        reference = float(observation["route"][0, 2])
+        self._since_change += DT
+        if self.target_lane is not None:
+            lane_now = self.road_map.closest_lane(
+                ego[:2],
+                float(ego[2]),
+                [self.target_lane, *self.road_map.next_lanes(self.target_lane.key)],
+            )
+            self.target_lane = lane_now
+            path = self._lane_path(self.target_lane)
+            gap, lead = self._leader(path, ego, others, with_crossing=False)
+            acc = idm_acceleration(self.p, float(ego[3]), reference, gap, lead)
+            self._mobil(ego, others, acc, reference)
+            path = self._lane_path(self.target_lane)
+        else:
+            path = observation["route"][:, :2].astype(float)
+            path = path[distinct_vertex_mask(path)]  # points past the route's end repeat
+            if len(path) < 2:  # at the very end: keep the current heading
+                h = float(ego[2])
+                path = np.stack([ego[:2], ego[:2] + 10.0 * np.array([np.cos(h), np.sin(h)])])
+        target = self._target_speed(path, ego, reference)
+        gap, lead = self._leader(
+            path, ego, others, with_crossing=not self.road_map.allow_lane_changes
+        )
+        acc = idm_acceleration(self.p, float(ego[3]), target, gap, lead)
+        # when changing lanes, also keep behind the leader of the lane being left
+        if self.target_lane is not None:
+            old = self.road_map.closest_lane(ego[:2], float(ego[2]))
+            if old.key != self.target_lane.key:
+                g2, l2 = self._leader(self._lane_path(old), ego, others, with_crossing=False)
+                acc = min(acc, idm_acceleration(self.p, float(ego[3]), target, g2, l2))
+        acc = max(acc, -float(ego[3]) / DT)  # never brake into reverse
+        steer = self._steering(path, ego)
+        return np.array(
+            [np.clip(acc / ACC_LIMIT, -1, 1), np.clip(steer / STEER_LIMIT, -1, 1)],
+            dtype=np.float32,
+        )

@@ -1,0 +1,30 @@
+"""Reference policies that measure the scenarios rather than drive well."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from policies.base import Observation, Policy, register_policy
+
+
+@register_policy("highway-env-idm")
+class HighwayEnvIdmPolicy(Policy):
+    """highway-env's own IDMVehicle swapped in as the ego (``ego_driver="highway-env-idm"``).
+
+    The environment drives the ego; the action is ignored. The rule-based baseline as
+    highway-env ships it, for comparison with :class:`policies.idm.IdmPolicy`.
+    """
+
+    ego_driver = "highway-env-idm"
+
+    def act(self, observation: Observation) -> np.ndarray:
+        return np.zeros(2, dtype=np.float32)
+
+
+@register_policy("stand-still")
+class StandStillPolicy(Policy):
+    """Brakes to a stop and stays there (never reverses): the trivially safe lower bound."""
+
+    def act(self, observation: Observation) -> np.ndarray:
+        speed = float(observation["ego"][3])
+        return np.array([max(-1.0, -speed / (0.2 * 5.0)), 0.0], dtype=np.float32)

@@ -1,0 +1,195 @@
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from highway_env.vehicle.behavior import IDMVehicle
+
+import envs
+from envs.scenarios import IDM_DEFAULTS
+
+ZERO = np.zeros(2, dtype=np.float32)
+
+
+@pytest.mark.parametrize("scenario", envs.SCENARIOS)
+def test_gymnasium_check_env(scenario):
+    env = gym.make(envs.ENV_IDS[scenario])
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_registration_is_idempotent():
+    envs.register_envs()
+    envs.register_envs()
+    assert set(envs.ENV_IDS.values()) <= set(gym.registry)
+
+
+@pytest.mark.parametrize("scenario", ["intersection", "highway"])
+def test_track_ids_persist_and_history_matches_past_positions(scenario):
+    env = envs.make(scenario)
+    _, info = env.reset(seed=3)
+    past_positions: list[dict[int, np.ndarray]] = []
+    ever_seen: set[int] = set()
+    for _ in range(15):
+        scene = info["scene"].validate()
+        ids = scene.track_ids.tolist()
+        assert len(set(ids)) == len(ids)
+        now = dict(zip(ids, scene.current_xy, strict=True))
+        # a vehicle's history equals the positions it had on earlier steps
+        for a, tid in enumerate(ids):
+            for lag in range(1, scene.history_length + 1):
+                j = scene.history_length - lag
+                if lag <= len(past_positions) and tid in past_positions[-lag]:
+                    assert scene.valid[a, j]
+                    np.testing.assert_allclose(scene.xy[a, j], past_positions[-lag][tid])
+                else:
+                    assert not scene.valid[a, j]
+        # an id that disappeared never comes back
+        previous = set(past_positions[-1]) if past_positions else set()
+        assert not ((set(ids) - previous) & ever_seen)
+        ever_seen |= set(ids)
+        past_positions.append(now)
+        _, _, term, trunc, info = env.step(ZERO)
+        if term or trunc:
+            break
+    assert scene.ego_track_id == info["scene"].ego_track_id
+
+
+def _trajectory(scenario: str, seed: int, steps: int = 20) -> np.ndarray:
+    env = envs.make(scenario)
+    obs, _ = env.reset(seed=seed)
+    frames = [obs["agents"]]
+    for _ in range(steps):
+        obs, _, term, trunc, _ = env.step(np.array([0.1, 0.0]))
+        frames.append(obs["agents"])
+        if term or trunc:
+            break
+    return np.stack(frames)
+
+
+@pytest.mark.parametrize("scenario", envs.SCENARIOS)
+def test_same_seed_same_observations_different_seed_differs(scenario):
+    a, b, c = _trajectory(scenario, 7), _trajectory(scenario, 7), _trajectory(scenario, 8)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape != c.shape or not np.array_equal(a, c)
+
+
+_FRESH_PROCESS = """
+import numpy as np, envs
+env = envs.make("highway")
+obs, _ = env.reset(seed=5)
+out = [obs["agents"]]
+for _ in range(20):
+    obs, *_ = env.step(np.array([0.1, 0.0]))
+    out.append(obs["agents"])
+np.save(__import__("sys").argv[1], np.stack(out))
+"""
+
+
+def test_scenarios_do_not_leak_into_each_other(tmp_path):
+    """Highway stepped in turn with intersection equals highway in a fresh process."""
+    ref_path = tmp_path / "ref.npy"
+    subprocess.run([sys.executable, "-c", _FRESH_PROCESS, str(ref_path)], check=True)
+    reference = np.load(ref_path)
+
+    inter, rnd = envs.make("intersection"), envs.make("highway")
+    inter.reset(seed=1)
+    obs, _ = rnd.reset(seed=5)
+    out = [obs["agents"]]
+    for _ in range(20):
+        inter.step(ZERO)
+        obs, *_ = rnd.step(np.array([0.1, 0.0]))
+        out.append(obs["agents"])
+    np.testing.assert_array_equal(np.stack(out), reference)
+    for name, value in IDM_DEFAULTS.items():  # the process state is as it was
+        assert getattr(IDMVehicle, name) == value
+
+
+def test_unknown_scenario_and_config_key_are_named():
+    with pytest.raises(ValueError, match=r"'nowhere'.*highway"):
+        envs.make("nowhere")
+    with pytest.raises(ValueError, match="vehicle_count"):
+        envs.make("highway", config={"vehicle_count": 10})
+
+
+def test_config_override_reaches_highway_env():
+    env = envs.make("highway", config={"vehicles_count": 5})
+    _, info = env.reset(seed=0)
+    assert info["scene"].num_agents == 6  # the ego and 5 others
+
+
+def test_bad_arguments_are_rejected():
+    with pytest.raises(ValueError, match="ego_driver"):
+        envs.make("merge", ego_driver="autopilot")
+    with pytest.raises(ValueError, match="duration"):
+        envs.make("merge", duration=-1)
+    env = envs.make("merge")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(ZERO)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="2 values"):
+        env.step(np.zeros(3))
+
+
+def test_duration_truncates_at_exact_step_count():
+    env = envs.make("highway", duration=2.0)
+    env.reset(seed=0)
+    steps = 0
+    while True:
+        _, _, term, trunc, info = env.step(ZERO)
+        steps += 1
+        if term or trunc:
+            break
+    assert steps == 10 and trunc and not term
+    assert info["outcome"] == "success"  # 25 m/s on an empty lane for 2 s: mean >= 15 m/s
+
+
+def test_stopped_highway_ego_is_no_success():
+    env = envs.make("highway", duration=4.0, config={"vehicles_count": 1})
+    env.reset(seed=0)
+    while True:  # full braking from 25 m/s: 24, 23, ..., 5 m/s, a mean of 14.5 m/s
+        _, _, term, trunc, info = env.step(np.array([-1.0, 0.0]))
+        if term or trunc:
+            break
+    assert info["outcome"] == "timeout" and not info["success"]
+
+
+def test_straight_ahead_at_intersection_is_not_arrival():
+    """Going straight reaches highway-env's has_arrived, but not the route's exit (o1)."""
+    env = envs.make("intersection", config={"initial_vehicle_count": 0, "spawn_probability": 0})
+    env.reset(seed=0)
+    arrived_by_highway_env = False
+    while True:
+        _, _, term, trunc, info = env.step(np.array([0.0, 0.0]))
+        arrived_by_highway_env |= bool(env.sim.has_arrived(env.sim.vehicle))
+        if term or trunc:
+            break
+    assert arrived_by_highway_env
+    assert info["outcome"] == "off_road"  # it drives on past the end of the wrong exit
+
+
+def test_route_and_road_map_are_consistent():
+    env = envs.make("intersection")
+    _, info = env.reset(seed=0)
+    scene = info["scene"]
+    assert scene.route.lane_keys[0] == ("o0", "ir0", 0)
+    assert scene.route.lane_keys[-1][1] == "o1"
+    _, d, _ = scene.route.project(scene.current_xy[0])
+    assert abs(float(d)) < 1e-6  # the ego starts on its route's centerline
+    assert envs.make("intersection").reset(seed=1)[1]["scene"].road_map is scene.road_map
+
+
+def test_highway_env_idm_ego_driver_drives_itself():
+    env = envs.make("merge", ego_driver="highway-env-idm")
+    env.reset(seed=0)
+    x0 = env.sim.vehicle.position[0]
+    for _ in range(10):
+        env.step(ZERO)
+    assert type(env.sim.vehicle) is IDMVehicle
+    assert env.sim.vehicle.position[0] > x0 + 30.0
