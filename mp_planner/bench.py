@@ -1,0 +1,154 @@
+"""Benchmarks: ``python -m mp_planner.bench [--quick] [--json OUT]``.
+
+Prints median figures measured on the machine at hand, side by side in one run:
+
+- ``env``: ms per policy step of :class:`envs.DrivingEnv` against the bare highway-env env of
+  the same config (the cost of scene extraction and the observation), per scenario;
+- ``collector``: TorchRL ``Collector`` frames/s with 1 worker against ``MultiSyncCollector``
+  with 2 workers, on the same scenario and a random policy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+import envs
+from envs.scenarios import sim_config, traffic_profile
+from mp_planner.io import write_json_atomic
+
+
+def _step_times(reset, step, steps: int) -> list[float]:
+    """Seconds per step over ``steps`` steps, resetting (untimed) when an episode ends."""
+    times = []
+    seed = 0
+    reset(seed)
+    while len(times) < steps:
+        start = time.perf_counter()
+        done = step()
+        times.append(time.perf_counter() - start)
+        if done:
+            seed += 1
+            reset(seed)
+    return times
+
+
+def bench_env(scenario: str, steps: int) -> dict[str, float]:
+    """Median ms per step of DrivingEnv and of bare highway-env, same config and action."""
+    action = np.zeros(2)
+    env = envs.make(scenario)
+
+    def env_step() -> bool:
+        _, _, term, trunc, _ = env.step(action)
+        return term or trunc
+
+    spec = envs.get_spec(scenario)
+    with traffic_profile(spec.traffic):
+        bare = spec.sim_class(config=sim_config(spec, None))
+    bare_steps = [0]
+
+    def bare_reset(seed: int) -> None:
+        with traffic_profile(spec.traffic):
+            bare.reset(seed=seed)
+        bare_steps[0] = 0
+
+    def bare_step() -> bool:
+        with traffic_profile(spec.traffic):
+            _, _, term, trunc, _ = bare.step(action)
+        bare_steps[0] += 1
+        return term or trunc or bare_steps[0] >= env.max_steps
+
+    wrapped = _step_times(lambda s: env.reset(seed=s), env_step, steps)
+    raw = _step_times(bare_reset, bare_step, steps)
+    wrapped_ms = 1e3 * statistics.median(wrapped)
+    raw_ms = 1e3 * statistics.median(raw)
+    return {
+        "driving_env_ms": wrapped_ms,
+        "highway_env_ms": raw_ms,
+        "driving_env_steps_per_s": 1e3 / wrapped_ms,
+        "highway_env_steps_per_s": 1e3 / raw_ms,
+        "ratio": wrapped_ms / raw_ms,
+    }
+
+
+def _random_policy(td):
+    td.set("action", torch.rand(2) * 2 - 1)
+    return td
+
+
+def bench_collector(scenario: str, frames: int) -> dict[str, float]:
+    """Frames/s of Collector (1 worker) and MultiSyncCollector (2 workers)."""
+    from torchrl.collectors import Collector, MultiSyncCollector
+
+    make = functools.partial(envs.make_torchrl, scenario)
+    per_batch = max(frames // 5, 10)
+    results = {}
+    for label, build in (
+        (
+            "collector_1_worker",
+            lambda: Collector(
+                make, _random_policy, frames_per_batch=per_batch, total_frames=frames + per_batch
+            ),
+        ),
+        (
+            "multisync_2_workers",
+            lambda: MultiSyncCollector(
+                [make, make],
+                _random_policy,
+                frames_per_batch=per_batch,
+                total_frames=frames + per_batch,
+            ),
+        ),
+    ):
+        collector = build()
+        it = iter(collector)
+        next(it)  # warm-up batch: worker start and first resets are not timed
+        start = time.perf_counter()
+        count = sum(batch.numel() for batch in it)
+        results[f"{label}_frames_per_s"] = count / (time.perf_counter() - start)
+        collector.shutdown()
+    results["ratio"] = (
+        results["multisync_2_workers_frames_per_s"] / results["collector_1_worker_frames_per_s"]
+    )
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m mp_planner.bench", description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="few steps: a smoke run")
+    parser.add_argument("--json", default=None, help="write the figures to this file")
+    parser.add_argument("--collector-scenario", default="intersection", choices=envs.SCENARIOS)
+    args = parser.parse_args(argv)
+    steps = 30 if args.quick else 400
+    frames = 100 if args.quick else 2000
+    report: dict[str, dict] = {"env": {}, "collector": {}}
+    for name in tqdm(envs.SCENARIOS, desc="env step"):
+        report["env"][name] = bench_env(name, steps)
+    report["collector"][args.collector_scenario] = bench_collector(args.collector_scenario, frames)
+
+    print(f"{'scenario':<13}{'DrivingEnv ms':>14}{'highway-env ms':>16}{'ratio':>7}")
+    for name, r in report["env"].items():
+        print(
+            f"{name:<13}{r['driving_env_ms']:>14.2f}{r['highway_env_ms']:>16.2f}{r['ratio']:>7.2f}"
+        )
+    for name, r in report["collector"].items():
+        print(
+            f"collector on {name}: 1 worker {r['collector_1_worker_frames_per_s']:.0f} frames/s, "
+            f"MultiSync 2 workers {r['multisync_2_workers_frames_per_s']:.0f} frames/s, "
+            f"ratio {r['ratio']:.2f}"
+        )
+    if args.json:
+        write_json_atomic(args.json, report)
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
