@@ -10,6 +10,8 @@ Observation (fixed-size arrays, world frame, see :mod:`mp_planner.types`):
 - ``ego`` [6] float32: the ego's current features.
 - ``route`` [R, 3] float32: :data:`~mp_planner.types.ROUTE_FEATURES` at R points ahead of
   the ego along its route, ``route_spacing`` metres apart.
+- ``yield_distance`` [1] float32: metres along the route from the ego to the yield line
+  (negative once past it; :data:`~mp_planner.types.NO_YIELD_LINE` where the route has none).
 
 ``info`` carries ``crashed``, ``on_road``, ``success``, ``outcome`` (``running``,
 ``success``, ``collision``, ``off_road`` or ``timeout``), ``route_progress`` (metres along
@@ -32,7 +34,14 @@ from envs.road_map import build_route, road_map_for
 from envs.scenarios import DT, get_spec, sim_config, traffic_profile
 from envs.success import goal_reached, success_at_time_limit
 from envs.tracking import TrackTable
-from mp_planner.types import AGENT_FEATURES, ROUTE_FEATURES, RoadMap, Route, Scene
+from mp_planner.types import (
+    AGENT_FEATURES,
+    NO_YIELD_LINE,
+    ROUTE_FEATURES,
+    RoadMap,
+    Route,
+    Scene,
+)
 
 EGO_DRIVERS = ("policy", "highway-env-idm")
 """``policy``: the action drives the ego. ``highway-env-idm``: the ego is swapped for
@@ -113,6 +122,7 @@ class DrivingEnv(gym.Env):
                 "agents_valid": spaces.Box(0, 1, shape=(n, t1), dtype=np.int8),
                 "track_ids": spaces.Box(-1, np.iinfo(np.int32).max, shape=(n,), dtype=np.int64),
                 "ego": spaces.Box(-np.inf, np.inf, shape=(len(AGENT_FEATURES),), dtype=np.float32),
+                "yield_distance": spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float32),
                 "route": spaces.Box(
                     -np.inf,
                     np.inf,
@@ -206,6 +216,7 @@ class DrivingEnv(gym.Env):
             self.sim.vehicle.lane_index,
             self._destination,
             self.spec_.target_speed,
+            self.spec_.yield_node,
         )
 
     def _swap_in_idm_ego(self) -> None:
@@ -272,7 +283,10 @@ class DrivingEnv(gym.Env):
         track_ids[: len(slots)] = scene.track_ids[slots]
         s0, _, _ = scene.route.project(scene.current_xy[0])
         route = scene.route.sample_ahead(float(s0), self.route_points, self.route_spacing)
+        yield_s = scene.route.yield_arc_length
+        yield_distance = NO_YIELD_LINE if yield_s is None else yield_s - float(s0)
         return {
+            "yield_distance": np.array([yield_distance], dtype=np.float32),
             "agents": agents,
             "agents_valid": agents_valid,
             "track_ids": track_ids,

@@ -71,11 +71,13 @@ def build_route(
     lane_index: LaneKey,
     destination: str,
     target_speed: float,
+    yield_node: str | None = None,
 ) -> Route:
     """The route from the ego's lane ``lane_index`` to node ``destination``.
 
     Lanes follow the road network's shortest path; on each segment the lane id of the
-    previous one is kept where it exists (else the nearest existing id).
+    previous one is kept where it exists (else the nearest existing id). The yield line is
+    the end of the route lane that leads into ``yield_node``.
 
     Raises:
         ValueError: no path from the ego's lane to ``destination``.
@@ -90,11 +92,20 @@ def build_route(
             n_lanes = len(network.graph[a][b])
             keys.append((a, b, min(keys[-1][2], n_lanes - 1)))
     points, speeds = [], []
+    yield_s, covered = None, 0.0
     for key in keys:
         lane = road_map.lane(key)
         points.append(lane.centerline)
         speeds.append(np.full(len(lane.centerline), min(lane.speed_limit, target_speed)))
+        covered += lane.length
+        if key[1] == yield_node and yield_s is None:
+            yield_s = covered
     pts = np.concatenate(points)
     spd = np.concatenate(speeds)
     keep = distinct_vertex_mask(pts)
-    return Route(lane_keys=tuple(keys), points=pts[keep], reference_speed=spd[keep])
+    return Route(
+        lane_keys=tuple(keys),
+        points=pts[keep],
+        reference_speed=spd[keep],
+        yield_arc_length=yield_s,
+    )

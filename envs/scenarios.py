@@ -86,6 +86,8 @@ class ScenarioSpec:
         target_speed: the ego's target speed, m/s (caps the lanes' speed limits).
         destination: road-network node the ego's route leads to; ``None`` reads the
             simulator's ``destination`` config (intersection).
+        yield_node: road-network node where the ego's route enters a junction or ring whose
+            crossing traffic has the right of way (the yield line); None if there is none.
         allow_lane_changes: whether the ego may change lanes.
         traffic: IDMVehicle class attributes this scenario's traffic runs with.
         success: the success rule, see :mod:`envs.success`.
@@ -98,6 +100,7 @@ class ScenarioSpec:
     duration: float = 20.0
     target_speed: float = 10.0
     destination: str | None = None
+    yield_node: str | None = None
     allow_lane_changes: bool = False
     traffic: dict[str, float] = field(default_factory=lambda: dict(IDM_DEFAULTS))
     success: str = ""
@@ -140,6 +143,7 @@ SCENARIO_SPECS: dict[str, ScenarioSpec] = {
             duration=20.0,
             target_speed=9.0,
             destination=None,
+            yield_node="ir0",  # the end of the ego's approach lane o0 -> ir0
             traffic=dict(IDM_INTERSECTION),
             success="intersection",
             summary="4-way unsignalized intersection, ego turns left, 20 s",
@@ -151,6 +155,7 @@ SCENARIO_SPECS: dict[str, ScenarioSpec] = {
             duration=20.0,
             target_speed=10.0,
             destination="nxr",
+            yield_node="se",  # where the entry lane ses -> se joins the ring
             success="roundabout",
             summary="2-lane roundabout, ego takes the north exit, 20 s",
         ),

@@ -50,6 +50,9 @@ AGENT_FEATURES: tuple[str, ...] = ("x", "y", "heading", "speed", "length", "widt
 ROUTE_FEATURES: tuple[str, ...] = ("x", "y", "reference_speed")
 """Per-point features of the observation's ``route`` array, in this order."""
 
+NO_YIELD_LINE = 1.0e4
+"""[m] the observation's ``yield_distance`` on routes without a yield line."""
+
 
 @dataclass(frozen=True, eq=False)
 class Lane(_ArrayRecord):
@@ -174,11 +177,14 @@ class Route(_ArrayRecord):
         points: [R, 2] metres, R >= 2.
         reference_speed: [R] m/s, the speed to aim for at each point (lane speed limit capped
             by the scenario's target speed).
+        yield_arc_length: arc length of the yield line, metres: where the route enters a
+            junction or ring whose crossing traffic has the right of way; None if there is none.
     """
 
     lane_keys: tuple[LaneKey, ...]
     points: np.ndarray
     reference_speed: np.ndarray
+    yield_arc_length: float | None = None
 
     @cached_property
     def arc_length(self) -> np.ndarray:

@@ -27,12 +27,13 @@ from mp_planner.geometry import (
     project_to_polyline,
     wrap_angle,
 )
-from mp_planner.types import Lane, RoadMap
+from mp_planner.types import NO_YIELD_LINE, Lane, RoadMap
 from policies.base import Observation, Policy, register_policy
 
 ACC_LIMIT = 5.0  # [m/s2] ContinuousAction's acceleration range
 STEER_LIMIT = np.pi / 4  # [rad] ContinuousAction's steering range
 DT = 0.2  # [s] policy step
+CROSSING_ALIGNMENT = 0.7  # cos of the heading difference below which a car crosses the path
 
 
 @dataclass(frozen=True)
@@ -48,9 +49,11 @@ class IdmParams:
     lookahead_time: float = 1.0  # [s] pure pursuit
     min_lookahead: float = 6.0  # [m]
     corridor_half_width: float = 2.5  # [m] |lateral offset| that counts as on the path
+    stop_margin: float = 3.0  # [m] bumper to yield line when waiting: turning cars cut corners
     path_range: float = 80.0  # [m] leaders are looked for this far ahead
     crossing_horizon: float = 4.5  # [s] constant-velocity look-ahead for crossing vehicles
     crossing_margin: float = 1.0  # [s] the ego must clear a crossing this much earlier
+    crossing_clearance: float = 1.0  # [m] past the crossing car's extent to count as clear
     politeness: float = 0.0
     lane_change_threshold: float = 0.2  # [m/s2]
     max_imposed_brake: float = 2.0  # [m/s2]
@@ -115,24 +118,49 @@ class IdmPolicy(Policy):
         return cur[:, :2], cur[:, 2], cur[:, 3], length
 
     def _leader(
-        self, path: np.ndarray, ego: np.ndarray, others, *, with_crossing: bool
+        self,
+        path: np.ndarray,
+        ego: np.ndarray,
+        others,
+        *,
+        with_crossing: bool,
+        yield_distance: float = NO_YIELD_LINE,
     ) -> tuple[float | None, float]:
-        """(gap [m], leader speed [m/s]) of the nearest leader on ``path``; gap None if free."""
+        """(gap [m], leader speed [m/s]) of the nearest leader on ``path``; gap None if free.
+
+        With ``with_crossing``, vehicles predicted to cross the path ahead count as stopped
+        leaders: at the yield line ``yield_distance`` metres ahead while the ego has not
+        reached it, at the crossing point where the route has no yield line, and not at all
+        once the ego's front is past the line (stopping inside a junction, where highway-env's
+        traffic does not see the ego, is worse than clearing it).
+        """
         p = self.p
         xy, heading, speed, length = others
         s_e, _, _ = project_to_polyline(path, ego[:2])
         s_e = float(s_e)
+        half_ego = float(ego[4]) / 2
         best_gap, best_speed = None, 0.0
         if len(xy) == 0:
             return best_gap, best_speed
+        has_line = yield_distance < NO_YIELD_LINE
+        before_line = has_line and yield_distance > half_ego
+        # IDM keeps min_gap to a stopped leader: offset it so the bumper stops at the line
+        line_gap = yield_distance - half_ego - p.stop_margin + p.min_gap
+
+        def consider(gap: float, lead_speed: float) -> None:
+            nonlocal best_gap, best_speed
+            if best_gap is None or gap < best_gap:
+                best_gap, best_speed = gap, lead_speed
+
         s, d, path_heading = project_to_polyline(path, xy)
         ahead = (s > s_e) & (s - s_e < p.path_range) & (np.abs(d) < p.corridor_half_width)
         for i in np.flatnonzero(ahead):
-            gap = float(s[i] - s_e - (length[i] + ego[4]) / 2)
-            along = float(speed[i] * np.cos(wrap_angle(heading[i] - path_heading[i])))
-            if best_gap is None or gap < best_gap:
-                best_gap, best_speed = gap, max(along, 0.0)
-        if not with_crossing:
+            gap = float(s[i] - s_e - length[i] / 2 - half_ego)
+            alignment = float(np.cos(wrap_angle(heading[i] - path_heading[i])))
+            if with_crossing and before_line and alignment < CROSSING_ALIGNMENT:
+                gap = min(gap, line_gap)  # a crossing car on the path: wait at the line
+            consider(gap, max(speed[i] * alignment, 0.0))
+        if not with_crossing or (has_line and not before_line):
             return best_gap, best_speed
         taus = np.arange(1, round(p.crossing_horizon / DT) + 1) * DT
         for i in np.flatnonzero(~ahead & (np.abs(d) >= p.corridor_half_width)):
@@ -142,18 +170,21 @@ class IdmPolicy(Policy):
             inside = (np.abs(fd) < p.corridor_half_width) & (fs > s_e) & (fs - s_e < p.path_range)
             if not inside.any():
                 continue
-            k = int(np.argmax(inside))
-            s_c, t_in = float(fs[k]), float(taus[k])
-            clear_time = _travel_time(
-                s_c - s_e + (ego[4] + length[i]) / 2 + p.corridor_half_width,
+            k_in = int(np.argmax(inside))
+            leaving = np.flatnonzero(~inside[k_in:])
+            s_c, t_in = float(fs[k_in]), float(taus[k_in])
+            t_out = float(taus[k_in + leaving[0]]) if len(leaving) else np.inf
+            reach = s_c - s_e - half_ego - length[i] / 2 - p.corridor_half_width
+            ego_in = _travel_time(reach, float(ego[3]), p.comfort_acc)
+            ego_out = _travel_time(
+                s_c - s_e + half_ego + length[i] / 2 + p.crossing_clearance,
                 float(ego[3]),
                 p.comfort_acc,
             )
-            if clear_time < t_in - p.crossing_margin:
-                continue  # the ego is past the crossing well before the other car arrives
-            gap = s_c - s_e - (length[i] + ego[4]) / 2
-            if best_gap is None or gap < best_gap:
-                best_gap, best_speed = gap, 0.0
+            if ego_out < t_in - p.crossing_margin or t_out < ego_in - p.crossing_margin:
+                continue  # one of the two is through the crossing before the other arrives
+            gap = s_c - s_e - length[i] / 2 - half_ego
+            consider(min(gap, line_gap) if before_line else gap, 0.0)
         return best_gap, best_speed
 
     def _target_speed(self, path: np.ndarray, ego: np.ndarray, reference: float) -> float:
@@ -251,7 +282,11 @@ class IdmPolicy(Policy):
                 path = np.stack([ego[:2], ego[:2] + 10.0 * np.array([np.cos(h), np.sin(h)])])
         target = self._target_speed(path, ego, reference)
         gap, lead = self._leader(
-            path, ego, others, with_crossing=not self.road_map.allow_lane_changes
+            path,
+            ego,
+            others,
+            with_crossing=not self.road_map.allow_lane_changes,
+            yield_distance=float(observation["yield_distance"][0]),
         )
         acc = idm_acceleration(self.p, float(ego[3]), target, gap, lead)
         # when changing lanes, also keep behind the leader of the lane being left

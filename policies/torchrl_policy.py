@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from mp_planner.types import RoadMap
 from policies.base import Policy
 
-OBSERVATION_KEYS = ("agents", "agents_valid", "track_ids", "ego", "route")
+OBSERVATION_KEYS = ("agents", "agents_valid", "track_ids", "ego", "route", "yield_distance")
 
 
 class CollectorPolicy:
