@@ -34,7 +34,7 @@ def _fields_equal(a: object, b: object) -> bool:
     return True
 
 
-class _ArrayRecord:
+class ArrayRecord:
     """Mixin: records holding arrays compare field by field and hash by identity."""
 
     __eq__ = _fields_equal
@@ -55,7 +55,7 @@ NO_YIELD_LINE = 1.0e4
 
 
 @dataclass(frozen=True, eq=False)
-class Lane(_ArrayRecord):
+class Lane(ArrayRecord):
     """Static geometry of one lane, sampled as polylines.
 
     Attributes:
@@ -86,7 +86,7 @@ class Lane(_ArrayRecord):
 
 
 @dataclass(frozen=True, eq=False)
-class RoadMap(_ArrayRecord):
+class RoadMap(ArrayRecord):
     """The static road of one scenario: every lane, computed once and cached.
 
     Attributes:
@@ -169,7 +169,7 @@ class RoadMap(_ArrayRecord):
 
 
 @dataclass(frozen=True, eq=False)
-class Route(_ArrayRecord):
+class Route(ArrayRecord):
     """The ego's reference path: the centerlines of the lanes to its destination.
 
     Attributes:
@@ -215,7 +215,7 @@ class Route(_ArrayRecord):
 
 
 @dataclass(frozen=True, eq=False)
-class Scene(_ArrayRecord):
+class Scene(ArrayRecord):
     """Every vehicle of one policy step with its recent history, in the world frame.
 
     Agent axis A: the ego first (``ego_index`` 0), then the other vehicles by track id.

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
 
+from mp_planner.registry import Registry
 from mp_planner.types import RoadMap
 
 Observation = dict[str, np.ndarray]
@@ -34,28 +34,11 @@ class Policy(ABC):
         """The action [2] for ``observation``."""
 
 
-POLICIES: dict[str, Callable[..., Policy]] = {}
+POLICIES: Registry[Policy] = Registry("policy")
+"""Every ego policy by name."""
 
+register_policy = POLICIES.register
+"""Class decorator adding a policy to :data:`POLICIES` under a name."""
 
-def register_policy(name: str) -> Callable[[type[Policy]], type[Policy]]:
-    """Class decorator adding a policy to :data:`POLICIES` under ``name``."""
-
-    def add(cls: type[Policy]) -> type[Policy]:
-        if name in POLICIES and POLICIES[name] is not cls:
-            raise ValueError(f"policy name {name!r} is already registered")
-        cls.name = name
-        POLICIES[name] = cls
-        return cls
-
-    return add
-
-
-def make_policy(name: str, **kwargs) -> Policy:
-    """A new policy registered as ``name``; ValueError names unknown names and the known ones."""
-    try:
-        factory = POLICIES[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown policy {name!r}; choose one of {', '.join(sorted(POLICIES))}"
-        ) from None
-    return factory(**kwargs)
+make_policy = POLICIES.make
+"""A new policy by name; ValueError names unknown names and the known ones."""
