@@ -1,0 +1,1 @@
+"""Ego motion planning: the vehicle model and (to come) the chance-constrained MPC."""
