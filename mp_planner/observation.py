@@ -1,0 +1,59 @@
+"""Rebuilds a :class:`~mp_planner.types.Scene` from a DrivingEnv observation.
+
+Policies see observations only (that is what a TorchRL collector carries), while predictors
+and planners work on Scenes; this is the bridge. The Scene holds the observed agents (the
+N_max - 1 nearest to the ego) and a route that starts at the ego's projection onto its route.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mp_planner.geometry import distinct_vertex_mask
+from mp_planner.types import NO_YIELD_LINE, RoadMap, Route, Scene
+
+Observation = dict[str, np.ndarray]
+
+
+def route_from_observation(obs: Observation) -> Route:
+    """The route ahead of the ego; where it has ended, a 10 m stub along the ego's heading."""
+    points = obs["route"][:, :2].astype(float)
+    speeds = obs["route"][:, 2].astype(float)
+    keep = distinct_vertex_mask(points)
+    points, speeds = points[keep], speeds[keep]
+    if len(points) < 2:
+        ego = obs["ego"].astype(float)
+        heading = np.array([np.cos(ego[2]), np.sin(ego[2])])
+        points = np.stack([points[0], points[0] + 10.0 * heading])
+        speeds = np.array([speeds[0], speeds[0]])
+    yield_distance = float(obs["yield_distance"][0])
+    return Route(
+        lane_keys=(),
+        points=points,
+        reference_speed=speeds,
+        yield_arc_length=None if yield_distance >= NO_YIELD_LINE else yield_distance,
+    )
+
+
+def scene_from_observation(
+    obs: Observation, road_map: RoadMap, dt: float = 0.2, step: int = 0
+) -> Scene:
+    """A Scene of the observed agents (slot 0, the ego, first)."""
+    used = obs["track_ids"] >= 0
+    agents = obs["agents"][used].astype(float)
+    valid = obs["agents_valid"][used].astype(bool)
+    return Scene(
+        scenario=road_map.scenario,
+        step=step,
+        dt=dt,
+        track_ids=obs["track_ids"][used].astype(np.int64),
+        xy=agents[..., :2],
+        heading=agents[..., 2],
+        speed=agents[..., 3],
+        length=agents[:, -1, 4],
+        width=agents[:, -1, 5],
+        valid=valid,
+        route=route_from_observation(obs),
+        road_map=road_map,
+        ego_index=0,
+    )

@@ -1,0 +1,27 @@
+from __future__ import annotations
+
+import numpy as np
+
+import envs
+from mp_planner.observation import scene_from_observation
+
+
+def test_scene_from_observation_matches_the_env_scene():
+    env = envs.make("intersection")
+    obs, info = env.reset(seed=2)
+    for _ in range(6):
+        obs, *_, info = env.step(np.array([0.2, 0.0]))
+    full = info["scene"]
+    rebuilt = scene_from_observation(obs, env.road_map, step=full.step).validate()
+    assert rebuilt.ego_track_id == full.ego_track_id
+    index = {tid: a for a, tid in enumerate(full.track_ids)}
+    for a, tid in enumerate(rebuilt.track_ids):
+        b = index[tid]
+        np.testing.assert_allclose(
+            rebuilt.xy[a][rebuilt.valid[a]], full.xy[b][full.valid[b]], atol=1e-3
+        )  # float32 observation
+        np.testing.assert_array_equal(rebuilt.valid[a], full.valid[b])
+    s, d, _ = rebuilt.route.project(rebuilt.current_xy[0])
+    assert abs(float(s)) < 1e-3 and abs(float(d)) < 1e-3  # the route starts at the ego
+    expected_yield = full.route.yield_arc_length - float(full.route.project(full.current_xy[0])[0])
+    assert rebuilt.route.yield_arc_length == np.float32(expected_yield)
