@@ -1,0 +1,57 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from mp_planner.planning.chance import DiscCover, allocate_risk, normal_quantile, tightening
+
+
+def test_tightening_hand_computation():
+    # Σ = diag(4, 1), n = (1, 0): sqrt(nᵀΣn) = 2; ε = 0.05: Φ⁻¹(0.95) = 1.644854
+    value = tightening(np.array(0.05), np.array([1.0, 0.0]), np.diag([4.0, 1.0]))
+    assert value == pytest.approx(2 * 1.6448536, rel=1e-6)
+    n = np.array([0.6, 0.8])  # nᵀΣn = 0.36·4 + 0.64·1 = 2.08
+    assert tightening(0.5, n, np.diag([4.0, 1.0])) == pytest.approx(0.0, abs=1e-12)
+    assert tightening(0.1, n, np.diag([4.0, 1.0])) == pytest.approx(
+        1.2815516 * np.sqrt(2.08), rel=1e-6
+    )
+
+
+def test_normal_quantile_rejects_out_of_range():
+    with pytest.raises(ValueError, match=r"\(0, 1\)"):
+        normal_quantile(1.0)
+
+
+@given(
+    weights=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=16).filter(lambda w: sum(w) > 0),
+    epsilon=st.floats(1e-4, 0.5),
+    drop_fraction=st.floats(0.0, 0.99),
+)
+def test_risk_allocation_respects_the_budget(weights, epsilon, drop_fraction):
+    probs = np.asarray(weights) / np.sum(weights)
+    risks = allocate_risk(probs, epsilon, drop_fraction)
+    assert np.all((risks > 0) & (risks <= 1.0))
+    assert float(probs @ risks) <= epsilon * (1 + 1e-9)
+    dropped = risks == 1.0
+    assert probs[dropped].sum() <= drop_fraction * epsilon + 1e-12  # only what fits is dropped
+    assert not dropped.all()
+
+
+def test_risk_allocation_closed_form():
+    risks = allocate_risk(np.array([0.01, 0.19, 0.8]), epsilon=0.05, drop_fraction=0.5)
+    # drops the 0.01 mode (fits in 0.025); the rest (0.04) spread over 0.99 of mass
+    np.testing.assert_allclose(risks, [1.0, 0.04 / 0.99, 0.04 / 0.99])
+
+
+@pytest.mark.parametrize("count", [1, 2, 3])
+def test_discs_cover_the_box(count):
+    cover = DiscCover.of_box(5.0, 2.0, count)
+    centres = cover.centres(np.array([3.0, -1.0]), np.array(0.7))
+    u = np.linspace(-0.5, 0.5, 41)
+    local = np.stack(np.meshgrid(5.0 * u, 2.0 * u), axis=-1).reshape(-1, 2)
+    c, s = np.cos(0.7), np.sin(0.7)
+    world = local @ np.array([[c, s], [-s, c]]) + np.array([3.0, -1.0])
+    dist = np.linalg.norm(world[:, None] - centres[None], axis=-1).min(axis=1)
+    assert np.all(dist <= cover.radius + 1e-9)
