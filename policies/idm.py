@@ -27,6 +27,7 @@ from mp_planner.geometry import (
     project_to_polyline,
     wrap_angle,
 )
+from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.types import NO_YIELD_LINE, Lane, RoadMap
 from policies.base import Observation, Policy, register_policy
 
@@ -198,20 +199,15 @@ class IdmPolicy(Policy):
         return min(reference, float(np.sqrt(self.p.max_lateral_acc / k_max)))
 
     def _steering(self, path: np.ndarray, ego: np.ndarray) -> float:
-        speed = max(float(ego[3]), 0.0)
-        lookahead = max(self.p.min_lookahead, self.p.lookahead_time * speed)
-        s_e, _, _ = project_to_polyline(path, ego[:2])
-        target, _ = interpolate_polyline(path, float(s_e) + lookahead)
-        rel = target - ego[:2]
-        h = float(ego[2])
-        x = np.cos(h) * rel[0] + np.sin(h) * rel[1]
-        y = -np.sin(h) * rel[0] + np.cos(h) * rel[1]
-        alpha = np.arctan2(y, x)
-        kappa = 2.0 * np.sin(alpha) / max(np.hypot(x, y), 1e-3)
-        half_length = float(ego[4]) / 2.0
-        sin_beta = np.clip(kappa * half_length, -0.99, 0.99)
-        beta = np.arcsin(sin_beta)
-        return float(np.arctan(2.0 * np.tan(beta)))
+        return pure_pursuit_steering(
+            path,
+            ego[:2],
+            float(ego[2]),
+            float(ego[3]),
+            length=float(ego[4]),
+            lookahead_time=self.p.lookahead_time,
+            min_lookahead=self.p.min_lookahead,
+        )
 
     def _lane_path(self, lane: Lane) -> np.ndarray:
         return self.road_map.lane_sequence(lane.key, self.p.path_range + 100.0)

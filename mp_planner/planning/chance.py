@@ -22,11 +22,9 @@ probability fits inside the budget.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from statistics import NormalDist
 
 import numpy as np
-
-_NORMAL = NormalDist()
+from scipy.special import ndtri
 
 
 def normal_quantile(p: np.ndarray | float) -> np.ndarray:
@@ -34,7 +32,7 @@ def normal_quantile(p: np.ndarray | float) -> np.ndarray:
     arr = np.asarray(p, dtype=float)
     if np.any((arr <= 0) | (arr >= 1)):
         raise ValueError(f"quantile probabilities must lie in (0, 1), got {arr}")
-    return np.vectorize(_NORMAL.inv_cdf, otypes=[float])(arr)
+    return ndtri(arr)
 
 
 def allocate_risk(probs: np.ndarray, epsilon: float, drop_fraction: float = 0.5) -> np.ndarray:
@@ -104,3 +102,114 @@ class DiscCover:
         """Disc centres [..., D, 2] of boxes at ``xy`` [..., 2] with ``heading`` [...]."""
         direction = np.stack([np.cos(heading), np.sin(heading)], axis=-1)  # [..., 2]
         return xy[..., None, :] + self.offsets[:, None] * direction[..., None, :]
+
+
+@dataclass(frozen=True)
+class CollisionRows:
+    """Linear collision-avoidance rows per planning step: ``normals @ p_t >= bounds``.
+
+    Attributes:
+        normals: [N, R, 2] unit normals (zero rows are inactive).
+        bounds: [N, R] right-hand sides, metres (-inf-like for inactive rows).
+        slack_at_nominal: [N, R] nᵀ p̄_t − bound at the nominal trajectory (negative: violated).
+        agent: [N, R] index of the prediction's agent of each row (-1 inactive).
+        mode: [N, R] mode of each row (-1 inactive).
+        overflow: rows that did not fit in R slots (the least binding are dropped).
+    """
+
+    normals: np.ndarray
+    bounds: np.ndarray
+    slack_at_nominal: np.ndarray
+    agent: np.ndarray
+    mode: np.ndarray
+    overflow: int
+
+
+INACTIVE_BOUND = -1.0e3
+
+
+def collision_rows(
+    means: np.ndarray,
+    covariances: np.ndarray,
+    risks: np.ndarray,
+    agent_heading: np.ndarray,
+    nominal_xy: np.ndarray,
+    nominal_heading: np.ndarray,
+    nominal_velocity: np.ndarray,
+    agent_velocity: np.ndarray,
+    ego_cover: DiscCover,
+    agent_cover: DiscCover,
+    max_rows: int,
+    base_margin: float = 0.3,
+    closing_time: float = 1.0 / 15.0,
+) -> CollisionRows:
+    """Chance-constraint rows of A agents × K modes × N steps × disc pairs.
+
+    Args:
+        means: [A, K, N, 2] predicted positions for the N planning steps, metres.
+        covariances: [A, K, N, 2, 2] m².
+        risks: [A, K] per-mode risk ε_k; 1 drops the mode.
+        agent_heading: [A, K, N] predicted headings, radians.
+        nominal_xy: [N, 2] ego positions of the nominal trajectory, metres.
+        nominal_heading: [N] radians.
+        nominal_velocity: [N, 2] m/s.
+        agent_velocity: [A, K, N, 2] m/s.
+        ego_cover, agent_cover: footprint discs.
+        max_rows: R, rows per step.
+        base_margin: metres added to every row.
+        closing_time: seconds; closing speed × this is added (highway-env's substep).
+    """
+    n_steps = means.shape[2]
+    normals = np.zeros((n_steps, max_rows, 2))
+    bounds = np.full((n_steps, max_rows), INACTIVE_BOUND)
+    slack = np.full((n_steps, max_rows), np.inf)
+    agent_idx = np.full((n_steps, max_rows), -1)
+    mode_idx = np.full((n_steps, max_rows), -1)
+    active = risks < 1.0  # [A, K]
+    if not active.any():
+        return CollisionRows(normals, bounds, slack, agent_idx, mode_idx, 0)
+    ego_c = ego_cover.centres(nominal_xy, nominal_heading)  # [N, De, 2]
+    ego_off = ego_c - nominal_xy[:, None]  # [N, De, 2]
+    agent_c = agent_cover.centres(means, agent_heading)  # [A, K, N, Do, 2]
+    # pairs: [A, K, N, De, Do, 2]
+    diff = ego_c[None, None, :, :, None, :] - agent_c[:, :, :, None, :, :]
+    dist = np.linalg.norm(diff, axis=-1)
+    fallback = -np.stack([np.cos(nominal_heading), np.sin(nominal_heading)], axis=-1)
+    n = np.where(
+        dist[..., None] > 1e-6,
+        diff / np.maximum(dist, 1e-6)[..., None],
+        fallback[None, None, :, None, None, :],
+    )
+    closing = np.linalg.norm(nominal_velocity[None, None] - agent_velocity, axis=-1)  # [A,K,N]
+    margin = base_margin + closing_time * closing
+    eps = np.where(active, risks, 0.5)[:, :, None, None, None]
+    cov = covariances[:, :, :, None, None]  # broadcast over disc pairs
+    tight = tightening(np.broadcast_to(eps, n.shape[:-1]), n, cov)
+    # nᵀ(p_t + off_e) ≥ nᵀ c_o + r_e + r_o + margin + tight
+    rhs = (
+        np.einsum("...i,...i->...", n, agent_c[:, :, :, None, :, :])
+        - np.einsum("...i,...i->...", n, ego_off[None, None, :, :, None, :])
+        + ego_cover.radius
+        + agent_cover.radius
+        + margin[..., None, None]
+        + tight
+    )
+    at_nominal = np.einsum("...i,...i->...", n, nominal_xy[None, None, :, None, None, :]) - rhs
+    overflow = 0
+    for t in range(n_steps):
+        cand_n = n[:, :, t][active].reshape(-1, 2)
+        cand_rhs = rhs[:, :, t][active].reshape(-1)
+        cand_slack = at_nominal[:, :, t][active].reshape(-1)
+        pairs = n.shape[3] * n.shape[4]
+        a_of, k_of = np.nonzero(active)
+        cand_agent = np.repeat(a_of, pairs)
+        cand_mode = np.repeat(k_of, pairs)
+        order = np.argsort(cand_slack, kind="stable")[:max_rows]
+        overflow += max(len(cand_slack) - max_rows, 0)
+        m = len(order)
+        normals[t, :m] = cand_n[order]
+        bounds[t, :m] = cand_rhs[order]
+        slack[t, :m] = cand_slack[order]
+        agent_idx[t, :m] = cand_agent[order]
+        mode_idx[t, :m] = cand_mode[order]
+    return CollisionRows(normals, bounds, slack, agent_idx, mode_idx, overflow)

@@ -1,0 +1,451 @@
+"""The chance-constrained MPC ego planner: an LTV-MPC QP built once in cvxpy, solved by OSQP.
+
+Each policy step, the planner
+
+1. builds two nominal trajectories along the route: *go* (the previous plan shifted by a step,
+   or the reference at the current speed when there is none) and *brake* (decelerating along
+   the route to a stop);
+2. for each, linearizes the bicycle model about it, fixes the normals of the chance
+   constraints from it (:mod:`mp_planner.planning.chance`) and solves the QP with hard
+   constraints; the cheaper feasible solution wins — this decides per step whether to cross
+   ahead of traffic or yield, which one linearization cannot switch;
+3. if neither is feasible, re-solves the brake variant with L1-penalized slack on the
+   collision rows; if that fails too, falls back to emergency braking along the route.
+
+The problem lives in an ego-centred frame (the ego at the origin) for conditioning; the
+returned :class:`Plan` is in the world frame.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+
+from mp_planner.geometry import interpolate_polyline, wrap_angle
+from mp_planner.planning.chance import CollisionRows, DiscCover, allocate_risk, collision_rows
+from mp_planner.planning.tracking import pure_pursuit_steering
+from mp_planner.planning.vehicle_model import BicycleModel
+from mp_planner.prediction import Prediction
+from mp_planner.types import ArrayRecord, Route, Scene
+
+SOLVED = ("optimal", "optimal_inaccurate")
+
+
+@dataclass(frozen=True)
+class MpcWeights:
+    """Quadratic cost weights (per step) and the L1 slack penalty."""
+
+    lateral: float = 1.0  # [1/m2]
+    heading: float = 2.0  # [1/rad2]
+    speed: float = 0.5  # [s2/m2]
+    acceleration: float = 0.02  # [s4/m2]
+    steering: float = 0.5  # [1/rad2]
+    acceleration_rate: float = 0.1
+    steering_rate: float = 5.0
+    slack: float = 1.0e3  # [1/m] on collision rows
+    lateral_slack: float = 1.0e4  # [1/m] leaving the lane costs more than a collision row
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Planner settings, frozen once the problem is built.
+
+    Attributes:
+        horizon: N, planning steps of ``dt`` (default 15 = 3 s).
+        max_rows: collision rows per step (agents × modes × disc pairs beyond it are dropped,
+            least binding first, and counted).
+        epsilon: per-agent collision-risk budget ε.
+        drop_fraction: share of ε that dropped modes may use.
+        agent_radius: agents farther than this from the ego now are ignored, metres.
+        max_jerk: |Δa| / dt bound, m/s³.
+        max_steering_rate: |Δδ| / dt bound, rad/s.
+        brake_deceleration: deceleration of the brake nominal, m/s².
+        max_lateral_acceleration: caps the reference speed in curves, m/s².
+        lateral_limit: |offset| of the ego centre from the route, metres (exceeding it costs
+            the slack penalty): keeps the ego on the road instead of swerving around traffic.
+        base_margin: metres added to every collision row.
+        follower_distance: agents this far behind the ego (metres, along its heading) that
+            drive its way are left out: planning cannot avoid a car from behind.
+        ego_discs, agent_discs: covering discs per footprint.
+    """
+
+    horizon: int = 15
+    max_rows: int = 48
+    epsilon: float = 0.05
+    drop_fraction: float = 0.5
+    agent_radius: float = 50.0
+    max_jerk: float = 10.0
+    max_steering_rate: float = 1.0
+    brake_deceleration: float = 4.0
+    max_lateral_acceleration: float = 3.0
+    lateral_limit: float = 1.5
+    base_margin: float = 0.3
+    follower_distance: float = 3.0
+    ego_discs: int = 2
+    agent_discs: int = 2
+    weights: MpcWeights = field(default_factory=MpcWeights)
+    solver: str = "CLARABEL"
+    osqp: dict = field(
+        default_factory=lambda: {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 10000}
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Plan(ArrayRecord):
+    """One solution of the planner, world frame.
+
+    Attributes:
+        states: [N + 1, 4] (x [m], y [m], ψ [rad], v [m/s]), the current state first.
+        controls: [N, 2] (a [m/s²], δ [rad]).
+        status: solver status of the chosen solution, or ``"fallback"``.
+        variant: ``"go"``, ``"brake"``, ``"soft"`` (slack allowed) or ``"emergency"``.
+        slack_used: summed slack of the collision rows, metres (0 unless ``soft``).
+        solve_ms: wall time of all solves this step, milliseconds.
+        cost: objective value of the chosen solution (inf for the emergency fallback).
+        rows: the chance-constraint rows the chosen solution satisfied (None: no agents).
+    """
+
+    states: np.ndarray
+    controls: np.ndarray
+    status: str
+    variant: str
+    slack_used: float
+    solve_ms: float
+    cost: float
+    rows: CollisionRows | None = field(default=None, repr=False)
+
+    @property
+    def fallback(self) -> bool:
+        return self.variant == "emergency"
+
+    def action(self, model: BicycleModel) -> np.ndarray:
+        """The first control as a ContinuousAction in [-1, 1]²."""
+        a, delta = self.controls[0]
+        return np.clip([a / model.max_acceleration, delta / model.max_steering], -1.0, 1.0).astype(
+            np.float32
+        )
+
+
+class MpcProblem:
+    """The QP, built once with cvxpy Parameters (DPP), re-solved with new parameter values."""
+
+    def __init__(self, config: MpcConfig, model: BicycleModel) -> None:
+        n, r, w = config.horizon, config.max_rows, config.weights
+        self.config, self.model = config, model
+        x = cp.Variable((n + 1, 4))
+        u = cp.Variable((n, 2))
+        slack = cp.Variable(n * r, nonneg=True)
+        self.x0 = cp.Parameter(4)
+        self.a_mats = [cp.Parameter((4, 4)) for _ in range(n)]
+        self.b_mats = [cp.Parameter((4, 2)) for _ in range(n)]
+        self.offsets = [cp.Parameter(4) for _ in range(n)]
+        self.ref_normal = cp.Parameter((n, 2))
+        self.ref_lateral_offset = cp.Parameter(n)  # n_refᵀ p_ref
+        self.ref_heading = cp.Parameter(n)
+        self.ref_speed = cp.Parameter(n)
+        self.u_prev = cp.Parameter(2)
+        self.row_normals = cp.Parameter((n * r, 2))
+        self.row_bounds = cp.Parameter(n * r)
+        self.slack_cap = cp.Parameter(nonneg=True)
+        self.lateral_limit = cp.Parameter(n, nonneg=True)
+        self.lateral_slack = lateral_slack = cp.Variable(n, nonneg=True)
+
+        cons = [x[0] == self.x0]
+        for k in range(n):
+            cons.append(x[k + 1] == self.a_mats[k] @ x[k] + self.b_mats[k] @ u[k] + self.offsets[k])
+        du_first = u[0] - self.u_prev
+        du_rest = u[1:] - u[:-1]
+        cons += [
+            cp.abs(u[:, 0]) <= model.max_acceleration,
+            cp.abs(u[:, 1]) <= model.max_steering,
+            x[1:, 3] >= 0.0,
+            cp.abs(du_first[0]) <= config.max_jerk * model.dt,
+            cp.abs(du_first[1]) <= config.max_steering_rate * model.dt,
+            cp.abs(du_rest[:, 0]) <= config.max_jerk * model.dt,
+            cp.abs(du_rest[:, 1]) <= config.max_steering_rate * model.dt,
+        ]
+        select = np.kron(np.eye(n), np.ones((r, 1)))  # row -> its step
+        row_pos = select @ x[1:, :2]
+        cons += [
+            cp.sum(cp.multiply(self.row_normals, row_pos), axis=1) + slack >= self.row_bounds,
+            slack <= self.slack_cap,
+        ]
+        lateral = cp.sum(cp.multiply(self.ref_normal, x[1:, :2]), axis=1) - self.ref_lateral_offset
+        cons += [
+            cp.abs(lateral) <= self.lateral_limit + lateral_slack,
+            lateral_slack <= self.slack_cap,
+        ]
+        cost = (
+            w.lateral * cp.sum_squares(lateral)
+            + w.heading * cp.sum_squares(x[1:, 2] - self.ref_heading)
+            + w.speed * cp.sum_squares(x[1:, 3] - self.ref_speed)
+            + w.acceleration * cp.sum_squares(u[:, 0])
+            + w.steering * cp.sum_squares(u[:, 1])
+            + w.acceleration_rate * (cp.square(du_first[0]) + cp.sum_squares(du_rest[:, 0]))
+            + w.steering_rate * (cp.square(du_first[1]) + cp.sum_squares(du_rest[:, 1]))
+            + w.slack * cp.sum(slack)
+            + w.lateral_slack * cp.sum(lateral_slack)
+        )
+        self.x, self.u, self.slack = x, u, slack
+        self.problem = cp.Problem(cp.Minimize(cost), cons)
+        if not self.problem.is_dcp(dpp=True):
+            raise AssertionError("the MPC problem must be DPP to be re-solved fast")
+
+    def solve(self) -> tuple[str, float]:
+        """Solves with the current parameters; returns (status, seconds).
+
+        Raises:
+            ValueError: a parameter holds a non-finite value (a bug upstream, never hidden).
+        """
+        for param in self.problem.parameters():
+            if not np.all(np.isfinite(param.value)):
+                raise ValueError(f"MPC parameter {param.name()} is not finite: {param.value}")
+        start = time.perf_counter()
+        try:
+            if self.config.solver == "OSQP":
+                self.problem.solve(solver=cp.OSQP, warm_start=True, **self.config.osqp)
+            else:
+                self.problem.solve(solver=self.config.solver)
+            status = self.problem.status
+        except cp.error.SolverError as err:
+            status = f"solver_error: {err}"
+        return status, time.perf_counter() - start
+
+
+@dataclass(frozen=True)
+class _Nominal:
+    """A nominal trajectory in the ego-centred frame: states [N + 1, 4], controls [N, 2].
+
+    ``hold_position`` fixes the constraint normals from the ego's current position instead of
+    the nominal's (the yield variant: stay on this side of every agent).
+    """
+
+    states: np.ndarray
+    controls: np.ndarray
+    hold_position: bool = False
+
+
+class MpcPlanner:
+    """Receding-horizon planner around :class:`MpcProblem`.
+
+    Args:
+        config: :class:`MpcConfig`.
+        model: the vehicle model (highway-env's bicycle at 5 Hz by default).
+    """
+
+    def __init__(self, config: MpcConfig | None = None, model: BicycleModel | None = None):
+        self.config = config or MpcConfig()
+        self.model = model or BicycleModel()
+        self.problem = MpcProblem(self.config, self.model)
+        self.ego_cover = DiscCover.of_box(5.0, 2.0, self.config.ego_discs)
+        self.agent_cover = DiscCover.of_box(5.0, 2.0, self.config.agent_discs)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forgets the previous plan (a new episode)."""
+        self.previous: Plan | None = None
+        self.u_applied = np.zeros(2)
+
+    # -- reference ---------------------------------------------------------------------------
+
+    def _speed_profile(self, route: Route, s: np.ndarray) -> np.ndarray:
+        """Reference speed [m/s] at arc lengths ``s``: route speed capped in curves."""
+        v_route = np.interp(s, route.arc_length, route.reference_speed)
+        _, h0 = interpolate_polyline(route.points, s)
+        _, h1 = interpolate_polyline(route.points, s + 5.0)
+        kappa = np.abs(wrap_angle(h1 - h0)) / 5.0
+        v_curve = np.sqrt(self.config.max_lateral_acceleration / np.maximum(kappa, 1e-6))
+        return np.minimum(v_route, v_curve)
+
+    def _along_route(self, route: Route, s0: float, speeds: np.ndarray, origin) -> _Nominal:
+        """A nominal that follows the route centreline at ``speeds`` [N + 1]."""
+        dt = self.model.dt
+        s = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (speeds[1:] + speeds[:-1]) * dt)])
+        xy, heading = interpolate_polyline(route.points, s)
+        states = np.column_stack([xy - origin, heading, speeds])
+        accel = np.diff(speeds) / dt
+        return _Nominal(states=states, controls=np.column_stack([accel, np.zeros(len(accel))]))
+
+    def _nominals(self, scene: Scene, x0: np.ndarray) -> dict[str, _Nominal]:
+        n, dt = self.config.horizon, self.model.dt
+        route, origin = scene.route, x0[:2]
+        s0 = float(route.project(x0[:2])[0])
+        v0 = float(x0[3])
+        nominals = {}
+        if self.previous is not None:
+            controls = np.vstack([self.previous.controls[1:], self.previous.controls[-1:]])
+            start = x0.copy()
+            start[:2] = 0.0
+            nominals["go"] = _Nominal(self.model.rollout(start, controls), controls)
+        else:
+            target = float(self._speed_profile(route, np.array([s0]))[0])
+            ramp = np.minimum(v0 + 2.0 * dt * np.arange(n + 1), max(target, v0))
+            nominals["go"] = self._along_route(route, s0, ramp, origin)
+        brake = np.maximum(v0 - self.config.brake_deceleration * dt * np.arange(n + 1), 0.0)
+        along = self._along_route(route, s0, brake, origin)
+        nominals["brake"] = _Nominal(along.states, along.controls, hold_position=True)
+        for nominal in nominals.values():  # heading continuity with the actual state
+            nominal.states[:, 2] = x0[2] + np.unwrap(wrap_angle(nominal.states[:, 2] - x0[2]))
+            nominal.states[0] = np.array([0.0, 0.0, x0[2], x0[3]])
+        return nominals
+
+    # -- parameters --------------------------------------------------------------------------
+
+    def _set_reference(self, scene: Scene, nominal: _Nominal, origin: np.ndarray) -> None:
+        route = scene.route
+        xy = nominal.states[1:, :2] + origin
+        s, _, _ = route.project(xy)
+        p_ref, h_ref = interpolate_polyline(route.points, s)
+        normal = np.column_stack([-np.sin(h_ref), np.cos(h_ref)])
+        prob = self.problem
+        prob.ref_normal.value = normal
+        prob.ref_lateral_offset.value = np.sum(normal * (p_ref - origin), axis=1)
+        psi = nominal.states[1:, 2]
+        prob.ref_heading.value = psi + wrap_angle(h_ref - psi)
+        prob.ref_speed.value = self._speed_profile(route, s)
+        prob.lateral_limit.value = np.full(self.config.horizon, self.config.lateral_limit)
+
+    def _set_dynamics(self, nominal: _Nominal) -> None:
+        a_mats, b_mats, offsets = self.model.linearize(nominal.states[:-1], nominal.controls)
+        for k in range(self.config.horizon):
+            self.problem.a_mats[k].value = a_mats[k]
+            self.problem.b_mats[k].value = b_mats[k]
+            self.problem.offsets[k].value = offsets[k]
+
+    def _rows(self, prediction: Prediction | None, x0, nominal: _Nominal) -> CollisionRows | None:
+        cfg, n = self.config, self.config.horizon
+        if prediction is None or prediction.num_agents == 0:
+            return None
+        if prediction.horizon < n:
+            raise ValueError(f"prediction horizon {prediction.horizon} < planning horizon {n}")
+        origin = x0[:2]
+        means = prediction.means[:, :, :n] - origin
+        near = np.linalg.norm(means[:, :, 0], axis=-1).min(axis=1) <= cfg.agent_radius
+        # followers: behind the ego and driving its way; it cannot avoid them by planning,
+        # and their constant-velocity futures would only freeze it
+        forward = np.array([np.cos(x0[2]), np.sin(x0[2])])
+        behind = (means[:, :, 0] @ forward < -cfg.follower_distance).all(axis=1)
+        motion = prediction.means[:, :, min(1, n - 1)] - prediction.means[:, :, 0]
+        same_way = (motion @ forward > 0.0).all(axis=1)
+        near &= ~(behind & same_way)
+        if not near.any():
+            return None
+        means = means[near]
+        cov = prediction.covariances[near][:, :, :n]
+        risks = np.stack(
+            [allocate_risk(p, cfg.epsilon, cfg.drop_fraction) for p in prediction.probs[near]]
+        )
+        steps = np.diff(
+            np.concatenate([means[:, :, :1], means], axis=2), axis=2
+        )  # first step: zero displacement -> heading from the next one
+        steps[:, :, 0] = steps[:, :, 1] if n > 1 else steps[:, :, 0]
+        heading = np.arctan2(steps[..., 1], steps[..., 0])
+        velocity = steps / self.model.dt
+        nom = nominal.states[1:].copy()
+        if nominal.hold_position:
+            nom[:, :2] = 0.0  # the ego-centred frame's origin is the ego now
+        nominal_velocity = nom[:, 3:4] * np.column_stack([np.cos(nom[:, 2]), np.sin(nom[:, 2])])
+        return collision_rows(
+            means,
+            cov,
+            risks,
+            heading,
+            nom[:, :2],
+            nom[:, 2],
+            nominal_velocity,
+            velocity,
+            self.ego_cover,
+            self.agent_cover,
+            cfg.max_rows,
+            cfg.base_margin,
+        )
+
+    def _set_rows(self, rows: CollisionRows | None) -> None:
+        n, r = self.config.horizon, self.config.max_rows
+        if rows is None:
+            self.problem.row_normals.value = np.zeros((n * r, 2))
+            self.problem.row_bounds.value = np.full(n * r, -1.0e3)
+        else:
+            self.problem.row_normals.value = rows.normals.reshape(n * r, 2)
+            self.problem.row_bounds.value = rows.bounds.reshape(n * r)
+
+    # -- planning ----------------------------------------------------------------------------
+
+    def plan(self, scene: Scene, prediction: Prediction | None) -> Plan:
+        """Plans from the scene's ego state, avoiding ``prediction`` (None: no agents)."""
+        ego = scene.ego_index
+        x0 = np.array([*scene.current_xy[ego], scene.heading[ego, -1], scene.speed[ego, -1]])
+        origin = x0[:2].copy()
+        prob = self.problem
+        prob.x0.value = np.array([0.0, 0.0, x0[2], x0[3]])
+        prob.u_prev.value = self.u_applied
+        nominals = self._nominals(scene, x0)
+        solve_s = 0.0
+        best = None
+        for variant, nominal in nominals.items():
+            rows = self._rows(prediction, x0, nominal)
+            self._set_dynamics(nominal)
+            self._set_reference(scene, nominal, origin)
+            self._set_rows(rows)
+            prob.slack_cap.value = 0.0
+            status, secs = prob.solve()
+            solve_s += secs
+            if status in SOLVED and (best is None or prob.problem.value < best[2]):
+                best = (
+                    variant,
+                    status,
+                    float(prob.problem.value),
+                    prob.x.value.copy(),
+                    prob.u.value.copy(),
+                    rows,
+                    0.0,
+                )
+        if best is None:  # no hard-feasible variant: allow slack on the brake variant
+            prob.slack_cap.value = 1.0e3
+            status, secs = prob.solve()  # parameters of the brake variant are still set
+            solve_s += secs
+            if status in SOLVED:
+                best = (
+                    "soft",
+                    status,
+                    float(prob.problem.value),
+                    prob.x.value.copy(),
+                    prob.u.value.copy(),
+                    rows,
+                    float(np.sum(prob.slack.value)),
+                )
+        if best is None:
+            plan = self._emergency(scene, x0, solve_s)
+        else:
+            variant, status, cost, xs, us, rows, slack = best
+            xs = xs.copy()
+            xs[:, :2] += origin
+            plan = Plan(xs, us, status, variant, slack, 1e3 * solve_s, cost, rows)
+        self.previous = plan if not plan.fallback else None
+        self.u_applied = plan.controls[0].copy()
+        return plan
+
+    def _emergency(self, scene: Scene, x0: np.ndarray, solve_s: float) -> Plan:
+        """Full braking (never into reverse) while steering along the route."""
+        model, n = self.model, self.config.horizon
+        states, controls = [x0], []
+        for _ in range(n):
+            x = states[-1]
+            a = max(-model.max_acceleration, -x[3] / model.dt)
+            delta = pure_pursuit_steering(scene.route.points, x[:2], x[2], x[3])
+            u = np.array([a, np.clip(delta, -model.max_steering, model.max_steering)])
+            controls.append(u)
+            states.append(model.step(x, u))
+        return Plan(
+            np.stack(states),
+            np.stack(controls),
+            "fallback",
+            "emergency",
+            0.0,
+            1e3 * solve_s,
+            float("inf"),
+            None,
+        )

@@ -1,0 +1,76 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mp_planner.planning.chance import DiscCover
+from mp_planner.planning.mpc import MpcPlanner
+from mp_planner.prediction import Prediction
+from mp_planner.types import RoadMap, Route, Scene
+
+
+def _scene(speed: float = 10.0) -> Scene:
+    route = Route(
+        lane_keys=(),
+        points=np.array([[0.0, 0.0], [200.0, 0.0]]),
+        reference_speed=np.array([15.0, 15.0]),
+    )
+    return Scene(
+        scenario="test",
+        step=0,
+        dt=0.2,
+        track_ids=np.array([0]),
+        xy=np.zeros((1, 6, 2)),
+        heading=np.zeros((1, 6)),
+        speed=np.full((1, 6), speed),
+        length=np.array([5.0]),
+        width=np.array([2.0]),
+        valid=np.ones((1, 6), dtype=bool),
+        route=route,
+        road_map=RoadMap("test", ()),
+    )
+
+
+def _static_agent(x: float, y: float = 0.0, horizon: int = 30) -> Prediction:
+    means = np.broadcast_to(np.array([x, y]), (1, 1, horizon, 2)).copy()
+    return Prediction(np.array([1]), np.ones((1, 1)), means, np.zeros((1, 1, horizon, 2, 2)))
+
+
+def _min_clearance(plan, agent_xy) -> float:
+    cover = DiscCover.of_box(5.0, 2.0, 2)
+    ego = cover.centres(plan.states[:, :2], plan.states[:, 2])  # [N+1, 2, 2]
+    other = cover.centres(agent_xy[None], np.zeros(1))[0]  # [2, 2]
+    dist = np.linalg.norm(ego[:, :, None] - other[None, None], axis=-1)
+    return float(dist.min() - 2 * cover.radius)
+
+
+def test_free_road_tracks_route_and_speeds_up():
+    planner = MpcPlanner()
+    plan = planner.plan(_scene(), None)
+    assert plan.variant in ("go", "brake") and plan.status in ("optimal", "optimal_inaccurate")
+    assert np.abs(plan.states[:, 1]).max() < 0.05  # stays on the centreline
+    assert plan.states[-1, 3] > 10.0  # accelerates towards 15 m/s
+
+
+def test_static_obstacle_on_the_path_is_never_driven_through():
+    planner = MpcPlanner()
+    scene, agent = _scene(), np.array([25.0, 0.0])
+    prediction = _static_agent(*agent)
+    for _ in range(3):  # a few receding-horizon steps from the same state
+        plan = planner.plan(scene, prediction)
+        assert _min_clearance(plan, agent) > 0.0
+        assert plan.states[-1, 0] < agent[0]  # it stops before the car, not through it
+
+
+def test_infeasible_start_ends_in_a_counted_fallback_not_an_exception():
+    planner = MpcPlanner()
+    # 15 m/s needs 22.5 m to stop at 5 m/s²; the car ahead leaves 3 m between bumpers
+    plan = planner.plan(_scene(speed=15.0), _static_agent(8.0))
+    assert plan.variant in ("soft", "emergency")
+    assert plan.variant == "emergency" or plan.slack_used > 0.0
+    assert plan.controls[0, 0] < -2.0  # braking hard
+
+
+def test_prediction_shorter_than_the_horizon_is_an_error():
+    with pytest.raises(ValueError, match="horizon"):
+        MpcPlanner().plan(_scene(), _static_agent(30.0, horizon=5))
