@@ -68,7 +68,10 @@ def test_infeasible_start_ends_in_a_counted_fallback_not_an_exception():
     plan = planner.plan(_scene(speed=15.0), _static_agent(8.0))
     assert plan.variant in ("soft", "emergency")
     assert plan.variant == "emergency" or plan.slack_used > 0.0
-    assert plan.controls[0, 0] < -2.0  # braking hard
+    # braking as hard as the jerk limit allows: -2 m/s² now, the full -5 m/s² two steps later
+    limit = planner.config.max_jerk * planner.model.dt
+    assert plan.controls[0, 0] == pytest.approx(-limit, abs=1e-3)
+    assert plan.controls[2, 0] == pytest.approx(-planner.model.max_acceleration, abs=1e-3)
 
 
 def test_prediction_shorter_than_the_horizon_is_an_error():
