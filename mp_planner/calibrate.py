@@ -3,9 +3,10 @@
 ``python -m mp_planner.calibrate [--episodes N] [--seed S] [--horizon T]`` drives the idm ego
 through every scenario, predicts every other agent at every step with constant velocity, and
 measures the errors along and across each agent's heading at each look-ahead step (only where
-the agent is still present T steps later). The RMS errors per step are averaged over
-scenarios (highway alone has most samples) and fitted by least squares with
-σ_long(t) = σ0 + r_long t and σ_lat(t) = σ0 + r_lat t.
+the agent is still present T steps later). The RMS errors per step are fitted by least
+squares with σ_long(t) = σ0 + r_long t and σ_lat(t) = σ0 + r_lat t, per scenario (errors differ
+by an order of magnitude between highway and roundabout) and for the mean over scenarios
+(the fallback for other roads).
 """
 
 from __future__ import annotations
@@ -85,25 +86,18 @@ def main(argv: list[str] | None = None) -> int:
         err = cv_errors(name, args.episodes, args.seed, args.horizon)
         per_scenario[name] = {"samples": len(err), "rms": np.sqrt(np.mean(err**2, axis=0)).tolist()}
     rms = np.mean([np.asarray(v["rms"]) for v in per_scenario.values()], axis=0)
-    result = fit(rms, envs.DT)
+    result = {"mean_over_scenarios": fit(rms, envs.DT)}
+    marks = sorted({min(k, args.horizon) - 1 for k in (5, 15, args.horizon)})
     for name, v in per_scenario.items():
         r = np.asarray(v["rms"])
-        print(
-            f"{name:<13}{v['samples']:>7} samples  RMS at 1/3/6 s: along "
-            f"{r[4, 0]:.2f}/{r[14, 0]:.2f}/{r[-1, 0]:.2f} m, across "
-            f"{r[4, 1]:.2f}/{r[14, 1]:.2f}/{r[-1, 1]:.2f} m"
-        )
-    print("fit:", ", ".join(f"{k} = {v:.3f}" for k, v in result.items()))
+        result[name] = fit(r, envs.DT)
+        at = ", ".join(f"{(k + 1) * envs.DT:.0f} s {r[k, 0]:.2f}/{r[k, 1]:.2f}" for k in marks)
+        print(f"{name:<13}{v['samples']:>7} samples; RMS along/across at {at} m")
+    for name, f in result.items():
+        print(f"fit {name}: " + ", ".join(f"{k} = {val:.3f}" for k, val in f.items()))
     if args.json:
-        write_json_atomic(
-            args.json,
-            {
-                "fit": result,
-                "per_scenario": per_scenario,
-                "episodes": args.episodes,
-                "seed": args.seed,
-            },
-        )
+        report = {"fit": result, "per_scenario": per_scenario, "episodes": args.episodes}
+        write_json_atomic(args.json, {**report, "seed": args.seed, "horizon": args.horizon})
     return 0
 
 

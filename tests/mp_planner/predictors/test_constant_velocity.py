@@ -25,7 +25,7 @@ def test_cv_means_closed_form(scene):
 
 
 def test_cv_covariance_rule(scene):
-    predictor = make_predictor("cv", sigma0=0.5, sigma_long_rate=1.0, sigma_lat_rate=0.2)
+    predictor = make_predictor("cv", sigma_rule=(0.5, 1.0, 0.2))
     cov = predictor.covariances(np.array([0.0, np.pi / 2]), dt=0.2)
     t = 0.2 * np.arange(1, 31)
     np.testing.assert_allclose(cov[0, :, 0, 0], (0.5 + t) ** 2)  # heading +x: long = x
@@ -40,5 +40,16 @@ def test_registry_and_bad_arguments():
     assert "cv" in PREDICTORS
     with pytest.raises(ValueError, match="horizon"):
         make_predictor("cv", horizon=0)
-    with pytest.raises(ValueError, match="sigma_lat_rate"):
-        make_predictor("cv", sigma_lat_rate=-1.0)
+    with pytest.raises(ValueError, match="sigma_rule"):
+        make_predictor("cv", sigma_rule=(0.0, -1.0, 0.0))
+
+
+def test_rule_follows_the_scene_scenario(scene):
+    from mp_planner.predictors.constant_velocity import DEFAULT_SIGMA_RULE, SIGMA_RULES
+
+    predictor = make_predictor("cv")
+    assert predictor.rule_for("highway") == SIGMA_RULES["highway"]
+    assert predictor.rule_for("somewhere") == DEFAULT_SIGMA_RULE
+    pred = predictor.predict(scene)
+    expected = predictor.covariances(scene.heading[1:, -1], 0.2, "highway")
+    np.testing.assert_allclose(pred.covariances[:, 0], expected)
