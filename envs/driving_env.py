@@ -15,7 +15,8 @@ Observation (fixed-size arrays, world frame, see :mod:`mp_planner.types`):
 
 ``info`` carries ``crashed``, ``on_road``, ``success``, ``outcome`` (``running``,
 ``success``, ``collision``, ``off_road`` or ``timeout``), ``route_progress`` (metres along
-the route) and the full :class:`~mp_planner.types.Scene` under ``scene``.
+the route the episode started with; lane changes do not reset it) and the full
+:class:`~mp_planner.types.Scene` under ``scene``.
 
 Episodes end (``terminated``) at success, collision or leaving the road, and are truncated
 at the scenario's duration, counted in policy steps.
@@ -145,6 +146,7 @@ class DrivingEnv(gym.Env):
         )
         self._destination = self._pick_destination()
         self.route = self._build_route()
+        self._start_route = self.route  # progress is measured along the route at reset
         self.tracks.reset()
         self._step = 0
         self._ego_speeds: list[float] = []
@@ -296,7 +298,7 @@ class DrivingEnv(gym.Env):
 
     def _info(self, scene: Scene, outcome: str) -> dict:
         ego = self.sim.vehicle
-        progress, _, _ = scene.route.project(scene.current_xy[0])
+        progress, _, _ = self._start_route.project(scene.current_xy[0])
         return {
             "crashed": bool(ego.crashed),
             "on_road": bool(ego.on_road),

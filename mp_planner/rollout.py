@@ -1,8 +1,8 @@
 """Closed-loop driving: ``python -m mp_planner.rollout``.
 
-Drives an ego policy through the scenario presets for a number of seeded episodes and prints
-what happened: per-scenario collision, success, time-out and off-road rates, mean ego speed,
-and the simulator's speed. Episode ``i`` of a run uses seed ``--seed + i``, so runs repeat.
+Drives ego policies through the scenario presets for seeded episodes (episode i uses seed
+``--seed + i``, so runs repeat) and prints per-scenario safety, progress and comfort with 95 %
+confidence intervals; ``--json`` keeps every episode.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -18,9 +19,12 @@ from tqdm import tqdm
 
 import envs
 from mp_planner.io import write_json_atomic
+from mp_planner.metrics import comfort, time_to_collision
+from mp_planner.metrics.summary import mean_interval, wilson_interval
 from policies import POLICIES, make_policy
 
 OUTCOMES = ("success", "collision", "off_road", "timeout")
+TTC_THRESHOLD = 0.95  # [s] the share of steps below it is reported
 
 
 @dataclass(frozen=True)
@@ -28,14 +32,21 @@ class EpisodeResult:
     """One closed-loop episode.
 
     Attributes:
-        scenario: scenario name.
-        policy: policy name.
-        seed: the episode's seed.
+        scenario, policy, seed: what ran.
         outcome: one of :data:`OUTCOMES`.
         steps: policy steps driven.
-        mean_speed: mean ego speed over the steps, m/s.
-        route_progress: metres along the route at the end.
-        wall_s: seconds of wall time (env + policy).
+        mean_speed_mps: mean ego speed.
+        progress_m: metres along the route from start to end.
+        min_ttc_s: smallest constant-velocity time to collision over the steps (inf: none).
+        ttc_below_0_95_frac: share of steps with TTC < 0.95 s.
+        min_distance_m: smallest centre-to-centre distance to another vehicle.
+        jerk_rms: RMS longitudinal jerk, m/s³.
+        comfort_violation_frac: share of steps outside nuPlan's comfort limits.
+        fallback_rate: share of steps whose plan was not a hard-feasible solution (MPC only).
+        policy_ms: wall time of each ``act`` call: median and 99th percentile.
+        plan_ms_median, plan_ms_p99, predict_ms_median: MPC planning and prediction times
+            (NaN for policies without them).
+        wall_s: wall time of the episode.
     """
 
     scenario: str
@@ -43,9 +54,30 @@ class EpisodeResult:
     seed: int
     outcome: str
     steps: int
-    mean_speed: float
-    route_progress: float
+    mean_speed_mps: float
+    progress_m: float
+    min_ttc_s: float
+    ttc_below_0_95_frac: float
+    min_distance_m: float
+    jerk_rms: float
+    comfort_violation_frac: float
+    fallback_rate: float
+    policy_ms_median: float
+    policy_ms_p99: float
+    plan_ms_median: float
+    plan_ms_p99: float
+    predict_ms_median: float
     wall_s: float
+
+
+def _scene_safety(scene) -> tuple[float, float]:
+    """(TTC [s], min centre distance [m]) of the ego against every other vehicle now."""
+    if scene.num_agents < 2:
+        return float("inf"), float("inf")
+    e, others = scene.ego_index, np.arange(scene.num_agents) != scene.ego_index
+    xy, heading, speed = scene.current_xy, scene.heading[:, -1], scene.speed[:, -1]
+    ttc = time_to_collision(xy[e], heading[e], speed[e], xy[others], heading[others], speed[others])
+    return ttc, float(np.linalg.norm(xy[others] - xy[e], axis=-1).min())
 
 
 def run_episode(env: envs.DrivingEnv, policy, seed: int) -> EpisodeResult:
@@ -53,68 +85,165 @@ def run_episode(env: envs.DrivingEnv, policy, seed: int) -> EpisodeResult:
     start = time.perf_counter()
     obs, info = env.reset(seed=seed)
     policy.reset(obs, env.road_map)
-    speeds = []
+    progress0 = info["route_progress"]
+    speeds, headings, ttcs, dists, act_ms, fallbacks = [], [], [], [], [], 0
+    speeds.append(float(obs["ego"][3]))
+    headings.append(float(obs["ego"][2]))
     while True:
-        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        t0 = time.perf_counter()
+        action = policy.act(obs)
+        act_ms.append(1e3 * (time.perf_counter() - t0))
+        plan = getattr(policy, "last_plan", None)
+        fallbacks += plan is not None and plan.variant in ("soft", "emergency")
+        obs, _, terminated, truncated, info = env.step(action)
         speeds.append(float(obs["ego"][3]))
+        headings.append(float(obs["ego"][2]))
+        ttc, dist = _scene_safety(info["scene"])
+        ttcs.append(ttc)
+        dists.append(dist)
         if terminated or truncated:
             break
+    steps = len(act_ms)
+    ride = comfort(np.asarray(speeds), np.asarray(headings), env.dt) if steps >= 2 else None
+    plan_ms = getattr(policy, "plan_ms", None) or [float("nan")]
+    predict_ms = getattr(policy, "predict_ms", None) or [float("nan")]
     return EpisodeResult(
         scenario=env.scenario,
         policy=policy.name,
         seed=seed,
         outcome=info["outcome"],
-        steps=len(speeds),
-        mean_speed=float(np.mean(speeds)),
-        route_progress=info["route_progress"],
+        steps=steps,
+        mean_speed_mps=float(np.mean(speeds[1:])),
+        progress_m=float(info["route_progress"] - progress0),
+        min_ttc_s=float(min(ttcs)),
+        ttc_below_0_95_frac=float(np.mean(np.asarray(ttcs) < TTC_THRESHOLD)),
+        min_distance_m=float(min(dists)),
+        jerk_rms=ride.jerk_rms if ride else 0.0,
+        comfort_violation_frac=ride.violation_frac if ride else 0.0,
+        fallback_rate=fallbacks / steps,
+        policy_ms_median=float(np.median(act_ms)),
+        policy_ms_p99=float(np.percentile(act_ms, 99)),
+        plan_ms_median=float(np.median(plan_ms)),
+        plan_ms_p99=float(np.percentile(plan_ms, 99)),
+        predict_ms_median=float(np.median(predict_ms)),
         wall_s=time.perf_counter() - start,
     )
 
 
-def summarize(results: list[EpisodeResult]) -> dict[str, float]:
-    """Rates (fractions) of each outcome, mean speed and steps per second of ``results``."""
+def summarize(results: list[EpisodeResult]) -> dict[str, object]:
+    """Rates with Wilson 95 % intervals, and means / medians of the per-episode figures."""
     n = len(results)
-    summary = {f"{o}_rate": sum(r.outcome == o for r in results) / n for o in OUTCOMES}
-    summary["episodes"] = n
-    summary["mean_speed"] = float(np.mean([r.mean_speed for r in results]))
-    summary["steps_per_s"] = sum(r.steps for r in results) / sum(r.wall_s for r in results)
-    return summary
+    out: dict[str, object] = {"episodes": n}
+    for outcome, key in (
+        ("collision", "collision_rate"),
+        ("off_road", "offroad_rate"),
+        ("success", "success_rate"),
+        ("timeout", "timeout_rate"),
+    ):
+        k = sum(r.outcome == outcome for r in results)
+        out[key] = k / n
+        out[f"{key}_ci95"] = wilson_interval(k, n)
+
+    def column(name: str) -> np.ndarray:
+        return np.array([getattr(r, name) for r in results], dtype=float)
+
+    for name in (
+        "mean_speed_mps",
+        "progress_m",
+        "ttc_below_0_95_frac",
+        "jerk_rms",
+        "comfort_violation_frac",
+        "fallback_rate",
+    ):
+        mean, lo, hi = mean_interval(column(name))
+        out[name], out[f"{name}_ci95"] = mean, (lo, hi)
+    out["min_ttc_s"] = float(np.median(column("min_ttc_s")))  # median of per-episode minima
+    out["min_distance_m"] = float(np.median(column("min_distance_m")))
+    for name in ("plan_ms_median", "predict_ms_median", "policy_ms_median"):
+        out[name] = float(np.nanmedian(column(name))) if np.isfinite(column(name)).any() else None
+    for name in ("plan_ms_p99", "policy_ms_p99"):
+        out[name] = float(np.nanmax(column(name))) if np.isfinite(column(name)).any() else None
+    return out
+
+
+def _episode_task(scenario: str, policy_name: str, seed: int, env_kwargs: dict) -> EpisodeResult:
+    policy = make_policy(policy_name)
+    env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
+    try:
+        return run_episode(env, policy, seed)
+    finally:
+        env.close()
 
 
 def rollout(
     scenarios: list[str],
-    policy_name: str,
+    policy_names: list[str],
     episodes: int,
     seed: int,
     env_kwargs: dict | None = None,
+    workers: int = 1,
     progress: bool = True,
 ) -> list[EpisodeResult]:
-    """Runs ``episodes`` seeded episodes of ``policy_name`` on each scenario."""
-    results = []
-    bar = tqdm(total=episodes * len(scenarios), disable=not progress, unit="episode")
-    for name in scenarios:
-        policy = make_policy(policy_name)
-        env = envs.make(name, ego_driver=policy.ego_driver, **(env_kwargs or {}))
-        for i in range(episodes):
-            results.append(run_episode(env, policy, seed + i))
-            bar.set_postfix_str(f"{name} seed {seed + i}: {results[-1].outcome}")
+    """Runs ``episodes`` seeded episodes of every policy on every scenario.
+
+    With ``workers`` > 1 the episodes are spread over that many processes.
+    """
+    env_kwargs = env_kwargs or {}
+    tasks = [(s, p, seed + i) for s in scenarios for p in policy_names for i in range(episodes)]
+    bar = tqdm(total=len(tasks), disable=not progress, unit="episode")
+    results: list[EpisodeResult] = []
+    if workers <= 1:
+        cache: dict[tuple[str, str], tuple] = {}
+        for scenario, name, s in tasks:
+            if (scenario, name) not in cache:
+                policy = make_policy(name)
+                cache = {
+                    (scenario, name): (
+                        policy,
+                        envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs),
+                    )
+                }
+            policy, env = cache[(scenario, name)]
+            results.append(run_episode(env, policy, s))
+            bar.set_postfix_str(f"{scenario} {name} seed {s}: {results[-1].outcome}")
             bar.update()
-        env.close()
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_episode_task, *t, env_kwargs): t for t in tasks}
+            for future in as_completed(futures):
+                scenario, name, s = futures[future]
+                try:
+                    results.append(future.result())
+                except Exception as err:
+                    raise RuntimeError(f"episode {scenario} {name} seed {s} failed: {err}") from err
+                bar.set_postfix_str(f"{scenario} {name} seed {s}: {results[-1].outcome}")
+                bar.update()
+        order = {t: i for i, t in enumerate(tasks)}
+        results.sort(key=lambda r: order[(r.scenario, r.policy, r.seed)])
     bar.close()
     return results
 
 
-def format_table(results: list[EpisodeResult]) -> str:
-    """A per-scenario table of :func:`summarize`."""
-    head = f"{'scenario':<13}{'episodes':>9}{'collision':>11}{'success':>9}{'timeout':>9}"
-    head += f"{'off-road':>10}{'speed m/s':>11}{'steps/s':>9}"
+def _fmt_rate(s: dict, key: str) -> str:
+    lo, hi = s[f"{key}_ci95"]
+    return f"{100 * s[key]:.0f} [{100 * lo:.0f}-{100 * hi:.0f}]"
+
+
+def format_table(groups: list[dict]) -> str:
+    """A table with one row per (scenario, policy) group of the JSON report."""
+    head = (
+        f"{'scenario':<13}{'policy':<17}{'n':>4}  {'collision %':<14}{'success %':<14}"
+        f"{'speed':>6}{'progress':>9}{'minTTC':>7}{'fallback':>9}{'plan ms':>8}"
+    )
     lines = [head, "-" * len(head)]
-    for name in dict.fromkeys(r.scenario for r in results):
-        s = summarize([r for r in results if r.scenario == name])
+    for g in groups:
+        s = g["summary"]
+        plan = "-" if s["plan_ms_median"] is None else f"{s['plan_ms_median']:.1f}"
         lines.append(
-            f"{name:<13}{s['episodes']:>9d}{s['collision_rate']:>10.0%} {s['success_rate']:>8.0%}"
-            f"{s['timeout_rate']:>9.0%}{s['off_road_rate']:>10.0%}{s['mean_speed']:>11.1f}"
-            f"{s['steps_per_s']:>9.0f}"
+            f"{g['scenario']:<13}{g['policy']:<17}{s['episodes']:>4}  "
+            f"{_fmt_rate(s, 'collision_rate'):<14}{_fmt_rate(s, 'success_rate'):<14}"
+            f"{s['mean_speed_mps']:>6.1f}{s['progress_m']:>9.0f}{s['min_ttc_s']:>7.1f}"
+            f"{100 * s['fallback_rate']:>8.1f}%{plan:>8}"
         )
     return "\n".join(lines)
 
@@ -125,6 +254,16 @@ def _scenarios(text: str) -> list[str]:
         if name not in envs.SCENARIOS:
             raise argparse.ArgumentTypeError(
                 f"unknown scenario {name!r}; choose from {', '.join(envs.SCENARIOS)} or 'all'"
+            )
+    return names
+
+
+def _policies(text: str) -> list[str]:
+    names = [t.strip() for t in text.split(",")]
+    for name in names:
+        if name not in POLICIES:
+            raise argparse.ArgumentTypeError(
+                f"unknown policy {name!r}; choose from {', '.join(POLICIES)}"
             )
     return names
 
@@ -162,9 +301,17 @@ def build_parser() -> argparse.ArgumentParser:
         default="all",
         help=f"comma-separated scenario names or 'all' ({scenario_help})",
     )
-    parser.add_argument("--policy", default="idm", choices=sorted(POLICIES), help="ego policy")
+    parser.add_argument("--policy", type=_policies, default="idm", help="ego policy")
+    parser.add_argument(
+        "--compare",
+        type=_policies,
+        default=None,
+        help="comma-separated policies to run on the same seeds (overrides --policy)",
+    )
+    parser.add_argument("--list-policies", action="store_true", help="list policies and exit")
     parser.add_argument("--episodes", type=_positive_int, default=2, help="episodes per scenario")
     parser.add_argument("--seed", type=int, default=10000, help="seed of the first episode")
+    parser.add_argument("--workers", type=_positive_int, default=1, help="processes")
     parser.add_argument(
         "--duration",
         type=float,
@@ -177,7 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="highway-env config overrides as a JSON object, e.g. '{\"vehicles_count\": 30}'",
     )
-    parser.add_argument("--json", default=None, help="write per-episode results to this file")
+    parser.add_argument("--json", default=None, help="write summaries and episodes here")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser
 
@@ -185,7 +332,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.list_policies:
+        for name in POLICIES:
+            doc = (POLICIES[name].__doc__ or "").strip().splitlines()
+            print(f"{name:<17}{doc[0] if doc else ''}")
+        return 0
     scenarios = args.scenario if isinstance(args.scenario, list) else _scenarios(args.scenario)
+    policies = args.compare or (args.policy if isinstance(args.policy, list) else [args.policy])
     env_kwargs: dict = {}
     if args.duration is not None:
         if not args.duration > 0:
@@ -193,24 +346,38 @@ def main(argv: list[str] | None = None) -> int:
         env_kwargs["duration"] = args.duration
     if args.env_config:
         env_kwargs["config"] = args.env_config
-    try:
-        results = rollout(
-            scenarios,
-            args.policy,
-            args.episodes,
-            args.seed,
-            env_kwargs,
-            progress=not args.no_progress,
-        )
-    except ValueError as err:  # e.g. an unknown highway-env config key
-        parser.error(str(err))
-    print(f"policy {args.policy}, seeds {args.seed}..{args.seed + args.episodes - 1}")
-    print(format_table(results))
+    for name in scenarios:  # bad config keys fail here, before any episode runs
+        try:
+            envs.make(name, **env_kwargs).close()
+        except ValueError as err:
+            parser.error(str(err))
+    results = rollout(
+        scenarios,
+        policies,
+        args.episodes,
+        args.seed,
+        env_kwargs,
+        workers=args.workers,
+        progress=not args.no_progress,
+    )
+    groups = []
+    for scenario in scenarios:
+        for policy in policies:
+            rows = [r for r in results if r.scenario == scenario and r.policy == policy]
+            groups.append(
+                {
+                    "scenario": scenario,
+                    "policy": policy,
+                    "episodes": len(rows),
+                    "seed": args.seed,
+                    "summary": summarize(rows),
+                    "per_episode": [asdict(r) for r in rows],
+                }
+            )
+    print(f"seeds {args.seed}..{args.seed + args.episodes - 1}; rates with 95 % intervals")
+    print(format_table(groups))
     if args.json:
-        summary = {
-            name: summarize([r for r in results if r.scenario == name]) for name in scenarios
-        }
-        write_json_atomic(args.json, {"summary": summary, "episodes": [asdict(r) for r in results]})
+        write_json_atomic(args.json, groups[0] if len(groups) == 1 else groups)
         print(f"wrote {args.json}")
     return 0
 

@@ -193,3 +193,15 @@ def test_highway_env_idm_ego_driver_drives_itself():
         env.step(ZERO)
     assert type(env.sim.vehicle) is IDMVehicle
     assert env.sim.vehicle.position[0] > x0 + 30.0
+
+
+def test_route_progress_counts_along_the_start_route():
+    env = envs.make("merge")
+    _, info = env.reset(seed=0)
+    start = info["route_progress"]
+    for _ in range(50):  # 30 m/s on lane a->b, past node b at x = 230 m
+        _, _, term, trunc, info = env.step(np.zeros(2))
+        if term or trunc:
+            break
+    x = info["scene"].current_xy[0, 0]
+    assert info["route_progress"] - start == pytest.approx(x - 30.0, abs=0.5)

@@ -6,21 +6,68 @@ import pytest
 
 from mp_planner import rollout
 
+SUMMARY_KEYS = {
+    "collision_rate",
+    "offroad_rate",
+    "success_rate",
+    "mean_speed_mps",
+    "progress_m",
+    "min_ttc_s",
+    "ttc_below_0_95_frac",
+    "min_distance_m",
+    "jerk_rms",
+    "comfort_violation_frac",
+    "fallback_rate",
+    "plan_ms_median",
+    "plan_ms_p99",
+    "predict_ms_median",
+}
+
 
 def test_rollout_cli_writes_results(tmp_path, capsys):
     out = tmp_path / "r.json"
-    assert (
-        rollout.main(
-            ["--scenario", "merge", "--episodes", "2", "--json", str(out), "--no-progress"]
-        )
-        == 0
-    )
+    argv = ["--scenario", "merge", "--episodes", "2", "--json", str(out), "--no-progress"]
+    assert rollout.main(argv) == 0
     data = json.loads(out.read_text())
-    assert [e["seed"] for e in data["episodes"]] == [10000, 10001]
-    summary = data["summary"]["merge"]
-    rates = sum(summary[f"{o}_rate"] for o in rollout.OUTCOMES)
-    assert rates == pytest.approx(1.0)
+    assert {"scenario", "policy", "episodes", "seed", "summary", "per_episode"} <= set(data)
+    assert [e["seed"] for e in data["per_episode"]] == [10000, 10001]
+    summary = data["summary"]
+    assert set(summary) >= SUMMARY_KEYS
+    assert sum(
+        summary[k] for k in ("collision_rate", "offroad_rate", "success_rate", "timeout_rate")
+    ) == pytest.approx(1.0)
+    lo, hi = summary["success_rate_ci95"]
+    assert lo <= summary["success_rate"] <= hi
+    assert summary["progress_m"] > 250.0  # merge: from x = 30 m past the ramp's end at 310 m
     assert "merge" in capsys.readouterr().out
+
+
+def test_rollout_compare_runs_policies_on_the_same_seeds(tmp_path):
+    out = tmp_path / "c.json"
+    argv = [
+        "--scenario",
+        "merge",
+        "--compare",
+        "idm,stand-still",
+        "--episodes",
+        "1",
+        "--duration",
+        "2",
+        "--json",
+        str(out),
+        "--no-progress",
+    ]
+    assert rollout.main(argv) == 0
+    groups = json.loads(out.read_text())
+    assert [g["policy"] for g in groups] == ["idm", "stand-still"]
+    assert groups[0]["per_episode"][0]["seed"] == groups[1]["per_episode"][0]["seed"]
+    for g in groups:
+        assert set(g["summary"]) >= SUMMARY_KEYS
+
+
+def test_list_policies(capsys):
+    assert rollout.main(["--list-policies"]) == 0
+    assert "idm" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
