@@ -8,6 +8,7 @@ registers the ids ``mp_planner/Highway-v0``, ``mp_planner/Intersection-v0``,
 
 from __future__ import annotations
 
+from envs import oracle  # noqa: F401  (registers the "oracle" predictor)
 from envs.driving_env import EGO_DRIVERS, DrivingEnv
 from envs.registration import ENV_IDS, register_envs
 from envs.scenarios import DT, SCENARIO_SPECS, SCENARIOS, get_spec

@@ -169,6 +169,7 @@ def summarize(results: list[EpisodeResult]) -> dict[str, object]:
 def _episode_task(scenario: str, policy_name: str, seed: int, env_kwargs: dict) -> EpisodeResult:
     policy = make_policy(policy_name)
     env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
+    policy.bind_env(env)
     try:
         return run_episode(env, policy, seed)
     finally:
@@ -197,12 +198,9 @@ def rollout(
         for scenario, name, s in tasks:
             if (scenario, name) not in cache:
                 policy = make_policy(name)
-                cache = {
-                    (scenario, name): (
-                        policy,
-                        envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs),
-                    )
-                }
+                env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
+                policy.bind_env(env)
+                cache = {(scenario, name): (policy, env)}
             policy, env = cache[(scenario, name)]
             results.append(run_episode(env, policy, s))
             bar.set_postfix_str(f"{scenario} {name} seed {s}: {results[-1].outcome}")

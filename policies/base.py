@@ -29,6 +29,13 @@ class Policy(ABC):
     def reset(self, observation: Observation, road_map: RoadMap) -> None:  # noqa: B027
         """Starts an episode; ``road_map`` is the scenario's static road."""
 
+    def bind_env(self, env) -> None:  # noqa: B027
+        """Gives the policy the DrivingEnv it drives, before the first reset.
+
+        Only evaluation-only policies that read the simulator (``mpc-oracle``) use it; such a
+        policy cannot run from a TorchRL collector.
+        """
+
     @abstractmethod
     def act(self, observation: Observation) -> np.ndarray:
         """The action [2] for ``observation``."""

@@ -1,8 +1,9 @@
 """MPC ego policies: the chance-constrained planner fed by a predictor from the registry.
 
 ``mpc-none`` ignores other agents (a progress reference, not safe); ``mpc-cv`` plans around
-constant-velocity predictions. A new predictor becomes a policy by one more registration, the
-planner is unchanged.
+constant-velocity predictions; ``mpc-oracle`` around the simulator's own future (evaluation
+only: it needs the env through ``bind_env``). A new predictor becomes a policy by one more
+registration; the planner is unchanged.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ class MpcPolicy(Policy):
 
     def __init__(self, predictor: Predictor | None = None, config: MpcConfig | None = None):
         self.config = config or MpcConfig()
-        if predictor is None and self.predictor_name is not None:
+        if predictor is None and self.predictor_name not in (None, "oracle"):
             predictor = make_predictor(self.predictor_name, horizon=self.config.horizon)
         self.predictor = predictor
         self.planner = MpcPlanner(self.config)
@@ -63,6 +64,8 @@ class MpcPolicy(Policy):
         mid = time.perf_counter()
         plan = self.planner.plan(scene, prediction)
         end = time.perf_counter()
+        if self.predictor is not None:
+            self.predictor.observe_plan(plan.controls)
         self.predict_ms.append(1e3 * (mid - start))
         self.plan_ms.append(1e3 * (end - mid))
         self.last_plan, self.last_prediction = plan, prediction
@@ -79,3 +82,22 @@ class MpcCvPolicy(MpcPolicy):
     """The MPC around constant-velocity predictions with growing covariance."""
 
     predictor_name = "cv"
+
+
+@register_policy("mpc-oracle")
+class MpcOraclePolicy(MpcPolicy):
+    """The MPC with perfect foresight from a cloned simulator (evaluation only)."""
+
+    predictor_name = "oracle"
+
+    def bind_env(self, env) -> None:
+        from envs.oracle import OraclePredictor
+
+        self.predictor = OraclePredictor(env, horizon=self.config.horizon)
+
+    def reset(self, observation: Observation, road_map: RoadMap) -> None:
+        if self.predictor is None:
+            raise RuntimeError(
+                "mpc-oracle needs bind_env(env) before reset: it reads the simulator"
+            )
+        super().reset(observation, road_map)

@@ -33,6 +33,9 @@ class Predictor(ABC):
     def reset(self, scene: Scene) -> None:  # noqa: B027
         """Starts an episode (for predictors that keep state)."""
 
+    def observe_plan(self, controls) -> None:  # noqa: B027
+        """The ego's latest planned controls [N, 2] (for predictors that use them)."""
+
     @abstractmethod
     def predict(self, scene: Scene) -> Prediction:
         """The Prediction of :meth:`agent_indices` of ``scene``, world frame."""
