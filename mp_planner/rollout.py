@@ -80,8 +80,13 @@ def _scene_safety(scene) -> tuple[float, float]:
     return ttc, float(np.linalg.norm(xy[others] - xy[e], axis=-1).min())
 
 
-def run_episode(env: envs.DrivingEnv, policy, seed: int) -> EpisodeResult:
-    """Drives one episode of ``env`` with ``policy`` from ``seed``."""
+def run_episode(
+    env: envs.DrivingEnv, policy, seed: int, frames: list[np.ndarray] | None = None
+) -> EpisodeResult:
+    """Drives one episode of ``env`` with ``policy`` from ``seed``.
+
+    With ``frames``, a picture of every step is appended to it (see :mod:`mp_planner.viz`).
+    """
     start = time.perf_counter()
     obs, info = env.reset(seed=seed)
     policy.reset(obs, env.road_map)
@@ -89,12 +94,31 @@ def run_episode(env: envs.DrivingEnv, policy, seed: int) -> EpisodeResult:
     speeds, headings, ttcs, dists, act_ms, fallbacks = [], [], [], [], [], 0
     speeds.append(float(obs["ego"][3]))
     headings.append(float(obs["ego"][2]))
+    trails: dict[int, list[np.ndarray]] = {}
     while True:
+        if frames is not None:
+            from mp_planner.viz import draw_frame
+
+            scene = info["scene"]
+            for tid, xy in zip(scene.track_ids.tolist(), scene.current_xy, strict=True):
+                trails.setdefault(tid, []).append(xy)
         t0 = time.perf_counter()
         action = policy.act(obs)
         act_ms.append(1e3 * (time.perf_counter() - t0))
         plan = getattr(policy, "last_plan", None)
         fallbacks += plan is not None and plan.variant in ("soft", "emergency")
+        if frames is not None:
+            prediction = getattr(policy, "last_prediction", None)
+            frames.append(
+                draw_frame(
+                    info["scene"],
+                    prediction,
+                    plan,
+                    trails,
+                    title=f"{env.scenario} / {policy.name}  seed {seed}  "
+                    f"t = {info['scene'].time:.1f} s",
+                )
+            )
         obs, _, terminated, truncated, info = env.step(action)
         speeds.append(float(obs["ego"][3]))
         headings.append(float(obs["ego"][2]))
@@ -166,12 +190,14 @@ def summarize(results: list[EpisodeResult]) -> dict[str, object]:
     return out
 
 
-def _episode_task(scenario: str, policy_name: str, seed: int, env_kwargs: dict) -> EpisodeResult:
+def _episode_task(
+    scenario: str, policy_name: str, seed: int, env_kwargs: dict, frames=None
+) -> EpisodeResult:
     policy = make_policy(policy_name)
     env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
     policy.bind_env(env)
     try:
-        return run_episode(env, policy, seed)
+        return run_episode(env, policy, seed, frames)
     finally:
         env.close()
 
@@ -323,6 +349,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="highway-env config overrides as a JSON object, e.g. '{\"vehicles_count\": 30}'",
     )
     parser.add_argument("--json", default=None, help="write summaries and episodes here")
+    parser.add_argument(
+        "--gif",
+        default=None,
+        help="draw the first episode (first scenario and policy) as a GIF: vehicles, "
+        "predicted modes with 1σ/2σ ellipses, the ego's plan, realized paths",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser
 
@@ -349,6 +381,12 @@ def main(argv: list[str] | None = None) -> int:
             envs.make(name, **env_kwargs).close()
         except ValueError as err:
             parser.error(str(err))
+    if args.gif:
+        from mp_planner.viz import save_gif
+
+        frames: list[np.ndarray] = []
+        _episode_task(scenarios[0], policies[0], args.seed, env_kwargs, frames)
+        print(f"wrote {save_gif(frames, args.gif)} ({len(frames)} frames)")
     results = rollout(
         scenarios,
         policies,

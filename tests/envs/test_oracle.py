@@ -19,8 +19,9 @@ def test_oracle_replays_the_true_future_when_the_ego_follows_its_plan():
     future = []
     for _ in range(5):
         _, _, _, _, info = env.step(np.zeros(2))
-        future.append(dict(zip(info["scene"].track_ids.tolist(), info["scene"].current_xy,
-                               strict=True)))
+        future.append(
+            dict(zip(info["scene"].track_ids.tolist(), info["scene"].current_xy, strict=True))
+        )
     checked = 0
     for a, tid in enumerate(prediction.track_ids.tolist()):
         for t in range(5):

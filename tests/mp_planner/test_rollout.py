@@ -65,6 +65,25 @@ def test_rollout_compare_runs_policies_on_the_same_seeds(tmp_path):
         assert set(g["summary"]) >= SUMMARY_KEYS
 
 
+def test_rollout_gif(tmp_path):
+    gif = tmp_path / "ep.gif"
+    argv = [
+        "--scenario",
+        "merge",
+        "--policy",
+        "mpc-cv",
+        "--episodes",
+        "1",
+        "--duration",
+        "1",
+        "--gif",
+        str(gif),
+        "--no-progress",
+    ]
+    assert rollout.main(argv) == 0
+    assert gif.stat().st_size > 0
+
+
 def test_list_policies(capsys):
     assert rollout.main(["--list-policies"]) == 0
     assert "idm" in capsys.readouterr().out

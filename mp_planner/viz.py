@@ -1,0 +1,134 @@
+"""Pictures of the closed loop: lanes, vehicles, predicted modes with 1σ/2σ ellipses, the
+ego's plan and the realized paths; frames collected into a GIF.
+
+World frame as in :mod:`mp_planner.types`; the y axis is inverted to look like highway-env.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Ellipse, Polygon
+from PIL import Image
+
+from mp_planner.planning.mpc import Plan
+from mp_planner.prediction import Prediction
+from mp_planner.types import Scene
+
+ELLIPSE_STEPS = (4, 9, 14, 19, 24, 29)  # prediction steps with ellipses (1, 2, ..., 6 s)
+
+
+def _box(xy, heading, length, width) -> np.ndarray:
+    c, s = np.cos(heading), np.sin(heading)
+    f, left = np.array([c, s]) * length / 2, np.array([-s, c]) * width / 2
+    return np.array([xy + f + left, xy + f - left, xy - f - left, xy - f + left])
+
+
+def draw_frame(
+    scene: Scene,
+    prediction: Prediction | None = None,
+    plan: Plan | None = None,
+    trails: dict[int, list[np.ndarray]] | None = None,
+    view: float = 45.0,
+    title: str = "",
+) -> np.ndarray:
+    """One RGB frame [H, W, 3] uint8 centred on the ego, ``view`` metres each way."""
+    fig, ax = plt.subplots(figsize=(5, 5), dpi=80)
+    ego_xy = scene.current_xy[scene.ego_index]
+    for lane in scene.road_map.lanes:
+        for line in (lane.left_boundary, lane.right_boundary):
+            ax.plot(line[:, 0], line[:, 1], color="0.75", lw=0.8, zorder=1)
+    for tid, path in (trails or {}).items():
+        p = np.asarray(path)
+        color = "tab:blue" if tid == scene.ego_track_id else "0.45"
+        ax.plot(p[:, 0], p[:, 1], color=color, lw=1.0, alpha=0.6, zorder=2)
+    if prediction is not None:
+        cmap = plt.get_cmap("plasma")
+        for a in range(prediction.num_agents):
+            for k in np.argsort(-prediction.probs[a])[:3]:
+                pi = float(prediction.probs[a, k])
+                color = cmap(0.85 * (1 - pi))
+                mu = prediction.means[a, k]
+                ax.plot(mu[:, 0], mu[:, 1], color=color, lw=1.2, alpha=0.4 + 0.6 * pi, zorder=3)
+                for t in ELLIPSE_STEPS:
+                    if t >= prediction.horizon:
+                        break
+                    vals, vecs = np.linalg.eigh(prediction.covariances[a, k, t])
+                    angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
+                    for n_sigma, alpha in ((1, 0.15), (2, 0.07)):
+                        w, h = 2 * n_sigma * np.sqrt(np.maximum(vals[::-1], 0))
+                        ax.add_patch(
+                            Ellipse(
+                                mu[t],
+                                w,
+                                h,
+                                angle=angle,
+                                color=color,
+                                alpha=alpha * (0.3 + pi),
+                                lw=0,
+                                zorder=3,
+                            )
+                        )
+    if plan is not None:
+        ax.plot(
+            plan.states[:, 0],
+            plan.states[:, 1],
+            color="tab:green",
+            lw=2,
+            zorder=4,
+            label=f"plan ({plan.variant})",
+        )
+    for a in range(scene.num_agents):
+        is_ego = a == scene.ego_index
+        corners = _box(scene.current_xy[a], scene.heading[a, -1], scene.length[a], scene.width[a])
+        ax.add_patch(
+            Polygon(corners, closed=True, zorder=5, color="tab:blue" if is_ego else "0.25")
+        )
+    ax.set_xlim(ego_xy[0] - view, ego_xy[0] + view)
+    ax.set_ylim(ego_xy[1] + view, ego_xy[1] - view)  # y down, as on highway-env's screen
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title or f"{scene.scenario}  t = {scene.time:.1f} s", fontsize=9)
+    if plan is not None:
+        ax.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    buf.seek(0)
+    return np.asarray(Image.open(buf).convert("RGB"))
+
+
+def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 5.0) -> Path:
+    """Writes RGB frames as a looping GIF, atomically (temporary file, then rename)."""
+    if not frames:
+        raise ValueError("no frames to write")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images = [Image.fromarray(f) for f in frames]
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".gif", dir=path.parent)
+    os.close(fd)
+    try:
+        images[0].save(
+            tmp,
+            save_all=True,
+            append_images=images[1:],
+            loop=0,
+            duration=int(1000 / fps),
+            optimize=True,
+        )
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
