@@ -70,6 +70,10 @@ class MpcConfig:
         follower_distance: agents this far behind the ego (metres, along its heading) that
             drive its way are left out: planning cannot avoid a car from behind.
         ego_discs, agent_discs: covering discs per footprint.
+        weights: cost weights.
+        solver: cvxpy solver name. CLARABEL by default: through cvxpy, OSQP's warm-start
+            update fails here ("Problem data validation") and then reports stale solutions;
+            ``osqp`` holds the OSQP settings for ``solver="OSQP"``.
     """
 
     horizon: int = 15
@@ -372,6 +376,15 @@ class MpcPlanner:
             self.problem.row_normals.value = rows.normals.reshape(n * r, 2)
             self.problem.row_bounds.value = rows.bounds.reshape(n * r)
 
+    def _configure(
+        self, scene: Scene, nominal: _Nominal, rows: CollisionRows | None, origin, slack_cap: float
+    ) -> None:
+        """Sets every parameter that depends on the variant's nominal trajectory."""
+        self._set_dynamics(nominal)
+        self._set_reference(scene, nominal, origin)
+        self._set_rows(rows)
+        self.problem.slack_cap.value = slack_cap
+
     # -- planning ----------------------------------------------------------------------------
 
     def plan(self, scene: Scene, prediction: Prediction | None) -> Plan:
@@ -385,12 +398,10 @@ class MpcPlanner:
         nominals = self._nominals(scene, x0)
         solve_s = 0.0
         best = None
+        rows_of: dict[str, CollisionRows | None] = {}
         for variant, nominal in nominals.items():
-            rows = self._rows(prediction, x0, nominal)
-            self._set_dynamics(nominal)
-            self._set_reference(scene, nominal, origin)
-            self._set_rows(rows)
-            prob.slack_cap.value = 0.0
+            rows_of[variant] = self._rows(prediction, x0, nominal)
+            self._configure(scene, nominal, rows_of[variant], origin, slack_cap=0.0)
             status, secs = prob.solve()
             solve_s += secs
             if status in SOLVED and (best is None or prob.problem.value < best[2]):
@@ -400,12 +411,13 @@ class MpcPlanner:
                     float(prob.problem.value),
                     prob.x.value.copy(),
                     prob.u.value.copy(),
-                    rows,
+                    rows_of[variant],
                     0.0,
                 )
-        if best is None:  # no hard-feasible variant: allow slack on the brake variant
-            prob.slack_cap.value = 1.0e3
-            status, secs = prob.solve()  # parameters of the brake variant are still set
+        if best is None:  # no hard-feasible variant: the brake variant with slack allowed
+            rows = rows_of["brake"]
+            self._configure(scene, nominals["brake"], rows, origin, slack_cap=1.0e3)
+            status, secs = prob.solve()
             solve_s += secs
             if status in SOLVED:
                 best = (
@@ -415,7 +427,7 @@ class MpcPlanner:
                     prob.x.value.copy(),
                     prob.u.value.copy(),
                     rows,
-                    float(np.sum(prob.slack.value)),
+                    float(np.sum(prob.slack.value) + np.sum(prob.lateral_slack.value)),
                 )
         if best is None:
             plan = self._emergency(scene, x0, solve_s)
