@@ -20,6 +20,7 @@ from tqdm import tqdm
 import envs
 from mp_planner.io import write_json_atomic
 from mp_planner.metrics import comfort, time_to_collision
+from mp_planner.metrics.chance import chance_violations
 from mp_planner.metrics.summary import mean_interval, wilson_interval
 from policies import POLICIES, make_policy
 
@@ -43,6 +44,9 @@ class EpisodeResult:
         jerk_rms: RMS longitudinal jerk, m/s³.
         comfort_violation_frac: share of steps outside nuPlan's comfort limits.
         fallback_rate: share of steps whose plan was not a hard-feasible solution (MPC only).
+        chance_violated, chance_total: π-weighted (agent, mode, step) chance constraints that
+            the realized traffic violated, and all that could be checked (MPC only; see
+            :mod:`mp_planner.metrics.chance`).
         policy_ms: wall time of each ``act`` call: median and 99th percentile.
         plan_ms_median, plan_ms_p99, predict_ms_median: MPC planning and prediction times
             (NaN for policies without them).
@@ -62,6 +66,8 @@ class EpisodeResult:
     jerk_rms: float
     comfort_violation_frac: float
     fallback_rate: float
+    chance_violated: float
+    chance_total: float
     policy_ms_median: float
     policy_ms_p99: float
     plan_ms_median: float
@@ -95,6 +101,8 @@ def run_episode(
     speeds.append(float(obs["ego"][3]))
     headings.append(float(obs["ego"][2]))
     trails: dict[int, list[np.ndarray]] = {}
+    plans: list = []  # the plan of each step (None for policies without one)
+    realized: list[dict[int, tuple[np.ndarray, float]]] = []  # agents after each step
     while True:
         if frames is not None:
             from mp_planner.viz import draw_frame
@@ -107,6 +115,7 @@ def run_episode(
         act_ms.append(1e3 * (time.perf_counter() - t0))
         plan = getattr(policy, "last_plan", None)
         fallbacks += plan is not None and plan.variant in ("soft", "emergency")
+        plans.append(plan)
         if frames is not None:
             prediction = getattr(policy, "last_prediction", None)
             frames.append(
@@ -122,12 +131,26 @@ def run_episode(
         obs, _, terminated, truncated, info = env.step(action)
         speeds.append(float(obs["ego"][3]))
         headings.append(float(obs["ego"][2]))
-        ttc, dist = _scene_safety(info["scene"])
+        scene = info["scene"]
+        realized.append(
+            {
+                int(tid): (scene.current_xy[a].copy(), float(scene.heading[a, -1]))
+                for a, tid in enumerate(scene.track_ids)
+            }
+        )
+        ttc, dist = _scene_safety(scene)
         ttcs.append(ttc)
         dists.append(dist)
         if terminated or truncated:
             break
     steps = len(act_ms)
+    chance_violated = chance_total = 0.0
+    planner = getattr(policy, "planner", None)
+    for k, plan in enumerate(plans):
+        if plan is not None and planner is not None:
+            v, t = chance_violations(plan, realized[k:], planner.ego_cover, planner.agent_cover)
+            chance_violated += v
+            chance_total += t
     ride = comfort(np.asarray(speeds), np.asarray(headings), env.dt) if steps >= 2 else None
     plan_ms = getattr(policy, "plan_ms", None) or [float("nan")]
     predict_ms = getattr(policy, "predict_ms", None) or [float("nan")]
@@ -145,6 +168,8 @@ def run_episode(
         jerk_rms=ride.jerk_rms if ride else 0.0,
         comfort_violation_frac=ride.violation_frac if ride else 0.0,
         fallback_rate=fallbacks / steps,
+        chance_violated=chance_violated,
+        chance_total=chance_total,
         policy_ms_median=float(np.median(act_ms)),
         policy_ms_p99=float(np.percentile(act_ms, 99)),
         plan_ms_median=float(np.median(plan_ms)),
@@ -181,6 +206,8 @@ def summarize(results: list[EpisodeResult]) -> dict[str, object]:
     ):
         mean, lo, hi = mean_interval(column(name))
         out[name], out[f"{name}_ci95"] = mean, (lo, hi)
+    total = column("chance_total").sum()
+    out["chance_violation_rate"] = float(column("chance_violated").sum() / total) if total else None
     out["min_ttc_s"] = float(np.median(column("min_ttc_s")))  # median of per-episode minima
     out["min_distance_m"] = float(np.median(column("min_distance_m")))
     for name in ("plan_ms_median", "predict_ms_median", "policy_ms_median"):
@@ -257,17 +284,19 @@ def format_table(groups: list[dict]) -> str:
     """A table with one row per (scenario, policy) group of the JSON report."""
     head = (
         f"{'scenario':<13}{'policy':<17}{'n':>4}  {'collision %':<14}{'success %':<14}"
-        f"{'speed':>6}{'progress':>9}{'minTTC':>7}{'fallback':>9}{'plan ms':>8}"
+        f"{'speed':>6}{'progress':>9}{'minTTC':>7}{'fallback':>9}{'chance':>8}{'plan ms':>8}"
     )
     lines = [head, "-" * len(head)]
     for g in groups:
         s = g["summary"]
         plan = "-" if s["plan_ms_median"] is None else f"{s['plan_ms_median']:.1f}"
+        rate = s["chance_violation_rate"]
+        chance = "-" if rate is None else f"{100 * rate:.1f}%"
         lines.append(
             f"{g['scenario']:<13}{g['policy']:<17}{s['episodes']:>4}  "
             f"{_fmt_rate(s, 'collision_rate'):<14}{_fmt_rate(s, 'success_rate'):<14}"
             f"{s['mean_speed_mps']:>6.1f}{s['progress_m']:>9.0f}{s['min_ttc_s']:>7.1f}"
-            f"{100 * s['fallback_rate']:>8.1f}%{plan:>8}"
+            f"{100 * s['fallback_rate']:>8.1f}%{chance:>8}{plan:>8}"
         )
     return "\n".join(lines)
 

@@ -115,6 +115,10 @@ class CollisionRows:
         agent: [N, R] index of the prediction's agent of each row (-1 inactive).
         mode: [N, R] mode of each row (-1 inactive).
         overflow: rows that did not fit in R slots (the least binding are dropped).
+        ego_disc, agent_disc: [N, R] disc indices of each row's pair (-1 inactive).
+        required: [N, R] clearance r_e + r_o + m_t without the tightening, metres.
+        track_id: [N, R] track id of each row's agent (-1 inactive or not known yet).
+        weight: [N, R] π of each row's mode (0 inactive or not known yet).
     """
 
     normals: np.ndarray
@@ -123,6 +127,11 @@ class CollisionRows:
     agent: np.ndarray
     mode: np.ndarray
     overflow: int
+    ego_disc: np.ndarray
+    agent_disc: np.ndarray
+    required: np.ndarray
+    track_id: np.ndarray
+    weight: np.ndarray
 
 
 INACTIVE_BOUND = -1.0e3
@@ -165,9 +174,28 @@ def collision_rows(
     slack = np.full((n_steps, max_rows), np.inf)
     agent_idx = np.full((n_steps, max_rows), -1)
     mode_idx = np.full((n_steps, max_rows), -1)
+    ego_disc = np.full((n_steps, max_rows), -1)
+    agent_disc = np.full((n_steps, max_rows), -1)
+    required = np.zeros((n_steps, max_rows))
+
+    def result(overflow: int) -> CollisionRows:
+        return CollisionRows(
+            normals,
+            bounds,
+            slack,
+            agent_idx,
+            mode_idx,
+            overflow,
+            ego_disc,
+            agent_disc,
+            required,
+            np.full((n_steps, max_rows), -1),
+            np.zeros((n_steps, max_rows)),
+        )
+
     active = risks < 1.0  # [A, K]
     if not active.any():
-        return CollisionRows(normals, bounds, slack, agent_idx, mode_idx, 0)
+        return result(0)
     ego_c = ego_cover.centres(nominal_xy, nominal_heading)  # [N, De, 2]
     ego_off = ego_c - nominal_xy[:, None]  # [N, De, 2]
     agent_c = agent_cover.centres(means, agent_heading)  # [A, K, N, Do, 2]
@@ -195,6 +223,12 @@ def collision_rows(
         + tight
     )
     at_nominal = np.einsum("...i,...i->...", n, nominal_xy[None, None, :, None, None, :]) - rhs
+    clearance = np.broadcast_to(
+        (ego_cover.radius + agent_cover.radius + margin)[..., None, None], rhs.shape
+    )
+    d_e, d_o = n.shape[3], n.shape[4]
+    pair_e = np.repeat(np.arange(d_e), d_o)  # flattened (De, Do) -> disc indices
+    pair_o = np.tile(np.arange(d_o), d_e)
     overflow = 0
     for t in range(n_steps):
         cand_n = n[:, :, t][active].reshape(-1, 2)
@@ -204,12 +238,17 @@ def collision_rows(
         a_of, k_of = np.nonzero(active)
         cand_agent = np.repeat(a_of, pairs)
         cand_mode = np.repeat(k_of, pairs)
+        cand_required = clearance[:, :, t][active].reshape(-1)
+        cand_pair = np.tile(np.arange(pairs), len(a_of))
         order = np.argsort(cand_slack, kind="stable")[:max_rows]
         overflow += max(len(cand_slack) - max_rows, 0)
         m = len(order)
+        ego_disc[t, :m] = pair_e[cand_pair[order]]
+        agent_disc[t, :m] = pair_o[cand_pair[order]]
+        required[t, :m] = cand_required[order]
         normals[t, :m] = cand_n[order]
         bounds[t, :m] = cand_rhs[order]
         slack[t, :m] = cand_slack[order]
         agent_idx[t, :m] = cand_agent[order]
         mode_idx[t, :m] = cand_mode[order]
-    return CollisionRows(normals, bounds, slack, agent_idx, mode_idx, overflow)
+    return result(overflow)

@@ -352,7 +352,7 @@ class MpcPlanner:
         if nominal.hold_position:
             nom[:, :2] = 0.0  # the ego-centred frame's origin is the ego now
         nominal_velocity = nom[:, 3:4] * np.column_stack([np.cos(nom[:, 2]), np.sin(nom[:, 2])])
-        return collision_rows(
+        rows = collision_rows(
             means,
             cov,
             risks,
@@ -366,6 +366,12 @@ class MpcPlanner:
             cfg.max_rows,
             cfg.base_margin,
         )
+        # name each row's agent by track id and weigh it by its mode's probability
+        on = rows.agent >= 0
+        agent = np.flatnonzero(near)[np.where(on, rows.agent, 0)]
+        rows.track_id[on] = prediction.track_ids[agent[on]]
+        rows.weight[on] = prediction.probs[agent[on], rows.mode[on]]
+        return rows
 
     def _set_rows(self, rows: CollisionRows | None) -> None:
         n, r = self.config.horizon, self.config.max_rows
