@@ -26,6 +26,7 @@ import numpy as np
 
 from mp_planner.geometry import interpolate_polyline, wrap_angle
 from mp_planner.planning.chance import CollisionRows, DiscCover, allocate_risk, collision_rows
+from mp_planner.planning.osqp_direct import DirectOsqp
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.planning.vehicle_model import BicycleModel
 from mp_planner.prediction import Prediction
@@ -71,9 +72,11 @@ class MpcConfig:
             drive its way are left out: planning cannot avoid a car from behind.
         ego_discs, agent_discs: covering discs per footprint.
         weights: cost weights.
-        solver: cvxpy solver name. CLARABEL by default: through cvxpy, OSQP's warm-start
-            update fails here ("Problem data validation") and then reports stale solutions;
-            ``osqp`` holds the OSQP settings for ``solver="OSQP"``.
+        solver: a cvxpy solver name, or ``"OSQP-direct"`` (:mod:`.osqp_direct`: one OSQP
+            instance updated in place, warm-started). CLARABEL by default: through cvxpy,
+            OSQP's warm-start update fails here ("Problem data validation") and then reports
+            stale solutions, and the direct path agrees with Clarabel but needs 400-900 OSQP
+            iterations on this problem (slower). ``osqp`` holds the OSQP settings.
     """
 
     horizon: int = 15
@@ -197,6 +200,7 @@ class MpcProblem:
         self.problem = cp.Problem(cp.Minimize(cost), cons)
         if not self.problem.is_dcp(dpp=True):
             raise AssertionError("the MPC problem must be DPP to be re-solved fast")
+        self.direct = DirectOsqp(self.problem, config.osqp)
 
     def solve(self) -> tuple[str, float]:
         """Solves with the current parameters; returns (status, seconds).
@@ -208,6 +212,9 @@ class MpcProblem:
             if not np.all(np.isfinite(param.value)):
                 raise ValueError(f"MPC parameter {param.name()} is not finite: {param.value}")
         start = time.perf_counter()
+        if self.config.solver == "OSQP-direct":
+            status = self.direct.solve()
+            return status, time.perf_counter() - start
         try:
             if self.config.solver == "OSQP":
                 self.problem.solve(solver=cp.OSQP, warm_start=True, **self.config.osqp)

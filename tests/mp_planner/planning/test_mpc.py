@@ -50,3 +50,17 @@ def test_infeasible_start_ends_in_a_counted_fallback_not_an_exception():
 def test_prediction_shorter_than_the_horizon_is_an_error():
     with pytest.raises(ValueError, match="horizon"):
         MpcPlanner().plan(_scene(), _static_agent(30.0, horizon=5))
+
+
+def test_direct_osqp_agrees_with_clarabel():
+    from mp_planner.planning.mpc import MpcConfig
+
+    plans = {}
+    for solver in ("CLARABEL", "OSQP-direct"):
+        planner = MpcPlanner(MpcConfig(solver=solver))
+        for _ in range(3):  # receding-horizon steps, so the OSQP path updates in place
+            plans[solver] = planner.plan(_scene(), _static_agent(25.0))
+    a, b = plans["CLARABEL"], plans["OSQP-direct"]
+    assert a.variant == b.variant
+    assert b.cost == pytest.approx(a.cost, rel=1e-3)
+    np.testing.assert_allclose(b.states, a.states, atol=0.05)
