@@ -3,8 +3,10 @@
 Longitudinal: the Intelligent Driver Model towards the route's reference speed (capped in
 curves so that lateral acceleration stays under ``max_lateral_acc``). Unlike highway-env's
 IDMVehicle, which only follows the vehicle ahead in its own lane, the leader set also holds
-vehicles predicted (at constant velocity) to cross the ego's path ahead before the ego could
-clear the crossing point: those are treated as stopped at the crossing point, so the ego yields.
+vehicles predicted (at constant velocity) to be at a crossing of the ego's path at the same
+time as the ego (time windows with a margin): the ego waits for them at the route's yield line
+(``yield_distance``, ``stop_margin`` before it; turning traffic cuts corners), or at the
+crossing point on routes without one, and commits once its front is past the line.
 
 Lateral: pure pursuit of the path (the route from the observation, or on multi-lane roads the
 centerline of the target lane), converted to a steering angle through highway-env's kinematic
