@@ -75,8 +75,10 @@ class MpcConfig:
         solver: a cvxpy solver name, or ``"OSQP-direct"`` (:mod:`.osqp_direct`: one OSQP
             instance updated in place, warm-started). CLARABEL by default: through cvxpy,
             OSQP's warm-start update fails here ("Problem data validation") and then reports
-            stale solutions, and the direct path agrees with Clarabel but needs 400-900 OSQP
-            iterations on this problem (slower). ``osqp`` holds the OSQP settings.
+            stale solutions; the direct path agrees with Clarabel and is faster on feasible steps
+            (about 5 ms a solve), but proving the hard problem infeasible takes OSQP thousands
+            of iterations (median 66 ms a policy step at the intersection against Clarabel's
+            24 ms). ``osqp`` holds the OSQP settings.
     """
 
     horizon: int = 15
@@ -137,7 +139,12 @@ class Plan(ArrayRecord):
 
 
 class MpcProblem:
-    """The QP, built once with cvxpy Parameters (DPP), re-solved with new parameter values."""
+    """The QP, built once with cvxpy Parameters (DPP), re-solved with new parameter values.
+
+    Two problems share every variable and parameter: ``hard`` (collision rows and the lane
+    limit as constraints) and ``soft`` (both relaxed by L1-penalized slack). Keeping the slack
+    out of the hard problem makes it about a quarter of the size.
+    """
 
     def __init__(self, config: MpcConfig, model: BicycleModel) -> None:
         n, r, w = config.horizon, config.max_rows, config.weights
@@ -145,6 +152,7 @@ class MpcProblem:
         x = cp.Variable((n + 1, 4))
         u = cp.Variable((n, 2))
         slack = cp.Variable(n * r, nonneg=True)
+        lateral_slack = cp.Variable(n, nonneg=True)
         self.x0 = cp.Parameter(4)
         self.a_mats = [cp.Parameter((4, 4)) for _ in range(n)]
         self.b_mats = [cp.Parameter((4, 2)) for _ in range(n)]
@@ -156,16 +164,14 @@ class MpcProblem:
         self.u_prev = cp.Parameter(2)
         self.row_normals = cp.Parameter((n * r, 2))
         self.row_bounds = cp.Parameter(n * r)
-        self.slack_cap = cp.Parameter(nonneg=True)
         self.lateral_limit = cp.Parameter(n, nonneg=True)
-        self.lateral_slack = lateral_slack = cp.Variable(n, nonneg=True)
 
-        cons = [x[0] == self.x0]
+        base = [x[0] == self.x0]
         for k in range(n):
-            cons.append(x[k + 1] == self.a_mats[k] @ x[k] + self.b_mats[k] @ u[k] + self.offsets[k])
+            base.append(x[k + 1] == self.a_mats[k] @ x[k] + self.b_mats[k] @ u[k] + self.offsets[k])
         du_first = u[0] - self.u_prev
         du_rest = u[1:] - u[:-1]
-        cons += [
+        base += [
             cp.abs(u[:, 0]) <= model.max_acceleration,
             cp.abs(u[:, 1]) <= model.max_steering,
             x[1:, 3] >= 0.0,
@@ -175,16 +181,8 @@ class MpcProblem:
             cp.abs(du_rest[:, 1]) <= config.max_steering_rate * model.dt,
         ]
         select = np.kron(np.eye(n), np.ones((r, 1)))  # row -> its step
-        row_pos = select @ x[1:, :2]
-        cons += [
-            cp.sum(cp.multiply(self.row_normals, row_pos), axis=1) + slack >= self.row_bounds,
-            slack <= self.slack_cap,
-        ]
+        row_lhs = cp.sum(cp.multiply(self.row_normals, select @ x[1:, :2]), axis=1)
         lateral = cp.sum(cp.multiply(self.ref_normal, x[1:, :2]), axis=1) - self.ref_lateral_offset
-        cons += [
-            cp.abs(lateral) <= self.lateral_limit + lateral_slack,
-            lateral_slack <= self.slack_cap,
-        ]
         cost = (
             w.lateral * cp.sum_squares(lateral)
             + w.heading * cp.sum_squares(x[1:, 2] - self.ref_heading)
@@ -193,37 +191,51 @@ class MpcProblem:
             + w.steering * cp.sum_squares(u[:, 1])
             + w.acceleration_rate * (cp.square(du_first[0]) + cp.sum_squares(du_rest[:, 0]))
             + w.steering_rate * (cp.square(du_first[1]) + cp.sum_squares(du_rest[:, 1]))
-            + w.slack * cp.sum(slack)
-            + w.lateral_slack * cp.sum(lateral_slack)
         )
-        self.x, self.u, self.slack = x, u, slack
-        self.problem = cp.Problem(cp.Minimize(cost), cons)
-        if not self.problem.is_dcp(dpp=True):
-            raise AssertionError("the MPC problem must be DPP to be re-solved fast")
-        self.direct = DirectOsqp(self.problem, config.osqp)
+        self.hard = cp.Problem(
+            cp.Minimize(cost),
+            [*base, row_lhs >= self.row_bounds, cp.abs(lateral) <= self.lateral_limit],
+        )
+        self.soft = cp.Problem(
+            cp.Minimize(cost + w.slack * cp.sum(slack) + w.lateral_slack * cp.sum(lateral_slack)),
+            [
+                *base,
+                row_lhs + slack >= self.row_bounds,
+                cp.abs(lateral) <= self.lateral_limit + lateral_slack,
+            ],
+        )
+        for problem in (self.hard, self.soft):
+            if not problem.is_dcp(dpp=True):
+                raise AssertionError("the MPC problems must be DPP to be re-solved fast")
+        self.x, self.u, self.slack, self.lateral_slack = x, u, slack, lateral_slack
+        self.direct = {id(p): DirectOsqp(p, config.osqp) for p in (self.hard, self.soft)}
 
-    def solve(self) -> tuple[str, float]:
-        """Solves with the current parameters; returns (status, seconds).
+    def solve(self, soft: bool = False) -> tuple[str, float, float]:
+        """Solves the hard (or soft) problem with the current parameters.
+
+        Returns:
+            (status, objective value, seconds); the variables hold the solution.
 
         Raises:
             ValueError: a parameter holds a non-finite value (a bug upstream, never hidden).
         """
-        for param in self.problem.parameters():
+        problem = self.soft if soft else self.hard
+        for param in problem.parameters():
             if not np.all(np.isfinite(param.value)):
                 raise ValueError(f"MPC parameter {param.name()} is not finite: {param.value}")
         start = time.perf_counter()
-        if self.config.solver == "OSQP-direct":
-            status = self.direct.solve()
-            return status, time.perf_counter() - start
         try:
-            if self.config.solver == "OSQP":
-                self.problem.solve(solver=cp.OSQP, warm_start=True, **self.config.osqp)
+            if self.config.solver == "OSQP-direct":
+                self.direct[id(problem)].solve()
+            elif self.config.solver == "OSQP":
+                problem.solve(solver=cp.OSQP, warm_start=True, **self.config.osqp)
             else:
-                self.problem.solve(solver=self.config.solver)
-            status = self.problem.status
+                problem.solve(solver=self.config.solver)
+            status = problem.status
         except cp.error.SolverError as err:
             status = f"solver_error: {err}"
-        return status, time.perf_counter() - start
+        value = float(problem.value) if status in SOLVED else float("inf")
+        return status, value, time.perf_counter() - start
 
 
 @dataclass(frozen=True)
@@ -390,13 +402,12 @@ class MpcPlanner:
             self.problem.row_bounds.value = rows.bounds.reshape(n * r)
 
     def _configure(
-        self, scene: Scene, nominal: _Nominal, rows: CollisionRows | None, origin, slack_cap: float
+        self, scene: Scene, nominal: _Nominal, rows: CollisionRows | None, origin
     ) -> None:
         """Sets every parameter that depends on the variant's nominal trajectory."""
         self._set_dynamics(nominal)
         self._set_reference(scene, nominal, origin)
         self._set_rows(rows)
-        self.problem.slack_cap.value = slack_cap
 
     # -- planning ----------------------------------------------------------------------------
 
@@ -414,14 +425,14 @@ class MpcPlanner:
         rows_of: dict[str, CollisionRows | None] = {}
         for variant, nominal in nominals.items():
             rows_of[variant] = self._rows(prediction, x0, nominal)
-            self._configure(scene, nominal, rows_of[variant], origin, slack_cap=0.0)
-            status, secs = prob.solve()
+            self._configure(scene, nominal, rows_of[variant], origin)
+            status, value, secs = prob.solve()
             solve_s += secs
-            if status in SOLVED and (best is None or prob.problem.value < best[2]):
+            if status in SOLVED and (best is None or value < best[2]):
                 best = (
                     variant,
                     status,
-                    float(prob.problem.value),
+                    value,
                     prob.x.value.copy(),
                     prob.u.value.copy(),
                     rows_of[variant],
@@ -429,14 +440,14 @@ class MpcPlanner:
                 )
         if best is None:  # no hard-feasible variant: the brake variant with slack allowed
             rows = rows_of["brake"]
-            self._configure(scene, nominals["brake"], rows, origin, slack_cap=1.0e3)
-            status, secs = prob.solve()
+            self._configure(scene, nominals["brake"], rows, origin)
+            status, value, secs = prob.solve(soft=True)
             solve_s += secs
             if status in SOLVED:
                 best = (
                     "soft",
                     status,
-                    float(prob.problem.value),
+                    value,
                     prob.x.value.copy(),
                     prob.u.value.copy(),
                     rows,
