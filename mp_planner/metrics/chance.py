@@ -15,6 +15,8 @@ import numpy as np
 from mp_planner.planning.chance import DiscCover
 from mp_planner.planning.mpc import Plan
 
+TOLERANCE = 1e-3  # [m] a plan on the boundary of its constraint (solver accuracy) holds it
+
 
 def chance_violations(
     plan: Plan,
@@ -50,7 +52,7 @@ def chance_violations(
             )
             key = (tid, int(rows.mode[t, r]))
             weight, bad = groups.get(key, (float(rows.weight[t, r]), False))
-            groups[key] = (weight, bad or gap < rows.required[t, r])
+            groups[key] = (weight, bad or gap < rows.required[t, r] - TOLERANCE)
         for weight, bad in groups.values():
             total_w += weight
             violated_w += weight * bad
