@@ -33,6 +33,7 @@ from mp_planner.prediction import Prediction
 from mp_planner.types import ArrayRecord, Route, Scene
 
 SOLVED = ("optimal", "optimal_inaccurate")
+SLACK_TOLERANCE = 1e-3  # [m] summed slack below this counts as a hard-feasible solution
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,10 @@ class MpcConfig:
             (about 5 ms a solve), but proving the hard problem infeasible takes OSQP thousands
             of iterations (median 66 ms a policy step at the intersection against Clarabel's
             24 ms). ``osqp`` holds the OSQP settings.
+        strategy: ``"hard-first"`` solves each variant's hard problem and the slack problem
+            only when none is feasible; ``"exact-penalty"`` solves only the slack problem
+            of each variant (an exact L1 penalty: zero slack when the hard one is feasible),
+            one solve per variant and never an infeasible one.
     """
 
     horizon: int = 15
@@ -97,6 +102,7 @@ class MpcConfig:
     agent_discs: int = 2
     weights: MpcWeights = field(default_factory=MpcWeights)
     solver: str = "CLARABEL"
+    strategy: str = "hard-first"
     osqp: dict = field(
         default_factory=lambda: {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 10000}
     )
@@ -401,6 +407,10 @@ class MpcPlanner:
             self.problem.row_normals.value = rows.normals.reshape(n * r, 2)
             self.problem.row_bounds.value = rows.bounds.reshape(n * r)
 
+    def _slack_used(self) -> float:
+        """Summed collision and lane slack of the latest soft solution, metres."""
+        return float(np.sum(self.problem.slack.value) + np.sum(self.problem.lateral_slack.value))
+
     def _configure(
         self, scene: Scene, nominal: _Nominal, rows: CollisionRows | None, origin
     ) -> None:
@@ -423,22 +433,33 @@ class MpcPlanner:
         solve_s = 0.0
         best = None
         rows_of: dict[str, CollisionRows | None] = {}
+        soft_first = self.config.strategy == "exact-penalty"
+        softs = []  # (value, variant, status, x, u, rows, slack) of soft solutions with slack
         for variant, nominal in nominals.items():
             rows_of[variant] = self._rows(prediction, x0, nominal)
             self._configure(scene, nominal, rows_of[variant], origin)
-            status, value, secs = prob.solve()
+            status, value, secs = prob.solve(soft=soft_first)
             solve_s += secs
-            if status in SOLVED and (best is None or value < best[2]):
-                best = (
-                    variant,
-                    status,
-                    value,
-                    prob.x.value.copy(),
-                    prob.u.value.copy(),
-                    rows_of[variant],
-                    0.0,
-                )
-        if best is None:  # no hard-feasible variant: the brake variant with slack allowed
+            if status not in SOLVED:
+                continue
+            slack = self._slack_used() if soft_first else 0.0
+            solution = (
+                value,
+                variant,
+                status,
+                prob.x.value.copy(),
+                prob.u.value.copy(),
+                rows_of[variant],
+                slack,
+            )
+            if slack > SLACK_TOLERANCE:
+                softs.append(solution)
+            elif best is None or value < best[2]:
+                best = (variant, status, value, *solution[3:])
+        if best is None and softs:  # every variant needs slack: the cheapest
+            value, _, status, xs, us, rows, slack = min(softs, key=lambda sol: sol[0])
+            best = ("soft", status, value, xs, us, rows, slack)
+        elif best is None and not soft_first:  # no hard-feasible variant: brake with slack
             rows = rows_of["brake"]
             self._configure(scene, nominals["brake"], rows, origin)
             status, value, secs = prob.solve(soft=True)
@@ -451,7 +472,7 @@ class MpcPlanner:
                     prob.x.value.copy(),
                     prob.u.value.copy(),
                     rows,
-                    float(np.sum(prob.slack.value) + np.sum(prob.lateral_slack.value)),
+                    self._slack_used(),
                 )
         if best is None:
             plan = self._emergency(scene, x0, solve_s)
