@@ -240,8 +240,23 @@ class MpcProblem:
             status = problem.status
         except cp.error.SolverError as err:
             status = f"solver_error: {err}"
+        if status in SOLVED and not self._plausible():
+            status = "rejected: inaccurate solution"  # e.g. optimal_inaccurate with garbage
         value = float(problem.value) if status in SOLVED else float("inf")
         return status, value, time.perf_counter() - start
+
+    def _plausible(self) -> bool:
+        """Finite, bounded (|x| <= 1e4 in the ego-centred frame) and dynamically consistent."""
+        x, u = self.x.value, self.u.value
+        if x is None or u is None or not (np.isfinite(x).all() and np.isfinite(u).all()):
+            return False
+        if np.abs(x).max() > 1.0e4:
+            return False
+        for k in range(self.config.horizon):
+            pred = self.a_mats[k].value @ x[k] + self.b_mats[k].value @ u[k] + self.offsets[k].value
+            if np.abs(pred - x[k + 1]).max() > 1e-2:
+                return False
+        return True
 
 
 @dataclass(frozen=True)

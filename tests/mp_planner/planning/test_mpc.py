@@ -64,3 +64,14 @@ def test_direct_osqp_agrees_with_clarabel():
     assert a.variant == b.variant
     assert b.cost == pytest.approx(a.cost, rel=1e-3)
     np.testing.assert_allclose(b.states, a.states, atol=0.05)
+
+
+def test_garbage_solutions_are_rejected_not_used():
+    planner = MpcPlanner()
+    planner.plan(_scene(), None)
+    prob = planner.problem
+    assert prob._plausible()
+    prob.x.value = prob.x.value + 1.0  # breaks the dynamics equality
+    assert not prob._plausible()
+    prob.x.value = np.full_like(prob.x.value, np.inf)
+    assert not prob._plausible()
