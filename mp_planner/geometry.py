@@ -125,3 +125,15 @@ def resample_polyline(polyline: np.ndarray, spacing: float) -> np.ndarray:
     n = max(int(np.ceil(total / spacing)), 1)
     xy, _ = interpolate_polyline(polyline, np.linspace(0.0, total, n + 1))
     return xy
+
+
+def curvature_at(polyline: np.ndarray, s: np.ndarray | float, ds: float = 5.0) -> np.ndarray:
+    """|Curvature| [1/m] at arc lengths ``s``: the heading change over the next ``ds`` metres."""
+    _, h0 = interpolate_polyline(polyline, s)
+    _, h1 = interpolate_polyline(polyline, np.asarray(s) + ds)
+    return np.abs(wrap_angle(h1 - h0)) / ds
+
+
+def curve_speed(kappa: np.ndarray | float, max_lateral_acceleration: float) -> np.ndarray:
+    """Speed [m/s] at which curvature ``kappa`` [1/m] gives the lateral acceleration limit."""
+    return np.sqrt(max_lateral_acceleration / np.maximum(kappa, 1e-6))

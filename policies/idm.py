@@ -24,8 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from mp_planner.geometry import (
+    curvature_at,
+    curve_speed,
     distinct_vertex_mask,
-    interpolate_polyline,
     project_to_polyline,
     wrap_angle,
 )
@@ -192,13 +193,10 @@ class IdmPolicy(Policy):
 
     def _target_speed(self, path: np.ndarray, ego: np.ndarray, reference: float) -> float:
         s_e, _, _ = project_to_polyline(path, ego[:2])
-        s = float(s_e) + np.arange(0.0, 35.0, 5.0)
-        _, h = interpolate_polyline(path, s)
-        kappa = np.abs(wrap_angle(np.diff(h))) / 5.0
-        k_max = float(kappa.max()) if len(kappa) else 0.0
+        k_max = float(curvature_at(path, float(s_e) + np.arange(0.0, 30.0, 5.0)).max())
         if k_max < 1e-4:
             return reference
-        return min(reference, float(np.sqrt(self.p.max_lateral_acc / k_max)))
+        return min(reference, float(curve_speed(k_max, self.p.max_lateral_acc)))
 
     def _steering(self, path: np.ndarray, ego: np.ndarray) -> float:
         return pure_pursuit_steering(

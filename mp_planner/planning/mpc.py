@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import cvxpy as cp
 import numpy as np
 
-from mp_planner.geometry import interpolate_polyline, wrap_angle
+from mp_planner.geometry import curvature_at, curve_speed, interpolate_polyline, wrap_angle
 from mp_planner.planning.chance import CollisionRows, DiscCover, allocate_risk, collision_rows
 from mp_planner.planning.osqp_direct import DirectOsqp
 from mp_planner.planning.tracking import pure_pursuit_steering
@@ -298,11 +298,8 @@ class MpcPlanner:
     def _speed_profile(self, route: Route, s: np.ndarray) -> np.ndarray:
         """Reference speed [m/s] at arc lengths ``s``: route speed capped in curves."""
         v_route = np.interp(s, route.arc_length, route.reference_speed)
-        _, h0 = interpolate_polyline(route.points, s)
-        _, h1 = interpolate_polyline(route.points, s + 5.0)
-        kappa = np.abs(wrap_angle(h1 - h0)) / 5.0
-        v_curve = np.sqrt(self.config.max_lateral_acceleration / np.maximum(kappa, 1e-6))
-        return np.minimum(v_route, v_curve)
+        kappa = curvature_at(route.points, s)
+        return np.minimum(v_route, curve_speed(kappa, self.config.max_lateral_acceleration))
 
     def _along_route(self, route: Route, s0: float, speeds: np.ndarray, origin) -> _Nominal:
         """A nominal that follows the route centreline at ``speeds`` [N + 1]."""
