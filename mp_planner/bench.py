@@ -3,7 +3,8 @@
 Prints median figures measured on the machine at hand, side by side in one run:
 
 - ``env``: ms per policy step of :class:`envs.DrivingEnv` against the bare highway-env env of
-  the same config (the cost of scene extraction and the observation), per scenario;
+  the same config, stepped in lockstep on the same seeds and actions (so the ratio is the cost
+  of scene extraction and the observation), per scenario;
 - ``collector``: TorchRL ``Collector`` frames/s with 1 worker against ``MultiSyncCollector``
   with 2 workers, on the same scenario and a random policy.
 """
@@ -25,48 +26,38 @@ from envs.scenarios import sim_config, traffic_profile
 from mp_planner.io import write_json_atomic
 
 
-def _step_times(reset, step, steps: int) -> list[float]:
-    """Seconds per step over ``steps`` steps, resetting (untimed) when an episode ends."""
-    times = []
-    seed = 0
-    reset(seed)
-    while len(times) < steps:
-        start = time.perf_counter()
-        done = step()
-        times.append(time.perf_counter() - start)
-        if done:
-            seed += 1
-            reset(seed)
-    return times
-
-
 def bench_env(scenario: str, steps: int) -> dict[str, float]:
-    """Median ms per step of DrivingEnv and of bare highway-env, same config and action."""
+    """Median ms per step of DrivingEnv and of bare highway-env, in lockstep.
+
+    Both run the same config, seeds and (zero) actions, so they simulate the very same
+    traffic; both are reset with the next seed whenever the DrivingEnv episode ends. The ratio
+    is therefore the cost of scene extraction and the observation alone.
+    """
     action = np.zeros(2)
     env = envs.make(scenario)
-
-    def env_step() -> bool:
-        _, _, term, trunc, _ = env.step(action)
-        return term or trunc
-
     spec = envs.get_spec(scenario)
     with traffic_profile(spec.traffic):
         bare = spec.sim_class(config=sim_config(spec, None))
-    bare_steps = [0]
 
-    def bare_reset(seed: int) -> None:
+    def reset(seed: int) -> None:
+        env.reset(seed=seed)
         with traffic_profile(spec.traffic):
             bare.reset(seed=seed)
-        bare_steps[0] = 0
 
-    def bare_step() -> bool:
+    wrapped, raw, seed = [], [], 0
+    reset(seed)
+    while len(wrapped) < steps:
+        start = time.perf_counter()
+        _, _, term, trunc, _ = env.step(action)
+        mid = time.perf_counter()
         with traffic_profile(spec.traffic):
-            _, _, term, trunc, _ = bare.step(action)
-        bare_steps[0] += 1
-        return term or trunc or bare_steps[0] >= env.max_steps
-
-    wrapped = _step_times(lambda s: env.reset(seed=s), env_step, steps)
-    raw = _step_times(bare_reset, bare_step, steps)
+            bare.step(action)
+        end = time.perf_counter()
+        wrapped.append(mid - start)
+        raw.append(end - mid)
+        if term or trunc:
+            seed += 1
+            reset(seed)
     wrapped_ms = 1e3 * statistics.median(wrapped)
     raw_ms = 1e3 * statistics.median(raw)
     return {
