@@ -171,6 +171,7 @@ class MpcProblem:
         self.row_normals = cp.Parameter((n * r, 2))
         self.row_bounds = cp.Parameter(n * r)
         self.lateral_limit = cp.Parameter(n, nonneg=True)
+        self.lateral_slack_cap = cp.Parameter(nonneg=True)  # how far past the limit, metres
 
         base = [x[0] == self.x0]
         for k in range(n):
@@ -208,6 +209,7 @@ class MpcProblem:
                 *base,
                 row_lhs + slack >= self.row_bounds,
                 cp.abs(lateral) <= self.lateral_limit + lateral_slack,
+                lateral_slack <= self.lateral_slack_cap,
             ],
         )
         for problem in (self.hard, self.soft):
@@ -348,6 +350,9 @@ class MpcPlanner:
         prob.ref_heading.value = psi + wrap_angle(h_ref - psi)
         prob.ref_speed.value = self._speed_profile(route, s)
         prob.lateral_limit.value = np.full(self.config.horizon, self.config.lateral_limit)
+        # the soft problem may exceed the lane limit only as far as the ego already does
+        _, d_now, _ = scene.route.project(nominal.states[0, :2] + origin)
+        prob.lateral_slack_cap.value = max(abs(float(d_now)) - self.config.lateral_limit, 0.0) + 0.1
 
     def _set_dynamics(self, nominal: _Nominal) -> None:
         a_mats, b_mats, offsets = self.model.linearize(nominal.states[:-1], nominal.controls)

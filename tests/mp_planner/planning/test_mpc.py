@@ -45,6 +45,9 @@ def test_infeasible_start_ends_in_a_counted_fallback_not_an_exception():
     limit = planner.config.max_jerk * planner.model.dt
     assert plan.controls[0, 0] == pytest.approx(-limit, abs=1e-3)
     assert plan.controls[2, 0] == pytest.approx(-planner.model.max_acceleration, abs=1e-3)
+    # slack may relax the collision rows, never push the ego out of its lane
+    limit = planner.config.lateral_limit + 0.1
+    assert np.abs(plan.states[:, 1]).max() <= limit + 1e-6
 
 
 def test_prediction_shorter_than_the_horizon_is_an_error():
