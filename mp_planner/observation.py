@@ -16,7 +16,8 @@ Observation = dict[str, np.ndarray]
 
 
 def route_from_observation(obs: Observation) -> Route:
-    """The route ahead of the ego; where it has ended, a 10 m stub along the ego's heading."""
+    """The route ahead of the ego; where it has ended, a 10 m stub from the ego along its
+    heading (the observation repeats the route's end point past its end)."""
     points = obs["route"][:, :2].astype(float)
     speeds = obs["route"][:, 2].astype(float)
     keep = distinct_vertex_mask(points)
@@ -24,7 +25,7 @@ def route_from_observation(obs: Observation) -> Route:
     if len(points) < 2:
         ego = obs["ego"].astype(float)
         heading = np.array([np.cos(ego[2]), np.sin(ego[2])])
-        points = np.stack([points[0], points[0] + 10.0 * heading])
+        points = np.stack([ego[:2], ego[:2] + 10.0 * heading])
         speeds = np.array([speeds[0], speeds[0]])
     yield_distance = float(obs["yield_distance"][0])
     return Route(

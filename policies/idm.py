@@ -26,10 +26,10 @@ import numpy as np
 from mp_planner.geometry import (
     curvature_at,
     curve_speed,
-    distinct_vertex_mask,
     project_to_polyline,
     wrap_angle,
 )
+from mp_planner.observation import route_from_observation
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.types import NO_YIELD_LINE, Lane, RoadMap
 from policies.base import Observation, Policy, register_policy
@@ -271,11 +271,7 @@ class IdmPolicy(Policy):
             self._mobil(ego, others, acc, reference)
             path = self._lane_path(self.target_lane)
         else:
-            path = observation["route"][:, :2].astype(float)
-            path = path[distinct_vertex_mask(path)]  # points past the route's end repeat
-            if len(path) < 2:  # at the very end: keep the current heading
-                h = float(ego[2])
-                path = np.stack([ego[:2], ego[:2] + 10.0 * np.array([np.cos(h), np.sin(h)])])
+            path = route_from_observation(observation).points
         target = self._target_speed(path, ego, reference)
         gap, lead = self._leader(
             path,

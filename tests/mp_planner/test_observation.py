@@ -25,3 +25,16 @@ def test_scene_from_observation_matches_the_env_scene():
     assert abs(float(s)) < 1e-3 and abs(float(d)) < 1e-3  # the route starts at the ego
     expected_yield = full.route.yield_arc_length - float(full.route.project(full.current_xy[0])[0])
     assert rebuilt.route.yield_arc_length == np.float32(expected_yield)
+
+
+def test_route_past_its_end_becomes_a_stub_from_the_ego():
+    from mp_planner.observation import route_from_observation
+
+    obs = {
+        "route": np.tile([[50.0, 0.0, 10.0]], (20, 1)),  # every point is the route's end
+        "ego": np.array([60.0, 1.0, 0.0, 5.0, 5.0, 2.0]),
+        "yield_distance": np.array([1.0e4]),
+    }
+    route = route_from_observation(obs)
+    np.testing.assert_allclose(route.points, [[60.0, 1.0], [70.0, 1.0]])
+    assert route.yield_arc_length is None
