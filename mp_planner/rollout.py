@@ -101,6 +101,7 @@ def run_episode(
     speeds.append(float(obs["ego"][3]))
     headings.append(float(obs["ego"][2]))
     trails: dict[int, list[np.ndarray]] = {}
+    planner = getattr(policy, "planner", None)
     plans: list = []  # the plan of each step (None for policies without one)
     realized: list[dict[int, tuple[np.ndarray, float]]] = []  # agents after each step
     while True:
@@ -132,12 +133,13 @@ def run_episode(
         speeds.append(float(obs["ego"][3]))
         headings.append(float(obs["ego"][2]))
         scene = info["scene"]
-        realized.append(
-            {
-                int(tid): (scene.current_xy[a].copy(), float(scene.heading[a, -1]))
-                for a, tid in enumerate(scene.track_ids)
-            }
-        )
+        if planner is not None:  # realized traffic, only needed to check the plans
+            realized.append(
+                {
+                    int(tid): (scene.current_xy[a].copy(), float(scene.heading[a, -1]))
+                    for a, tid in enumerate(scene.track_ids)
+                }
+            )
         ttc, dist = _scene_safety(scene)
         ttcs.append(ttc)
         dists.append(dist)
@@ -145,7 +147,6 @@ def run_episode(
             break
     steps = len(act_ms)
     chance_violated = chance_total = 0.0
-    planner = getattr(policy, "planner", None)
     for k, plan in enumerate(plans):
         if plan is not None and planner is not None:
             v, t = chance_violations(plan, realized[k:], planner.ego_cover, planner.agent_cover)
