@@ -302,24 +302,26 @@ def format_table(groups: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _scenarios(text: str) -> list[str]:
-    names = list(envs.SCENARIOS) if text == "all" else [t.strip() for t in text.split(",")]
+def _names(text: str, known, kind: str, everything: str | None = None) -> list[str]:
+    """Comma-separated names, each checked against ``known``; ``everything`` means all."""
+    if everything is not None and text == everything:
+        return list(known)
+    names = [t.strip() for t in text.split(",")]
     for name in names:
-        if name not in envs.SCENARIOS:
+        if name not in known:
+            also = f" or {everything!r}" if everything else ""
             raise argparse.ArgumentTypeError(
-                f"unknown scenario {name!r}; choose from {', '.join(envs.SCENARIOS)} or 'all'"
+                f"unknown {kind} {name!r}; choose from {', '.join(known)}{also}"
             )
     return names
+
+
+def _scenarios(text: str) -> list[str]:
+    return _names(text, envs.SCENARIOS, "scenario", everything="all")
 
 
 def _policies(text: str) -> list[str]:
-    names = [t.strip() for t in text.split(",")]
-    for name in names:
-        if name not in POLICIES:
-            raise argparse.ArgumentTypeError(
-                f"unknown policy {name!r}; choose from {', '.join(POLICIES)}"
-            )
-    return names
+    return _names(text, list(POLICIES), "policy")
 
 
 def _positive_int(text: str) -> int:
@@ -397,8 +399,8 @@ def main(argv: list[str] | None = None) -> int:
             doc = (POLICIES[name].__doc__ or "").strip().splitlines()
             print(f"{name:<17}{doc[0] if doc else ''}")
         return 0
-    scenarios = args.scenario if isinstance(args.scenario, list) else _scenarios(args.scenario)
-    policies = args.compare or (args.policy if isinstance(args.policy, list) else [args.policy])
+    scenarios = args.scenario  # argparse runs `type` on string defaults too: always a list
+    policies = args.compare or args.policy
     env_kwargs: dict = {}
     if args.duration is not None:
         if not args.duration > 0:
