@@ -37,7 +37,7 @@ class MpcPolicy(Policy):
 
     def __init__(self, predictor: Predictor | None = None, config: MpcConfig | None = None):
         self.config = config or MpcConfig()
-        if predictor is None and self.predictor_name not in (None, "oracle"):
+        if predictor is None and self.predictor_name is not None:
             predictor = make_predictor(self.predictor_name, horizon=self.config.horizon)
         self.predictor = predictor
         self.planner = MpcPlanner(self.config)
@@ -88,7 +88,7 @@ class MpcCvPolicy(MpcPolicy):
 class MpcOraclePolicy(MpcPolicy):
     """The MPC with perfect foresight from a cloned simulator (evaluation only)."""
 
-    predictor_name = "oracle"
+    # no predictor by name: the oracle needs the env, so bind_env builds it
 
     def bind_env(self, env) -> None:
         from envs.oracle import OraclePredictor
