@@ -25,7 +25,13 @@ import cvxpy as cp
 import numpy as np
 
 from mp_planner.geometry import curvature_at, curve_speed, interpolate_polyline, wrap_angle
-from mp_planner.planning.chance import CollisionRows, DiscCover, allocate_risk, collision_rows
+from mp_planner.planning.chance import (
+    INACTIVE_BOUND,
+    CollisionRows,
+    DiscCover,
+    allocate_risk,
+    collision_rows,
+)
 from mp_planner.planning.osqp_direct import DirectOsqp
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.planning.vehicle_model import BicycleModel
@@ -419,7 +425,7 @@ class MpcPlanner:
         n, r = self.config.horizon, self.config.max_rows
         if rows is None:
             self.problem.row_normals.value = np.zeros((n * r, 2))
-            self.problem.row_bounds.value = np.full(n * r, -1.0e3)
+            self.problem.row_bounds.value = np.full(n * r, INACTIVE_BOUND)
         else:
             self.problem.row_normals.value = rows.normals.reshape(n * r, 2)
             self.problem.row_bounds.value = rows.bounds.reshape(n * r)
