@@ -43,7 +43,9 @@ class EpisodeResult:
         min_distance_m: smallest centre-to-centre distance to another vehicle.
         jerk_rms: RMS longitudinal jerk, m/s³.
         comfort_violation_frac: share of steps outside nuPlan's comfort limits.
-        fallback_rate: share of steps whose plan was not a hard-feasible solution (MPC only).
+        fallback_rate: share of steps that fell back to the emergency brake (MPC only).
+        slack_rate: share of steps whose plan needed the slack re-solve (MPC only): no
+            hard-feasible variant, collision rows relaxed.
         chance_violated, chance_total: π-weighted (agent, mode, step) chance constraints that
             the realized traffic violated, and all that could be checked (MPC only; see
             :mod:`mp_planner.metrics.chance`).
@@ -66,6 +68,7 @@ class EpisodeResult:
     jerk_rms: float
     comfort_violation_frac: float
     fallback_rate: float
+    slack_rate: float
     chance_violated: float
     chance_total: float
     policy_ms_median: float
@@ -97,7 +100,8 @@ def run_episode(
     obs, info = env.reset(seed=seed)
     policy.reset(obs, env.road_map)
     progress0 = info["route_progress"]
-    speeds, headings, ttcs, dists, act_ms, fallbacks = [], [], [], [], [], 0
+    speeds, headings, ttcs, dists, act_ms = [], [], [], [], []
+    fallbacks = slacked = 0
     speeds.append(float(obs["ego"][3]))
     headings.append(float(obs["ego"][2]))
     trails: dict[int, list[np.ndarray]] = {}
@@ -115,7 +119,8 @@ def run_episode(
         action = policy.act(obs)
         act_ms.append(1e3 * (time.perf_counter() - t0))
         plan = getattr(policy, "last_plan", None)
-        fallbacks += plan is not None and plan.variant in ("soft", "emergency")
+        fallbacks += plan is not None and plan.variant == "emergency"
+        slacked += plan is not None and plan.variant == "soft"
         plans.append(plan)
         if frames is not None:
             prediction = getattr(policy, "last_prediction", None)
@@ -169,6 +174,7 @@ def run_episode(
         jerk_rms=ride.jerk_rms if ride else 0.0,
         comfort_violation_frac=ride.violation_frac if ride else 0.0,
         fallback_rate=fallbacks / steps,
+        slack_rate=slacked / steps,
         chance_violated=chance_violated,
         chance_total=chance_total,
         policy_ms_median=float(np.median(act_ms)),
@@ -204,6 +210,7 @@ def summarize(results: list[EpisodeResult]) -> dict[str, object]:
         "jerk_rms",
         "comfort_violation_frac",
         "fallback_rate",
+        "slack_rate",
     ):
         mean, lo, hi = mean_interval(column(name))
         out[name], out[f"{name}_ci95"] = mean, (lo, hi)
@@ -285,7 +292,8 @@ def format_table(groups: list[dict]) -> str:
     """A table with one row per (scenario, policy) group of the JSON report."""
     head = (
         f"{'scenario':<13}{'policy':<17}{'n':>4}  {'collision %':<14}{'success %':<14}"
-        f"{'speed':>6}{'progress':>9}{'minTTC':>7}{'fallback':>9}{'chance':>8}{'plan ms':>8}"
+        f"{'speed':>6}{'progress':>9}{'minTTC':>7}{'fallback':>9}{'slack':>7}{'chance':>8}"
+        f"{'plan ms':>8}"
     )
     lines = [head, "-" * len(head)]
     for g in groups:
@@ -297,7 +305,7 @@ def format_table(groups: list[dict]) -> str:
             f"{g['scenario']:<13}{g['policy']:<17}{s['episodes']:>4}  "
             f"{_fmt_rate(s, 'collision_rate'):<14}{_fmt_rate(s, 'success_rate'):<14}"
             f"{s['mean_speed_mps']:>6.1f}{s['progress_m']:>9.0f}{s['min_ttc_s']:>7.1f}"
-            f"{100 * s['fallback_rate']:>8.1f}%{chance:>8}{plan:>8}"
+            f"{100 * s['fallback_rate']:>8.1f}%{100 * s['slack_rate']:>6.1f}%{chance:>8}{plan:>8}"
         )
     return "\n".join(lines)
 
@@ -354,10 +362,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--scenario",
         type=_scenarios,
-        default="all",
+        default="intersection",
         help=f"comma-separated scenario names or 'all' ({scenario_help})",
     )
-    parser.add_argument("--policy", type=_policies, default="idm", help="ego policy")
+    parser.add_argument(
+        "--policy", type=_policies, default="mpc-cv", help="ego policy (see --list-policies)"
+    )
     parser.add_argument(
         "--compare",
         type=_policies,
@@ -365,7 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated policies to run on the same seeds (overrides --policy)",
     )
     parser.add_argument("--list-policies", action="store_true", help="list policies and exit")
-    parser.add_argument("--episodes", type=_positive_int, default=2, help="episodes per scenario")
+    parser.add_argument("--episodes", type=_positive_int, default=10, help="episodes per scenario")
     parser.add_argument("--seed", type=int, default=10000, help="seed of the first episode")
     parser.add_argument("--workers", type=_positive_int, default=1, help="processes")
     parser.add_argument(

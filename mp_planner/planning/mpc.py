@@ -68,7 +68,13 @@ class MpcConfig:
         epsilon: per-agent collision-risk budget ε.
         drop_fraction: share of ε that dropped modes may use.
         agent_radius: agents farther than this from the ego now are ignored, metres.
-        max_jerk: |Δa| / dt bound, m/s³.
+        acceleration_range: (min, max) acceleration of hard-feasible plans, m/s², inside
+            nuPlan's comfort limits (−4.05…2.40); slack plans may also brake at the vehicle's
+            −5 (ContinuousAction's bound), as does the emergency brake.
+        max_jerk: |Δa| / dt bound, m/s³ (nuPlan's comfort limit is 8.37).
+        max_yaw_rate, max_lateral_acceleration_planned: comfort bounds (rad/s, m/s²; nuPlan:
+            0.95 and 4.89) turned into a steering bound per step from the nominal speed v:
+            ψ̇ = v sin β / (L/2) ≤ min(ω, A / v) with β = atan(½ tan δ).
         max_steering_rate: |Δδ| / dt bound, rad/s.
         brake_deceleration: deceleration of the brake nominal, m/s².
         max_lateral_acceleration: caps the reference speed in curves, m/s².
@@ -97,7 +103,10 @@ class MpcConfig:
     epsilon: float = 0.05
     drop_fraction: float = 0.5
     agent_radius: float = 50.0
-    max_jerk: float = 10.0
+    acceleration_range: tuple[float, float] = (-4.0, 2.3)
+    max_jerk: float = 8.0
+    max_yaw_rate: float = 0.9
+    max_lateral_acceleration_planned: float = 4.5
     max_steering_rate: float = 1.0
     brake_deceleration: float = 4.0
     max_lateral_acceleration: float = 3.0
@@ -178,15 +187,25 @@ class MpcProblem:
         self.row_bounds = cp.Parameter(n * r)
         self.lateral_limit = cp.Parameter(n, nonneg=True)
         self.lateral_slack_cap = cp.Parameter(nonneg=True)  # how far past the limit, metres
+        self.steering_limit = cp.Parameter(n, nonneg=True)  # comfort |δ| bound per step [rad]
 
         base = [x[0] == self.x0]
         for k in range(n):
             base.append(x[k + 1] == self.a_mats[k] @ x[k] + self.b_mats[k] @ u[k] + self.offsets[k])
         du_first = u[0] - self.u_prev
         du_rest = u[1:] - u[:-1]
+        a_min, a_max = config.acceleration_range
+        comfortable = [
+            u[:, 0] >= a_min,
+            u[:, 0] <= a_max,
+            cp.abs(u[:, 1]) <= self.steering_limit,
+        ]
+        harder_braking = [  # the slack problem may also brake as hard as the vehicle can
+            u[:, 0] >= -model.max_acceleration,
+            u[:, 0] <= a_max,
+            cp.abs(u[:, 1]) <= self.steering_limit,
+        ]
         base += [
-            cp.abs(u[:, 0]) <= model.max_acceleration,
-            cp.abs(u[:, 1]) <= model.max_steering,
             x[1:, 3] >= 0.0,
             cp.abs(du_first[0]) <= config.max_jerk * model.dt,
             cp.abs(du_first[1]) <= config.max_steering_rate * model.dt,
@@ -207,12 +226,18 @@ class MpcProblem:
         )
         self.hard = cp.Problem(
             cp.Minimize(cost),
-            [*base, row_lhs >= self.row_bounds, cp.abs(lateral) <= self.lateral_limit],
+            [
+                *base,
+                *comfortable,
+                row_lhs >= self.row_bounds,
+                cp.abs(lateral) <= self.lateral_limit,
+            ],
         )
         self.soft = cp.Problem(
             cp.Minimize(cost + w.slack * cp.sum(slack) + w.lateral_slack * cp.sum(lateral_slack)),
             [
                 *base,
+                *harder_braking,
                 row_lhs + slack >= self.row_bounds,
                 cp.abs(lateral) <= self.lateral_limit + lateral_slack,
                 lateral_slack <= self.lateral_slack_cap,
@@ -356,9 +381,18 @@ class MpcPlanner:
         prob.ref_heading.value = psi + wrap_angle(h_ref - psi)
         prob.ref_speed.value = self._speed_profile(route, s)
         prob.lateral_limit.value = np.full(self.config.horizon, self.config.lateral_limit)
+        prob.steering_limit.value = self._steering_limit(nominal.states[:-1, 3])
         # the soft problem may exceed the lane limit only as far as the ego already does
         _, d_now, _ = scene.route.project(nominal.states[0, :2] + origin)
         prob.lateral_slack_cap.value = max(abs(float(d_now)) - self.config.lateral_limit, 0.0) + 0.1
+
+    def _steering_limit(self, speeds: np.ndarray) -> np.ndarray:
+        """|δ| [rad] that keeps yaw rate and lateral acceleration comfortable at ``speeds``."""
+        cfg, model = self.config, self.model
+        v = np.maximum(speeds, 1.0)
+        omega = np.minimum(cfg.max_yaw_rate, cfg.max_lateral_acceleration_planned / v)
+        beta = np.arcsin(np.minimum(1.0, omega * model.length / (2.0 * v)))
+        return np.minimum(np.arctan(2.0 * np.tan(beta)), model.max_steering)
 
     def _set_dynamics(self, nominal: _Nominal) -> None:
         a_mats, b_mats, offsets = self.model.linearize(nominal.states[:-1], nominal.controls)
@@ -516,7 +550,8 @@ class MpcPlanner:
             x = states[-1]
             a = max(-model.max_acceleration, -x[3] / model.dt)
             delta = pure_pursuit_steering(scene.route.points, x[:2], x[2], x[3])
-            u = np.array([a, np.clip(delta, -model.max_steering, model.max_steering)])
+            limit = float(self._steering_limit(np.array([x[3]]))[0])
+            u = np.array([a, np.clip(delta, -limit, limit)])
             controls.append(u)
             states.append(model.step(x, u))
         return Plan(

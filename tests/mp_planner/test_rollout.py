@@ -18,6 +18,7 @@ SUMMARY_KEYS = {
     "jerk_rms",
     "comfort_violation_frac",
     "fallback_rate",
+    "slack_rate",
     "plan_ms_median",
     "plan_ms_p99",
     "predict_ms_median",

@@ -41,10 +41,11 @@ def test_infeasible_start_ends_in_a_counted_fallback_not_an_exception():
     plan = planner.plan(_scene(speed=15.0), _static_agent(8.0))
     assert plan.variant in ("soft", "emergency")
     assert plan.variant == "emergency" or plan.slack_used > 0.0
-    # braking as hard as the jerk limit allows: -2 m/s² now, the full -5 m/s² two steps later
-    limit = planner.config.max_jerk * planner.model.dt
-    assert plan.controls[0, 0] == pytest.approx(-limit, abs=1e-3)
-    assert plan.controls[2, 0] == pytest.approx(-planner.model.max_acceleration, abs=1e-3)
+    # braking as hard as the jerk limit allows, ramping down to the vehicle's full -5 m/s²
+    step = planner.config.max_jerk * planner.model.dt
+    a_max = planner.model.max_acceleration
+    ramp = np.maximum(-step * np.arange(1, 6), -a_max)
+    np.testing.assert_allclose(plan.controls[:5, 0], ramp, atol=1e-3)
     # slack may relax the collision rows, never push the ego out of its lane
     limit = planner.config.lateral_limit + 0.1
     assert np.abs(plan.states[:, 1]).max() <= limit + 1e-6
@@ -78,3 +79,36 @@ def test_garbage_solutions_are_rejected_not_used():
     assert not prob._plausible()
     prob.x.value = np.full_like(prob.x.value, np.inf)
     assert not prob._plausible()
+
+
+@pytest.mark.parametrize("speed", [2.0, 10.0, 25.0])
+def test_steering_limit_meets_the_yaw_rate_and_lateral_acceleration_bounds(speed):
+    planner = MpcPlanner()
+    cfg, model = planner.config, planner.model
+    delta = float(planner._steering_limit(np.array([speed]))[0])
+    beta = np.arctan(0.5 * np.tan(delta))
+    yaw_rate = speed * np.sin(beta) / (model.length / 2)
+    bound = min(cfg.max_yaw_rate, cfg.max_lateral_acceleration_planned / speed)
+    if delta < model.max_steering:
+        assert yaw_rate == pytest.approx(bound, rel=1e-9)  # the tighter of the two binds exactly
+    else:  # slow: the vehicle's own steering range binds first
+        assert speed < 5.0 and yaw_rate <= bound
+
+
+def test_hard_plans_stay_inside_nuplan_comfort():
+    planner = MpcPlanner()
+    a_min, a_max = planner.config.acceleration_range
+    scene = _scene(speed=0.0)  # from standstill the speed error would ask for +5 m/s²
+    plan = planner.plan(scene, None)
+    assert plan.variant in ("go", "brake")
+    assert plan.controls[:, 0].max() <= a_max + 1e-6
+    assert plan.controls[:, 0].min() >= a_min - 1e-6
+    # at 20 m/s, 1 m off the centreline: steering back stays within the yaw-rate bound
+    planner.reset()
+    scene = _scene(speed=20.0)
+    scene = scene.__class__(**{**scene.__dict__, "xy": scene.xy + np.array([0.0, 1.0])})
+    plan = planner.plan(scene, None)
+    yaw_rate = np.diff(plan.states[:, 2]) / planner.model.dt
+    lateral = plan.states[1:, 3] * yaw_rate
+    assert np.abs(lateral).max() <= planner.config.max_lateral_acceleration_planned + 0.05
+    assert np.abs(plan.states[-1, 1]) < 1.0  # and it does steer back
