@@ -5,6 +5,9 @@ Prints median figures measured on the machine at hand, side by side in one run:
 - ``env``: ms per policy step of :class:`envs.DrivingEnv` against the bare highway-env env of
   the same config, stepped in lockstep on the same seeds and actions (so the ratio is the cost
   of scene extraction and the observation), per scenario;
+- ``policy``: ms of a whole ego policy step (observe + predict + plan, e.g. ``mpc-cv``) and
+  of the planner's solves alone, against the bare highway-env step of the same traffic (the
+  bare env is stepped in lockstep with the policy's actions), per scenario;
 - ``collector``: TorchRL ``Collector`` frames/s with 1 worker against ``MultiSyncCollector``
   with 2 workers, on the same scenario and a random policy.
 """
@@ -69,6 +72,56 @@ def bench_env(scenario: str, steps: int) -> dict[str, float]:
     }
 
 
+def bench_policy(scenario: str, policy_name: str, steps: int) -> dict[str, float]:
+    """Policy step and solve times against the bare simulator step, in lockstep.
+
+    The DrivingEnv is driven by the policy; the bare highway-env env of the same config and
+    seed gets the same actions, so both simulate the same traffic. Episodes restart with the
+    next seed.
+    """
+    from policies import make_policy
+
+    env = envs.make(scenario)
+    spec = envs.get_spec(scenario)
+    policy = make_policy(policy_name)
+    policy.bind_env(env)
+    with traffic_profile(spec.traffic):
+        bare = spec.sim_class(config=sim_config(spec, None))
+
+    def reset(seed: int):
+        obs, _ = env.reset(seed=seed)
+        with traffic_profile(spec.traffic):
+            bare.reset(seed=seed)
+        policy.reset(obs, env.road_map)
+        return obs
+
+    act_s, sim_s, solve_ms, seed = [], [], [], 0
+    obs = reset(seed)
+    while len(act_s) < steps:
+        start = time.perf_counter()
+        action = policy.act(obs)
+        mid = time.perf_counter()
+        with traffic_profile(spec.traffic):
+            bare.step(action)
+        end = time.perf_counter()
+        act_s.append(mid - start)
+        sim_s.append(end - mid)
+        plan = getattr(policy, "last_plan", None)
+        if plan is not None:
+            solve_ms.append(plan.solve_ms)
+        obs, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            seed += 1
+            obs = reset(seed)
+    policy_ms = 1e3 * statistics.median(act_s)
+    sim_ms = 1e3 * statistics.median(sim_s)
+    out = {"policy_ms": policy_ms, "highway_env_ms": sim_ms, "ratio": policy_ms / sim_ms}
+    if solve_ms:
+        out["solve_ms_median"] = float(np.median(solve_ms))
+        out["solve_ms_p99"] = float(np.percentile(solve_ms, 99))
+    return out
+
+
 def _random_policy(td):
     td.set("action", torch.rand(2) * 2 - 1)
     return td
@@ -116,18 +169,35 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="few steps: a smoke run")
     parser.add_argument("--json", default=None, help="write the figures to this file")
     parser.add_argument("--collector-scenario", default="intersection", choices=envs.SCENARIOS)
+    parser.add_argument("--policy", default="mpc-cv", help="ego policy of the policy bench")
     args = parser.parse_args(argv)
     steps = 30 if args.quick else 400
     frames = 100 if args.quick else 2000
-    report: dict[str, dict] = {"env": {}, "collector": {}}
+    report: dict[str, dict] = {"env": {}, "policy": {}, "collector": {}}
     for name in tqdm(envs.SCENARIOS, desc="env step"):
         report["env"][name] = bench_env(name, steps)
+    for name in tqdm(envs.SCENARIOS, desc=f"{args.policy} step"):
+        report["policy"][name] = bench_policy(name, args.policy, steps // 2)
     report["collector"][args.collector_scenario] = bench_collector(args.collector_scenario, frames)
 
     print(f"{'scenario':<13}{'DrivingEnv ms':>14}{'highway-env ms':>16}{'ratio':>7}")
     for name, r in report["env"].items():
         print(
             f"{name:<13}{r['driving_env_ms']:>14.2f}{r['highway_env_ms']:>16.2f}{r['ratio']:>7.2f}"
+        )
+    print(
+        f"\n{'scenario':<13}{args.policy + ' step ms':>18}{'solve ms median':>17}"
+        f"{'solve ms p99':>14}{'highway-env ms':>16}{'ratio':>7}"
+    )
+    for name, r in report["policy"].items():
+        solve = (
+            f"{r['solve_ms_median']:>17.1f}{r['solve_ms_p99']:>14.1f}"
+            if "solve_ms_p99" in r
+            else f"{'-':>17}{'-':>14}"
+        )
+        print(
+            f"{name:<13}{r['policy_ms']:>18.1f}{solve}{r['highway_env_ms']:>16.2f}"
+            f"{r['ratio']:>7.2f}"
         )
     for name, r in report["collector"].items():
         print(
