@@ -137,3 +137,30 @@ def curvature_at(polyline: np.ndarray, s: np.ndarray | float, ds: float = 5.0) -
 def curve_speed(kappa: np.ndarray | float, max_lateral_acceleration: float) -> np.ndarray:
     """Speed [m/s] at which curvature ``kappa`` [1/m] gives the lateral acceleration limit."""
     return np.sqrt(max_lateral_acceleration / np.maximum(kappa, 1e-6))
+
+
+def to_agent_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """World points into an agent's canonical frame (the paper's M_u).
+
+    Translated to ``origin`` and rotated by −``heading``: +x along the agent's heading, +y
+    towards increasing heading (a pure rotation: no axis is flipped).
+
+    Args:
+        xy: [..., P, 2] world points, metres.
+        origin: [..., 2] the agent's position.
+        heading: [...] the agent's heading, radians.
+
+    Returns:
+        [..., P, 2] agent-frame points.
+    """
+    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
+    d = np.asarray(xy) - np.asarray(origin)[..., None, :]
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+
+def to_world_frame(xy: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`to_agent_frame`: [..., P, 2] agent-frame points into the world."""
+    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
+    xy = np.asarray(xy)
+    world = np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+    return world + np.asarray(origin)[..., None, :]

@@ -62,3 +62,21 @@ def test_repeated_vertices_are_rejected_and_detectable():
     assert distinct_vertex_mask(pts).tolist() == [True, True, False, True]
     with pytest.raises(ValueError, match="repeated"):
         project_to_polyline(pts, np.zeros(2))
+
+
+def test_agent_frame_round_trips_and_puts_the_heading_on_plus_x():
+    from mp_planner.geometry import to_agent_frame, to_world_frame
+
+    rng = np.random.default_rng(0)
+    xy = rng.normal(size=(4, 7, 2)) * 10
+    origin, heading = rng.normal(size=(4, 2)), rng.uniform(-np.pi, np.pi, size=4)
+    local = to_agent_frame(xy, origin, heading)
+    np.testing.assert_allclose(to_world_frame(local, origin, heading), xy, atol=1e-9)
+    ahead = origin + 3.0 * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    np.testing.assert_allclose(
+        to_agent_frame(ahead[:, None], origin, heading)[:, 0], [[3, 0]] * 4, atol=1e-9
+    )
+    turned = origin + 2.0 * np.stack([np.cos(heading + np.pi / 2), np.sin(heading + np.pi / 2)], -1)
+    np.testing.assert_allclose(
+        to_agent_frame(turned[:, None], origin, heading)[:, 0], [[0, 2]] * 4, atol=1e-9
+    )

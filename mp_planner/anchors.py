@@ -1,0 +1,155 @@
+"""Anchor trajectories: MultiPath's fixed set of K future templates, in the agent frame.
+
+Three ways to get them, as in the paper (Method, "Obtaining anchor trajectories", and the SDD
+set of the appendix):
+
+- :func:`kmeans` — k-means over futures in the canonical agent frame (translated to the
+  agent, rotated to its heading: :func:`mp_planner.geometry.to_agent_frame`), with the paper's
+  squared distance d(u, v) = Σ_t ||u_t − v_t||²;
+- :func:`uniform` — anchors spread uniformly over the part of trajectory space the data
+  occupies rather than over its density, for data whose futures pile up on a few modes
+  (k-means then spends most anchors on them). Our reading of the paper's "uniformly sampling
+  trajectory space": farthest-point sampling of the data's futures under the same distance;
+- :func:`enumerated` — straight, constant-speed anchors at evenly spaced orientations and
+  final distances, plus one stationary anchor.
+
+Futures are arrays ``[M, T, 2]`` (metres, agent frame, steps t = 1..T after the present);
+anchors ``[K, T, 2]``. Only complete futures (every step valid) are fitted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+METHODS = ("kmeans", "uniform", "enumerated")
+
+
+def _flat(futures: np.ndarray) -> np.ndarray:
+    futures = np.asarray(futures, dtype=np.float64)
+    if futures.ndim != 3 or futures.shape[-1] != 2:
+        raise ValueError(f"futures must be [M, T, 2], got shape {futures.shape}")
+    return futures.reshape(len(futures), -1)
+
+
+def _check_k(k: int, available: int) -> None:
+    if not 1 <= k <= available:
+        raise ValueError(f"k must be in 1..{available} (the number of futures), got {k}")
+
+
+def squared_distances(futures: np.ndarray, anchors: np.ndarray, chunk: int = 65536) -> np.ndarray:
+    """d(u, v) = Σ_t ||u_t − v_t||² between every future [M, T, 2] and anchor [K, T, 2]: [M, K]."""
+    x, c = _flat(futures), _flat(anchors)
+    if x.shape[1] != c.shape[1]:
+        raise ValueError(f"futures {futures.shape} and anchors {anchors.shape} differ in T")
+    c2 = np.sum(c * c, axis=1)
+    out = np.empty((len(x), len(c)))
+    for start in range(0, len(x), chunk):
+        xb = x[start : start + chunk]
+        out[start : start + chunk] = np.sum(xb * xb, axis=1)[:, None] - 2.0 * xb @ c.T + c2
+    return np.maximum(out, 0.0)
+
+
+def nearest_anchor(futures: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+    """[M] index of each future's nearest anchor (the paper's hard assignment k̂)."""
+    return np.argmin(squared_distances(futures, anchors), axis=1)
+
+
+def mean_nearest_distance(futures: np.ndarray, anchors: np.ndarray) -> float:
+    """Mean over futures of the per-step L2 distance (ADE, metres) to the nearest anchor."""
+    k_hat = nearest_anchor(futures, anchors)
+    diff = np.asarray(futures) - np.asarray(anchors)[k_hat]
+    return float(np.linalg.norm(diff, axis=-1).mean())
+
+
+def kmeans(
+    futures: np.ndarray,
+    k: int,
+    seed: int = 0,
+    iterations: int = 100,
+    max_samples: int = 200_000,
+) -> np.ndarray:
+    """k-means (k-means++ start, Lloyd iterations) over futures [M, T, 2]: anchors [k, T, 2].
+
+    Deterministic for a seed. At most ``max_samples`` futures, drawn uniformly with the seed,
+    are fitted. An empty cluster is re-seeded with the future farthest from its anchor.
+    """
+    x = _flat(futures)
+    _check_k(k, len(x))
+    rng = np.random.default_rng(seed)
+    if len(x) > max_samples:
+        x = x[np.sort(rng.choice(len(x), max_samples, replace=False))]
+    shape = (k, *np.asarray(futures).shape[1:])
+    centres = [x[rng.integers(len(x))]]
+    d2 = np.sum((x - centres[0]) ** 2, axis=1)
+    for _ in range(1, k):  # k-means++: the next centre with probability ∝ d²
+        total = d2.sum()
+        i = rng.choice(len(x), p=d2 / total) if total > 0 else rng.integers(len(x))
+        centres.append(x[i])
+        d2 = np.minimum(d2, np.sum((x - x[i]) ** 2, axis=1))
+    c = np.array(centres)
+    labels = None
+    for _ in range(iterations):
+        dist = squared_distances(x.reshape(len(x), *shape[1:]), c.reshape(shape))
+        new_labels = np.argmin(dist, axis=1)
+        if labels is not None and np.array_equal(new_labels, labels):
+            break
+        labels = new_labels
+        counts = np.bincount(labels, minlength=k)
+        sums = np.zeros_like(c)
+        np.add.at(sums, labels, x)
+        c = np.where(counts[:, None] > 0, sums / np.maximum(counts, 1)[:, None], c)
+        for j in np.flatnonzero(counts == 0):
+            far = int(np.argmax(dist[np.arange(len(x)), labels]))
+            c[j] = x[far]
+            labels[far] = j
+    return c.reshape(shape)
+
+
+def uniform(futures: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    """Farthest-point sampling of the futures [M, T, 2]: anchors [k, T, 2] spread over the
+    trajectory space the data covers, whatever its density. Deterministic for a seed."""
+    x = _flat(futures)
+    _check_k(k, len(x))
+    rng = np.random.default_rng(seed)
+    chosen = [int(rng.integers(len(x)))]
+    d2 = np.sum((x - x[chosen[0]]) ** 2, axis=1)
+    for _ in range(1, k):
+        i = int(np.argmax(d2))
+        chosen.append(i)
+        d2 = np.minimum(d2, np.sum((x - x[i]) ** 2, axis=1))
+    return np.asarray(futures, dtype=np.float64)[chosen]
+
+
+def enumerated(
+    horizon: int, orientations: int = 16, distances: tuple[float, ...] = (10.0, 20.0, 40.0)
+) -> np.ndarray:
+    """Straight anchors at ``orientations`` evenly spaced headings (the first straight ahead)
+    × final distances [m], covered at constant speed over ``horizon`` steps, then one
+    stationary anchor: [orientations · len(distances) + 1, horizon, 2]."""
+    if horizon < 1 or orientations < 1 or not distances or min(distances) <= 0:
+        raise ValueError(
+            f"need horizon >= 1, orientations >= 1 and positive distances, got {horizon}, "
+            f"{orientations}, {distances}"
+        )
+    frac = np.arange(1, horizon + 1) / horizon  # [T]
+    theta = 2.0 * np.pi * np.arange(orientations) / orientations
+    direction = np.stack([np.cos(theta), np.sin(theta)], axis=-1)  # [O, 2]
+    d = np.asarray(distances, dtype=np.float64)
+    lines = d[None, :, None, None] * frac[None, None, :, None] * direction[:, None, None, :]
+    lines = lines.reshape(-1, horizon, 2)
+    return np.concatenate([lines, np.zeros((1, horizon, 2))])
+
+
+def fit(method: str, futures: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    """Anchors [k, T, 2] by ``method`` (one of :data:`METHODS`; ``enumerated`` needs
+    k = 16 · 3 + 1 = 49 with its defaults, or call :func:`enumerated` directly)."""
+    if method == "kmeans":
+        return kmeans(futures, k, seed)
+    if method == "uniform":
+        return uniform(futures, k, seed)
+    if method == "enumerated":
+        anchors = enumerated(np.asarray(futures).shape[1])
+        if len(anchors) != k:
+            raise ValueError(f"the enumerated set has {len(anchors)} anchors, not k = {k}")
+        return anchors
+    raise ValueError(f"unknown anchor method {method!r}; choose one of {METHODS}")
