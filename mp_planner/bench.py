@@ -8,6 +8,8 @@ Prints median figures measured on the machine at hand, side by side in one run:
 - ``policy``: ms of a whole ego policy step (observe + predict + plan, e.g. ``mpc-cv``) and
   of the planner's solves alone, against the bare highway-env step of the same traffic (the
   bare env is stepped in lockstep with the policy's actions), per scenario;
+- ``raster``: median ms to rasterize one highway scene (the ego and 20 vehicles; road tiles
+  cached, as in training);
 - ``collector``: TorchRL ``Collector`` frames/s with 1 worker against ``MultiSyncCollector``
   with 2 workers, on the same scenario and a random policy.
 """
@@ -122,6 +124,26 @@ def bench_policy(scenario: str, policy_name: str, steps: int) -> dict[str, float
     return out
 
 
+def bench_raster(scenes: int) -> dict[str, float]:
+    """Median ms per scene of :class:`mp_planner.raster.Rasterizer` on highway scenes."""
+    from mp_planner.raster import Rasterizer
+
+    env = envs.make("highway")
+    _, info = env.reset(seed=0)
+    raster = Rasterizer(env.road_map)
+    pictured = []
+    for _ in range(scenes):
+        scene = info["scene"]
+        raster.render(scene)  # road tiles of this window, cached from here on
+        start = time.perf_counter()
+        raster.render(scene)
+        pictured.append(time.perf_counter() - start)
+        _, _, term, trunc, info = env.step(np.zeros(2))
+        if term or trunc:
+            _, info = env.reset(seed=len(pictured))
+    return {"ms_per_scene": 1e3 * statistics.median(pictured), "agents": scene.num_agents}
+
+
 def _random_policy(td):
     td.set("action", torch.rand(2) * 2 - 1)
     return td
@@ -173,11 +195,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     steps = 30 if args.quick else 400
     frames = 100 if args.quick else 2000
-    report: dict[str, dict] = {"env": {}, "policy": {}, "collector": {}}
+    report: dict[str, dict] = {"env": {}, "policy": {}, "raster": {}, "collector": {}}
     for name in tqdm(envs.SCENARIOS, desc="env step"):
         report["env"][name] = bench_env(name, steps)
     for name in tqdm(envs.SCENARIOS, desc=f"{args.policy} step"):
         report["policy"][name] = bench_policy(name, args.policy, steps // 2)
+    report["raster"]["highway"] = bench_raster(steps // 2)
     report["collector"][args.collector_scenario] = bench_collector(args.collector_scenario, frames)
 
     print(f"{'scenario':<13}{'DrivingEnv ms':>14}{'highway-env ms':>16}{'ratio':>7}")
@@ -199,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:<13}{r['policy_ms']:>18.1f}{solve}{r['highway_env_ms']:>16.2f}"
             f"{r['ratio']:>7.2f}"
         )
+    r = report["raster"]["highway"]
+    print(f"\nraster: {r['ms_per_scene']:.2f} ms per highway scene ({r['agents']} agents)")
     for name, r in report["collector"].items():
         print(
             f"collector on {name}: 1 worker {r['collector_1_worker_frames_per_s']:.0f} frames/s, "

@@ -15,6 +15,8 @@ def test_bench_quick_writes_every_figure(tmp_path):
     collector = report["collector"]["intersection"]
     assert collector["collector_1_worker_frames_per_s"] > 0
     assert collector["multisync_2_workers_frames_per_s"] > 0
+    assert report["raster"]["highway"]["ms_per_scene"] > 0
+    assert report["raster"]["highway"]["agents"] >= 20
     assert set(report["policy"]) == set(report["env"])
     for figures in report["policy"].values():
         assert figures["policy_ms"] > 0 and figures["ratio"] > 0

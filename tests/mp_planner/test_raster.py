@@ -1,0 +1,104 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mp_planner.raster import CHANNELS, RasterConfig, Rasterizer, channel_names, draw_boxes
+from mp_planner.types import Lane, RoadMap
+from tests.mp_planner.planning.synthetic import straight_scene
+
+RES = 0.5
+
+
+def _road() -> RoadMap:
+    """One lane along +x, 4 m wide: solid line at y = -2, striped at y = +2, 20 m/s."""
+    x = np.array([0.0, 200.0])
+    lane = Lane(
+        key=("a", "b", 0),
+        centerline=np.column_stack([x, [0.0, 0.0]]),
+        left_boundary=np.column_stack([x, [-2.0, -2.0]]),
+        right_boundary=np.column_stack([x, [2.0, 2.0]]),
+        line_types=(2, 1),
+        width=4.0,
+        speed_limit=20.0,
+    )
+    return RoadMap("test", (lane,))
+
+
+def _row(y: float, row0: int) -> int:
+    return int(np.floor(y / RES)) - row0
+
+
+def test_channel_list_is_documented_order():
+    assert CHANNELS[:3] == ("drivable", "centerline_dx", "centerline_dy")
+    assert CHANNELS[-1] == "agents_t0" and CHANNELS[7] == "agents_t-5"
+    assert len(channel_names(2)) == 7 + 3
+
+
+def test_road_channels_are_where_the_docs_say():
+    raster = Rasterizer(_road(), RasterConfig(size=64, resolution=RES))
+    row0, col0 = raster.window(np.array([50.0, 0.0]))
+    road = raster.road_layers(row0, col0)
+    col = 32
+    drivable_rows = np.flatnonzero(road[0][:, col])
+    assert drivable_rows.tolist() == list(range(_row(-2.0, row0), _row(2.0, row0)))  # 8 rows
+    assert road[1, _row(0.0, row0), col] == pytest.approx(1.0)  # travel direction +x
+    assert road[2, _row(0.0, row0), col] == pytest.approx(0.0)
+    assert road[3, _row(-2.0, row0), col] == 1.0 and road[3, _row(2.0, row0), col] == 0.0
+    assert road[4, _row(2.0, row0), col] == 1.0 and road[4, _row(-2.0, row0), col] == 0.0
+    assert set(np.unique(road[6][:, col])) == {0.0, 20.0}
+    edge = road[5][:, col]
+    assert edge.max() == pytest.approx(2.0) and edge[_row(-1.75, row0)] == pytest.approx(0.5)
+    assert edge[_row(3.0, row0)] == 0.0  # off the road
+
+
+def test_tiles_do_not_show():
+    small = Rasterizer(_road(), RasterConfig(size=64, resolution=RES, tile=16))
+    big = Rasterizer(_road(), RasterConfig(size=64, resolution=RES, tile=512))
+    for centre in ([3.0, 1.0], [77.3, -4.2]):
+        window = small.window(np.array(centre))
+        np.testing.assert_array_equal(small.road_layers(*window), big.road_layers(*window))
+
+
+@pytest.mark.parametrize("heading, rows, cols", [(0.0, 4, 10), (np.pi / 2, 10, 4)])
+def test_a_box_at_a_known_pose_covers_the_expected_pixels(heading, rows, cols):
+    config = RasterConfig(size=64, resolution=RES)
+    centre = np.array([10.0, 20.0])  # on a pixel corner: the 5 x 2 m box covers whole pixels
+    row0, col0 = int(20.0 / RES) - 32, int(10.0 / RES) - 32
+    out = draw_boxes(
+        centre[None, None],
+        np.array([[heading]]),
+        np.array([5.0]),
+        np.array([2.0]),
+        np.ones((1, 1), bool),
+        row0,
+        col0,
+        config,
+    )[0]
+    r, c = np.nonzero(out)
+    assert out.sum() == rows * cols
+    assert (r.max() - r.min() + 1, c.max() - c.min() + 1) == (rows, cols)
+    assert r.mean() + 0.5 == pytest.approx(32.0) and c.mean() + 0.5 == pytest.approx(32.0)
+
+
+def test_scene_render_puts_each_history_step_in_its_channel():
+    scene = straight_scene(speed=10.0)
+    xy = scene.xy.copy()
+    xy[0, :, 0] = 50.0 + 2.0 * np.arange(6)  # the ego moves 2 m per step
+    scene = scene.__class__(**{**scene.__dict__, "xy": xy})
+    raster = Rasterizer(_road(), RasterConfig(size=64, resolution=RES))
+    image = raster.render(scene)
+    assert image.shape == (len(CHANNELS), 64, 64)
+    _, col0 = raster.window(scene.current_xy[0])
+    for step in range(6):
+        cols = np.flatnonzero(image[7 + step].any(axis=0))
+        centre_x = (col0 + cols.mean() + 0.5) * RES
+        assert centre_x == pytest.approx(xy[0, step, 0], abs=RES)
+    assert image[-1, 32, 32] == 1.0  # the ego now, at the raster centre
+
+
+def test_bad_config_names_the_value():
+    with pytest.raises(ValueError, match="size must be an even"):
+        RasterConfig(size=127)
+    with pytest.raises(ValueError, match="resolution must be > 0"):
+        RasterConfig(resolution=0.0)
