@@ -10,9 +10,20 @@ from __future__ import annotations
 from torchrl.envs import GymWrapper, InitTracker, TransformedEnv
 
 
-def make_torchrl(name: str, device: str = "cpu", **kwargs) -> TransformedEnv:
-    """A TorchRL env for scenario ``name``; ``kwargs`` go to :class:`DrivingEnv`."""
-    from envs.driving_env import DrivingEnv
+def make_torchrl(
+    name: str, device: str = "cpu", episode_seeds: list[int] | None = None, **kwargs
+) -> TransformedEnv:
+    """A TorchRL env for scenario ``name``; ``kwargs`` go to :class:`DrivingEnv`.
 
-    base = GymWrapper(DrivingEnv(name, **kwargs), device=device)
+    With ``episode_seeds``, the env is wrapped in :class:`envs.seeded.SeededEpisodes`: the
+    collector's i-th episode uses the i-th seed, and observations carry ``episode_seed`` and
+    ``episode_step``.
+    """
+    from envs.driving_env import DrivingEnv
+    from envs.seeded import SeededEpisodes
+
+    env = DrivingEnv(name, **kwargs)
+    if episode_seeds is not None:
+        env = SeededEpisodes(env, episode_seeds)
+    base = GymWrapper(env, device=device)
     return TransformedEnv(base, InitTracker())

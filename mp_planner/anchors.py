@@ -49,9 +49,20 @@ def squared_distances(futures: np.ndarray, anchors: np.ndarray, chunk: int = 655
     return np.maximum(out, 0.0)
 
 
-def nearest_anchor(futures: np.ndarray, anchors: np.ndarray) -> np.ndarray:
-    """[M] index of each future's nearest anchor (the paper's hard assignment k̂)."""
-    return np.argmin(squared_distances(futures, anchors), axis=1)
+def nearest_anchor(
+    futures: np.ndarray, anchors: np.ndarray, mask: np.ndarray | None = None
+) -> np.ndarray:
+    """[M] index of each future's nearest anchor (the paper's hard assignment k̂).
+
+    With ``mask`` [M, T], only a future's valid steps count (a cut-short future is assigned
+    by the part that was observed).
+    """
+    if mask is None:
+        return np.argmin(squared_distances(futures, anchors), axis=1)
+    futures, anchors = np.asarray(futures, float), np.asarray(anchors, float)
+    diff = futures[:, None] - anchors[None]  # [M, K, T, 2]
+    d2 = np.sum(np.sum(diff**2, axis=-1) * np.asarray(mask, float)[:, None], axis=-1)
+    return np.argmin(d2, axis=1)
 
 
 def mean_nearest_distance(futures: np.ndarray, anchors: np.ndarray) -> float:

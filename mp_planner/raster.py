@@ -180,11 +180,24 @@ class Rasterizer:
         default: the ego's current position)."""
         if centre is None:
             centre = scene.current_xy[scene.ego_index]
+        return self.render_arrays(
+            scene.xy, scene.heading, scene.length, scene.width, scene.valid, centre
+        )
+
+    def render_arrays(
+        self,
+        xy: np.ndarray,
+        heading: np.ndarray,
+        length: np.ndarray,
+        width: np.ndarray,
+        valid: np.ndarray,
+        centre: np.ndarray,
+    ) -> np.ndarray:
+        """The raster of agents given as arrays (see :func:`draw_boxes`), centred on
+        ``centre`` [2] (world, metres)."""
         row0, col0 = self.window(np.asarray(centre, dtype=float))
         road = self.road_layers(row0, col0)
-        agents = draw_boxes(
-            scene.xy, scene.heading, scene.length, scene.width, scene.valid, row0, col0, self.config
-        )
+        agents = draw_boxes(xy, heading, length, width, valid, row0, col0, self.config)
         return np.concatenate([road, agents])
 
 

@@ -108,6 +108,22 @@ def draw_frame(
     return np.asarray(Image.open(buf).convert("RGB"))
 
 
+def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
+    """Saves a matplotlib figure as PNG, atomically (temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format="png", dpi=dpi)
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
 def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 5.0) -> Path:
     """Writes RGB frames as a looping GIF, atomically (temporary file, then rename)."""
     if not frames:

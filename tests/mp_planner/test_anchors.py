@@ -82,3 +82,13 @@ def test_bad_input_names_the_value(call, message):
     _, futures = _three_modes(50)
     with pytest.raises(ValueError, match=message):
         call(futures)
+
+
+def test_masked_assignment_uses_only_the_observed_steps():
+    a = anchors.enumerated(T, orientations=4, distances=(20.0,))
+    future = a[1].copy()
+    future[10:] = [-1e3, 0.0]  # garbage after the cut, far behind
+    mask = np.zeros((1, T), bool)
+    mask[0, :10] = True
+    assert anchors.nearest_anchor(future[None], a, mask).tolist() == [1]
+    assert anchors.nearest_anchor(future[None], a).tolist() != [1]

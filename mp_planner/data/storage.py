@@ -1,0 +1,259 @@
+"""On-disk prediction datasets: TorchRL memmap storages per split, and ``meta.json``.
+
+Layout of a dataset directory::
+
+    meta.json              counts, dt, H, T, seeds, versions, balancing histograms
+    road_maps.json         every scenario's lanes (so the loader rasterizes without envs)
+    train/scenes/ …        LazyMemmapStorage dump: one row per scene
+    train/samples/ …       one row per sample, pointing at its scene
+    val/…, test/…
+
+Scene rows: ``track_ids`` [N] int64, ``agents`` [N, H+1, 6] float32
+(:data:`~mp_planner.types.AGENT_FEATURES`), ``agents_valid`` [N, H+1] bool, ``scenario``
+(index into ``meta["scenarios"]``), ``episode`` (the episode's seed) and ``step``, int64.
+Sample rows: ``scene`` (row in the split's scenes) and ``slot`` int64, ``future`` [T, 2]
+float32 (world, metres) and ``future_valid`` [T] bool — vectors, not rasters: the loader
+rasterizes.
+
+Writing is atomic: everything goes to a hidden temporary directory beside the target, which is
+renamed into place only once ``meta.json`` is written; :func:`load_dataset` refuses a
+directory without a complete ``meta.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import LazyMemmapStorage
+
+from mp_planner.data.samples import LabelledEpisode
+from mp_planner.types import Lane, RoadMap
+
+SPLITS = ("train", "val", "test")
+FORMAT_VERSION = 1
+
+
+def split_of(episode_index: int) -> str:
+    """The split of the i-th episode of a scenario: i mod 10 in 0–7 train, 8 val, 9 test
+    (by episode, never by sample; an episode keeps its split as a dataset grows)."""
+    return SPLITS[0] if episode_index % 10 < 8 else SPLITS[1 + episode_index % 10 - 8]
+
+
+@dataclass
+class SplitData:
+    """Scenes [S] and samples [M] of one split, as TensorDicts."""
+
+    scenes: TensorDictBase
+    samples: TensorDictBase
+
+
+def episodes_to_split(
+    episodes: list[tuple[int, int, LabelledEpisode]], horizon: int, agents_shape: tuple
+) -> SplitData:
+    """Concatenates labelled episodes, given as (scenario index, seed, episode)."""
+    n, h1, f = agents_shape
+    parts_scenes, parts_samples, offset = [], [], 0
+    for scenario, seed, ep in episodes:
+        s = len(ep.scene_step)
+        parts_scenes.append(
+            {
+                "track_ids": ep.track_ids,
+                "agents": ep.agents,
+                "agents_valid": ep.agents_valid,
+                "scenario": np.full(s, scenario, dtype=np.int64),
+                "episode": np.full(s, seed, dtype=np.int64),
+                "step": ep.scene_step,
+            }
+        )
+        parts_samples.append(
+            {
+                "scene": ep.sample_scene + offset,
+                "slot": ep.sample_slot,
+                "future": ep.future,
+                "future_valid": ep.future_valid,
+            }
+        )
+        offset += s
+    empty_scenes = {
+        "track_ids": np.zeros((0, n), np.int64),
+        "agents": np.zeros((0, n, h1, f), np.float32),
+        "agents_valid": np.zeros((0, n, h1), bool),
+        "scenario": np.zeros(0, np.int64),
+        "episode": np.zeros(0, np.int64),
+        "step": np.zeros(0, np.int64),
+    }
+    empty_samples = {
+        "scene": np.zeros(0, np.int64),
+        "slot": np.zeros(0, np.int64),
+        "future": np.zeros((0, horizon, 2), np.float32),
+        "future_valid": np.zeros((0, horizon), bool),
+    }
+
+    def stack(parts: list[dict], empty: dict) -> TensorDict:
+        cols = {k: np.concatenate([p[k] for p in parts]) if parts else v for k, v in empty.items()}
+        size = len(next(iter(cols.values())))
+        return TensorDict(
+            {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in cols.items()}, [size]
+        )
+
+    return SplitData(stack(parts_scenes, empty_scenes), stack(parts_samples, empty_samples))
+
+
+def road_map_to_json(road_map: RoadMap) -> dict:
+    """A RoadMap as plain JSON values (polylines as lists of [x, y])."""
+    return {
+        "scenario": road_map.scenario,
+        "allow_lane_changes": road_map.allow_lane_changes,
+        "lanes": [
+            {
+                "key": list(lane.key),
+                "centerline": lane.centerline.tolist(),
+                "left_boundary": lane.left_boundary.tolist(),
+                "right_boundary": lane.right_boundary.tolist(),
+                "line_types": list(lane.line_types),
+                "width": lane.width,
+                "speed_limit": lane.speed_limit,
+                "forbidden": lane.forbidden,
+            }
+            for lane in road_map.lanes
+        ],
+    }
+
+
+def road_map_from_json(data: dict) -> RoadMap:
+    """The inverse of :func:`road_map_to_json`."""
+    lanes = tuple(
+        Lane(
+            key=tuple(ln["key"]),
+            centerline=np.asarray(ln["centerline"], dtype=float),
+            left_boundary=np.asarray(ln["left_boundary"], dtype=float),
+            right_boundary=np.asarray(ln["right_boundary"], dtype=float),
+            line_types=tuple(ln["line_types"]),
+            width=float(ln["width"]),
+            speed_limit=float(ln["speed_limit"]),
+            forbidden=bool(ln["forbidden"]),
+        )
+        for ln in data["lanes"]
+    )
+    return RoadMap(data["scenario"], lanes, bool(data["allow_lane_changes"]))
+
+
+def _dump(td: TensorDictBase, path: Path, scratch: Path) -> None:
+    if len(td) == 0:  # a memmap storage cannot hold zero rows: keep the schema only
+        path.mkdir(parents=True)
+        schema = {k: [list(v.shape[1:]), str(v.dtype)] for k, v in td.items()}
+        (path / "empty.json").write_text(json.dumps(schema))
+        return
+    storage = LazyMemmapStorage(len(td), scratch_dir=scratch)
+    storage.set(torch.arange(len(td)), td)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    storage.dumps(path)
+
+
+def _load(path: Path) -> TensorDictBase:
+    if (path / "empty.json").exists():
+        schema = json.loads((path / "empty.json").read_text())
+        return TensorDict(
+            {
+                k: torch.zeros((0, *shape), dtype=getattr(torch, d.split(".")[-1]))
+                for k, (shape, d) in schema.items()
+            },
+            [0],
+        )
+    meta = json.loads((path / "storage_metadata.json").read_text())
+    size = int(meta.get("len", meta.get("_len", 0))) or None
+    storage = LazyMemmapStorage(size or 1)
+    storage.loads(path)
+    return storage[torch.arange(len(storage))]
+
+
+def write_dataset(
+    out: str | Path,
+    splits: dict[str, SplitData],
+    meta: dict,
+    road_maps: dict[str, RoadMap],
+    overwrite: bool = False,
+) -> Path:
+    """Writes ``splits``, the scenarios' ``road_maps`` and ``meta`` to ``out`` atomically.
+
+    Raises:
+        FileExistsError: ``out`` exists and ``overwrite`` is False.
+    """
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out} exists; choose another --out or pass --overwrite")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        for name, split in splits.items():
+            for part in ("scenes", "samples"):
+                _dump(getattr(split, part), tmp / name / part, tmp / "scratch" / name / part)
+        shutil.rmtree(tmp / "scratch", ignore_errors=True)
+        maps = {name: road_map_to_json(rm) for name, rm in road_maps.items()}
+        (tmp / "road_maps.json").write_text(json.dumps(maps))
+        meta = {**meta, "format_version": FORMAT_VERSION, "complete": True}
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+        os.chmod(tmp, 0o755)
+        if out.exists():
+            trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+            os.rename(out, trash / "old")
+            os.rename(tmp, out)
+            shutil.rmtree(trash)
+        else:
+            os.rename(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+@dataclass
+class Dataset:
+    """A loaded dataset: ``meta`` and the :class:`SplitData` of each split."""
+
+    path: Path
+    meta: dict
+    splits: dict[str, SplitData]
+    road_maps: dict[str, RoadMap]
+
+    def split(self, name: str) -> SplitData:
+        if name not in self.splits:
+            raise KeyError(f"no split {name!r} in {self.path}; it has {sorted(self.splits)}")
+        return self.splits[name]
+
+
+def read_meta(path: str | Path) -> dict:
+    """``meta.json`` of a complete dataset.
+
+    Raises:
+        FileNotFoundError: not a dataset, or an interrupted build (no complete meta.json).
+    """
+    path = Path(path)
+    meta_file = path / "meta.json"
+    if not meta_file.exists():
+        raise FileNotFoundError(f"{path} is not a complete dataset (no meta.json)")
+    meta = json.loads(meta_file.read_text())
+    if not meta.get("complete"):
+        raise FileNotFoundError(f"{path} is not a complete dataset (meta.json not complete)")
+    return meta
+
+
+def load_dataset(path: str | Path) -> Dataset:
+    """Loads every split of the dataset at ``path`` into memory."""
+    path = Path(path)
+    meta = read_meta(path)
+    splits = {
+        name: SplitData(_load(path / name / "scenes"), _load(path / name / "samples"))
+        for name in SPLITS
+        if (path / name).exists()
+    }
+    maps = json.loads((path / "road_maps.json").read_text())
+    return Dataset(path, meta, splits, {k: road_map_from_json(v) for k, v in maps.items()})
