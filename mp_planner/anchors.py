@@ -164,3 +164,135 @@ def fit(method: str, futures: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
             raise ValueError(f"the enumerated set has {len(anchors)} anchors, not k = {k}")
         return anchors
     raise ValueError(f"unknown anchor method {method!r}; choose one of {METHODS}")
+
+
+def save_anchors(path: str, anchors: np.ndarray, **info) -> str:
+    """Writes anchors [K, T, 2] and ``info`` to a torch file, atomically."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    import torch
+
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    try:
+        torch.save({"anchors": torch.tensor(anchors, dtype=torch.float32), **info}, tmp)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return str(target)
+
+
+def load_anchors(path: str) -> tuple[np.ndarray, dict]:
+    """(anchors [K, T, 2], the rest of the file) of :func:`save_anchors`."""
+    import torch
+
+    data = torch.load(path, weights_only=True)
+    anchors = data.pop("anchors").numpy().astype(np.float64)
+    return anchors, data
+
+
+def draw(futures: np.ndarray, anchors: np.ndarray, path: str, title: str = "") -> str:
+    """The paper's anchor figure: futures in grey, anchors on top (agent frame, +x ahead)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mp_planner.viz import save_figure
+
+    rng = np.random.default_rng(0)
+    shown = futures[rng.choice(len(futures), min(len(futures), 20_000), replace=False)]
+    fig, ax = plt.subplots(figsize=(7, 6))
+    for f in shown:
+        ax.plot(f[:, 0], f[:, 1], color="0.6", lw=0.3, alpha=0.3)
+    colours = plt.cm.tab20(np.linspace(0, 1, len(anchors)))
+    for a, colour in zip(anchors, colours, strict=True):
+        ax.plot(a[:, 0], a[:, 1], "-", color=colour, lw=2)
+        ax.plot(a[-1, 0], a[-1, 1], "o", color=colour, ms=4)
+    ax.set_aspect("equal")
+    ax.invert_yaxis()  # highway-env's y points down on screen: keep the simulator's picture
+    ax.set_xlabel("x ahead [m]")
+    ax.set_ylabel("y [m] (towards increasing heading)")
+    ax.set_title(title or f"{len(anchors)} anchors over {len(shown)} futures")
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m mp_planner.anchors --data DIR --k 16 --method kmeans --out anchors.pt``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m mp_planner.anchors",
+        description="Fit MultiPath anchors on a dataset's complete train futures (agent frame), "
+        "save them and report the mean distance (ADE) of a future to its nearest anchor for "
+        "K = 8, 16, 32, 64.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument(
+        "--data", required=True, help="dataset directory (python -m mp_planner.data build)"
+    )
+    parser.add_argument("--k", type=int, default=16, help="anchors to save")
+    parser.add_argument("--method", choices=METHODS, default="kmeans")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", required=True, help="torch file for the anchors")
+    parser.add_argument("--png", default=None, help="picture of the anchors over the futures")
+    args = parser.parse_args(argv)
+
+    from mp_planner.data.loader import PredictionSamples
+    from mp_planner.data.storage import load_dataset
+
+    try:
+        dataset = load_dataset(args.data)
+    except FileNotFoundError as err:
+        parser.error(str(err))
+    train = PredictionSamples(dataset, "train").agent_frame_futures()
+    val = (
+        PredictionSamples(dataset, "val").agent_frame_futures() if "val" in dataset.splits else None
+    )
+    if len(train) == 0:
+        parser.error(f"{args.data} has no complete train futures to fit anchors on")
+    try:
+        anchors = fit(args.method, train, args.k, args.seed)
+    except ValueError as err:
+        parser.error(str(err))
+    print(
+        f"{args.method} anchors on {len(train)} complete train futures; ADE to the nearest anchor:"
+    )
+    print(f"{'K':>4}{'train m':>10}{'val m':>10}")
+    for k in (8, 16, 32, 64):
+        if args.method == "enumerated" or k > len(train):
+            continue
+        a = anchors if k == args.k else fit(args.method, train, k, args.seed)
+        v = (
+            f"{mean_nearest_distance(val, a):>10.2f}"
+            if val is not None and len(val)
+            else f"{'-':>10}"
+        )
+        print(f"{k:>4}{mean_nearest_distance(train, a):>10.2f}{v}")
+    save_anchors(
+        args.out,
+        anchors,
+        method=args.method,
+        k=len(anchors),
+        seed=args.seed,
+        dataset=str(args.data),
+        horizon=int(anchors.shape[1]),
+        dt=float(dataset.meta["dt"]),
+    )
+    print(f"wrote {args.out}")
+    if args.png:
+        print(f"wrote {draw(train, anchors, args.png, f'{args.method}, K = {len(anchors)}')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

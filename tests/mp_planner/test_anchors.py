@@ -92,3 +92,17 @@ def test_masked_assignment_uses_only_the_observed_steps():
     mask[0, :10] = True
     assert anchors.nearest_anchor(future[None], a, mask).tolist() == [1]
     assert anchors.nearest_anchor(future[None], a).tolist() != [1]
+
+
+def test_cli_fits_saves_and_draws(dataset_dir, tmp_path, capsys):
+    out, png = tmp_path / "a.pt", tmp_path / "a.png"
+    argv = ["--data", str(dataset_dir), "--k", "4", "--out", str(out), "--png", str(png)]
+    assert anchors.main(argv) == 0
+    saved, info = anchors.load_anchors(str(out))
+    assert saved.shape == (4, 5, 2) and info["method"] == "kmeans" and info["dt"] == 0.2
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    text = capsys.readouterr().out
+    assert "ADE to the nearest anchor" in text and "\n   8" in text
+    with pytest.raises(SystemExit):
+        anchors.main(["--data", str(tmp_path / "none"), "--out", str(out)])
+    assert "not a complete dataset" in capsys.readouterr().err

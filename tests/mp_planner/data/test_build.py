@@ -15,25 +15,8 @@ from mp_planner.data.build import build
 from mp_planner.data.loader import PredictionSamples
 from mp_planner.data.storage import load_dataset
 from policies import make_policy
-
-ENV = {"duration": 2.0}  # 10 policy steps per episode
-HORIZON = 5
-
-
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("data") / "merge"
-    build(
-        str(out),
-        ["merge"],
-        10,
-        seed=40,
-        env_kwargs=ENV,
-        horizon=HORIZON,
-        balance_cap=None,
-        progress=False,
-    )
-    return out
+from tests.conftest import SMALL_DATASET_ENV as ENV
+from tests.conftest import SMALL_DATASET_HORIZON as HORIZON
 
 
 def _independent_positions(seed: int) -> list[dict[int, np.ndarray]]:
