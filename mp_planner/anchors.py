@@ -168,24 +168,13 @@ def fit(method: str, futures: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
 
 def save_anchors(path: str, anchors: np.ndarray, **info) -> str:
     """Writes anchors [K, T, 2] and ``info`` to a torch file, atomically."""
-    import os
-    import tempfile
-    from pathlib import Path
-
     import torch
 
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    try:
+    from mp_planner.io import atomic_path
+
+    with atomic_path(path) as tmp:
         torch.save({"anchors": torch.tensor(anchors, dtype=torch.float32), **info}, tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return str(target)
+    return str(path)
 
 
 def load_anchors(path: str) -> tuple[np.ndarray, dict]:

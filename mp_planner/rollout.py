@@ -8,7 +8,6 @@ confidence intervals; ``--json`` keeps every episode.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -18,6 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 import envs
+from mp_planner.cli import json_object, positive_int
 from mp_planner.io import write_json_atomic
 from mp_planner.metrics import comfort, time_to_collision
 from mp_planner.metrics.chance import chance_violations
@@ -332,26 +332,6 @@ def _policies(text: str) -> list[str]:
     return _names(text, list(POLICIES), "policy")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _json_object(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise argparse.ArgumentTypeError(f"not valid JSON ({err}): {text!r}") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     scenario_help = "; ".join(f"{n}: {s.summary}" for n, s in envs.SCENARIO_SPECS.items())
     parser = argparse.ArgumentParser(
@@ -375,9 +355,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated policies to run on the same seeds (overrides --policy)",
     )
     parser.add_argument("--list-policies", action="store_true", help="list policies and exit")
-    parser.add_argument("--episodes", type=_positive_int, default=10, help="episodes per scenario")
+    parser.add_argument("--episodes", type=positive_int, default=10, help="episodes per scenario")
     parser.add_argument("--seed", type=int, default=10000, help="seed of the first episode")
-    parser.add_argument("--workers", type=_positive_int, default=1, help="processes")
+    parser.add_argument("--workers", type=positive_int, default=1, help="processes")
     parser.add_argument(
         "--duration",
         type=float,
@@ -386,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--env-config",
-        type=_json_object,
+        type=json_object,
         default=None,
         help="highway-env config overrides as a JSON object, e.g. '{\"vehicles_count\": 30}'",
     )

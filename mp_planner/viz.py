@@ -7,8 +7,6 @@ World frame as in :mod:`mp_planner.types`; the y axis is inverted to look like h
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -19,6 +17,7 @@ import numpy as np
 from matplotlib.patches import Ellipse, Polygon
 from PIL import Image
 
+from mp_planner.io import atomic_path
 from mp_planner.planning.mpc import Plan
 from mp_planner.prediction import Prediction
 from mp_planner.types import Scene
@@ -110,41 +109,24 @@ def draw_frame(
 
 def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
     """Saves a matplotlib figure as PNG, atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return Path(path)
 
 
 def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 5.0) -> Path:
     """Writes RGB frames as a looping GIF, atomically (temporary file, then rename)."""
     if not frames:
         raise ValueError("no frames to write")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(f) for f in frames]
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".gif", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         images[0].save(
             tmp,
+            format="GIF",
             save_all=True,
             append_images=images[1:],
             loop=0,
             duration=int(1000 / fps),
             optimize=True,
         )
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return Path(path)

@@ -8,29 +8,12 @@ show   draws one sample: its scene raster's channels with the agent's history an
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 import numpy as np
 
+from mp_planner.cli import json_object, positive_int
 from mp_planner.data.storage import SPLITS, load_dataset, read_meta
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
-    return value
-
-
-def _json_object(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise argparse.ArgumentTypeError(f"not JSON: {err}") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"must be a JSON object, got {text}")
-    return value
 
 
 def _cap(text: str) -> float | None:
@@ -59,10 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
         default="intersection,roundabout,highway,merge",
         help="comma-separated scenario names",
     )
-    b.add_argument("--episodes", type=_positive_int, default=10, help="episodes per scenario")
+    b.add_argument("--episodes", type=positive_int, default=10, help="episodes per scenario")
     b.add_argument(
         "--workers",
-        type=_positive_int,
+        type=positive_int,
         default=1,
         help="collector workers (MultiSyncCollector when > 1)",
     )
@@ -71,19 +54,26 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--policy", default="idm", help="ego policy driving the episodes")
     b.add_argument(
         "--env-config",
-        type=_json_object,
+        type=json_object,
         default=None,
         help="highway-env config overrides (JSON object)",
     )
     b.add_argument(
         "--duration", type=float, default=None, help="episode length, s (default: the scenario's)"
     )
-    b.add_argument("--horizon", type=_positive_int, default=30, help="T, future steps per sample")
+    b.add_argument("--horizon", type=positive_int, default=30, help="T, future steps per sample")
     b.add_argument(
         "--balance-cap",
         type=_cap,
         default=0.05,
         help="largest share of the train split per curvature x distance cell, or 'off'",
+    )
+    b.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run the --workers collectors on this Ray cluster (TorchRL's RayCollector; "
+        "needs the 'distributed' extra and this project on every node); same seeds, same data",
     )
     b.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     b.add_argument("--no-progress", action="store_true", help="hide progress bars")
@@ -234,6 +224,7 @@ def main(argv: list[str] | None = None) -> int:
                 balance_cap=args.balance_cap,
                 overwrite=args.overwrite,
                 progress=not args.no_progress,
+                ray_address=args.ray,
             )
         except (FileExistsError, ValueError, KeyError) as err:
             parser.error(str(err))

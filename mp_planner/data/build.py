@@ -51,8 +51,14 @@ def collect_episodes(
     policy: str = "idm",
     env_kwargs: dict | None = None,
     progress: bool = True,
+    ray_address: str | None = None,
 ):
-    """Yields ``(seed, EpisodeObservations)`` for every seed of ``seeds``, in completion order."""
+    """Yields ``(seed, EpisodeObservations)`` for every seed of ``seeds``, in completion order.
+
+    With ``ray_address``, the W workers are TorchRL's ``RayCollector`` remote collectors on
+    that Ray cluster (every node needs this project installed); the seeds, and so the
+    dataset, are the same as without.
+    """
     from torchrl.collectors import Collector, MultiSyncCollector
 
     env_kwargs = env_kwargs or {}
@@ -60,7 +66,19 @@ def collect_episodes(
     schedules = [seeds[w::workers] for w in range(workers)]
     makers = [functools.partial(_make_env, scenario, s, env_kwargs) for s in schedules if s]
     actor = CollectorPolicy(make_policy(policy), road_map)
-    if len(makers) == 1:
+    if ray_address is not None:
+        from torchrl.collectors.distributed import RayCollector
+
+        collector = RayCollector(
+            makers,
+            actor,
+            frames_per_batch=FRAMES_PER_BATCH * len(makers),
+            total_frames=2**62,  # torchrl 0.14's RayCollector yields nothing for -1 (endless)
+            ray_init_config={"address": ray_address},
+            num_collectors=len(makers),
+            sync=True,
+        )
+    elif len(makers) == 1:
         collector = Collector(makers[0], actor, frames_per_batch=FRAMES_PER_BATCH, total_frames=-1)
     else:
         collector = MultiSyncCollector(
@@ -113,6 +131,7 @@ def build(
     grid: BalanceGrid | None = None,
     overwrite: bool = False,
     progress: bool = True,
+    ray_address: str | None = None,
 ) -> dict:
     """Builds a dataset at ``out``; returns its meta (also written to ``meta.json``).
 
@@ -128,9 +147,10 @@ def build(
     for index, scenario in enumerate(scenarios):
         seeds = [seed + i for i in range(episodes)]
         counts[scenario] = {name: {"episodes": 0, "scenes": 0, "samples": 0} for name in SPLITS}
-        for ep_seed, obs in collect_episodes(
-            scenario, seeds, workers, policy, env_kwargs, progress
-        ):
+        episodes_of = collect_episodes(
+            scenario, seeds, workers, policy, env_kwargs, progress, ray_address
+        )
+        for ep_seed, obs in episodes_of:
             shape = obs.agents.shape[1:]
             ep = label_episode(obs, horizon)
             split = split_of(ep_seed - seed)
@@ -172,6 +192,7 @@ def build(
         },
         "balance": balance,
         "workers": workers,
+        "ray": ray_address is not None,
         "collect_seconds": collect_s,
         "samples_per_second": total_samples / collect_s,
         "versions": {

@@ -19,6 +19,17 @@ from tests.conftest import SMALL_DATASET_ENV as ENV
 from tests.conftest import SMALL_DATASET_HORIZON as HORIZON
 
 
+def _assert_same_data(a, b) -> None:
+    """Every split, part, key and value of two datasets are equal."""
+    assert set(a.splits) == set(b.splits)
+    for name in a.splits:
+        for part in ("scenes", "samples"):
+            ta, tb = getattr(a.split(name), part), getattr(b.split(name), part)
+            assert set(ta.keys()) == set(tb.keys())
+            for key in ta.keys():  # noqa: SIM118 (iterating a TensorDict walks its rows)
+                assert torch.equal(ta[key], tb[key]), (name, part, key)
+
+
 def _independent_positions(seed: int) -> list[dict[int, np.ndarray]]:
     """track id -> position at every step of an idm episode, from a fresh env."""
     env = envs.make("merge", **ENV)
@@ -86,13 +97,7 @@ def test_two_workers_build_the_same_dataset(dataset_dir, tmp_path):
         balance_cap=None,
         progress=False,
     )
-    a, b = load_dataset(dataset_dir), load_dataset(out)
-    for name in a.splits:
-        for part in ("scenes", "samples"):
-            ta, tb = getattr(a.split(name), part), getattr(b.split(name), part)
-            assert set(ta.keys()) == set(tb.keys())
-            for key in ta.keys():  # noqa: SIM118 (iterating a TensorDict walks its rows)
-                assert torch.equal(ta[key], tb[key]), (name, part, key)
+    _assert_same_data(load_dataset(dataset_dir), load_dataset(out))
 
 
 def test_an_interrupted_build_leaves_nothing_loadable(tmp_path, monkeypatch):
@@ -163,3 +168,48 @@ def test_cli_info_and_show(dataset_dir, tmp_path, capsys):
     assert "unknown scenario 'mall'" in capsys.readouterr().err
     meta = json.loads((dataset_dir / "meta.json").read_text())
     assert meta["complete"] is True and meta["versions"]["torchrl"].startswith("0.14")
+
+
+@pytest.fixture
+def ray_cluster():
+    """A local 2-CPU Ray head node, started and stopped by the test."""
+    import shutil
+    import socket
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    ray_bin = shutil.which("ray") or str(Path(sys.executable).parent / "ray")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    start = [ray_bin, "start", "--head", "--num-cpus", "2", "--port", str(port)]
+    start += ["--include-dashboard", "false", "--disable-usage-stats"]
+    subprocess.run(start, check=True, capture_output=True, timeout=120)
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        import ray
+
+        ray.shutdown()
+        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120)
+
+
+@pytest.mark.slow  # 5-7 min here: RayCollector's remote collectors sit mostly idle (open)
+def test_ray_collection_gives_the_same_dataset(dataset_dir, ray_cluster, tmp_path):
+    out = tmp_path / "ray"
+    build(
+        str(out),
+        ["merge"],
+        10,
+        seed=40,
+        workers=2,
+        env_kwargs=ENV,
+        horizon=HORIZON,
+        balance_cap=None,
+        progress=False,
+        ray_address=ray_cluster,
+    )
+    ray_data = load_dataset(out)
+    assert ray_data.meta["ray"] is True
+    _assert_same_data(load_dataset(dataset_dir), ray_data)
