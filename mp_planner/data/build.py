@@ -173,7 +173,7 @@ def build(
             balance["train_after"] = grid.histogram(cells[keep])
             balance["train_samples_before"] = len(cells)
             balance["train_samples_after"] = len(keep)
-            data = SplitData(data.scenes, data.samples[torch.from_numpy(keep)])
+            data = _drop_unused_scenes(SplitData(data.scenes, data.samples[torch.from_numpy(keep)]))
         splits[name] = data
     meta = {
         "scenarios": list(scenarios),
@@ -203,6 +203,15 @@ def build(
     road_maps = {name: road_map_of(name, env_kwargs, seed) for name in scenarios}
     write_dataset(out, splits, meta, road_maps, overwrite=overwrite)
     return meta
+
+
+def _drop_unused_scenes(data: SplitData) -> SplitData:
+    """Keeps only the scenes some sample points at (balancing drops most of some scenes'
+    samples), renumbering ``samples["scene"]``."""
+    used, remap = torch.unique(data.samples["scene"], return_inverse=True)
+    samples = data.samples.clone()
+    samples["scene"] = remap
+    return SplitData(data.scenes[used], samples)
 
 
 def _cells(data: SplitData, grid: BalanceGrid) -> np.ndarray:

@@ -213,3 +213,29 @@ def test_ray_collection_gives_the_same_dataset(dataset_dir, ray_cluster, tmp_pat
     ray_data = load_dataset(out)
     assert ray_data.meta["ray"] is True
     _assert_same_data(load_dataset(dataset_dir), ray_data)
+
+
+def test_balanced_train_split_keeps_only_referenced_scenes(tmp_path):
+    from mp_planner.data.balance import BalanceGrid
+
+    out = tmp_path / "balanced"
+    grid = BalanceGrid(curvature_bins=5, distance_bins=10, max_distance=30.0)
+    build(
+        str(out),
+        ["merge"],
+        2,
+        seed=40,
+        env_kwargs=ENV,
+        horizon=HORIZON,
+        balance_cap=0.2,
+        grid=grid,
+        progress=False,
+    )
+    ds = load_dataset(out)
+    train = ds.split("train")
+    bal = ds.meta["balance"]
+    assert bal["train_samples_after"] == len(train.samples) < bal["train_samples_before"]
+    kept = np.bincount(train.samples["scene"].numpy(), minlength=len(train.scenes))
+    assert (kept > 0).all()  # no scene without a sample
+    after = np.array(bal["train_after"])
+    assert after.max() <= 0.5 * after.sum()
