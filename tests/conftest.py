@@ -14,20 +14,25 @@ SMALL_DATASET_ENV = {"duration": 2.0}  # 10 policy steps per episode
 SMALL_DATASET_HORIZON = 5
 
 
-@pytest.fixture(scope="session")
-def dataset_dir(tmp_path_factory):
-    """A tiny merge dataset: 10 idm episodes of 2 s (seeds 40-49), T = 5, no balancing."""
+def build_small_dataset(out, **overrides):
+    """Builds the tiny merge dataset at ``out``: 10 idm episodes of 2 s (seeds 40-49), T = 5,
+    no balancing; ``overrides`` go to :func:`mp_planner.data.build.build`."""
     from mp_planner.data.build import build
 
-    out = tmp_path_factory.mktemp("data") / "merge"
-    build(
-        str(out),
-        ["merge"],
-        10,
-        seed=40,
-        env_kwargs=SMALL_DATASET_ENV,
-        horizon=SMALL_DATASET_HORIZON,
-        balance_cap=None,
-        progress=False,
-    )
+    settings = {
+        "seed": 40,
+        "env_kwargs": SMALL_DATASET_ENV,
+        "horizon": SMALL_DATASET_HORIZON,
+        "balance_cap": None,
+        "progress": False,
+        **overrides,
+    }
+    episodes = settings.pop("episodes", 10)
+    build(str(out), ["merge"], episodes, **settings)
     return out
+
+
+@pytest.fixture(scope="session")
+def dataset_dir(tmp_path_factory):
+    """The tiny merge dataset of :func:`build_small_dataset`, built once per session."""
+    return build_small_dataset(tmp_path_factory.mktemp("data") / "merge")

@@ -11,12 +11,12 @@ import torch
 import envs
 from mp_planner.data import storage
 from mp_planner.data.__main__ import main as data_main
-from mp_planner.data.build import build
 from mp_planner.data.loader import PredictionSamples
 from mp_planner.data.storage import load_dataset
 from policies import make_policy
 from tests.conftest import SMALL_DATASET_ENV as ENV
 from tests.conftest import SMALL_DATASET_HORIZON as HORIZON
+from tests.conftest import build_small_dataset
 
 
 def _assert_same_data(a, b) -> None:
@@ -85,18 +85,7 @@ def test_no_episode_is_in_two_splits_and_meta_counts_match(dataset_dir):
 
 
 def test_two_workers_build_the_same_dataset(dataset_dir, tmp_path):
-    out = tmp_path / "w2"
-    build(
-        str(out),
-        ["merge"],
-        10,
-        seed=40,
-        workers=2,
-        env_kwargs=ENV,
-        horizon=HORIZON,
-        balance_cap=None,
-        progress=False,
-    )
+    out = build_small_dataset(tmp_path / "w2", workers=2)
     _assert_same_data(load_dataset(dataset_dir), load_dataset(out))
 
 
@@ -113,16 +102,7 @@ def test_an_interrupted_build_leaves_nothing_loadable(tmp_path, monkeypatch):
     real_dump = storage._dump
     monkeypatch.setattr(storage, "_dump", failing_dump)
     with pytest.raises(KeyboardInterrupt):
-        build(
-            str(out),
-            ["merge"],
-            1,
-            seed=40,
-            env_kwargs=ENV,
-            horizon=HORIZON,
-            balance_cap=None,
-            progress=False,
-        )
+        build_small_dataset(out, episodes=1)
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []  # the temporary directory is gone too
     (out / "train").mkdir(parents=True)  # a directory without a complete meta.json
@@ -197,19 +177,7 @@ def ray_cluster():
 
 @pytest.mark.slow  # 5-7 min here: RayCollector's remote collectors sit mostly idle (open)
 def test_ray_collection_gives_the_same_dataset(dataset_dir, ray_cluster, tmp_path):
-    out = tmp_path / "ray"
-    build(
-        str(out),
-        ["merge"],
-        10,
-        seed=40,
-        workers=2,
-        env_kwargs=ENV,
-        horizon=HORIZON,
-        balance_cap=None,
-        progress=False,
-        ray_address=ray_cluster,
-    )
+    out = build_small_dataset(tmp_path / "ray", workers=2, ray_address=ray_cluster)
     ray_data = load_dataset(out)
     assert ray_data.meta["ray"] is True
     _assert_same_data(load_dataset(dataset_dir), ray_data)
@@ -220,17 +188,7 @@ def test_balanced_train_split_keeps_only_referenced_scenes(tmp_path):
 
     out = tmp_path / "balanced"
     grid = BalanceGrid(curvature_bins=5, distance_bins=10, max_distance=30.0)
-    build(
-        str(out),
-        ["merge"],
-        2,
-        seed=40,
-        env_kwargs=ENV,
-        horizon=HORIZON,
-        balance_cap=0.2,
-        grid=grid,
-        progress=False,
-    )
+    build_small_dataset(out, episodes=2, balance_cap=0.2, grid=grid)
     ds = load_dataset(out)
     train = ds.split("train")
     bal = ds.meta["balance"]
@@ -238,4 +196,4 @@ def test_balanced_train_split_keeps_only_referenced_scenes(tmp_path):
     kept = np.bincount(train.samples["scene"].numpy(), minlength=len(train.scenes))
     assert (kept > 0).all()  # no scene without a sample
     after = np.array(bal["train_after"])
-    assert after.max() <= 0.5 * after.sum()
+    assert after.max() <= 0.2 * after.sum()
