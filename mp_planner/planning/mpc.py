@@ -195,17 +195,9 @@ class MpcProblem:
         du_first = u[0] - self.u_prev
         du_rest = u[1:] - u[:-1]
         a_min, a_max = config.acceleration_range
-        comfortable = [
-            u[:, 0] >= a_min,
-            u[:, 0] <= a_max,
-            cp.abs(u[:, 1]) <= self.steering_limit,
-        ]
-        harder_braking = [  # the slack problem may also brake as hard as the vehicle can
-            u[:, 0] >= -model.max_acceleration,
-            u[:, 0] <= a_max,
-            cp.abs(u[:, 1]) <= self.steering_limit,
-        ]
         base += [
+            u[:, 0] <= a_max,
+            cp.abs(u[:, 1]) <= self.steering_limit,
             x[1:, 3] >= 0.0,
             cp.abs(du_first[0]) <= config.max_jerk * model.dt,
             cp.abs(du_first[1]) <= config.max_steering_rate * model.dt,
@@ -228,7 +220,7 @@ class MpcProblem:
             cp.Minimize(cost),
             [
                 *base,
-                *comfortable,
+                u[:, 0] >= a_min,
                 row_lhs >= self.row_bounds,
                 cp.abs(lateral) <= self.lateral_limit,
             ],
@@ -237,7 +229,7 @@ class MpcProblem:
             cp.Minimize(cost + w.slack * cp.sum(slack) + w.lateral_slack * cp.sum(lateral_slack)),
             [
                 *base,
-                *harder_braking,
+                u[:, 0] >= -model.max_acceleration,  # slack plans may brake as hard as it can
                 row_lhs + slack >= self.row_bounds,
                 cp.abs(lateral) <= self.lateral_limit + lateral_slack,
                 lateral_slack <= self.lateral_slack_cap,
