@@ -31,6 +31,24 @@ from envs.scenarios import sim_config, traffic_profile
 from mp_planner.io import write_json_atomic
 
 
+class _BareSim:
+    """The bare highway-env env of a scenario's config, reset and stepped under the
+    scenario's traffic profile, to run in lockstep beside a DrivingEnv."""
+
+    def __init__(self, scenario: str) -> None:
+        self.spec = envs.get_spec(scenario)
+        with traffic_profile(self.spec.traffic):
+            self.env = self.spec.sim_class(config=sim_config(self.spec, None))
+
+    def reset(self, seed: int) -> None:
+        with traffic_profile(self.spec.traffic):
+            self.env.reset(seed=seed)
+
+    def step(self, action: np.ndarray) -> None:
+        with traffic_profile(self.spec.traffic):
+            self.env.step(action)
+
+
 def bench_env(scenario: str, steps: int) -> dict[str, float]:
     """Median ms per step of DrivingEnv and of bare highway-env, in lockstep.
 
@@ -39,15 +57,11 @@ def bench_env(scenario: str, steps: int) -> dict[str, float]:
     is therefore the cost of scene extraction and the observation alone.
     """
     action = np.zeros(2)
-    env = envs.make(scenario)
-    spec = envs.get_spec(scenario)
-    with traffic_profile(spec.traffic):
-        bare = spec.sim_class(config=sim_config(spec, None))
+    env, bare = envs.make(scenario), _BareSim(scenario)
 
     def reset(seed: int) -> None:
         env.reset(seed=seed)
-        with traffic_profile(spec.traffic):
-            bare.reset(seed=seed)
+        bare.reset(seed)
 
     wrapped, raw, seed = [], [], 0
     reset(seed)
@@ -55,8 +69,7 @@ def bench_env(scenario: str, steps: int) -> dict[str, float]:
         start = time.perf_counter()
         _, _, term, trunc, _ = env.step(action)
         mid = time.perf_counter()
-        with traffic_profile(spec.traffic):
-            bare.step(action)
+        bare.step(action)
         end = time.perf_counter()
         wrapped.append(mid - start)
         raw.append(end - mid)
@@ -83,17 +96,13 @@ def bench_policy(scenario: str, policy_name: str, steps: int) -> dict[str, float
     """
     from policies import make_policy
 
-    env = envs.make(scenario)
-    spec = envs.get_spec(scenario)
+    env, bare = envs.make(scenario), _BareSim(scenario)
     policy = make_policy(policy_name)
     policy.bind_env(env)
-    with traffic_profile(spec.traffic):
-        bare = spec.sim_class(config=sim_config(spec, None))
 
     def reset(seed: int):
         obs, _ = env.reset(seed=seed)
-        with traffic_profile(spec.traffic):
-            bare.reset(seed=seed)
+        bare.reset(seed)
         policy.reset(obs, env.road_map)
         return obs
 
@@ -103,8 +112,7 @@ def bench_policy(scenario: str, policy_name: str, steps: int) -> dict[str, float
         start = time.perf_counter()
         action = policy.act(obs)
         mid = time.perf_counter()
-        with traffic_profile(spec.traffic):
-            bare.step(action)
+        bare.step(action)
         end = time.perf_counter()
         act_s.append(mid - start)
         sim_s.append(end - mid)

@@ -169,8 +169,7 @@ def _load(path: Path) -> TensorDictBase:
             [0],
         )
     meta = json.loads((path / "storage_metadata.json").read_text())
-    size = int(meta.get("len", meta.get("_len", 0))) or None
-    storage = LazyMemmapStorage(size or 1)
+    storage = LazyMemmapStorage(int(meta["len"]))  # the dumped row count
     storage.loads(path)
     return storage[torch.arange(len(storage))]
 
