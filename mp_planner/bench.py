@@ -152,6 +152,104 @@ def bench_raster(scenes: int) -> dict[str, float]:
     return {"ms_per_scene": 1e3 * statistics.median(pictured), "agents": scene.num_agents}
 
 
+def _highway_scenes(count: int, seed: int = 0) -> list:
+    """``count`` consecutive highway scenes of an idle ego (20 vehicles)."""
+    env = envs.make("highway")
+    _, info = env.reset(seed=seed)
+    scenes = []
+    for _ in range(count):
+        scenes.append(info["scene"])
+        _, _, term, trunc, info = env.step(np.zeros(2))
+        if term or trunc:
+            _, info = env.reset(seed=seed + len(scenes))
+    env.close()
+    return scenes
+
+
+def _first_agents(scene, n: int):
+    """The scene with only its first ``n`` agents (the ego first)."""
+    from dataclasses import replace
+
+    keep = slice(0, n)
+    return replace(
+        scene,
+        track_ids=scene.track_ids[keep],
+        xy=scene.xy[keep],
+        heading=scene.heading[keep],
+        speed=scene.speed[keep],
+        length=scene.length[keep],
+        width=scene.width[keep],
+        valid=scene.valid[keep],
+    )
+
+
+def bench_prediction(
+    checkpoint: str | None, scenes: int, agents: tuple[int, ...] = (1, 5, 10, 20)
+) -> dict[str, dict[str, float]]:
+    """Median ms of one MultiPath ``predict`` (every other agent of the scene, one forward
+    pass) on highway scenes cut to the ego + n agents."""
+    from mp_planner.predictors import make_predictor
+
+    predictor = make_predictor("multipath", checkpoint=checkpoint)
+    frames = _highway_scenes(scenes)
+    out = {}
+    for n in agents:
+        times = []
+        for scene in frames:
+            cut = _first_agents(scene, n + 1)
+            predictor.predict(cut)  # road tiles of this window cached from here on
+            start = time.perf_counter()
+            predictor.predict(cut)
+            times.append(time.perf_counter() - start)
+        ms = 1e3 * statistics.median(times)
+        out[str(n)] = {"ms_per_scene": ms, "ms_per_agent": ms / n}
+    return out
+
+
+def bench_training(checkpoint: str | None, steps: int, batch_size: int = 16) -> dict[str, float]:
+    """Training steps (forward, backward, AdamW) of the shipped model's config on highway
+    windows: agent samples/s and windows/s (the futures are zeros: timing only)."""
+    import torch
+
+    from mp_planner.data.windows import collate_windows, cover_windows, window_item
+    from mp_planner.models.checkpoint import load_checkpoint
+    from mp_planner.predictors.learned import CHECKPOINT_DIR, scene_agents
+    from mp_planner.raster import Rasterizer
+    from mp_planner.train import compute_loss
+
+    net, _ = load_checkpoint(checkpoint or CHECKPOINT_DIR / "multipath.pt")
+    cfg = net.config
+    items, raster = [], None
+    for scene in _highway_scenes(batch_size * 2):
+        raster = raster or Rasterizer(scene.road_map, cfg.raster)
+        for centre, members in cover_windows(scene.current_xy, cfg.window_half_extent):
+            item = window_item(scene_agents(scene), scene.valid, members, centre, raster)
+            item["future"] = np.zeros((len(members), cfg.horizon, 2), np.float32)
+            item["future_valid"] = np.ones((len(members), cfg.horizon), bool)
+            items.append(item)
+    batches = [collate_windows(items[i : i + batch_size]) for i in range(0, len(items), batch_size)]
+    batches = [b for b in batches if len(b["raster"]) == batch_size]
+    net.train()
+    optimizer = torch.optim.AdamW(net.parameters(), lr=1e-4)
+    times, agents = [], []
+    for i in range(steps + 2):
+        batch = batches[i % len(batches)]
+        start = time.perf_counter()
+        loss = compute_loss(net, batch)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if i >= 2:  # the first steps warm up allocators
+            times.append(time.perf_counter() - start)
+            agents.append(len(batch["future"]))
+    return {
+        "agent_samples_per_s": float(sum(agents) / sum(times)),
+        "windows_per_s": float(batch_size * len(times) / sum(times)),
+        "agents_per_window": float(np.mean(agents) / batch_size),
+        "batch_windows": batch_size,
+    }
+
+
 def _random_policy(td):
     td.set("action", torch.rand(2) * 2 - 1)
     return td
@@ -200,27 +298,52 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", default=None, help="write the figures to this file")
     parser.add_argument("--collector-scenario", default="intersection", choices=envs.SCENARIOS)
     parser.add_argument("--policy", default="mpc-cv", help="ego policy of the policy bench")
+    parser.add_argument(
+        "--checkpoint",
+        default=None,
+        help="MultiPath checkpoint of the prediction benches (default: shipped)",
+    )
+    parser.add_argument(
+        "--only",
+        nargs="*",
+        default=None,
+        choices=("env", "policy", "raster", "prediction", "training", "collector"),
+        help="run only these sections",
+    )
     args = parser.parse_args(argv)
     steps = 30 if args.quick else 400
     frames = 100 if args.quick else 2000
-    report: dict[str, dict] = {"env": {}, "policy": {}, "raster": {}, "collector": {}}
-    for name in tqdm(envs.SCENARIOS, desc="env step"):
-        report["env"][name] = bench_env(name, steps)
-    for name in tqdm(envs.SCENARIOS, desc=f"{args.policy} step"):
-        report["policy"][name] = bench_policy(name, args.policy, steps // 2)
-    report["raster"]["highway"] = bench_raster(steps // 2)
-    report["collector"][args.collector_scenario] = bench_collector(args.collector_scenario, frames)
+    sections = args.only or ["env", "policy", "raster", "prediction", "training", "collector"]
+    report: dict[str, dict] = {name: {} for name in sections}
+    if "env" in sections:
+        for name in tqdm(envs.SCENARIOS, desc="env step"):
+            report["env"][name] = bench_env(name, steps)
+    if "policy" in sections:
+        for name in tqdm(envs.SCENARIOS, desc=f"{args.policy} step"):
+            report["policy"][name] = bench_policy(name, args.policy, steps // 2)
+    if "raster" in sections:
+        report["raster"]["highway"] = bench_raster(steps // 2)
+    if "prediction" in sections:
+        report["prediction"] = bench_prediction(args.checkpoint, 10 if args.quick else 100)
+    if "training" in sections:
+        report["training"] = bench_training(args.checkpoint, 3 if args.quick else 30)
+    if "collector" in sections:
+        report["collector"][args.collector_scenario] = bench_collector(
+            args.collector_scenario, frames
+        )
 
-    print(f"{'scenario':<13}{'DrivingEnv ms':>14}{'highway-env ms':>16}{'ratio':>7}")
-    for name, r in report["env"].items():
+    if report.get("env"):
+        print(f"{'scenario':<13}{'DrivingEnv ms':>14}{'highway-env ms':>16}{'ratio':>7}")
+    for name, r in report.get("env", {}).items():
         print(
             f"{name:<13}{r['driving_env_ms']:>14.2f}{r['highway_env_ms']:>16.2f}{r['ratio']:>7.2f}"
         )
-    print(
-        f"\n{'scenario':<13}{args.policy + ' step ms':>18}{'solve ms median':>17}"
-        f"{'solve ms p99':>14}{'highway-env ms':>16}{'ratio':>7}"
-    )
-    for name, r in report["policy"].items():
+    if report.get("policy"):
+        print(
+            f"\n{'scenario':<13}{args.policy + ' step ms':>18}{'solve ms median':>17}"
+            f"{'solve ms p99':>14}{'highway-env ms':>16}{'ratio':>7}"
+        )
+    for name, r in report.get("policy", {}).items():
         solve = (
             f"{r['solve_ms_median']:>17.1f}{r['solve_ms_p99']:>14.1f}"
             if "solve_ms_p99" in r
@@ -230,9 +353,21 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:<13}{r['policy_ms']:>18.1f}{solve}{r['highway_env_ms']:>16.2f}"
             f"{r['ratio']:>7.2f}"
         )
-    r = report["raster"]["highway"]
-    print(f"\nraster: {r['ms_per_scene']:.2f} ms per highway scene ({r['agents']} agents)")
-    for name, r in report["collector"].items():
+    if "highway" in report.get("raster", {}):
+        r = report["raster"]["highway"]
+        print(f"\nraster: {r['ms_per_scene']:.2f} ms per highway scene ({r['agents']} agents)")
+    for n, r in report.get("prediction", {}).items():
+        print(
+            f"multipath predict, {n:>2} agents: {r['ms_per_scene']:.1f} ms per scene "
+            f"({r['ms_per_agent']:.2f} ms per agent)"
+        )
+    if report.get("training"):
+        r = report["training"]
+        print(
+            f"multipath training: {r['agent_samples_per_s']:.0f} agent samples/s, "
+            f"{r['windows_per_s']:.1f} windows/s (batch {r['batch_windows']} windows)"
+        )
+    for name, r in report.get("collector", {}).items():
         print(
             f"collector on {name}: 1 worker {r['collector_1_worker_frames_per_s']:.0f} frames/s, "
             f"MultiSync 2 workers {r['multisync_2_workers_frames_per_s']:.0f} frames/s, "

@@ -85,6 +85,12 @@ class Rasterizer:
         self.config = config or RasterConfig()
         self._tile = lru_cache(maxsize=64)(self._render_tile)
 
+    def __getstate__(self) -> dict:  # the tile cache stays behind (DataLoader workers pickle)
+        return {"road_map": self.road_map, "config": self.config}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["road_map"], state["config"])
+
     # -- road layers -------------------------------------------------------------------------
 
     def _render_tile(self, ti: int, tj: int) -> np.ndarray:

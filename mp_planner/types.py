@@ -232,7 +232,8 @@ class Scene(ArrayRecord):
         length: [A] metres.
         width: [A] metres.
         valid: [A, H+1] bool, False for steps before the track appeared.
-        route: the ego's reference path.
+        route: the ego's reference path (None for scenes replayed from a dataset, which
+            are predicted, never planned in).
         road_map: the scenario's static lanes.
         ego_index: index of the ego on axis A.
     """
@@ -247,7 +248,7 @@ class Scene(ArrayRecord):
     length: np.ndarray
     width: np.ndarray
     valid: np.ndarray
-    route: Route
+    route: Route | None
     road_map: RoadMap = field(repr=False)
     ego_index: int = 0
 

@@ -36,3 +36,23 @@ def build_small_dataset(out, **overrides):
 def dataset_dir(tmp_path_factory):
     """The tiny merge dataset of :func:`build_small_dataset`, built once per session."""
     return build_small_dataset(tmp_path_factory.mktemp("data") / "merge")
+
+
+TINY_MODEL = {
+    "width": 8,
+    "hidden": 32,
+    "feature_channels": 8,
+    "head_channels": 8,
+    "crop_extent": 16.0,
+    "raster": {"size": 64, "resolution": 1.0},
+}
+"""ModelConfig overrides of a network small enough to train in seconds in tests."""
+
+
+def tiny_config(**overrides):
+    from mp_planner.models.config import ModelConfig
+    from mp_planner.raster import RasterConfig
+
+    values = {**TINY_MODEL, "horizon": SMALL_DATASET_HORIZON, "num_modes": 4, **overrides}
+    values["raster"] = RasterConfig(**values["raster"])
+    return ModelConfig(**values)

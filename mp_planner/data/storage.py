@@ -35,7 +35,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyMemmapStorage
 
 from mp_planner.data.samples import LabelledEpisode
-from mp_planner.types import Lane, RoadMap
+from mp_planner.types import Lane, RoadMap, Scene
 
 SPLITS = ("train", "val", "test")
 FORMAT_VERSION = 1
@@ -227,6 +227,30 @@ class Dataset:
         if name not in self.splits:
             raise KeyError(f"no split {name!r} in {self.path}; it has {sorted(self.splits)}")
         return self.splits[name]
+
+    def scene(self, split: str, index: int) -> Scene:
+        """Scene ``index`` of ``split`` as the :class:`~mp_planner.types.Scene` a predictor
+        reads (used slots only, the ego first; ``route`` None: replayed scenes are not
+        planned in)."""
+        scenes = self.split(split).scenes
+        ids = scenes["track_ids"][index].numpy()
+        used = ids >= 0
+        agents = scenes["agents"][index].numpy()[used].astype(float)
+        name = self.meta["scenarios"][int(scenes["scenario"][index])]
+        return Scene(
+            scenario=name,
+            step=int(scenes["step"][index]),
+            dt=float(self.meta["dt"]),
+            track_ids=ids[used].astype(np.int64),
+            xy=agents[..., :2],
+            heading=agents[..., 2],
+            speed=agents[..., 3],
+            length=agents[:, -1, 4],
+            width=agents[:, -1, 5],
+            valid=scenes["agents_valid"][index].numpy()[used].astype(bool),
+            route=None,
+            road_map=self.road_maps[name],
+        )
 
 
 def read_meta(path: str | Path) -> dict:

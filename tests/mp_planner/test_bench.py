@@ -7,7 +7,8 @@ from mp_planner import bench
 
 def test_bench_quick_writes_every_figure(tmp_path):
     out = tmp_path / "bench.json"
-    assert bench.main(["--quick", "--json", str(out)]) == 0
+    sections = ["env", "policy", "raster", "collector"]
+    assert bench.main(["--quick", "--json", str(out), "--only", *sections]) == 0
     report = json.loads(out.read_text())
     assert set(report["env"]) == {"highway", "intersection", "roundabout", "merge"}
     for figures in report["env"].values():
@@ -21,3 +22,21 @@ def test_bench_quick_writes_every_figure(tmp_path):
     for figures in report["policy"].values():
         assert figures["policy_ms"] > 0 and figures["ratio"] > 0
         assert 0 < figures["solve_ms_median"] <= figures["solve_ms_p99"]
+
+
+def test_prediction_and_training_benches_of_a_checkpoint(tmp_path):
+    import torch
+
+    from mp_planner.models.checkpoint import save_checkpoint
+    from mp_planner.models.network import PredictionNet
+    from tests.conftest import tiny_config
+
+    config = tiny_config(horizon=30)
+    path = save_checkpoint(tmp_path / "mp.pt", PredictionNet(config, torch.zeros(4, 30, 2)))
+    out = tmp_path / "bench.json"
+    args = ["--quick", "--json", str(out), "--checkpoint", str(path)]
+    assert bench.main([*args, "--only", "prediction", "training"]) == 0
+    report = json.loads(out.read_text())
+    assert set(report["prediction"]) == {"1", "5", "10", "20"}
+    assert all(r["ms_per_scene"] > 0 for r in report["prediction"].values())
+    assert report["training"]["agent_samples_per_s"] > 0

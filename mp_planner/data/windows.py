@@ -1,0 +1,222 @@
+"""Scene windows: what the MultiPath network reads, one raster for many agents.
+
+One forward pass serves every agent of a scene (the paper): the scene raster is encoded once
+and each agent's features are cropped from it. A raster covers ``size × resolution`` metres,
+so an agent far from the ego (highway traffic spreads over hundreds of metres) may lie
+outside one raster. A scene is therefore covered by one or more *windows*: greedily, the first
+window is centred on the ego (or the first agent), every agent within
+:attr:`~mp_planner.models.config.ModelConfig.window_half_extent` of its centre (so that its
+crop stays on the raster) belongs to it, and the next window is centred on the first agent
+left over. Training items and the predictor's inference batches are built the same way
+(:func:`window_item`).
+
+Per window the item holds (numpy, P agents of the window):
+
+- ``raster`` [C, S, S] float32, world-aligned, centred on the window;
+- ``pose`` [P, 3] — each agent's position relative to the raster's centre (metres, world
+  axes) and the heading of its output frame (the agent's heading with heading normalization,
+  else 0);
+- ``history`` [P, H+1, 2], ``history_valid`` [P, H+1] — past positions in the output frame;
+- ``speed`` [P] m/s, current speed.
+
+:class:`SceneWindows` adds ``future`` [P, T, 2] and ``future_valid`` [P, T] (output frame)
+and ``scenario`` [P]; :func:`collate_windows` concatenates agents over windows and adds
+``window`` [A], the index of each agent's raster in the batch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset as TorchDataset
+
+from mp_planner.data.storage import Dataset
+from mp_planner.geometry import to_agent_frame
+from mp_planner.raster import Rasterizer
+
+AGENT_KEYS = ("pose", "history", "history_valid", "speed")
+
+
+def cover_windows(points: np.ndarray, half_extent: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Greedy cover of ``points`` [P, 2] by squares of half side ``half_extent`` (metres).
+
+    Returns:
+        (centre [2], member indices) per window, in order: the first window is centred on
+        points[0]; every point belongs to exactly one window.
+    """
+    if half_extent <= 0:
+        raise ValueError(f"half_extent must be > 0 m, got {half_extent}")
+    left = np.arange(len(points))
+    out = []
+    while len(left):
+        centre = points[left[0]].astype(float)
+        inside = np.max(np.abs(points[left] - centre), axis=1) <= half_extent
+        out.append((centre, left[inside]))
+        left = left[~inside]
+    return out
+
+
+def window_item(
+    agents: np.ndarray,
+    valid: np.ndarray,
+    slots: np.ndarray,
+    centre: np.ndarray,
+    rasterizer: Rasterizer,
+    heading_normalization: bool = True,
+) -> dict[str, np.ndarray]:
+    """The network input of one window (see the module docstring).
+
+    Args:
+        agents: [N, H+1, 6] the scene's agents (:data:`~mp_planner.types.AGENT_FEATURES`).
+        valid: [N, H+1] bool.
+        slots: [P] the agents (indices on N) to predict in this window; valid now.
+        centre: [2] world point the raster is centred on, metres.
+    """
+    length = np.where(valid.any(axis=1), agents[:, :, 4].max(axis=1), 0.0)
+    width = np.where(valid.any(axis=1), agents[:, :, 5].max(axis=1), 0.0)
+    raster = rasterizer.render_arrays(
+        agents[:, :, :2], agents[:, :, 2], length, width, valid, centre
+    )
+    row0, col0 = rasterizer.window(np.asarray(centre, dtype=float))
+    cfg = rasterizer.config
+    raster_centre = (np.array([col0, row0], dtype=float) + cfg.size / 2) * cfg.resolution
+    now = agents[slots, -1]  # [P, 6]
+    heading = now[:, 2].astype(np.float64) if heading_normalization else np.zeros(len(slots))
+    origin = now[:, :2].astype(np.float64)
+    history = to_agent_frame(agents[slots, :, :2].astype(np.float64), origin, heading)
+    history_valid = valid[slots]
+    return {
+        "raster": raster,
+        "pose": np.column_stack([origin - raster_centre, heading]).astype(np.float32),
+        "history": np.where(history_valid[..., None], history, 0.0).astype(np.float32),
+        "history_valid": history_valid.copy(),
+        "speed": now[:, 3].astype(np.float32),
+    }
+
+
+def add_futures(
+    item: dict[str, np.ndarray], agents: np.ndarray, slots: np.ndarray, future, future_valid
+) -> dict[str, np.ndarray]:
+    """Adds ``future`` [P, T, 2] (world) in the item's output frames, and ``future_valid``."""
+    now = agents[slots, -1]
+    local = to_agent_frame(
+        np.asarray(future, dtype=np.float64),
+        now[:, :2].astype(np.float64),
+        item["pose"][:, 2].astype(np.float64),
+    )
+    item["future"] = np.where(future_valid[..., None], local, 0.0).astype(np.float32)
+    item["future_valid"] = np.asarray(future_valid, dtype=bool).copy()
+    return item
+
+
+def plan_windows(
+    sample_scene: np.ndarray, sample_slot: np.ndarray, agents: np.ndarray, half_extent: float
+) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(scene, centre, sample indices) of every window covering the samples' scenes.
+
+    Args:
+        sample_scene, sample_slot: [M] each sample's scene and slot; agents: [S, N, H+1, 6].
+    """
+    order = np.argsort(sample_scene, kind="stable")
+    bounds = np.flatnonzero(np.diff(sample_scene[order])) + 1
+    out = []
+    for group in np.split(order, bounds) if len(order) else []:
+        scene = int(sample_scene[group[0]])
+        # the ego (slot 0) first when it is a sample, so that the first window is ego-centred
+        group = group[np.argsort(sample_slot[group], kind="stable")]
+        xy = agents[scene, sample_slot[group], -1, :2]
+        for centre, members in cover_windows(xy, half_extent):
+            out.append((scene, centre, group[members]))
+    return out
+
+
+def collate_windows(items: list[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
+    """Batches windows: ``raster`` [B, C, S, S]; agent fields concatenated to [A, ...];
+    ``window`` [A] int64, the raster of each agent."""
+    out = {"raster": torch.from_numpy(np.stack([it["raster"] for it in items]))}
+    counts = [len(it["pose"]) for it in items]
+    out["window"] = torch.repeat_interleave(torch.arange(len(items)), torch.tensor(counts))
+    for key in items[0]:
+        if key != "raster":
+            out[key] = torch.from_numpy(np.concatenate([it[key] for it in items]))
+    return out
+
+
+class SceneWindows(TorchDataset):
+    """The windows of one split's scenes, each with the futures of its samples.
+
+    Args:
+        dataset: a loaded :class:`~mp_planner.data.storage.Dataset`.
+        split: ``"train"``, ``"val"`` or ``"test"``.
+        rasterizer_config: the model's raster.
+        half_extent: the window half side, metres (the model's ``window_half_extent``).
+        heading_normalization: output frame rotated to each agent's heading.
+    """
+
+    def __init__(
+        self,
+        dataset: Dataset,
+        split: str,
+        rasterizer_config,
+        half_extent: float,
+        heading_normalization: bool = True,
+    ) -> None:
+        data = dataset.split(split)
+        self.scenarios = list(dataset.meta["scenarios"])
+        self.heading_normalization = heading_normalization
+        self.rasterizers = {
+            name: Rasterizer(dataset.road_maps[name], rasterizer_config) for name in self.scenarios
+        }
+        self.scenes = {k: v.numpy() for k, v in data.scenes.items()}
+        self.samples = {k: v.numpy() for k, v in data.samples.items()}
+        self.horizon = self.samples["future"].shape[1]
+        self.windows = plan_windows(
+            self.samples["scene"], self.samples["slot"], self.scenes["agents"], half_extent
+        )
+
+    @property
+    def num_samples(self) -> int:
+        return len(self.samples["scene"])
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def __getitem__(self, index: int) -> dict[str, np.ndarray]:
+        scene, centre, members = self.windows[index]
+        agents = self.scenes["agents"][scene]
+        valid = self.scenes["agents_valid"][scene]
+        scenario = int(self.scenes["scenario"][scene])
+        slots = self.samples["slot"][members]
+        item = window_item(
+            agents,
+            valid,
+            slots,
+            centre,
+            self.rasterizers[self.scenarios[scenario]],
+            self.heading_normalization,
+        )
+        add_futures(
+            item,
+            agents,
+            slots,
+            self.samples["future"][members],
+            self.samples["future_valid"][members],
+        )
+        item["scenario"] = np.full(len(members), scenario, dtype=np.int64)
+        item["sample"] = members.astype(np.int64)
+        return item
+
+    def output_frame_futures(self, complete_only: bool = True) -> np.ndarray:
+        """Every sample's future in its output frame [M, T, 2] (complete ones by default):
+        what the anchors are fitted to."""
+        s = self.samples
+        now = self.scenes["agents"][s["scene"], s["slot"], -1]  # [M, 6]
+        heading = now[:, 2] if self.heading_normalization else np.zeros(len(now))
+        futures = to_agent_frame(
+            s["future"].astype(np.float64),
+            now[:, :2].astype(np.float64),
+            heading.astype(np.float64),
+        )
+        if complete_only:
+            futures = futures[s["future_valid"].all(axis=1)]
+        return futures.astype(np.float32)

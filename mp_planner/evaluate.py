@@ -1,0 +1,259 @@
+"""Open-loop evaluation: ``python -m mp_planner.evaluate --data DIR --checkpoint A.pt --linear
+--predictor cv --json OUT``.
+
+Every method is reached through the predictor registry (checkpoints load as their kind's
+predictor), scene by scene of the split, with every sample agent predicted in one call per
+scene — exactly what the planner sees. Metrics (:mod:`mp_planner.metrics.prediction`) are
+reported per scenario, as the mean over scenarios (pooled figures are dominated by highway,
+≈ 80 % of samples), pooled, by the paper's seven ground-truth categories, and per time step.
+Cells a method cannot fill (LL without Σ, minADE_M with fewer than M modes) are ``null`` in
+the JSON and ``-`` in the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mp_planner.geometry import to_agent_frame
+from mp_planner.io import write_json_atomic
+from mp_planner.metrics.prediction import (
+    CATEGORIES,
+    NOMINAL_COVERAGE,
+    SCALAR_KEYS,
+    categories,
+    sample_metrics,
+    summarize,
+)
+from mp_planner.predictors.base import Predictor
+
+TABLE_KEYS = ("ll", "ade", "fde", "min_ade_5", "min_fde_5", "miss_5", "in_1sigma", "in_2sigma")
+
+
+def evaluate_predictor(
+    predictor: Predictor,
+    dataset,
+    split: str = "test",
+    max_scenes: int | None = None,
+    progress: bool = True,
+    desc: str = "",
+) -> dict[str, np.ndarray]:
+    """Per-sample metrics of ``predictor`` on ``split``, plus ``scenario`` and ``category``
+    [M] and ``sample`` [M] (indices into the split's samples).
+
+    Args:
+        max_scenes: per scenario, evaluate only the first N scenes with samples (quick runs).
+    """
+    data = dataset.split(split)
+    scene_of = data.samples["scene"].numpy()
+    slot_of = data.samples["slot"].numpy()
+    futures = data.samples["future"].numpy().astype(np.float64)
+    masks = data.samples["future_valid"].numpy()
+    agents = data.scenes["agents"].numpy()
+    track_ids = data.scenes["track_ids"].numpy()
+    scenario_of = data.scenes["scenario"].numpy()
+    order = np.argsort(scene_of, kind="stable")
+    groups = np.split(order, np.flatnonzero(np.diff(scene_of[order])) + 1) if len(order) else []
+    if max_scenes is not None:
+        kept, seen = [], {}
+        for g in groups:
+            sc = int(scenario_of[scene_of[g[0]]])
+            if seen.get(sc, 0) < max_scenes:
+                seen[sc] = seen.get(sc, 0) + 1
+                kept.append(g)
+        groups = kept
+    parts: list[dict[str, np.ndarray]] = []
+    for group in tqdm(groups, desc=desc or "evaluate", disable=not progress):
+        index = int(scene_of[group[0]])
+        scene = dataset.scene(split, index)
+        pred = predictor.predict(scene)
+        ids = track_ids[index, slot_of[group]]
+        row_of = {int(t): r for r, t in enumerate(pred.track_ids)}
+        missing = [int(t) for t in ids if int(t) not in row_of]
+        if missing:
+            raise RuntimeError(
+                f"{type(predictor).__name__} gave no prediction for tracks {missing} of "
+                f"{split} scene {index}"
+            )
+        rows = np.array([row_of[int(t)] for t in ids])
+        future, mask = futures[group], masks[group]
+        m = sample_metrics(pred.probs[rows], pred.means[rows], pred.covariances[rows], future, mask)
+        now = agents[index, slot_of[group], -1]
+        local = to_agent_frame(future, now[:, :2].astype(np.float64), now[:, 2].astype(np.float64))
+        m["category"] = categories(local, mask)
+        m["scenario"] = np.full(len(group), scenario_of[index])
+        m["sample"] = group
+        parts.append(m)
+    if not parts:
+        raise ValueError(f"the {split} split has no samples to evaluate")
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def report(per_sample: dict[str, np.ndarray], scenarios: list[str]) -> dict:
+    """Summaries per scenario, their mean, pooled, per category, and error per step."""
+    out: dict = {"per_scenario": {}, "categories": {}, "step_error": {}}
+    present = []
+    for i, name in enumerate(scenarios):
+        sel = per_sample["scenario"] == i
+        if not sel.any():
+            continue
+        present.append(name)
+        out["per_scenario"][name] = summarize({k: v[sel] for k, v in per_sample.items()})
+        out["step_error"][name] = np.nanmean(per_sample["step_error"][sel], axis=0).tolist()
+    mean = {}
+    for key in SCALAR_KEYS:
+        vals = [out["per_scenario"][s][key] for s in present]
+        mean[key] = None if any(v is None for v in vals) else float(np.mean(vals))
+    mean["count"] = int(sum(out["per_scenario"][s]["count"] for s in present))
+    out["mean_over_scenarios"] = mean
+    out["pooled"] = summarize(per_sample)
+    for c, name in enumerate(CATEGORIES):
+        sel = per_sample["category"] == c
+        by_scenario = {}
+        for i, sc in enumerate(scenarios):
+            both = sel & (per_sample["scenario"] == i)
+            if both.any():
+                by_scenario[sc] = summarize({k: v[both] for k, v in per_sample.items()})
+        out["categories"][name] = {
+            "pooled": summarize({k: v[sel] for k, v in per_sample.items()}) if sel.any() else None,
+            "per_scenario": by_scenario,
+        }
+    return out
+
+
+def _cell(value: float | None, key: str) -> str:
+    if value is None:
+        return "-"
+    if key.startswith("in_") or key == "miss_5":
+        return f"{100 * value:.1f}%"
+    return f"{value:.2f}"
+
+
+def format_table(results: dict[str, dict], where: str = "mean_over_scenarios") -> str:
+    """A text table of every method: rows = methods, columns = :data:`TABLE_KEYS`."""
+    head = f"{'method':<22}" + "".join(f"{k:>11}" for k in TABLE_KEYS)
+    lines = [head]
+    for name, res in results.items():
+        row = (
+            res[where] if where in ("mean_over_scenarios", "pooled") else res["per_scenario"][where]
+        )
+        lines.append(f"{name:<22}" + "".join(f"{_cell(row[k], k):>11}" for k in TABLE_KEYS))
+    return "\n".join(lines)
+
+
+def plot_step_error(results: dict[str, dict], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mp_planner.viz import save_figure
+
+    scenarios = list(next(iter(results.values()))["step_error"])
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(4 * len(scenarios), 3.2), squeeze=False)
+    for ax, sc in zip(axes[0], scenarios, strict=True):
+        for name, res in results.items():
+            err = res["step_error"][sc]
+            ax.plot(0.2 * np.arange(1, len(err) + 1), err, label=name)
+        ax.set_title(sc)
+        ax.set_xlabel("look-ahead (s)")
+        ax.set_ylabel("error of the most likely mode (m)")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m mp_planner.evaluate",
+        description="The paper's prediction metrics on a dataset's test split for checkpoints, "
+        "the Linear baseline and any registered predictor, per scenario, per category and per "
+        "step.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--data", required=True, help="dataset directory")
+    parser.add_argument("--checkpoint", nargs="*", default=[], help="checkpoints to evaluate")
+    parser.add_argument("--linear", action="store_true", help="add the Linear baseline")
+    parser.add_argument(
+        "--predictor", nargs="*", default=[], help="registered predictors by name (e.g. cv)"
+    )
+    parser.add_argument("--split", default="test", choices=("train", "val", "test"))
+    parser.add_argument(
+        "--max-scenes",
+        type=int,
+        default=None,
+        help="per scenario, only the first N scenes (quick runs)",
+    )
+    parser.add_argument("--json", default=None, help="write the results here")
+    parser.add_argument("--png-dir", default=None, help="write the error-per-step plot here")
+    parser.add_argument("--no-progress", action="store_true")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from mp_planner.data.storage import load_dataset
+    from mp_planner.models.checkpoint import CheckpointError, read_checkpoint
+    from mp_planner.predictors import PREDICTORS, make_predictor
+
+    try:
+        dataset = load_dataset(args.data)
+    except FileNotFoundError as err:
+        parser.error(str(err))
+    horizon = int(dataset.meta["horizon"])
+    methods: dict[str, Predictor] = {}
+    for path in args.checkpoint:
+        try:
+            kind = read_checkpoint(path)["config"].kind
+            predictor = PREDICTORS[kind](checkpoint=path, horizon=horizon, include_ego=True)
+        except (FileNotFoundError, CheckpointError) as err:
+            parser.error(str(err))
+        methods[f"{kind} ({Path(path).stem})"] = predictor
+    names = (["linear"] if args.linear else []) + list(args.predictor)
+    for name in names:
+        try:
+            methods[name] = make_predictor(name, horizon=horizon, include_ego=True)
+        except (ValueError, FileNotFoundError) as err:
+            parser.error(str(err))
+    if not methods:
+        parser.error("nothing to evaluate: pass --checkpoint, --linear or --predictor")
+    scenarios = list(dataset.meta["scenarios"])
+    results = {}
+    for name, predictor in methods.items():
+        per_sample = evaluate_predictor(
+            predictor, dataset, args.split, args.max_scenes, not args.no_progress, desc=name
+        )
+        results[name] = report(per_sample, scenarios)
+    for where in [*scenarios, "mean_over_scenarios"]:
+        if where in scenarios and where not in next(iter(results.values()))["per_scenario"]:
+            continue
+        print(f"\n{where} ({args.split} split)")
+        print(format_table(results, where))
+    print(
+        f"\ncalibration nominal: 1σ {NOMINAL_COVERAGE['in_1sigma']:.1%}, "
+        f"2σ {NOMINAL_COVERAGE['in_2sigma']:.1%}"
+    )
+    if args.json:
+        write_json_atomic(
+            args.json,
+            {
+                "data": str(args.data),
+                "split": args.split,
+                "max_scenes": args.max_scenes,
+                "methods": results,
+            },
+        )
+        print(f"wrote {args.json}")
+    if args.png_dir:
+        print(f"wrote {plot_step_error(results, Path(args.png_dir) / 'step_error.png')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,136 @@
+"""Trained networks as predictors: one forward pass for every agent of a scene.
+
+Every model kind of :data:`~mp_planner.models.config.MODEL_KINDS` is a registered predictor
+name (``make_predictor("multipath")``) that loads ``checkpoint`` (default:
+``mp_planner/checkpoints/<kind>.pt``; only ``multipath`` ships with the package — train the
+others with ``python -m mp_planner.train``). The checkpoint's kind must match the name.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mp_planner.data.windows import collate_windows, cover_windows, window_item
+from mp_planner.models.checkpoint import load_checkpoint
+from mp_planner.models.config import MODEL_KINDS
+from mp_planner.models.outputs import mixture, to_world
+from mp_planner.prediction import Prediction
+from mp_planner.predictors.base import PREDICTORS, Predictor
+from mp_planner.raster import Rasterizer
+from mp_planner.types import Scene
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
+
+
+def scene_agents(scene: Scene) -> np.ndarray:
+    """[A, H+1, 6] agent features (:data:`~mp_planner.types.AGENT_FEATURES`) of a scene."""
+    a, h1 = scene.valid.shape
+    size = np.broadcast_to(np.stack([scene.length, scene.width], -1)[:, None], (a, h1, 2))
+    return np.concatenate(
+        [scene.xy, scene.heading[..., None], scene.speed[..., None], size], axis=-1
+    ).astype(np.float32)
+
+
+class NetworkPredictor(Predictor):
+    """A trained :class:`~mp_planner.models.network.PredictionNet` behind the Predictor API.
+
+    Args:
+        checkpoint: path of the checkpoint (default: the package's ``<kind>.pt``).
+        horizon: T; must equal the checkpoint's (None: take it).
+        include_ego: predict the ego too.
+        seed: seeds the CVAE's samples (deterministic predictions per scene).
+    """
+
+    kind: str = ""
+
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        horizon: int | None = None,
+        include_ego: bool = False,
+        seed: int = 0,
+    ) -> None:
+        path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{self.kind}.pt"
+        if checkpoint is None and not path.exists():
+            raise FileNotFoundError(
+                f"no {self.kind} checkpoint at {path}; train one with `python -m mp_planner.train "
+                f"--model {self.kind} --data DIR --out {path}` or pass checkpoint=PATH"
+            )
+        expect = {"kind": self.kind} if self.kind else {}
+        if horizon is not None:
+            expect["horizon"] = int(horizon)
+        self.net, self.meta = load_checkpoint(path, expect)
+        self.config = self.net.config
+        super().__init__(self.config.horizon, include_ego)
+        self.checkpoint = path
+        self.seed = seed
+        self._rasterizers: dict[int, Rasterizer] = {}
+
+    def _rasterizer(self, scene: Scene) -> Rasterizer:
+        key = id(scene.road_map)
+        if key not in self._rasterizers:
+            self._rasterizers = {key: Rasterizer(scene.road_map, self.config.raster)}
+        return self._rasterizers[key]
+
+    def predict(self, scene: Scene) -> Prediction:
+        idx = np.array(self.agent_indices(scene), dtype=int)
+        idx = idx[scene.valid[idx, -1]] if len(idx) else idx
+        t, k = self.horizon, self.config.num_modes
+        if len(idx) == 0:
+            return Prediction(
+                track_ids=scene.track_ids[idx],
+                probs=np.zeros((0, k)),
+                means=np.zeros((0, k, t, 2)),
+                covariances=np.zeros((0, k, t, 2, 2)),
+                dt=scene.dt,
+            )
+        agents = scene_agents(scene)
+        # the first window is centred on the ego, then on agents left over
+        points = np.concatenate([scene.current_xy[[scene.ego_index]], scene.current_xy[idx]])
+        items, order = [], []
+        for centre, members in cover_windows(points, self.config.window_half_extent):
+            members = members[members > 0] - 1  # drop the ego's centring point
+            if len(members):
+                items.append(
+                    window_item(
+                        agents,
+                        scene.valid,
+                        idx[members],
+                        centre,
+                        self._rasterizer(scene),
+                        self.config.heading_normalization,
+                    )
+                )
+                order.append(members)
+        batch = collate_windows(items)
+        generator = torch.Generator().manual_seed(self.seed + scene.step)
+        with torch.inference_mode():
+            out = mixture(self.net, batch, generator)
+            origin = torch.from_numpy(agents[idx[np.concatenate(order)], -1, :2])
+            means, cov = to_world(
+                out["means"].double(),
+                out["covariances"].double(),
+                origin.double(),
+                batch["pose"][:, 2].double(),
+            )
+        back = np.argsort(np.concatenate(order))  # window order -> agent order
+        return Prediction(
+            track_ids=scene.track_ids[idx],
+            probs=out["probs"].double().numpy()[back],
+            means=means.numpy()[back],
+            covariances=cov.numpy()[back],
+            dt=scene.dt,
+        )
+
+
+def _register(kind: str) -> None:
+    cls = type(f"{kind.title().replace('-', '')}Predictor", (NetworkPredictor,), {"kind": kind})
+    cls.__doc__ = f"The trained ``{kind}`` network (see :class:`NetworkPredictor`)."
+    PREDICTORS.register(kind)(cls)
+
+
+for _kind in MODEL_KINDS:
+    _register(_kind)

@@ -1,0 +1,467 @@
+"""Training of the prediction models: ``python -m mp_planner.train --model multipath --data DIR
+--out CKPT``.
+
+Offline, batches of scene windows (:mod:`mp_planner.data.windows`) are drawn from a dataset's
+train split in a seeded order (a fresh permutation per epoch). The learning rate warms up
+linearly, then decays with a cosine to zero (as the paper). Every ``--checkpoint-every`` steps
+and at the end a checkpoint is written atomically to ``--out`` with the optimizer state, the
+step and the RNG state, so that ``--resume`` continues where it stopped and reaches the same
+weights as an uninterrupted run with the same seed.
+
+Data-parallel training: ``torchrun --nproc-per-node 2 -m mp_planner.train ...`` (gloo on CPU):
+each process takes every world-th batch of the shared permutation, gradients are averaged by
+``DistributedDataParallel``, and rank 0 validates and writes the checkpoint.
+
+Online (``--online``), TorchRL collectors drive the scenarios in a background thread and every
+finished episode is labelled and its windows are added to a TorchRL ``ReplayBuffer``, which
+the trainer samples from while collection goes on (:mod:`mp_planner.online`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from mp_planner.cli import json_object, positive_int
+from mp_planner.models.checkpoint import read_checkpoint, save_checkpoint
+from mp_planner.models.config import MODEL_KINDS, ModelConfig
+from mp_planner.models.losses import ASSIGNMENTS, cvae_loss, mixture_loss
+from mp_planner.models.network import PredictionNet, count_parameters
+from mp_planner.models.outputs import mixture
+
+
+def lr_at(step: int, total: int, warmup: int, base: float) -> float:
+    """Linear warm-up over ``warmup`` steps, then cosine decay to 0 at ``total``."""
+    if step < warmup:
+        return base * (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return base * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def compute_loss(
+    net: PredictionNet, batch: dict[str, torch.Tensor], assignment: str = "hard"
+) -> dict[str, torch.Tensor]:
+    """The loss of the model's kind on a collated batch (see :mod:`mp_planner.models.losses`)."""
+    module = net.module if hasattr(net, "module") else net
+    kind = module.config.kind
+    future, mask = batch["future"], batch["future_valid"]
+    if kind == "cvae":
+        feature = net(batch)["feature"]
+        return cvae_loss(module.head, feature, future, mask)
+    out = net(batch)
+    return mixture_loss(
+        out,
+        future,
+        mask,
+        assign_to="anchors" if module.config.uses_anchors else "predictions",
+        assignment=assignment,
+        learn_sigma=module.config.has_covariance,
+        anchors=module.head.anchors if module.config.uses_anchors else None,
+    )
+
+
+@torch.no_grad()
+def quick_validation(net: PredictionNet, batches) -> dict[str, float]:
+    """Loss, ADE and minADE_5 (m) over ``batches`` of validation windows."""
+    from mp_planner.metrics.prediction import sample_metrics
+
+    was_training = net.training
+    net.eval()
+    losses, ade, min_ade = [], [], []
+    generator = torch.Generator().manual_seed(0)
+    for batch in batches:
+        losses.append(float(compute_loss(net, batch)["loss"]) * len(batch["future"]))
+        out = mixture(net, batch, generator)
+        m = sample_metrics(
+            out["probs"].numpy(),
+            out["means"].numpy(),
+            out["covariances"].numpy(),
+            batch["future"].numpy(),
+            batch["future_valid"].numpy(),
+        )
+        ade.append(m["ade"])
+        min_ade.append(m["min_ade_5"] if net.config.num_modes >= 5 else m["ade"])
+    net.train(was_training)
+    n = sum(len(a) for a in ade)
+    return {
+        "val_loss": sum(losses) / max(n, 1),
+        "val_ade": float(np.concatenate(ade).mean()) if n else float("nan"),
+        "val_min_ade_5": float(np.concatenate(min_ade).mean()) if n else float("nan"),
+    }
+
+
+def epoch_batches(num_items: int, batch_size: int, seed: int, epoch: int) -> list[list[int]]:
+    """The seeded batches of one epoch (the last partial batch is dropped)."""
+    perm = torch.randperm(
+        num_items, generator=torch.Generator().manual_seed(seed * 100_003 + epoch)
+    )
+    usable = (num_items // batch_size) * batch_size
+    return perm[:usable].reshape(-1, batch_size).tolist()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m mp_planner.train",
+        description="Train a prediction model (MultiPath or a baseline) on a dataset built by "
+        "`python -m mp_planner.data build`, or online inside TorchRL collectors (--online). "
+        "Writes a checkpoint (config, anchors, weights, optimizer state) to --out.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--model", choices=MODEL_KINDS, default="multipath")
+    parser.add_argument("--data", help="dataset directory (offline training; validation data)")
+    parser.add_argument("--out", required=True, help="checkpoint file to write")
+    parser.add_argument("--resume", action="store_true", help="continue from --out")
+    parser.add_argument(
+        "--export",
+        default=None,
+        help="also write the final model without optimizer state here (what ships)",
+    )
+    parser.add_argument(
+        "--num-modes", type=positive_int, default=None, help="K (default: 16; 1 for regression)"
+    )
+    parser.add_argument(
+        "--anchors",
+        default=None,
+        help="anchors file (python -m mp_planner.anchors); default: k-means on "
+        "the train split's futures",
+    )
+    parser.add_argument(
+        "--steps",
+        type=positive_int,
+        default=None,
+        help="optimizer steps (default: --epochs over the train split)",
+    )
+    parser.add_argument("--epochs", type=positive_int, default=2)
+    parser.add_argument("--batch-size", type=positive_int, default=16, help="windows per batch")
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--warmup", type=int, default=200, help="LR warm-up steps")
+    parser.add_argument("--weight-decay", type=float, default=1e-4)
+    parser.add_argument("--assignment", choices=ASSIGNMENTS, default="hard")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--checkpoint-every", type=positive_int, default=500)
+    parser.add_argument("--val-every", type=positive_int, default=500)
+    parser.add_argument("--val-windows", type=positive_int, default=256)
+    parser.add_argument(
+        "--loader-workers", type=int, default=1, help="DataLoader worker processes drawing rasters"
+    )
+    parser.add_argument(
+        "--no-heading-normalization",
+        action="store_true",
+        help="ablation: crops and outputs stay world-aligned",
+    )
+    parser.add_argument(
+        "--no-road-context", action="store_true", help="ablation: the road channels are zeroed"
+    )
+    parser.add_argument(
+        "--config",
+        type=json_object,
+        default={},
+        help="other ModelConfig fields as JSON, e.g. '{\"width\": 16}'",
+    )
+    online = parser.add_argument_group("online training inside TorchRL collectors")
+    online.add_argument("--online", action="store_true")
+    online.add_argument("--scenarios", default="intersection,roundabout,highway,merge")
+    online.add_argument(
+        "--frames",
+        type=positive_int,
+        default=20_000,
+        help="environment frames to collect per scenario",
+    )
+    online.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="collector workers per scenario (MultiSyncCollector when > 1)",
+    )
+    online.add_argument(
+        "--buffer", type=positive_int, default=20_000, help="replay buffer capacity, windows"
+    )
+    online.add_argument(
+        "--min-buffer",
+        type=positive_int,
+        default=64,
+        help="windows collected before the first step",
+    )
+    parser.add_argument("--no-progress", action="store_true")
+    return parser
+
+
+def make_config(args, horizon: int, history: int) -> ModelConfig:
+    k = args.num_modes or (1 if args.model.startswith("regression") else 16)
+    extra = dict(args.config)
+    if isinstance(extra.get("raster"), dict):
+        from mp_planner.raster import RasterConfig
+
+        try:
+            extra["raster"] = RasterConfig(**extra["raster"])
+        except (TypeError, ValueError) as err:
+            raise SystemExit(f"python -m mp_planner.train: error: --config raster: {err}") from None
+    try:
+        config = ModelConfig(
+            kind=args.model,
+            num_modes=k,
+            horizon=horizon,
+            history=history,
+            heading_normalization=not args.no_heading_normalization,
+            road_context=not args.no_road_context,
+        )
+        return replace(config, **extra) if extra else config
+    except (TypeError, ValueError) as err:
+        raise SystemExit(f"python -m mp_planner.train: error: {err}") from None
+
+
+def _distributed() -> tuple[int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1:
+        import torch.distributed as dist
+
+        if not dist.is_initialized():
+            dist.init_process_group("gloo")
+        return dist.get_rank(), world
+    return 0, 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.online and not args.data:
+        parser.error("offline training needs --data DIR (or pass --online)")
+    if args.lr <= 0:
+        parser.error(f"--lr must be > 0, got {args.lr}")
+    rank, world = _distributed()
+    torch.manual_seed(args.seed)
+    np.random.seed(args.seed)
+
+    from mp_planner.data.storage import load_dataset
+    from mp_planner.data.windows import SceneWindows, collate_windows
+
+    dataset = None
+    if args.data:
+        try:
+            dataset = load_dataset(args.data)
+        except FileNotFoundError as err:
+            parser.error(str(err))
+    horizon = dataset.meta["horizon"] if dataset else 30
+    history = dataset.meta["history"] if dataset else 5
+
+    resume_state = None
+    if args.resume:
+        if not Path(args.out).exists():
+            parser.error(f"--resume: no checkpoint at {args.out}")
+        payload = read_checkpoint(args.out)
+        config = payload["config"]
+        if config.kind != args.model:
+            parser.error(f"--resume: {args.out} holds a {config.kind} model, not {args.model}")
+        resume_state = payload
+    else:
+        config = make_config(args, horizon, history)
+    if dataset and config.horizon != horizon:
+        parser.error(f"model horizon {config.horizon} differs from the data's T = {horizon}")
+
+    train_set = val_set = None
+    if dataset:
+        train_set = SceneWindows(
+            dataset, "train", config.raster, config.window_half_extent, config.heading_normalization
+        )
+        if "val" in dataset.splits and len(dataset.split("val").samples):
+            val_set = SceneWindows(
+                dataset,
+                "val",
+                config.raster,
+                config.window_half_extent,
+                config.heading_normalization,
+            )
+
+    anchors = None
+    if config.uses_anchors:
+        if resume_state is not None:
+            anchors = resume_state["state_dict"]["head.anchors"]
+        elif args.anchors:
+            from mp_planner.anchors import load_anchors
+
+            values, _ = load_anchors(args.anchors)
+            anchors = torch.from_numpy(np.asarray(values)).float()
+        else:
+            from mp_planner.anchors import kmeans
+
+            if train_set is None:
+                parser.error("online training of multipath needs --anchors or --data to fit them")
+            futures = train_set.output_frame_futures()
+            if len(futures) < config.num_modes:
+                parser.error(
+                    f"{len(futures)} complete train futures, fewer than K = {config.num_modes}"
+                )
+            anchors = torch.from_numpy(kmeans(futures, config.num_modes, seed=args.seed)).float()
+    net = PredictionNet(config, anchors)
+    if resume_state is not None:
+        net.load_state_dict(resume_state["state_dict"])
+    model = net
+    if world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(net)
+    optimizer = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+
+    source = None
+    if args.online:
+        from mp_planner.online import OnlineWindows
+
+        source = OnlineWindows(
+            scenarios=[s for s in args.scenarios.split(",") if s],
+            frames=args.frames,
+            workers=args.workers,
+            config=config,
+            capacity=args.buffer,
+            seed=args.seed,
+            progress=not args.no_progress and rank == 0,
+        )
+        total = args.steps or 1000
+        batches_per_epoch = total
+    else:
+        if train_set is None or len(train_set) < args.batch_size * world:
+            parser.error(
+                f"the train split has {len(train_set)} windows, fewer than one batch per process"
+            )
+        batches_per_epoch = len(train_set) // (args.batch_size * world)
+        total = args.steps or args.epochs * batches_per_epoch
+
+    step, history_log = 0, []
+    if resume_state is not None:
+        state = resume_state.get("training_state")
+        if state is None:
+            parser.error(f"--resume: {args.out} holds no training state (a final export?)")
+        optimizer.load_state_dict(state["optimizer"])
+        step = int(state["step"])
+        total = int(state["total"])
+        torch.set_rng_state(state["torch_rng"])
+        history_log = list(resume_state["meta"].get("validation", []))
+
+    val_batches = []
+    if val_set is not None:
+        idx = np.linspace(0, len(val_set) - 1, min(args.val_windows, len(val_set))).astype(int)
+        val_batches = [
+            collate_windows([val_set[i] for i in chunk])
+            for chunk in np.array_split(idx, max(1, len(idx) // args.batch_size))
+        ]
+
+    def checkpoint() -> None:
+        if rank != 0:
+            return
+        meta = {
+            "model": config.kind,
+            "data": str(args.data) if args.data else None,
+            "data_meta": {
+                k: dataset.meta[k]
+                for k in ("counts", "seed", "episodes")
+                if dataset and k in dataset.meta
+            },
+            "steps": step,
+            "total_steps": total,
+            "batch_size": args.batch_size,
+            "world_size": world,
+            "lr": args.lr,
+            "seed": args.seed,
+            "online": bool(args.online),
+            "assignment": args.assignment,
+            "validation": history_log,
+            "parameters": count_parameters(net),
+            "versions": {"torch": torch.__version__},
+        }
+        training_state = {
+            "optimizer": optimizer.state_dict(),
+            "step": step,
+            "total": total,
+            "torch_rng": torch.get_rng_state(),
+        }
+        save_checkpoint(args.out, net, meta, training_state)
+
+    from torch.utils.data import DataLoader
+
+    def offline_batches(start_step: int):
+        s = start_step
+        while True:
+            epoch, within = divmod(s, batches_per_epoch)
+            plan = epoch_batches(len(train_set), args.batch_size, args.seed, epoch)
+            plan = plan[rank::world][:batches_per_epoch][within:]
+            loader = DataLoader(
+                train_set,
+                batch_sampler=plan,
+                collate_fn=collate_windows,
+                num_workers=args.loader_workers,
+                generator=torch.Generator().manual_seed(args.seed),  # leaves the global RNG alone
+            )
+            yield from loader
+            s = (epoch + 1) * batches_per_epoch
+
+    batches = source.batches(args.batch_size, args.min_buffer) if source else offline_batches(step)
+    bar = tqdm(
+        total=total,
+        initial=step,
+        desc=f"train {config.kind}",
+        disable=args.no_progress or rank != 0,
+    )
+    model.train()
+    samples, t0 = 0, time.perf_counter()
+    try:
+        for batch in batches:
+            if step >= total:
+                break
+            for group in optimizer.param_groups:
+                group["lr"] = lr_at(step, total, args.warmup, args.lr)
+            parts = compute_loss(model, batch, args.assignment)
+            optimizer.zero_grad(set_to_none=True)
+            parts["loss"].backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+            optimizer.step()
+            step += 1
+            samples += len(batch["future"])
+            rate = samples * world / (time.perf_counter() - t0)
+            bar.set_postfix(loss=f"{float(parts['loss'].detach()):.3f}", samples_s=f"{rate:.0f}")
+            bar.update()
+            if val_batches and rank == 0 and (step % args.val_every == 0 or step == total):
+                record = {"step": step, **quick_validation(net, val_batches)}
+                history_log.append(record)
+                tqdm.write(
+                    f"step {step}: val loss {record['val_loss']:.3f}, "
+                    f"ADE {record['val_ade']:.2f} m, minADE_5 {record['val_min_ade_5']:.2f} m"
+                )
+            if step % args.checkpoint_every == 0:
+                checkpoint()
+    except KeyboardInterrupt:
+        checkpoint()
+        bar.close()
+        print(
+            f"interrupted at step {step}: checkpoint written to {args.out}; continue with --resume",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        if source is not None:
+            source.close()
+    bar.close()
+    elapsed = time.perf_counter() - t0
+    checkpoint()
+    if rank == 0 and args.export:
+        save_checkpoint(args.export, net, read_checkpoint(args.out)["meta"])
+        print(f"exported {args.export} (no optimizer state)")
+    if rank == 0:
+        print(
+            f"trained {config.kind} for {step} steps: {samples * world / max(elapsed, 1e-9):.0f} "
+            f"agent samples/s over {world} process(es); wrote {args.out}"
+        )
+    if world > 1:
+        import torch.distributed as dist
+
+        dist.destroy_process_group()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,123 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from mp_planner.models.config import LOG_SIGMA_RANGE, RHO_LIMIT, ModelConfig
+from mp_planner.models.network import MixtureHead, PredictionNet, crop_agents
+from mp_planner.models.outputs import covariance_from, to_world
+from tests.conftest import tiny_config
+
+
+def _coordinate_map(size: int, extent: float) -> torch.Tensor:
+    """[1, 2, S, S]: channel 0 = world x, channel 1 = world y of each cell centre (metres,
+    relative to the map centre)."""
+    centres = (torch.arange(size) + 0.5) * extent / size - extent / 2
+    ys, xs = torch.meshgrid(centres, centres, indexing="ij")
+    return torch.stack([xs, ys])[None]
+
+
+@pytest.mark.parametrize("heading", [0.0, math.pi / 2, 0.7, -2.5])
+def test_crop_samples_the_agent_frame_grid(heading):
+    extent, size, n, crop_extent = 64.0, 64, 5, 8.0
+    features = _coordinate_map(size, extent)
+    pose = torch.tensor([[6.0, -3.0, heading]])
+    crop = crop_agents(features, torch.tensor([0]), pose, extent, crop_extent, n)[0]
+    # crop cell (i, j) sits at agent-frame (u_j, v_i); bilinear sampling of a linear map is exact
+    u = (torch.arange(n) + 0.5) * crop_extent / n - crop_extent / 2
+    v_grid, u_grid = torch.meshgrid(u, u, indexing="ij")
+    c, s = math.cos(heading), math.sin(heading)
+    want_x = 6.0 + c * u_grid - s * v_grid
+    want_y = -3.0 + s * u_grid + c * v_grid
+    assert torch.allclose(crop[0], want_x, atol=1e-4)
+    assert torch.allclose(crop[1], want_y, atol=1e-4)
+
+
+def test_crops_of_many_agents_come_from_their_own_window():
+    features = torch.stack([torch.full((1, 16, 16), 1.0), torch.full((1, 16, 16), 2.0)])
+    pose = torch.zeros(3, 3)
+    crops = crop_agents(features, torch.tensor([1, 0, 1]), pose, 16.0, 4.0, 3)
+    assert crops[:, 0, 1, 1].tolist() == [2.0, 1.0, 2.0]
+
+
+def test_to_world_rotates_means_and_covariances():
+    means = torch.tensor([[[[1.0, 0.0], [2.0, 1.0]]]])  # [1, 1, 2, 2]
+    cov = torch.tensor([[[[[4.0, 0.0], [0.0, 1.0]]] * 2]])  # [1, 1, 2, 2, 2]
+    world, wcov = to_world(means, cov, torch.tensor([[10.0, 5.0]]), torch.tensor([math.pi / 2]))
+    # a quarter turn maps agent +x onto world +y and agent +y onto world -x
+    assert torch.allclose(world[0, 0], torch.tensor([[10.0, 6.0], [9.0, 7.0]]), atol=1e-6)
+    assert torch.allclose(wcov[0, 0, 0], torch.tensor([[1.0, 0.0], [0.0, 4.0]]), atol=1e-6)
+
+
+def test_covariance_from_log_sigma_and_rho():
+    cov = covariance_from(torch.tensor([math.log(2.0), math.log(3.0)]), torch.tensor(0.5))
+    assert torch.allclose(cov, torch.tensor([[4.0, 3.0], [3.0, 9.0]]))
+
+
+def test_head_clamps_log_sigma_and_rho_and_adds_anchors():
+    config = ModelConfig(num_modes=2, horizon=3, hidden=4)
+    anchors = torch.arange(12.0).reshape(2, 3, 2)
+    head = MixtureHead(config, anchors)
+    with torch.no_grad():
+        head.out.weight.fill_(1e3)
+    out = head(torch.tensor([[1.0, -1.0, 5.0, 5.0], [-9.0, -9.0, -9.0, -9.0]]))
+    lo, hi = LOG_SIGMA_RANGE
+    assert out["log_sigma"].min() >= lo and out["log_sigma"].max() <= hi
+    assert out["rho"].abs().max() <= RHO_LIMIT
+    zero = head(torch.zeros(1, 4))
+    assert torch.allclose(zero["mean"][0], anchors)  # zero offsets: the anchors themselves
+    assert out["logits"].shape == (2, 2) and out["mean"].shape == (2, 2, 3, 2)
+
+
+def test_network_output_shapes_and_one_pass_for_all_agents():
+    config = tiny_config()
+    net = PredictionNet(config, torch.zeros(4, config.horizon, 2)).eval()
+    a, h1 = 7, config.history + 1
+    batch = {
+        "raster": torch.rand(2, 13, 64, 64),
+        "window": torch.tensor([0, 0, 0, 1, 1, 1, 1]),
+        "pose": torch.randn(a, 3),
+        "history": torch.randn(a, h1, 2),
+        "history_valid": torch.ones(a, h1, dtype=torch.bool),
+        "speed": torch.rand(a),
+    }
+    out = net(batch)
+    assert out["logits"].shape == (a, 4)
+    assert out["mean"].shape == (a, 4, config.horizon, 2)
+    assert out["log_sigma"].shape == (a, 4, config.horizon, 2)
+    assert out["rho"].shape == (a, 4, config.horizon)
+    # an agent's output depends only on its own window
+    batch2 = {**batch, "raster": batch["raster"].clone()}
+    batch2["raster"][1] = torch.rand(13, 64, 64)
+    out2 = net(batch2)
+    assert torch.allclose(out["mean"][:3], out2["mean"][:3])
+    assert not torch.allclose(out["mean"][3:], out2["mean"][3:])
+
+
+def test_road_context_off_ignores_the_road_channels():
+    config = tiny_config(road_context=False)
+    net = PredictionNet(config, torch.zeros(4, config.horizon, 2)).eval()
+    raster = torch.rand(1, 13, 64, 64)
+    other = raster.clone()
+    other[:, :7] = torch.rand(1, 7, 64, 64)
+    assert torch.allclose(net.scene(raster), net.scene(other))
+
+
+def test_config_errors_name_the_bad_value():
+    with pytest.raises(ValueError, match="unknown model 'multipth'"):
+        ModelConfig(kind="multipth")
+    with pytest.raises(ValueError, match="num_modes must be 1"):
+        ModelConfig(kind="regression", num_modes=16)
+    with pytest.raises(ValueError, match="num_modes must be an integer >= 1, got 0"):
+        ModelConfig(num_modes=0)
+    with pytest.raises(ValueError, match="unknown model config keys"):
+        ModelConfig.from_dict({"kind": "multipath", "colour": 3})
+    with pytest.raises(ValueError, match="needs anchors"):
+        PredictionNet(ModelConfig())
+
+
+def test_config_round_trips_through_a_dict():
+    config = tiny_config(heading_normalization=False)
+    assert ModelConfig.from_dict(config.to_dict()) == config
+    assert np.isclose(config.window_half_extent, 0.5 * (64 - 16))

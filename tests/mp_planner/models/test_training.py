@@ -1,0 +1,178 @@
+"""Training: a tiny model overfits, the CLI trains, checkpoints, resumes and evaluates."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from mp_planner.data.storage import load_dataset
+from mp_planner.data.windows import SceneWindows, collate_windows
+from mp_planner.models.checkpoint import load_checkpoint
+from mp_planner.models.network import PredictionNet
+from mp_planner.models.outputs import mixture
+from mp_planner.train import compute_loss, lr_at
+from mp_planner.train import main as train_main
+from tests.conftest import TINY_MODEL, tiny_config
+
+
+def test_lr_warms_up_then_decays_to_zero():
+    assert lr_at(0, 100, 10, 1.0) == pytest.approx(0.1)
+    assert lr_at(9, 100, 10, 1.0) == pytest.approx(1.0)
+    assert lr_at(55, 100, 10, 1.0) == pytest.approx(0.5)
+    assert lr_at(100, 100, 10, 1.0) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["multipath"])
+def test_a_tiny_model_overfits_a_handful_of_samples(dataset_dir, kind):
+    torch.manual_seed(0)
+    ds = load_dataset(dataset_dir)
+    config = tiny_config(kind=kind, num_modes=1 if kind.startswith("regression") else 4)
+    windows = SceneWindows(ds, "train", config.raster, config.window_half_extent)
+    batch = collate_windows([windows[i] for i in range(4)])
+    anchors = None
+    if config.uses_anchors:
+        anchors = torch.from_numpy(windows.output_frame_futures()[:4].copy())
+    net = PredictionNet(config, anchors)
+    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
+
+    def error() -> float:
+        net.eval()
+        out = mixture(net, batch, torch.Generator().manual_seed(0))
+        err = (out["means"] - batch["future"][:, None]).norm(dim=-1).mean(-1).min(-1).values
+        net.train()
+        return float(err.mean())
+
+    before = error()
+    for _ in range(500):
+        loss = compute_loss(net, batch)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+        optimizer.step()
+    after = error()
+    assert after < 0.2 * before and after < 0.15, (before, after)
+
+
+def _train(dataset_dir, out, *extra):
+    args = ["--data", str(dataset_dir), "--out", str(out), "--num-modes", "4"]
+    args += ["--config", json.dumps(TINY_MODEL), "--batch-size", "4", "--warmup", "2"]
+    args += ["--loader-workers", "0", "--no-progress", "--val-every", "3", *extra]
+    assert train_main(args) == 0
+
+
+def test_resume_reaches_the_weights_of_an_uninterrupted_run(dataset_dir, tmp_path):
+    _train(dataset_dir, tmp_path / "full.pt", "--steps", "6")
+    _train(dataset_dir, tmp_path / "half.pt", "--steps", "6", "--checkpoint-every", "3")
+    # emulate an interruption after step 3: rewrite the checkpoint as it was then
+    _train(dataset_dir, tmp_path / "cut.pt", "--steps", "6", "--checkpoint-every", "3")
+    full, meta = load_checkpoint(tmp_path / "full.pt")
+    assert meta["steps"] == 6 and len(meta["validation"]) == 2
+    from mp_planner.models.checkpoint import read_checkpoint, save_checkpoint
+
+    # a run stopped at step 3 of 6
+    _train(dataset_dir, tmp_path / "stop3.pt", "--steps", "3")
+    payload = read_checkpoint(tmp_path / "stop3.pt")
+    state = payload["training_state"]
+    state["total"] = 6  # the stopped run had planned 6 steps
+    net3, meta3 = load_checkpoint(tmp_path / "stop3.pt")
+    save_checkpoint(tmp_path / "resumed.pt", net3, meta3, state)
+    _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--resume")
+    resumed, meta_r = load_checkpoint(tmp_path / "resumed.pt")
+    assert meta_r["steps"] == 6
+    for key, value in full.state_dict().items():
+        assert torch.allclose(resumed.state_dict()[key].float(), value.float(), atol=1e-6), key
+
+
+def test_resume_without_a_checkpoint_is_a_clear_error(dataset_dir, tmp_path, capsys):
+    with pytest.raises(SystemExit) as err:
+        train_main(["--data", str(dataset_dir), "--out", str(tmp_path / "no.pt"), "--resume"])
+    assert err.value.code == 2
+    assert "no checkpoint at" in capsys.readouterr().err
+
+
+def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
+    from mp_planner.evaluate import main as evaluate_main
+
+    _train(dataset_dir, tmp_path / "mp.pt", "--steps", "2")
+    out = tmp_path / "eval.json"
+    code = evaluate_main(
+        [
+            "--data",
+            str(dataset_dir),
+            "--checkpoint",
+            str(tmp_path / "mp.pt"),
+            "--linear",
+            "--predictor",
+            "cv",
+            "--json",
+            str(out),
+            "--png-dir",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
+    assert code == 0 and (tmp_path / "step_error.png").stat().st_size > 0
+    results = json.loads(out.read_text())["methods"]
+    assert set(results) == {"multipath (mp)", "linear", "cv"}
+    mp = results["multipath (mp)"]["per_scenario"]["merge"]
+    assert mp["ll"] is not None and mp["min_ade_5"] is None  # K = 4 < 5: the cell stays empty
+    assert results["linear"]["per_scenario"]["merge"]["ll"] is None  # no Σ, no likelihood
+    counts = {name: r["pooled"]["count"] for name, r in results.items()}
+    assert len(set(counts.values())) == 1 and counts["cv"] > 0  # every method saw every sample
+    step = results["cv"]["step_error"]["merge"]
+    assert len(step) == 5 and np.all(np.diff(step) > 0)  # cv error grows with the look-ahead
+
+
+def test_online_training_runs_steps_from_a_collector(dataset_dir, tmp_path):
+    _train(
+        dataset_dir,
+        tmp_path / "online.pt",
+        "--online",
+        "--scenarios",
+        "merge",
+        "--frames",
+        "10",
+        "--steps",
+        "3",
+        "--min-buffer",
+        "4",
+    )
+    _, meta = load_checkpoint(tmp_path / "online.pt")
+    assert meta["online"] is True and meta["steps"] == 3
+
+
+def test_torchrun_trains_with_two_processes(dataset_dir, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    torchrun = str(Path(sys.executable).parent / "torchrun")
+    out = tmp_path / "ddp.pt"
+    cmd = [
+        torchrun,
+        "--standalone",
+        "--nproc-per-node",
+        "2",
+        "-m",
+        "mp_planner.train",
+        "--data",
+        str(dataset_dir),
+        "--out",
+        str(out),
+        "--num-modes",
+        "4",
+        "--config",
+        json.dumps(TINY_MODEL),
+        "--batch-size",
+        "2",
+        "--steps",
+        "3",
+        "--loader-workers",
+        "0",
+        "--no-progress",
+    ]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    _, meta = load_checkpoint(out)
+    assert meta["world_size"] == 2 and meta["steps"] == 3

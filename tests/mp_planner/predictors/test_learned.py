@@ -1,0 +1,77 @@
+import numpy as np
+import pytest
+import torch
+
+from mp_planner.data.storage import load_dataset
+from mp_planner.data.windows import collate_windows, window_item
+from mp_planner.models.checkpoint import save_checkpoint
+from mp_planner.models.network import PredictionNet
+from mp_planner.models.outputs import mixture
+from mp_planner.predictors import make_predictor
+from mp_planner.predictors.learned import scene_agents
+from mp_planner.raster import Rasterizer
+from tests.conftest import tiny_config
+
+
+@pytest.fixture
+def checkpoint(tmp_path):
+    torch.manual_seed(0)
+    config = tiny_config()
+    net = PredictionNet(config, torch.randn(4, config.horizon, 2) * 5).eval()
+    return save_checkpoint(tmp_path / "mp.pt", net)
+
+
+def _spread_scene(dataset_dir):
+    """A dataset scene whose agents are moved far apart, so that they need several windows."""
+    from dataclasses import replace
+
+    scene = load_dataset(dataset_dir).scene("train", 5)
+    shift = np.zeros_like(scene.xy)
+    shift[1:, :, 0] = 80.0 * np.arange(1, scene.num_agents)[:, None]
+    return replace(scene, xy=scene.xy + shift)
+
+
+def test_predictions_of_every_agent_in_one_call_match_a_manual_world_transform(
+    dataset_dir, checkpoint
+):
+    scene = _spread_scene(dataset_dir)
+    predictor = make_predictor("multipath", checkpoint=checkpoint, include_ego=True)
+    pred = predictor.predict(scene).validate()
+    assert pred.track_ids.tolist() == scene.track_ids.tolist()
+    assert pred.means.shape == (scene.num_agents, 4, 5, 2)
+    # by hand for the last agent: its own window, the output frame rotated back to the world
+    a = scene.num_agents - 1
+    item = window_item(
+        scene_agents(scene),
+        scene.valid,
+        np.array([a]),
+        scene.current_xy[a],
+        Rasterizer(scene.road_map, predictor.config.raster),
+    )
+    out = mixture(predictor.net, collate_windows([item]))
+    h = scene.heading[a, -1]
+    rot = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])
+    world = out["means"][0].double().numpy() @ rot.T + scene.current_xy[a]
+    assert np.allclose(pred.means[a], world, atol=1e-3)
+    assert np.allclose(pred.probs[a], out["probs"][0].numpy(), atol=1e-6)
+
+
+def test_the_ego_is_left_out_unless_asked(dataset_dir, checkpoint):
+    scene = load_dataset(dataset_dir).scene("train", 5)
+    pred = make_predictor("multipath", checkpoint=checkpoint).predict(scene)
+    assert scene.ego_track_id not in pred.track_ids.tolist()
+    assert len(pred.track_ids) == scene.num_agents - 1
+
+
+def test_a_checkpoint_of_another_kind_or_horizon_is_refused(checkpoint):
+    from mp_planner.models.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError, match="kind = 'multipath', but 'cvae' was requested"):
+        make_predictor("cvae", checkpoint=checkpoint)
+    with pytest.raises(CheckpointError, match="horizon = 5, but 30 was requested"):
+        make_predictor("multipath", checkpoint=checkpoint, horizon=30)
+
+
+def test_a_missing_default_checkpoint_says_how_to_train_one():
+    with pytest.raises(FileNotFoundError, match=r"python -m mp_planner\.train --model regression"):
+        make_predictor("regression")
