@@ -1,0 +1,1 @@
+"""Prediction networks: MultiPath and its baselines (config, network, losses, checkpoints)."""
