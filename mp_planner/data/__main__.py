@@ -73,7 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="ADDRESS",
         help="run the --workers collectors on this Ray cluster (TorchRL's RayCollector; "
-        "needs the 'distributed' extra and this project on every node); same seeds, same data",
+        "needs the 'distributed' extra and this project on every node); same seeds, same data. "
+        "Start the nodes with RAY_worker_niceness=0 on machines that run other jobs: Ray's "
+        "default nice 15 starves its workers behind any busy process",
     )
     b.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     b.add_argument("--no-progress", action="store_true", help="hide progress bars")

@@ -77,6 +77,7 @@ def collect_episodes(
             ray_init_config={"address": ray_address},
             num_collectors=len(makers),
             sync=True,
+            weight_sync_schemes={},  # the idm policy has no weights to send
         )
     elif len(makers) == 1:
         collector = Collector(makers[0], actor, frames_per_batch=FRAMES_PER_BATCH, total_frames=-1)

@@ -153,6 +153,7 @@ def test_cli_info_and_show(dataset_dir, tmp_path, capsys):
 @pytest.fixture
 def ray_cluster():
     """A local 2-CPU Ray head node, started and stopped by the test."""
+    import os
     import shutil
     import socket
     import subprocess
@@ -165,7 +166,10 @@ def ray_cluster():
         port = s.getsockname()[1]
     start = [ray_bin, "start", "--head", "--num-cpus", "2", "--port", str(port)]
     start += ["--include-dashboard", "false", "--disable-usage-stats"]
-    subprocess.run(start, check=True, capture_output=True, timeout=120)
+    # Ray runs its workers at nice 15 by default: behind any busy process (another test, a
+    # training job) they starve, which made this test take 5-7 minutes instead of ~30 s
+    env = {**os.environ, "RAY_worker_niceness": "0"}
+    subprocess.run(start, check=True, capture_output=True, timeout=120, env=env)
     try:
         yield f"127.0.0.1:{port}"
     finally:
@@ -175,7 +179,6 @@ def ray_cluster():
         subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120)
 
 
-@pytest.mark.slow  # 5-7 min here: RayCollector's remote collectors sit mostly idle (open)
 def test_ray_collection_gives_the_same_dataset(dataset_dir, ray_cluster, tmp_path):
     out = build_small_dataset(tmp_path / "ray", workers=2, ray_address=ray_cluster)
     ray_data = load_dataset(out)
