@@ -85,3 +85,48 @@ def test_logsumexp_is_stable():
     out = logsumexp(x, axis=1)
     assert out[0] == pytest.approx(1000.0 + np.log(2.0))
     assert out[1] == -np.inf
+
+
+def test_occupancy_matches_monte_carlo_mass_and_sums_to_one():
+    from mp_planner.prediction import Prediction
+
+    rng = np.random.default_rng(0)
+    cov = np.array([[4.0, 1.5], [1.5, 2.0]])
+    pred = Prediction(
+        track_ids=np.array([7]),
+        probs=np.array([[0.7, 0.3]]),
+        means=np.array([[[[0.0, 0.0]], [[8.0, -3.0]]]]),
+        covariances=np.stack([cov, 0.5 * cov])[None, :, None],
+    )
+    h = 1.0
+    xs, ys = np.arange(-15, 25) + 0.5, np.arange(-15, 15) + 0.5
+    grid = pred.occupancy(0, xs, ys)
+    assert grid.shape == (1, len(ys), len(xs))
+    assert grid.sum() == pytest.approx(1.0, abs=1e-3)
+    n = 400_000
+    mode = rng.random(n) < 0.7
+    draws = np.where(
+        mode[:, None],
+        rng.multivariate_normal([0, 0], cov, n),
+        rng.multivariate_normal([8, -3], 0.5 * cov, n),
+    )
+    hist, _, _ = np.histogram2d(draws[:, 1], draws[:, 0], bins=[ys - h / 2, xs - h / 2])
+    # histogram2d with these edges drops the last row/column of cells
+    assert np.abs(grid[0, :-1, :-1] - hist / n).max() < 0.004
+
+
+def test_occupancy_of_a_point_prediction_sits_in_its_cell():
+    from mp_planner.prediction import Prediction
+
+    pred = Prediction(
+        track_ids=np.array([1]),
+        probs=np.ones((1, 1)),
+        means=np.array([[[[2.2, -0.7]]]]),
+        covariances=np.zeros((1, 1, 1, 2, 2)),
+    )
+    grid = pred.occupancy(0, np.arange(-5, 6, 1.0), np.arange(-5, 6, 1.0))
+    row, col = np.unravel_index(np.argmax(grid[0]), grid[0].shape)
+    assert (np.arange(-5, 6)[col], np.arange(-5, 6)[row]) == (2, -1)
+    assert grid.sum() == pytest.approx(1.0, abs=0.02)  # the documented point-mass accuracy
+    with pytest.raises(ValueError, match="t must be in"):
+        pred.occupancy(1, np.arange(3.0), np.arange(3.0))
