@@ -37,3 +37,17 @@ def test_windows_hold_every_sample_once_and_futures_return_to_the_world(dataset_
     batch = collate_windows([windows[0], windows[1]])
     assert batch["raster"].shape == (2, 13, 64, 64)
     assert batch["window"].tolist() == [0] * len(item["pose"]) + [1] * len(windows[1]["pose"])
+
+
+def test_without_heading_normalization_the_output_frame_keeps_the_world_axes(dataset_dir):
+    ds = load_dataset(dataset_dir)
+    windows = SceneWindows(
+        ds, "train", RasterConfig(size=64, resolution=1.0), 24.0, heading_normalization=False
+    )
+    item = windows[0]
+    scene, _, members = windows.windows[0]
+    now = windows.scenes["agents"][scene, windows.samples["slot"][members], -1]
+    assert np.all(item["pose"][:, 2] == 0.0)
+    valid = item["future_valid"]
+    shifted = windows.samples["future"][members] - now[:, None, :2]
+    assert np.allclose(item["future"][valid], shifted[valid], atol=1e-3)
