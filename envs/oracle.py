@@ -73,10 +73,4 @@ class OraclePredictor(Predictor):
                 if id(vehicle) in alive:
                     last[a] = vehicle.position
             means[:, k] = last
-        return Prediction(
-            track_ids=scene.track_ids[idx],
-            probs=np.ones((len(idx), 1)),
-            means=means[:, None],
-            covariances=np.zeros((len(idx), 1, self.horizon, 2, 2)),
-            dt=scene.dt,
-        )
+        return Prediction.deterministic(scene.track_ids[idx], means, scene.dt)

@@ -46,6 +46,18 @@ class Prediction(ArrayRecord):
     covariances: np.ndarray
     dt: float = 0.2
 
+    @classmethod
+    def deterministic(cls, track_ids: np.ndarray, means: np.ndarray, dt: float) -> Prediction:
+        """One certain trajectory per agent: K = 1, π = 1, Σ = 0; ``means`` [A, T, 2]."""
+        a, t = means.shape[:2]
+        return cls(
+            track_ids=track_ids,
+            probs=np.ones((a, 1)),
+            means=means[:, None],
+            covariances=np.zeros((a, 1, t, 2, 2)),
+            dt=dt,
+        )
+
     @property
     def num_agents(self) -> int:
         return self.probs.shape[0]

@@ -45,10 +45,4 @@ class LinearPredictor(Predictor):
         means = linear_fit_extrapolate(
             scene.xy[idx], scene.valid[idx], scene.dt, self.horizon, scene.current_velocity[idx]
         )
-        return Prediction(
-            track_ids=scene.track_ids[idx],
-            probs=np.ones((len(idx), 1)),
-            means=means[:, None],
-            covariances=np.zeros((len(idx), 1, self.horizon, 2, 2)),
-            dt=scene.dt,
-        )
+        return Prediction.deterministic(scene.track_ids[idx], means, scene.dt)
