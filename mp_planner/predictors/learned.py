@@ -72,7 +72,9 @@ class NetworkPredictor(Predictor):
     def _rasterizer(self, scene: Scene) -> Rasterizer:
         key = id(scene.road_map)
         if key not in self._rasterizers:
-            self._rasterizers = {key: Rasterizer(scene.road_map, self.config.raster)}
+            if len(self._rasterizers) >= 8:  # bounded: road tiles are cached per rasterizer
+                self._rasterizers.clear()
+            self._rasterizers[key] = Rasterizer(scene.road_map, self.config.raster)
         return self._rasterizers[key]
 
     def predict(self, scene: Scene) -> Prediction:
