@@ -8,6 +8,7 @@ others with ``python -m mp_planner.train``). The checkpoint's kind must match th
 
 from __future__ import annotations
 
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -67,15 +68,13 @@ class NetworkPredictor(Predictor):
         super().__init__(self.config.horizon, include_ego)
         self.checkpoint = path
         self.seed = seed
-        self._rasterizers: dict[int, Rasterizer] = {}
+        self._rasterizers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
     def _rasterizer(self, scene: Scene) -> Rasterizer:
-        key = id(scene.road_map)
-        if key not in self._rasterizers:
-            if len(self._rasterizers) >= 8:  # bounded: road tiles are cached per rasterizer
-                self._rasterizers.clear()
-            self._rasterizers[key] = Rasterizer(scene.road_map, self.config.raster)
-        return self._rasterizers[key]
+        road = scene.road_map  # weakly keyed: a rasterizer (and its tiles) lives as its road
+        if road not in self._rasterizers:
+            self._rasterizers[road] = Rasterizer(road, self.config.raster)
+        return self._rasterizers[road]
 
     def predict(self, scene: Scene) -> Prediction:
         idx = np.array(self.agent_indices(scene), dtype=int)
