@@ -145,6 +145,21 @@ def format_table(results: dict[str, dict], where: str = "mean_over_scenarios") -
     return "\n".join(lines)
 
 
+def format_category_table(results: dict[str, dict], key: str = "min_ade_5") -> str:
+    """``key`` per ground-truth category (pooled over scenarios), with the sample counts."""
+    lines = [f"{key + ' by category':<22}" + "".join(f"{c:>11}" for c in CATEGORIES)]
+    for name, res in results.items():
+        cells = []
+        for c in CATEGORIES:
+            pooled = res["categories"][c]["pooled"]
+            cells.append(_cell(pooled[key] if pooled else None, key))
+        lines.append(f"{name:<22}" + "".join(f"{v:>11}" for v in cells))
+    first = next(iter(results.values()))["categories"]
+    counts = [first[c]["pooled"]["count"] if first[c]["pooled"] else 0 for c in CATEGORIES]
+    lines.append(f"{'samples':<22}" + "".join(f"{n:>11}" for n in counts))
+    return "\n".join(lines)
+
+
 def plot_step_error(results: dict[str, dict], path: Path) -> Path:
     import matplotlib
 
@@ -235,6 +250,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         print(f"\n{where} ({args.split} split)")
         print(format_table(results, where))
+    print()
+    print(format_category_table(results, "ade"))
+    print(format_category_table(results, "min_ade_5"))
     print(
         f"\ncalibration nominal: 1σ {NOMINAL_COVERAGE['in_1sigma']:.1%}, "
         f"2σ {NOMINAL_COVERAGE['in_2sigma']:.1%}"
