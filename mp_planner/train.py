@@ -141,6 +141,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="optimizer steps (default: --epochs over the train split)",
     )
     parser.add_argument("--epochs", type=positive_int, default=2)
+    parser.add_argument(
+        "--stop-at",
+        type=positive_int,
+        default=None,
+        help="leave after this step with a resumable checkpoint (jobs with a time limit); "
+        "--resume continues the same schedule",
+    )
     parser.add_argument("--batch-size", type=positive_int, default=16, help="windows per batch")
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--warmup", type=int, default=200, help="LR warm-up steps")
@@ -411,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
     samples, t0 = 0, time.perf_counter()
     try:
         for batch in batches:
-            if step >= total:
+            if step >= total or (args.stop_at is not None and step >= args.stop_at):
                 break
             for group in optimizer.param_groups:
                 group["lr"] = lr_at(step, total, args.warmup, args.lr)

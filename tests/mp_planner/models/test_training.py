@@ -63,20 +63,11 @@ def _train(dataset_dir, out, *extra):
 
 def test_resume_reaches_the_weights_of_an_uninterrupted_run(dataset_dir, tmp_path):
     _train(dataset_dir, tmp_path / "full.pt", "--steps", "6")
-    _train(dataset_dir, tmp_path / "half.pt", "--steps", "6", "--checkpoint-every", "3")
-    # emulate an interruption after step 3: rewrite the checkpoint as it was then
-    _train(dataset_dir, tmp_path / "cut.pt", "--steps", "6", "--checkpoint-every", "3")
     full, meta = load_checkpoint(tmp_path / "full.pt")
     assert meta["steps"] == 6 and len(meta["validation"]) == 2
-    from mp_planner.models.checkpoint import read_checkpoint, save_checkpoint
-
-    # a run stopped at step 3 of 6
-    _train(dataset_dir, tmp_path / "stop3.pt", "--steps", "3")
-    payload = read_checkpoint(tmp_path / "stop3.pt")
-    state = payload["training_state"]
-    state["total"] = 6  # the stopped run had planned 6 steps
-    net3, meta3 = load_checkpoint(tmp_path / "stop3.pt")
-    save_checkpoint(tmp_path / "resumed.pt", net3, meta3, state)
+    # the same run stopped after step 4 of 6 (mid-cosine), then resumed
+    _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--stop-at", "4")
+    assert load_checkpoint(tmp_path / "resumed.pt")[1]["steps"] == 4
     _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--resume")
     resumed, meta_r = load_checkpoint(tmp_path / "resumed.pt")
     assert meta_r["steps"] == 6
