@@ -145,6 +145,25 @@ def format_table(results: dict[str, dict], where: str = "mean_over_scenarios") -
     return "\n".join(lines)
 
 
+def markdown_table(results: dict[str, dict], scenarios: list[str]) -> str:
+    """A markdown table: one row per (scenario or mean, method), columns :data:`TABLE_KEYS`."""
+    lines = [
+        "| scenario | method | " + " | ".join(TABLE_KEYS) + " |",
+        "|---|---|" + "---|" * len(TABLE_KEYS),
+    ]
+    for where in [*scenarios, "mean_over_scenarios"]:
+        for name, res in results.items():
+            if where == "mean_over_scenarios":
+                row, label = res[where], "mean of scenarios"
+            elif where in res["per_scenario"]:
+                row, label = res["per_scenario"][where], where
+            else:
+                continue
+            cells = " | ".join(_cell(row[k], k) for k in TABLE_KEYS)
+            lines.append(f"| {label} | {name} | {cells} |")
+    return "\n".join(lines)
+
+
 def format_category_table(results: dict[str, dict], key: str = "min_ade_5") -> str:
     """``key`` per ground-truth category (pooled over scenarios), with the sample counts."""
     lines = [f"{key + ' by category':<22}" + "".join(f"{c:>11}" for c in CATEGORIES)]
@@ -206,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--json", default=None, help="write the results here")
     parser.add_argument("--png-dir", default=None, help="write the error-per-step plot here")
+    parser.add_argument("--markdown", default=None, help="write the results table (markdown)")
     parser.add_argument("--no-progress", action="store_true")
     return parser
 
@@ -268,6 +288,12 @@ def main(argv: list[str] | None = None) -> int:
             },
         )
         print(f"wrote {args.json}")
+    if args.markdown:
+        from mp_planner.io import atomic_path
+
+        with atomic_path(args.markdown) as tmp:
+            tmp.write_text(markdown_table(results, scenarios) + "\n")
+        print(f"wrote {args.markdown}")
     if args.png_dir:
         print(f"wrote {plot_step_error(results, Path(args.png_dir) / 'step_error.png')}")
     return 0

@@ -101,9 +101,13 @@ def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
             "--png-dir",
             str(tmp_path),
             "--no-progress",
+            "--markdown",
+            str(tmp_path / "table.md"),
         ]
     )
     assert code == 0 and (tmp_path / "step_error.png").stat().st_size > 0
+    table = (tmp_path / "table.md").read_text().splitlines()
+    assert len(table) == 2 + 3 * 2  # header, rule, 3 methods on merge and on the mean
     results = json.loads(out.read_text())["methods"]
     assert set(results) == {"multipath (mp)", "linear", "cv"}
     mp = results["multipath (mp)"]["per_scenario"]["merge"]
