@@ -169,7 +169,9 @@ def ray_cluster():
     # Ray runs its workers at nice 15 by default: behind any busy process (another test, a
     # training job) they starve, which made this test take 5-7 minutes instead of ~30 s
     env = {**os.environ, "RAY_worker_niceness": "0"}
-    subprocess.run(start, check=True, capture_output=True, timeout=120, env=env)
+    started = subprocess.run(start, capture_output=True, text=True, timeout=120, env=env)
+    if started.returncode != 0:
+        pytest.fail(f"`ray start` failed:\n{started.stdout[-2000:]}\n{started.stderr[-2000:]}")
     try:
         yield f"127.0.0.1:{port}"
     finally:
