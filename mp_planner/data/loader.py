@@ -107,9 +107,21 @@ class PredictionSamples(TorchDataset):
     def agent_frame_futures(self, complete_only: bool = True) -> np.ndarray:
         """Every sample's future in its agent frame [M, T, 2] (only complete ones by
         default): the input of :mod:`mp_planner.anchors`."""
-        s = self.samples
-        pose = self.scenes["agents"][s["scene"], s["slot"], -1]  # [M, 6]
-        futures = to_agent_frame(s["future"], pose[:, :2], pose[:, 2].astype(np.float64))
-        if complete_only:
-            futures = futures[s["future_valid"].all(axis=1)]
-        return futures
+        return local_futures(self.scenes, self.samples, True, complete_only)
+
+
+def local_futures(
+    scenes: dict, samples: dict, rotate: bool = True, complete_only: bool = True
+) -> np.ndarray:
+    """Samples' futures [M, T, 2] relative to each agent's current position, rotated to its
+    heading (``rotate``) or kept on the world axes; only complete futures by default.
+
+    Args:
+        scenes, samples: a split's arrays (numpy), as :class:`PredictionSamples` holds them.
+    """
+    pose = scenes["agents"][samples["scene"], samples["slot"], -1]  # [M, 6]
+    heading = pose[:, 2].astype(np.float64) if rotate else np.zeros(len(pose))
+    futures = to_agent_frame(samples["future"].astype(np.float64), pose[:, :2], heading)
+    if complete_only:
+        futures = futures[samples["future_valid"].all(axis=1)]
+    return futures

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
+from mp_planner.data.loader import local_futures
 from mp_planner.data.storage import Dataset
 from mp_planner.geometry import to_agent_frame
 from mp_planner.raster import Rasterizer
@@ -209,14 +210,7 @@ class SceneWindows(TorchDataset):
     def output_frame_futures(self, complete_only: bool = True) -> np.ndarray:
         """Every sample's future in its output frame [M, T, 2] (complete ones by default):
         what the anchors are fitted to."""
-        s = self.samples
-        now = self.scenes["agents"][s["scene"], s["slot"], -1]  # [M, 6]
-        heading = now[:, 2] if self.heading_normalization else np.zeros(len(now))
-        futures = to_agent_frame(
-            s["future"].astype(np.float64),
-            now[:, :2].astype(np.float64),
-            heading.astype(np.float64),
+        futures = local_futures(
+            self.scenes, self.samples, self.heading_normalization, complete_only
         )
-        if complete_only:
-            futures = futures[s["future_valid"].all(axis=1)]
         return futures.astype(np.float32)
