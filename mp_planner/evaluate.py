@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from mp_planner.data.windows import samples_by_scene
 from mp_planner.geometry import to_agent_frame
 from mp_planner.io import write_json_atomic
 from mp_planner.metrics.prediction import (
@@ -56,8 +57,7 @@ def evaluate_predictor(
     agents = data.scenes["agents"].numpy()
     track_ids = data.scenes["track_ids"].numpy()
     scenario_of = data.scenes["scenario"].numpy()
-    order = np.argsort(scene_of, kind="stable")
-    groups = np.split(order, np.flatnonzero(np.diff(scene_of[order])) + 1) if len(order) else []
+    groups = samples_by_scene(scene_of)
     if max_scenes is not None:
         kept, seen = [], {}
         for g in groups:

@@ -75,7 +75,6 @@ class OnlineWindows:
         )
         self.config = config
         self.frames = {s: 0 for s in scenarios}
-        self.episodes = 0
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._error: BaseException | None = None
@@ -110,10 +109,9 @@ class OnlineWindows:
                         items = episode_windows(
                             episode, self.config.horizon, self.config, rasterizers[name], index
                         )
-                        with self._lock:
-                            if items:
+                        if items:
+                            with self._lock:
                                 self.buffer.extend(items)
-                            self.episodes += 1
                         steps = len(episode.track_ids) - 1
                         self.frames[name] += steps
                         self._bar.update(steps)

@@ -110,6 +110,15 @@ def add_futures(
     return item
 
 
+def samples_by_scene(sample_scene: np.ndarray) -> list[np.ndarray]:
+    """The sample indices of each scene [M] -> one array per scene present, scenes ascending,
+    samples in their original order within a scene."""
+    order = np.argsort(sample_scene, kind="stable")
+    if not len(order):
+        return []
+    return np.split(order, np.flatnonzero(np.diff(sample_scene[order])) + 1)
+
+
 def plan_windows(
     sample_scene: np.ndarray, sample_slot: np.ndarray, agents: np.ndarray, half_extent: float
 ) -> list[tuple[int, np.ndarray, np.ndarray]]:
@@ -118,10 +127,8 @@ def plan_windows(
     Args:
         sample_scene, sample_slot: [M] each sample's scene and slot; agents: [S, N, H+1, 6].
     """
-    order = np.argsort(sample_scene, kind="stable")
-    bounds = np.flatnonzero(np.diff(sample_scene[order])) + 1
     out = []
-    for group in np.split(order, bounds) if len(order) else []:
+    for group in samples_by_scene(sample_scene):
         scene = int(sample_scene[group[0]])
         # the ego (slot 0) first when it is a sample, so that the first window is ego-centred
         group = group[np.argsort(sample_slot[group], kind="stable")]
