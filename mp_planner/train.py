@@ -358,10 +358,8 @@ def main(argv: list[str] | None = None) -> int:
             for chunk in np.array_split(idx, max(1, len(idx) // args.batch_size))
         ]
 
-    def checkpoint() -> None:
-        if rank != 0:
-            return
-        meta = {
+    def training_meta() -> dict:
+        return {
             "model": config.kind,
             "data": str(args.data) if args.data else None,
             "data_meta": {
@@ -381,13 +379,17 @@ def main(argv: list[str] | None = None) -> int:
             "parameters": count_parameters(net),
             "versions": {"torch": torch.__version__},
         }
+
+    def checkpoint() -> None:
+        if rank != 0:
+            return
         training_state = {
             "optimizer": optimizer.state_dict(),
             "step": step,
             "total": total,
             "torch_rng": torch.get_rng_state(),
         }
-        save_checkpoint(args.out, net, meta, training_state)
+        save_checkpoint(args.out, net, training_meta(), training_state)
 
     from torch.utils.data import DataLoader
 
@@ -456,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
     elapsed = time.perf_counter() - t0
     checkpoint()
     if rank == 0 and args.export:
-        save_checkpoint(args.export, net, read_checkpoint(args.out)["meta"])
+        save_checkpoint(args.export, net, training_meta())
         print(f"exported {args.export} (no optimizer state)")
     if rank == 0:
         print(

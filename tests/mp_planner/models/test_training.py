@@ -171,3 +171,14 @@ def test_torchrun_trains_with_two_processes(dataset_dir, tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     _, meta = load_checkpoint(out)
     assert meta["world_size"] == 2 and meta["steps"] == 3
+
+
+def test_export_writes_the_final_weights_without_optimizer_state(dataset_dir, tmp_path):
+    from mp_planner.models.checkpoint import read_checkpoint
+
+    _train(dataset_dir, tmp_path / "run.pt", "--steps", "2", "--export", str(tmp_path / "ship.pt"))
+    run, ship = read_checkpoint(tmp_path / "run.pt"), read_checkpoint(tmp_path / "ship.pt")
+    assert "training_state" in run and "training_state" not in ship
+    assert ship["meta"] == run["meta"] and ship["meta"]["steps"] == 2
+    for key, value in run["state_dict"].items():
+        assert torch.equal(ship["state_dict"][key], value), key
