@@ -135,13 +135,14 @@ def _cell(value: float | None, key: str) -> str:
 
 def format_table(results: dict[str, dict], where: str = "mean_over_scenarios") -> str:
     """A text table of every method: rows = methods, columns = :data:`TABLE_KEYS`."""
-    head = f"{'method':<22}" + "".join(f"{k:>11}" for k in TABLE_KEYS)
+    width = max([22] + [len(name) + 2 for name in results])
+    head = f"{'method':<{width}}" + "".join(f"{k:>11}" for k in TABLE_KEYS)
     lines = [head]
     for name, res in results.items():
         row = (
             res[where] if where in ("mean_over_scenarios", "pooled") else res["per_scenario"][where]
         )
-        lines.append(f"{name:<22}" + "".join(f"{_cell(row[k], k):>11}" for k in TABLE_KEYS))
+        lines.append(f"{name:<{width}}" + "".join(f"{_cell(row[k], k):>11}" for k in TABLE_KEYS))
     return "\n".join(lines)
 
 
@@ -166,16 +167,17 @@ def markdown_table(results: dict[str, dict], scenarios: list[str]) -> str:
 
 def format_category_table(results: dict[str, dict], key: str = "min_ade_5") -> str:
     """``key`` per ground-truth category (pooled over scenarios), with the sample counts."""
-    lines = [f"{key + ' by category':<22}" + "".join(f"{c:>11}" for c in CATEGORIES)]
+    width = max([22] + [len(name) + 2 for name in results])
+    lines = [f"{key + ' by category':<{width}}" + "".join(f"{c:>11}" for c in CATEGORIES)]
     for name, res in results.items():
         cells = []
         for c in CATEGORIES:
             pooled = res["categories"][c]["pooled"]
             cells.append(_cell(pooled[key] if pooled else None, key))
-        lines.append(f"{name:<22}" + "".join(f"{v:>11}" for v in cells))
+        lines.append(f"{name:<{width}}" + "".join(f"{v:>11}" for v in cells))
     first = next(iter(results.values()))["categories"]
     counts = [first[c]["pooled"]["count"] if first[c]["pooled"] else 0 for c in CATEGORIES]
-    lines.append(f"{'samples':<22}" + "".join(f"{n:>11}" for n in counts))
+    lines.append(f"{'samples':<{width}}" + "".join(f"{n:>11}" for n in counts))
     return "\n".join(lines)
 
 
@@ -249,7 +251,8 @@ def main(argv: list[str] | None = None) -> int:
             predictor = PREDICTORS[kind](checkpoint=path, horizon=horizon, include_ego=True)
         except (FileNotFoundError, CheckpointError) as err:
             parser.error(str(err))
-        methods[f"{kind} ({Path(path).stem})"] = predictor
+        stem = Path(path).stem
+        methods[kind if stem == kind else f"{kind} ({stem})"] = predictor
     names = (["linear"] if args.linear else []) + list(args.predictor)
     for name in names:
         try:
@@ -265,6 +268,8 @@ def main(argv: list[str] | None = None) -> int:
             predictor, dataset, args.split, args.max_scenes, not args.no_progress, desc=name
         )
         results[name] = report(per_sample, scenarios)
+        results[name]["predictor"] = predictor.name  # the registry name
+        results[name]["checkpoint"] = str(getattr(predictor, "checkpoint", "")) or None
     for where in [*scenarios, "mean_over_scenarios"]:
         if where in scenarios and where not in next(iter(results.values()))["per_scenario"]:
             continue

@@ -134,6 +134,17 @@ class Prediction(ArrayRecord):
             dt=self.dt,
         )
 
+    def most_likely(self) -> Prediction:
+        """The most likely mode of each agent as a certain prediction (K = 1, π = 1, Σ = 0).
+
+        The MAP-trajectory ablation: what a planner sees when it trusts one mode and ignores
+        the mixture's uncertainty.
+        """
+        best = np.argmax(self.probs, axis=1) if self.num_agents else np.zeros(0, dtype=int)
+        return Prediction.deterministic(
+            self.track_ids, self.means[np.arange(self.num_agents), best], self.dt
+        )
+
     def occupancy(self, t: int, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         """Probability mass of each agent in the cells of a regular grid at step ``t``.
 

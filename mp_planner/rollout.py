@@ -12,6 +12,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -22,7 +23,7 @@ from mp_planner.io import write_json_atomic
 from mp_planner.metrics import comfort, time_to_collision
 from mp_planner.metrics.chance import chance_violations
 from mp_planner.metrics.summary import mean_interval, wilson_interval
-from policies import POLICIES, make_policy
+from policies import POLICIES, make_policy, parse_policy_spec
 
 OUTCOMES = ("success", "collision", "off_road", "timeout")
 TTC_THRESHOLD = 0.95  # [s] the share of steps below it is reported
@@ -237,6 +238,13 @@ def _episode_task(
         env.close()
 
 
+def _one_thread() -> None:
+    """Worker initializer: one torch thread per process, so W workers use W cores."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def rollout(
     scenarios: list[str],
     policy_names: list[str],
@@ -267,7 +275,7 @@ def rollout(
             bar.set_postfix_str(f"{scenario} {name} seed {s}: {results[-1].outcome}")
             bar.update()
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
             futures = {pool.submit(_episode_task, *t, env_kwargs): t for t in tasks}
             for future in as_completed(futures):
                 scenario, name, s = futures[future]
@@ -290,8 +298,9 @@ def _fmt_rate(s: dict, key: str) -> str:
 
 def format_table(groups: list[dict]) -> str:
     """A table with one row per (scenario, policy) group of the JSON report."""
+    width = max([17] + [len(g["policy"]) + 2 for g in groups])
     head = (
-        f"{'scenario':<13}{'policy':<17}{'n':>4}  {'collision %':<14}{'success %':<14}"
+        f"{'scenario':<13}{'policy':<{width}}{'n':>4}  {'collision %':<14}{'success %':<14}"
         f"{'speed':>6}{'progress':>9}{'minTTC':>7}{'fallback':>9}{'slack':>7}{'chance':>8}"
         f"{'plan ms':>8}"
     )
@@ -302,7 +311,7 @@ def format_table(groups: list[dict]) -> str:
         rate = s["chance_violation_rate"]
         chance = "-" if rate is None else f"{100 * rate:.1f}%"
         lines.append(
-            f"{g['scenario']:<13}{g['policy']:<17}{s['episodes']:>4}  "
+            f"{g['scenario']:<13}{g['policy']:<{width}}{s['episodes']:>4}  "
             f"{_fmt_rate(s, 'collision_rate'):<14}{_fmt_rate(s, 'success_rate'):<14}"
             f"{s['mean_speed_mps']:>6.1f}{s['progress_m']:>9.0f}{s['min_ttc_s']:>7.1f}"
             f"{100 * s['fallback_rate']:>8.1f}%{100 * s['slack_rate']:>6.1f}%{chance:>8}{plan:>8}"
@@ -329,7 +338,24 @@ def _scenarios(text: str) -> list[str]:
 
 
 def _policies(text: str) -> list[str]:
-    return _names(text, list(POLICIES), "policy")
+    """Comma-separated ``NAME`` or ``NAME@CHECKPOINT`` specs, each checked."""
+    specs = [t.strip() for t in text.split(",")]
+    for spec in specs:
+        try:
+            _, checkpoint = parse_policy_spec(spec)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+        if checkpoint is not None and not Path(checkpoint).is_file():
+            raise argparse.ArgumentTypeError(f"no checkpoint file {checkpoint!r} (in {spec!r})")
+    return specs
+
+
+def checkpoint_policy(path: str) -> str:
+    """The policy spec ``mpc-<kind>@PATH`` that drives with the checkpoint at ``path``."""
+    from mp_planner.models.checkpoint import read_checkpoint
+
+    kind = read_checkpoint(path)["config"].kind
+    return f"mpc-{kind}@{path}"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -346,13 +372,24 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated scenario names or 'all' ({scenario_help})",
     )
     parser.add_argument(
-        "--policy", type=_policies, default="mpc-cv", help="ego policy (see --list-policies)"
+        "--policy",
+        type=_policies,
+        default="mpc-multipath",
+        help="ego policy (see --list-policies); network policies take NAME@CHECKPOINT",
     )
     parser.add_argument(
         "--compare",
         type=_policies,
         default=None,
         help="comma-separated policies to run on the same seeds (overrides --policy)",
+    )
+    parser.add_argument(
+        "--checkpoint",
+        nargs="+",
+        default=[],
+        metavar="PATH",
+        help="also drive the MPC with each of these prediction checkpoints (policy "
+        "mpc-<kind>@PATH, kind read from the checkpoint)",
     )
     parser.add_argument("--list-policies", action="store_true", help="list policies and exit")
     parser.add_argument("--episodes", type=positive_int, default=10, help="episodes per scenario")
@@ -387,10 +424,21 @@ def main(argv: list[str] | None = None) -> int:
     if args.list_policies:
         for name in POLICIES:
             doc = (POLICIES[name].__doc__ or "").strip().splitlines()
-            print(f"{name:<17}{doc[0] if doc else ''}")
+            at = "[@CKPT]" if POLICIES[name].takes_checkpoint else ""
+            print(f"{name + at:<26}{doc[0] if doc else ''}")
         return 0
     scenarios = args.scenario  # argparse runs `type` on string defaults too: always a list
-    policies = args.compare or args.policy
+    policies = list(args.compare or args.policy)
+    for path in args.checkpoint:
+        try:
+            policies.append(checkpoint_policy(path))
+        except (FileNotFoundError, ValueError) as err:  # CheckpointError is a ValueError
+            parser.error(f"--checkpoint {path}: {err}")
+    for spec in policies:  # a missing default checkpoint fails here, before any episode
+        try:
+            make_policy(spec)
+        except (FileNotFoundError, ValueError) as err:
+            parser.error(f"policy {spec}: {err}")
     env_kwargs: dict = {}
     if args.duration is not None:
         if not args.duration > 0:

@@ -3,7 +3,14 @@
 from __future__ import annotations
 
 from policies import idm, mpc, reference  # noqa: F401  (registers the policies)
-from policies.base import POLICIES, Observation, Policy, make_policy, register_policy
+from policies.base import (
+    POLICIES,
+    Observation,
+    Policy,
+    make_policy,
+    parse_policy_spec,
+    register_policy,
+)
 from policies.torchrl_policy import CollectorPolicy
 
 __all__ = [
@@ -12,5 +19,6 @@ __all__ = [
     "Observation",
     "Policy",
     "make_policy",
+    "parse_policy_spec",
     "register_policy",
 ]

@@ -23,6 +23,8 @@ class Policy(ABC):
     """
 
     name: ClassVar[str] = ""
+    takes_checkpoint: ClassVar[bool] = False
+    """Whether the policy drives with a trained network given as ``NAME@CHECKPOINT``."""
     ego_driver: ClassVar[str] = "policy"
     """The :data:`envs.EGO_DRIVERS` mode the environment must run in for this policy."""
 
@@ -47,5 +49,40 @@ POLICIES: Registry[Policy] = Registry("policy")
 register_policy = POLICIES.register
 """Class decorator adding a policy to :data:`POLICIES` under a name."""
 
-make_policy = POLICIES.make
-"""A new policy by name; ValueError names unknown names and the known ones."""
+
+def parse_policy_spec(spec: str) -> tuple[str, str | None]:
+    """(name, checkpoint) of ``NAME`` or ``NAME@CHECKPOINT``, checked.
+
+    Raises:
+        ValueError: an unknown name (the known ones are listed), a checkpoint for a policy
+            that takes none, an empty checkpoint path.
+    """
+    name, at, checkpoint = spec.partition("@")
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
+    if not at:
+        return name, None
+    if not POLICIES[name].takes_checkpoint:
+        takers = [n for n in POLICIES if POLICIES[n].takes_checkpoint]
+        raise ValueError(
+            f"policy {name!r} takes no checkpoint (in {spec!r}); these do: {', '.join(takers)}"
+        )
+    if not checkpoint:
+        raise ValueError(f"empty checkpoint path in policy {spec!r}; write NAME@PATH")
+    return name, checkpoint
+
+
+def make_policy(spec: str) -> Policy:
+    """A new policy from ``NAME`` or ``NAME@CHECKPOINT`` (network policies, e.g.
+    ``mpc-regression@runs/regression.pt``); its ``name`` is the whole spec, so results keep
+    which checkpoint drove.
+
+    Raises:
+        ValueError: see :func:`parse_policy_spec`.
+    """
+    name, checkpoint = parse_policy_spec(spec)
+    policy = (
+        POLICIES.make(name) if checkpoint is None else POLICIES.make(name, checkpoint=checkpoint)
+    )
+    policy.name = spec
+    return policy

@@ -1,9 +1,15 @@
 """MPC ego policies: the chance-constrained planner fed by a predictor from the registry.
 
 ``mpc-none`` ignores other agents (a progress reference, not safe); ``mpc-cv`` plans around
-constant-velocity predictions; ``mpc-oracle`` around the simulator's own future (evaluation
-only: it needs the env through ``bind_env``). A new predictor becomes a policy by one more
+constant-velocity predictions; ``mpc-<model>`` around a trained network's (``mpc-multipath``:
+the shipped MultiPath checkpoint, all K modes with their covariances — the default policy);
+``mpc-multipath-map`` around MultiPath's most likely mode only, without covariance
+tightening (the ablation); ``mpc-oracle`` around the simulator's own future (evaluation only:
+it needs the env through ``bind_env``). A new predictor becomes a policy by one more
 registration; the planner is unchanged.
+
+Network policies take ``checkpoint=PATH`` (``make_policy("mpc-regression@runs/reg.pt")``);
+without it they load the package's ``mp_planner/checkpoints/<model>.pt``.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from mp_planner.models.config import MODEL_KINDS
 from mp_planner.observation import scene_from_observation
 from mp_planner.planning.mpc import MpcConfig, MpcPlanner, Plan
 from mp_planner.prediction import Prediction
@@ -34,6 +41,8 @@ class MpcPolicy(Policy):
     """
 
     predictor_name: ClassVar[str | None] = None
+    map_only: ClassVar[bool] = False
+    """Plan around each agent's most likely mode only, as certain (the MAP ablation)."""
 
     def __init__(self, predictor: Predictor | None = None, config: MpcConfig | None = None):
         self.config = config or MpcConfig()
@@ -61,6 +70,8 @@ class MpcPolicy(Policy):
         self._step += 1
         start = time.perf_counter()
         prediction = self.predictor.predict(scene) if self.predictor is not None else None
+        if prediction is not None and self.map_only:
+            prediction = prediction.most_likely()
         mid = time.perf_counter()
         plan = self.planner.plan(scene, prediction)
         end = time.perf_counter()
@@ -82,6 +93,49 @@ class MpcCvPolicy(MpcPolicy):
     """The MPC around constant-velocity predictions with growing covariance."""
 
     predictor_name = "cv"
+
+
+class MpcNetworkPolicy(MpcPolicy):
+    """The MPC around a trained network's predictions (one forward pass a step).
+
+    Args:
+        checkpoint: the network (default: the package's ``<model_kind>.pt``); its kind must
+            be ``model_kind``.
+        config: planner settings.
+    """
+
+    model_kind: ClassVar[str] = ""
+    takes_checkpoint: ClassVar[bool] = True
+
+    def __init__(self, checkpoint: str | None = None, config: MpcConfig | None = None):
+        # the network predicts its own T (30 steps); the planner uses the first N of them
+        super().__init__(make_predictor(self.model_kind, checkpoint=checkpoint), config)
+
+
+def _register_network_policy(kind: str, map_only: bool = False) -> None:
+    name = f"mpc-{kind}-map" if map_only else f"mpc-{kind}"
+    what = (
+        f"the most likely mode of {kind} only, as certain (no covariance tightening)"
+        if map_only
+        else f"{kind} predictions"
+        + (
+            ", all modes with covariance-tightened chance constraints"
+            if kind == "multipath"
+            else ""
+        )
+    )
+    cls = type(
+        "Mpc" + kind.title().replace("-", "") + ("Map" if map_only else "") + "Policy",
+        (MpcNetworkPolicy,),
+        {"model_kind": kind, "map_only": map_only, "__doc__": f"The MPC around {what}."},
+    )
+    cls.__module__ = __name__
+    register_policy(name)(cls)
+
+
+for _kind in MODEL_KINDS:
+    _register_network_policy(_kind)
+_register_network_policy("multipath", map_only=True)
 
 
 @register_policy("mpc-oracle")

@@ -22,7 +22,9 @@ directory without a complete ``meta.json``.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import os
 import shutil
 import tempfile
@@ -152,10 +154,24 @@ def _dump(td: TensorDictBase, path: Path, scratch: Path) -> None:
         schema = {k: [list(v.shape[1:]), str(v.dtype)] for k, v in td.items()}
         (path / "empty.json").write_text(json.dumps(schema))
         return
-    storage = LazyMemmapStorage(len(td), scratch_dir=scratch)
-    storage.set(torch.arange(len(td)), td)
+    with _quiet_torchrl():
+        storage = LazyMemmapStorage(len(td), scratch_dir=scratch)
+        storage.set(torch.arange(len(td)), td)
     path.parent.mkdir(parents=True, exist_ok=True)
     storage.dumps(path)
+
+
+@contextlib.contextmanager
+def _quiet_torchrl():
+    """Silences torchrl's INFO lines ("Initialized LazyMemmapStorage ...", printed to stdout
+    for every storage) while storages are made; warnings still show."""
+    logger = logging.getLogger("torchrl")
+    level = logger.level
+    logger.setLevel(max(level, logging.WARNING))
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def _load(path: Path) -> TensorDictBase:
@@ -169,9 +185,10 @@ def _load(path: Path) -> TensorDictBase:
             [0],
         )
     meta = json.loads((path / "storage_metadata.json").read_text())
-    storage = LazyMemmapStorage(int(meta["len"]))  # the dumped row count
-    storage.loads(path)
-    return storage[torch.arange(len(storage))]
+    with _quiet_torchrl():
+        storage = LazyMemmapStorage(int(meta["len"]))  # the dumped row count
+        storage.loads(path)
+        return storage[torch.arange(len(storage))]
 
 
 def write_dataset(

@@ -62,6 +62,17 @@ def test_top_orders_by_probability_without_renormalizing():
         pred.top(5)
 
 
+def test_most_likely_keeps_the_map_mode_without_uncertainty():
+    pred = _prediction(k=4)
+    best = pred.most_likely().validate()
+    assert best.num_modes == 1
+    np.testing.assert_array_equal(best.probs, 1.0)
+    np.testing.assert_array_equal(best.covariances, 0.0)
+    for a in range(pred.num_agents):
+        np.testing.assert_array_equal(best.means[a, 0], pred.means[a, np.argmax(pred.probs[a])])
+    np.testing.assert_array_equal(best.track_ids, pred.track_ids)
+
+
 @pytest.mark.parametrize(
     "field, index, value, message",
     [

@@ -66,6 +66,32 @@ def test_rollout_compare_runs_policies_on_the_same_seeds(tmp_path):
         assert set(g["summary"]) >= SUMMARY_KEYS
 
 
+def test_default_policy_is_multipath_and_compares_with_cv_on_the_same_seeds(tmp_path):
+    out = tmp_path / "mp.json"
+    argv = ["--scenario", "roundabout", "--episodes", "2", "--duration", "2", "--no-progress"]
+    assert rollout.build_parser().parse_args([]).policy == ["mpc-multipath"]
+    assert rollout.main([*argv, "--compare", "mpc-multipath,mpc-cv", "--json", str(out)]) == 0
+    groups = json.loads(out.read_text())
+    assert [g["policy"] for g in groups] == ["mpc-multipath", "mpc-cv"]
+    for g in groups:
+        assert [e["seed"] for e in g["per_episode"]] == [10000, 10001]
+        assert g["summary"]["predict_ms_median"] > 0
+
+
+def test_rollout_drives_with_a_checkpoint_given_by_path(tmp_path):
+    from tests.policies.test_mpc_network import _checkpoint
+
+    path = _checkpoint(tmp_path / "reg.pt", "regression", 1)
+    out = tmp_path / "ck.json"
+    argv = ["--scenario", "merge", "--policy", "mpc-cv", "--checkpoint", str(path)]
+    argv += ["--episodes", "1", "--duration", "1", "--json", str(out), "--no-progress"]
+    assert rollout.main(argv) == 0
+    assert [g["policy"] for g in json.loads(out.read_text())] == [
+        "mpc-cv",
+        f"mpc-regression@{path}",
+    ]
+
+
 def test_rollout_gif(tmp_path):
     gif = tmp_path / "ep.gif"
     argv = [
@@ -98,6 +124,8 @@ def test_list_policies(capsys):
         (["--env-config", "{bad"], "not valid JSON"),
         (["--scenario", "merge", "--env-config", '{"lanes": 3}'], "lanes"),
         (["--policy", "autopilot"], "autopilot"),
+        (["--policy", "mpc-regression@/no/such.pt"], "no checkpoint file '/no/such.pt'"),
+        (["--checkpoint", "/no/such.pt"], "no checkpoint at /no/such.pt"),
     ],
 )
 def test_rollout_cli_bad_input_exits_2(argv, message, capsys):

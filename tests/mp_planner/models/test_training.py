@@ -110,6 +110,9 @@ def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
     assert len(table) == 2 + 3 * 2  # header, rule, 3 methods on merge and on the mean
     results = json.loads(out.read_text())["methods"]
     assert set(results) == {"multipath (mp)", "linear", "cv"}
+    assert results["multipath (mp)"]["predictor"] == "multipath"
+    assert results["multipath (mp)"]["checkpoint"] == str(tmp_path / "mp.pt")
+    assert results["cv"]["predictor"] == "cv" and results["cv"]["checkpoint"] is None
     mp = results["multipath (mp)"]["per_scenario"]["merge"]
     assert mp["ll"] is not None and mp["min_ade_5"] is None  # K = 4 < 5: the cell stays empty
     assert results["linear"]["per_scenario"]["merge"]["ll"] is None  # no Σ, no likelihood
