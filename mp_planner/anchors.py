@@ -190,17 +190,15 @@ def draw(futures: np.ndarray, anchors: np.ndarray, path: str, title: str = "") -
     """The paper's anchor figure: futures in grey, anchors on top (agent frame, +x ahead)."""
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from mp_planner.viz import save_figure
+    from mp_planner.viz import new_figure, save_figure
 
     rng = np.random.default_rng(0)
     shown = futures[rng.choice(len(futures), min(len(futures), 20_000), replace=False)]
-    fig, ax = plt.subplots(figsize=(7, 6))
+    fig = new_figure(figsize=(7, 6))
+    ax = fig.subplots()
     for f in shown:
         ax.plot(f[:, 0], f[:, 1], color="0.6", lw=0.3, alpha=0.3)
-    colours = plt.cm.tab20(np.linspace(0, 1, len(anchors)))
+    colours = matplotlib.colormaps["tab20"](np.linspace(0, 1, len(anchors)))
     for a, colour in zip(anchors, colours, strict=True):
         ax.plot(a[:, 0], a[:, 1], "-", color=colour, lw=2)
         ax.plot(a[-1, 0], a[-1, 1], "o", color=colour, ms=4)
@@ -211,7 +209,6 @@ def draw(futures: np.ndarray, anchors: np.ndarray, path: str, title: str = "") -
     ax.set_title(title or f"{len(anchors)} anchors over {len(shown)} futures")
     fig.tight_layout()
     save_figure(fig, path)
-    plt.close(fig)
     return path
 
 

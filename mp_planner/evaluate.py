@@ -182,15 +182,11 @@ def format_category_table(results: dict[str, dict], key: str = "min_ade_5") -> s
 
 
 def plot_step_error(results: dict[str, dict], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from mp_planner.viz import save_figure
+    from mp_planner.viz import new_figure, save_figure
 
     scenarios = list(next(iter(results.values()))["step_error"])
-    fig, axes = plt.subplots(1, len(scenarios), figsize=(4 * len(scenarios), 3.2), squeeze=False)
+    fig = new_figure(figsize=(4 * len(scenarios), 3.2))
+    axes = fig.subplots(1, len(scenarios), squeeze=False)
     for ax, sc in zip(axes[0], scenarios, strict=True):
         for name, res in results.items():
             err = res["step_error"][sc]

@@ -10,10 +10,8 @@ import io
 from pathlib import Path
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse, Polygon
 from PIL import Image
 
@@ -23,6 +21,12 @@ from mp_planner.prediction import Prediction
 from mp_planner.types import Scene
 
 ELLIPSE_STEPS = (4, 9, 14, 19, 24, 29)  # prediction steps with ellipses (1, 2, ..., 6 s)
+
+
+def new_figure(**kwargs) -> Figure:
+    """A matplotlib Figure outside pyplot: it switches no global backend (notebooks keep
+    showing their own figures) and needs no closing. ``kwargs`` go to ``Figure``."""
+    return Figure(**kwargs)
 
 
 def _box(xy, heading, length, width) -> np.ndarray:
@@ -40,7 +44,8 @@ def draw_frame(
     title: str = "",
 ) -> np.ndarray:
     """One RGB frame [H, W, 3] uint8 centred on the ego, ``view`` metres each way."""
-    fig, ax = plt.subplots(figsize=(5, 5), dpi=80)
+    fig = new_figure(figsize=(5, 5), dpi=80)
+    ax = fig.subplots()
     ego_xy = scene.current_xy[scene.ego_index]
     for lane in scene.road_map.lanes:
         for line in (lane.left_boundary, lane.right_boundary):
@@ -50,7 +55,7 @@ def draw_frame(
         color = "tab:blue" if tid == scene.ego_track_id else "0.45"
         ax.plot(p[:, 0], p[:, 1], color=color, lw=1.0, alpha=0.6, zorder=2)
     if prediction is not None:
-        cmap = plt.get_cmap("plasma")
+        cmap = matplotlib.colormaps["plasma"]
         for a in range(prediction.num_agents):
             for k in np.argsort(-prediction.probs[a])[:3]:
                 pi = float(prediction.probs[a, k])
@@ -102,7 +107,6 @@ def draw_frame(
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
-    plt.close(fig)
     buf.seek(0)
     return np.asarray(Image.open(buf).convert("RGB"))
 

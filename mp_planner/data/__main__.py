@@ -139,14 +139,9 @@ def info(path: str) -> str:
 def show(path: str, split: str, index: int, png: str) -> str:
     """Draws sample ``index`` of ``split``: every raster channel, then the agent's history
     (blue) and ground-truth future (orange) over the drivable area and current boxes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from mp_planner.data.loader import PredictionSamples
     from mp_planner.raster import channel_names
-    from mp_planner.viz import save_figure
+    from mp_planner.viz import new_figure, save_figure
 
     dataset = load_dataset(path)
     samples = PredictionSamples(dataset, split)
@@ -171,7 +166,8 @@ def show(path: str, split: str, index: int, png: str) -> str:
     future = samples.samples["future"][index][samples.samples["future_valid"][index]]
     cols = 5
     rows = int(np.ceil((len(names) + 1) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 3.1 * rows))
+    fig = new_figure(figsize=(3 * cols, 3.1 * rows))
+    axes = fig.subplots(rows, cols)
     axes = axes.ravel()
     for c, name in enumerate(names):
         axes[c].imshow(image[c], cmap="gray" if c < 7 else "magma", origin="upper")
@@ -191,7 +187,6 @@ def show(path: str, split: str, index: int, png: str) -> str:
         a.axis("off")
     fig.tight_layout()
     save_figure(fig, png)
-    plt.close(fig)
     return png
 
 
