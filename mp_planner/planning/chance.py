@@ -12,11 +12,13 @@ which stays linear in the ego position. m_t adds closing speed / 15 m, since hig
 flags a crash when boxes would overlap within one 1/15 s substep.
 
 Risk allocation (per agent, over its K modes): the mixture's collision probability is
-Σ_k π_k P_k, so the per-mode risks must satisfy Σ_k π_k ε_k ≤ ε. The least likely modes are
-dropped (ε_k = 1) while their summed probability stays within ``drop_fraction`` · ε; the rest
-of the budget is spread so that every kept mode gets the same ε_k = ε_rest / Σ_kept π_k
-(capped at 0.5, where the tightening reaches 0). A mode is never dropped unless its whole
-probability fits inside the budget.
+Σ_k π_k P_k, so the per-mode risks must satisfy Σ_k π_k ε_k ≤ ε. Modes are dropped (ε_k = 1)
+while their summed probability stays within ``drop_fraction`` · ε — first the modes that
+block the nominal plan (``drop_first``: dropping a mode nobody drives through buys nothing),
+least likely first, then the least likely of the rest; the rest of the budget is spread so that
+every kept mode gets the same ε_k = ε_rest / Σ_kept π_k (capped at 0.5, where the tightening
+reaches 0). A mode is never dropped unless its whole probability fits inside the budget, so
+the bound holds whichever modes are dropped.
 """
 
 from __future__ import annotations
@@ -35,13 +37,19 @@ def normal_quantile(p: np.ndarray | float) -> np.ndarray:
     return ndtri(arr)
 
 
-def allocate_risk(probs: np.ndarray, epsilon: float, drop_fraction: float = 0.5) -> np.ndarray:
+def allocate_risk(
+    probs: np.ndarray,
+    epsilon: float,
+    drop_fraction: float = 0.5,
+    drop_first: np.ndarray | None = None,
+) -> np.ndarray:
     """Per-mode risks ε_k [K] of one agent with Σ_k π_k ε_k ≤ ε (see the module docstring).
 
     Args:
         probs: [K] mode probabilities π (summing to 1).
         epsilon: total collision-risk budget in (0, 1).
         drop_fraction: share of the budget that dropped modes may use, in [0, 1).
+        drop_first: [K] bool, modes to drop before any other (those blocking the plan).
 
     Returns:
         [K] risks; 1.0 marks a dropped mode (no constraint).
@@ -54,11 +62,14 @@ def allocate_risk(probs: np.ndarray, epsilon: float, drop_fraction: float = 0.5)
     risks = np.empty_like(p)
     dropped = np.zeros(len(p), dtype=bool)
     used = 0.0
-    for k in np.argsort(p, kind="stable"):
-        if used + p[k] > drop_fraction * epsilon or dropped.sum() == len(p) - 1:
+    first = np.zeros(len(p), dtype=bool) if drop_first is None else np.asarray(drop_first, bool)
+    order = np.lexsort((p, ~first))  # blocking modes first, each group least likely first
+    for k in order:
+        if dropped.sum() == len(p) - 1:
             break
-        dropped[k] = True
-        used += p[k]
+        if used + p[k] <= drop_fraction * epsilon:  # a mode that does not fit is kept
+            dropped[k] = True
+            used += p[k]
     kept_mass = p[~dropped].sum()
     risks[dropped] = 1.0
     risks[~dropped] = min((epsilon - used) / kept_mass, 0.5) if kept_mass > 0 else 0.5

@@ -67,6 +67,8 @@ class MpcConfig:
             least binding first, and counted).
         epsilon: per-agent collision-risk budget ε.
         drop_fraction: share of ε that dropped modes may use.
+        drop_blocking: spend that share on the modes that block the nominal plan first
+            (:func:`~mp_planner.planning.chance.allocate_risk`), not only the least likely.
         agent_radius: agents farther than this from the ego now are ignored, metres.
         acceleration_range: (min, max) acceleration of hard-feasible plans, m/s², inside
             nuPlan's comfort limits (−4.05…2.40); slack plans may also brake at the vehicle's
@@ -102,6 +104,7 @@ class MpcConfig:
     max_rows: int = 48
     epsilon: float = 0.05
     drop_fraction: float = 0.5
+    drop_blocking: bool = True
     agent_radius: float = 50.0
     acceleration_range: tuple[float, float] = (-4.0, 2.3)
     max_jerk: float = 8.0
@@ -413,9 +416,8 @@ class MpcPlanner:
             return None
         means = means[near]
         cov = prediction.covariances[near][:, :, :n]
-        risks = np.stack(
-            [allocate_risk(p, cfg.epsilon, cfg.drop_fraction) for p in prediction.probs[near]]
-        )
+        probs = prediction.probs[near]
+        risks = np.stack([allocate_risk(p, cfg.epsilon, cfg.drop_fraction) for p in probs])
         steps = np.diff(
             np.concatenate([means[:, :, :1], means], axis=2), axis=2
         )  # first step: zero displacement -> heading from the next one
@@ -426,20 +428,37 @@ class MpcPlanner:
         if nominal.hold_position:
             nom[:, :2] = 0.0  # the ego-centred frame's origin is the ego now
         nominal_velocity = nom[:, 3:4] * np.column_stack([np.cos(nom[:, 2]), np.sin(nom[:, 2])])
-        rows = collision_rows(
-            means,
-            cov,
-            risks,
-            heading,
-            nom[:, :2],
-            nom[:, 2],
-            nominal_velocity,
-            velocity,
-            self.ego_cover,
-            self.agent_cover,
-            cfg.max_rows,
-            cfg.base_margin,
-        )
+
+        def rows_for(risks: np.ndarray) -> CollisionRows:
+            return collision_rows(
+                means,
+                cov,
+                risks,
+                heading,
+                nom[:, :2],
+                nom[:, 2],
+                nominal_velocity,
+                velocity,
+                self.ego_cover,
+                self.agent_cover,
+                cfg.max_rows,
+                cfg.base_margin,
+            )
+
+        rows = rows_for(risks)
+        if cfg.drop_blocking and probs.shape[1] > 1:
+            # modes whose rows the nominal plan violates are dropped first, budget permitting
+            blocking = np.zeros(probs.shape, dtype=bool)
+            hit = (rows.agent >= 0) & (rows.slack_at_nominal < 0)
+            blocking[rows.agent[hit], rows.mode[hit]] = True
+            if blocking.any():
+                risks = np.stack(
+                    [
+                        allocate_risk(p, cfg.epsilon, cfg.drop_fraction, b)
+                        for p, b in zip(probs, blocking, strict=True)
+                    ]
+                )
+                rows = rows_for(risks)
         # name each row's agent by track id and weigh it by its mode's probability
         on = rows.agent >= 0
         agent = np.flatnonzero(near)[np.where(on, rows.agent, 0)]

@@ -28,10 +28,11 @@ def test_normal_quantile_rejects_out_of_range():
     weights=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=16).filter(lambda w: sum(w) > 0),
     epsilon=st.floats(1e-4, 0.5),
     drop_fraction=st.floats(0.0, 0.99),
+    blocking=st.lists(st.booleans(), min_size=16, max_size=16),
 )
-def test_risk_allocation_respects_the_budget(weights, epsilon, drop_fraction):
+def test_risk_allocation_respects_the_budget(weights, epsilon, drop_fraction, blocking):
     probs = np.asarray(weights) / np.sum(weights)
-    risks = allocate_risk(probs, epsilon, drop_fraction)
+    risks = allocate_risk(probs, epsilon, drop_fraction, np.array(blocking[: len(probs)]))
     assert np.all((risks > 0) & (risks <= 1.0))
     assert float(probs @ risks) <= epsilon * (1 + 1e-9)
     dropped = risks == 1.0
@@ -43,6 +44,18 @@ def test_risk_allocation_closed_form():
     risks = allocate_risk(np.array([0.01, 0.19, 0.8]), epsilon=0.05, drop_fraction=0.5)
     # drops the 0.01 mode (fits in 0.025); the rest (0.04) spread over 0.99 of mass
     np.testing.assert_allclose(risks, [1.0, 0.04 / 0.99, 0.04 / 0.99])
+
+
+def test_blocking_modes_are_dropped_first_and_a_mode_too_big_is_skipped():
+    probs = np.array([0.005, 0.01, 0.02, 0.03, 0.935])
+    # the 0.03 mode blocks but does not fit in 0.025; the 0.02 one blocks and fits; then 0.005
+    risks = allocate_risk(probs, 0.05, 0.5, drop_first=np.array([0, 0, 1, 1, 0], bool))
+    np.testing.assert_array_equal(risks == 1.0, [True, False, True, False, False])
+    kept = probs[[1, 3, 4]].sum()
+    np.testing.assert_allclose(risks[[1, 3, 4]], (0.05 - 0.025) / kept)
+    # without blocking modes: the least likely first (0.005 + 0.01, then 0.02 does not fit)
+    plain = allocate_risk(probs, 0.05, 0.5)
+    np.testing.assert_array_equal(plain == 1.0, [True, True, False, False, False])
 
 
 @pytest.mark.parametrize("count", [1, 2, 3])

@@ -112,3 +112,23 @@ def test_hard_plans_stay_inside_nuplan_comfort():
     lateral = plan.states[1:, 3] * yaw_rate
     assert np.abs(lateral).max() <= planner.config.max_lateral_acceleration_planned + 0.05
     assert np.abs(plan.states[-1, 1]) < 1.0  # and it does steer back
+
+
+def test_an_unlikely_blocking_mode_is_dropped_first_within_the_risk_budget():
+    from mp_planner.planning.mpc import MpcConfig
+    from mp_planner.prediction import Prediction
+
+    # one agent: an unlikely mode (π = 0.02 ≤ drop_fraction · ε = 0.025) standing on the
+    # route 25 m ahead, four likelier modes far off it to the side, least likely of all 0.015
+    horizon = 30
+    spots = [(25.0, 0.0), (40.0, 30.0), (60.0, 30.0), (80.0, 30.0), (100.0, 30.0)]
+    probs = np.array([[0.02, 0.015, 0.3, 0.3, 0.365]])
+    means = np.stack([np.broadcast_to(np.array(s), (horizon, 2)) for s in spots])[None]
+    prediction = Prediction(np.array([1]), probs, means.copy(), np.zeros((1, 5, horizon, 2, 2)))
+    plan = MpcPlanner(MpcConfig(drop_blocking=True)).plan(_scene(), prediction)
+    assert plan.states[-1, 0] > 30.0  # drives through the dropped mode's spot
+    assert (plan.rows is None) or not (plan.rows.mode == 0).any()
+    # least likely first would drop the 0.015 mode, keep the blocking one and stop before it
+    plan = MpcPlanner(MpcConfig(drop_blocking=False)).plan(_scene(), prediction)
+    assert plan.states[-1, 0] < 25.0
+    assert (plan.rows.mode == 0).any()
