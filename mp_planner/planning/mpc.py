@@ -409,8 +409,10 @@ class MpcPlanner:
         # and their constant-velocity futures would only freeze it
         forward = np.array([np.cos(x0[2]), np.sin(x0[2])])
         behind = (means[:, :, 0] @ forward < -cfg.follower_distance).all(axis=1)
+        # the mixture's expected first-step motion: one creeping or stopping mode among K does
+        # not make a follower a threat to plan against
         motion = prediction.means[:, :, min(1, n - 1)] - prediction.means[:, :, 0]
-        same_way = (motion @ forward > 0.0).all(axis=1)
+        same_way = np.einsum("ak,akd->ad", prediction.probs, motion) @ forward > 0.0
         near &= ~(behind & same_way)
         if not near.any():
             return None

@@ -132,3 +132,22 @@ def test_an_unlikely_blocking_mode_is_dropped_first_within_the_risk_budget():
     plan = MpcPlanner(MpcConfig(drop_blocking=False)).plan(_scene(), prediction)
     assert plan.states[-1, 0] < 25.0
     assert (plan.rows.mode == 0).any()
+
+
+def test_a_follower_with_one_stopping_mode_is_still_a_follower():
+    from mp_planner.prediction import Prediction
+
+    # 12 m behind, 15 m/s the ego's way (π = 0.9) or stopping (π = 0.1): the planner cannot
+    # avoid being hit from behind, so it plans as if alone instead of fleeing the fast mode
+    t = 0.2 * np.arange(1, 31)
+    fast = np.stack([-12.0 + 15.0 * t, np.zeros(30)], axis=-1)
+    stop = np.stack([np.full(30, -12.0), np.zeros(30)], axis=-1)
+    prediction = Prediction(
+        np.array([7]),
+        np.array([[0.9, 0.1]]),
+        np.stack([fast, stop])[None],
+        np.zeros((1, 2, 30, 2, 2)),
+    )
+    plan = MpcPlanner().plan(_scene(), prediction)
+    assert plan.rows is None and plan.variant in ("go", "brake")
+    assert np.abs(plan.states[:, 1]).max() < 0.05  # no swerve
