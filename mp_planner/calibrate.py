@@ -1,12 +1,21 @@
-"""Calibrates the constant-velocity predictor's covariance rule on simulator data.
+"""Covariance calibration: the constant-velocity rule, and a Σ scale for trained networks.
 
-``python -m mp_planner.calibrate [--episodes N] [--seed S] [--horizon T]`` drives the idm ego
-through every scenario, predicts every other agent at every step with constant velocity, and
-measures the errors along and across each agent's heading at each look-ahead step (only where
-the agent is still present T steps later). The RMS errors per step are fitted by least
-squares with σ_long(t) = σ0 + r_long t and σ_lat(t) = σ0 + r_lat t, per scenario (errors differ
-by an order of magnitude between highway and roundabout) and for the mean over scenarios
-(the fallback for other roads).
+**Network Σ scale** — ``python -m mp_planner.calibrate --checkpoint CKPT --data DIR --out OUT``
+predicts the ``--split`` (default ``val``) of a dataset with the raw network and fits, per
+scenario, the scale s of every Σ that puts 86.5 % of the ground-truth waypoints inside the
+most likely mode's 2σ ellipse (the nominal share of a 2-D Gaussian): with d² the squared
+Mahalanobis distances, s = quantile(d², 0.865) / 4, since scaling Σ by s divides every d² by s.
+Other roads take the geometric mean of the scenarios' scales (``"default"``). ``OUT`` is the
+checkpoint with ``meta["sigma_scale"]``; its predictor applies the scale of the scene's
+scenario (``make_predictor(kind, calibrated=False)`` gives the raw Σ).
+
+**Constant velocity** — ``python -m mp_planner.calibrate [--episodes N] [--seed S]
+[--horizon T]`` drives the idm ego through every scenario, predicts every other agent at every
+step with constant velocity, and measures the errors along and across each agent's heading at
+each look-ahead step (only where the agent is still present T steps later). The RMS errors per
+step are fitted by least squares with σ_long(t) = σ0 + r_long t and σ_lat(t) = σ0 + r_lat t,
+per scenario (errors differ by an order of magnitude between highway and roundabout) and for
+the mean over scenarios (the fallback for other roads).
 """
 
 from __future__ import annotations
@@ -72,13 +81,113 @@ def fit(rms: np.ndarray, dt: float) -> dict[str, float]:
     }
 
 
+def fit_sigma_scale(
+    mahalanobis_sq: np.ndarray, scenario: np.ndarray, names: list[str], coverage: float = 0.865
+) -> dict[str, float]:
+    """Σ scale per scenario that puts ``coverage`` of the waypoints inside the 2σ ellipse.
+
+    Args:
+        mahalanobis_sq: [M, T] squared Mahalanobis distances (NaN: masked step).
+        scenario: [M] scenario index of each sample into ``names``.
+        names: scenario names.
+        coverage: target share inside the 2σ ellipse (default the nominal 1 − e⁻² = 86.5 %).
+
+    Returns:
+        ``{name: s}`` for every scenario with samples, plus ``"default"`` (their geometric mean).
+    """
+    if not 0 < coverage < 1:
+        raise ValueError(f"coverage must lie in (0, 1), got {coverage}")
+    scales = {}
+    for i, name in enumerate(names):
+        d2 = mahalanobis_sq[scenario == i]
+        d2 = d2[np.isfinite(d2)]
+        if len(d2):
+            scales[name] = float(np.quantile(d2, coverage) / 4.0)
+    if not scales:
+        raise ValueError("no finite Mahalanobis distances to fit: does the model predict Σ?")
+    scales["default"] = float(np.exp(np.mean(np.log(list(scales.values())))))
+    return scales
+
+
+def calibrate_checkpoint(
+    checkpoint: str, data: str, out: str, split: str = "val", max_scenes: int | None = None
+) -> dict:
+    """Fits :func:`fit_sigma_scale` for ``checkpoint`` on ``split`` of ``data``; writes ``out``.
+
+    Returns:
+        ``{"sigma_scale": {...}, "in_2sigma_raw": {...}}`` (per scenario, on ``split``).
+    """
+    from mp_planner.data.storage import load_dataset
+    from mp_planner.evaluate import evaluate_predictor
+    from mp_planner.models.checkpoint import read_checkpoint, save_checkpoint
+    from mp_planner.predictors import PREDICTORS
+
+    kind = read_checkpoint(checkpoint)["config"].kind
+    dataset = load_dataset(data)
+    predictor = PREDICTORS[kind](
+        checkpoint=checkpoint,
+        horizon=int(dataset.meta["horizon"]),
+        include_ego=True,
+        calibrated=False,
+    )
+    if not predictor.config.has_covariance:
+        raise ValueError(f"{kind} predicts no covariance: there is no Σ to calibrate")
+    names = list(dataset.meta["scenarios"])
+    per_sample = evaluate_predictor(
+        predictor, dataset, split, max_scenes, desc=f"{kind} on {split}"
+    )
+    scales = fit_sigma_scale(per_sample["mahalanobis_sq"], per_sample["scenario"], names)
+    raw = {
+        name: float(np.mean(per_sample["in_2sigma"][per_sample["scenario"] == i]))
+        for i, name in enumerate(names)
+        if name in scales
+    }
+    meta = {
+        **predictor.meta,
+        "sigma_scale": scales,
+        "sigma_scale_fit": {"data": str(data), "split": split, "in_2sigma_raw": raw},
+    }
+    save_checkpoint(out, predictor.net, meta)
+    return {"sigma_scale": scales, "in_2sigma_raw": raw}
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m mp_planner.calibrate", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m mp_planner.calibrate",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--checkpoint", default=None, help="fit the Σ scale of this network (else: the cv rule)"
+    )
+    parser.add_argument("--data", default=None, help="dataset directory (with --checkpoint)")
+    parser.add_argument("--split", default="val", choices=("train", "val", "test"))
+    parser.add_argument("--out", default=None, help="calibrated checkpoint to write")
+    parser.add_argument(
+        "--max-scenes", type=int, default=None, help="per scenario, fit on the first N scenes"
+    )
     parser.add_argument("--episodes", type=int, default=10, help="episodes per scenario")
     parser.add_argument("--seed", type=int, default=30000, help="seed of the first episode")
     parser.add_argument("--horizon", type=int, default=30, help="T, look-ahead steps")
     parser.add_argument("--json", default=None, help="write the fit and per-step RMS here")
     args = parser.parse_args(argv)
+    if args.checkpoint is not None:
+        if args.data is None or args.out is None:
+            parser.error("--checkpoint needs --data DIR and --out PATH")
+        if args.max_scenes is not None and args.max_scenes < 1:
+            parser.error(f"--max-scenes must be >= 1, got {args.max_scenes}")
+        try:
+            fit = calibrate_checkpoint(
+                args.checkpoint, args.data, args.out, args.split, args.max_scenes
+            )
+        except (FileNotFoundError, ValueError) as err:  # CheckpointError is a ValueError
+            parser.error(str(err))
+        for name, s in fit["sigma_scale"].items():
+            raw = fit["in_2sigma_raw"].get(name)
+            seen = "" if raw is None else f" (raw 2σ coverage {100 * raw:.1f} %)"
+            print(f"{name:<13} Σ × {s:.3f}{seen}")
+        print(f"wrote {args.out}")
+        return 0
     if args.episodes < 1 or args.horizon < 1:
         parser.error("--episodes and --horizon must be >= 1")
     per_scenario = {}

@@ -17,7 +17,9 @@ Per sample (:func:`sample_metrics`):
   LL (NaN for point predictions);
 - ``in_1sigma`` / ``in_2sigma`` — fraction of valid steps whose ground truth lies inside the
   most likely mode's 1σ / 2σ ellipse (nominal 39.3 % / 86.5 % for a calibrated Gaussian);
-- ``step_error`` [T] — the most likely mode's error per step (NaN where masked).
+- ``step_error`` [T] — the most likely mode's error per step (NaN where masked);
+- ``mahalanobis_sq`` [T] — the ground truth's squared Mahalanobis distance under the most
+  likely mode per step (NaN where masked or without Σ), what the Σ calibration fits.
 """
 
 from __future__ import annotations
@@ -111,9 +113,11 @@ def sample_metrics(probs, means, covariances, future, mask) -> dict[str, np.ndar
         ) / d_best  # squared Mahalanobis distance [M, T]
         out["in_1sigma"] = ((q <= 1.0) & mask).sum(1) / n
         out["in_2sigma"] = ((q <= 4.0) & mask).sum(1) / n
+        out["mahalanobis_sq"] = np.where(mask, q, np.nan)
     else:
         for key in ("ll", "in_1sigma", "in_2sigma"):
             out[key] = np.full(m, np.nan)
+        out["mahalanobis_sq"] = np.full(mask.shape, np.nan)
     return out
 
 

@@ -43,6 +43,11 @@ class NetworkPredictor(Predictor):
         horizon: T; must equal the checkpoint's (None: take it).
         include_ego: predict the ego too.
         seed: seeds the CVAE's samples (deterministic predictions per scene).
+        calibrated: scale Σ by the checkpoint's fitted ``meta["sigma_scale"]`` (the scene's
+            scenario, else ``"default"``; see :mod:`mp_planner.calibrate`), if it has one.
+
+    Attributes:
+        sigma_scale: the applied scales by scenario (empty: raw Σ).
     """
 
     kind: str = ""
@@ -53,6 +58,7 @@ class NetworkPredictor(Predictor):
         horizon: int | None = None,
         include_ego: bool = False,
         seed: int = 0,
+        calibrated: bool = True,
     ) -> None:
         path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{self.kind}.pt"
         if checkpoint is None and not path.exists():
@@ -68,6 +74,9 @@ class NetworkPredictor(Predictor):
         super().__init__(self.config.horizon, include_ego)
         self.checkpoint = path
         self.seed = seed
+        self.sigma_scale: dict[str, float] = (
+            dict(self.meta.get("sigma_scale", {})) if calibrated else {}
+        )
         self._rasterizers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
     def _rasterizer(self, scene: Scene) -> Rasterizer:
@@ -118,11 +127,12 @@ class NetworkPredictor(Predictor):
                 batch["pose"][:, 2].double(),
             )
         back = np.argsort(np.concatenate(order))  # window order -> agent order
+        scale = self.sigma_scale.get(scene.scenario, self.sigma_scale.get("default", 1.0))
         return Prediction(
             track_ids=scene.track_ids[idx],
             probs=out["probs"].double().numpy()[back],
             means=means.numpy()[back],
-            covariances=cov.numpy()[back],
+            covariances=scale * cov.numpy()[back],
             dt=scene.dt,
         )
 
