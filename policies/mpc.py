@@ -108,8 +108,13 @@ class MpcNetworkPolicy(MpcPolicy):
     takes_checkpoint: ClassVar[bool] = True
 
     def __init__(self, checkpoint: str | None = None, config: MpcConfig | None = None):
-        # the network predicts its own T (30 steps); the planner uses the first N of them
-        super().__init__(make_predictor(self.model_kind, checkpoint=checkpoint), config)
+        # The network predicts its own T (30 steps); the planner uses the first N of them.
+        # Σ is the network's raw one, not the open-loop 2σ scale of `mp_planner.calibrate`:
+        # that scale is fitted to heavy-tailed errors (σ × 3.7 on the roundabout) and in closed
+        # loop made the roundabout worse (4 tuning seeds: 3/4 successes instead of 4/4, more
+        # chance violations), while the raw Σ keeps chance_violation_rate below ε.
+        predictor = make_predictor(self.model_kind, checkpoint=checkpoint, calibrated=False)
+        super().__init__(predictor, config)
 
 
 def _register_network_policy(kind: str, map_only: bool = False) -> None:

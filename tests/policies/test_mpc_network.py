@@ -81,3 +81,11 @@ def test_bad_policy_specs_name_the_problem(spec, message):
 def test_a_checkpoint_of_another_kind_is_refused(multipath_ckpt):
     with pytest.raises(ValueError, match="kind = 'multipath', but 'regression'"):
         make_policy(f"mpc-regression@{multipath_ckpt}")
+
+
+def test_the_planner_takes_the_raw_covariance_of_a_calibrated_checkpoint(tmp_path):
+    torch.manual_seed(0)
+    config = tiny_config(horizon=15)
+    net = PredictionNet(config, torch.randn(4, 15, 2)).eval()
+    path = save_checkpoint(tmp_path / "cal.pt", net, meta={"sigma_scale": {"default": 3.0}})
+    assert make_policy(f"mpc-multipath@{path}").predictor.sigma_scale == {}
