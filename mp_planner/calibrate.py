@@ -110,7 +110,12 @@ def fit_sigma_scale(
 
 
 def calibrate_checkpoint(
-    checkpoint: str, data: str, out: str, split: str = "val", max_scenes: int | None = None
+    checkpoint: str,
+    data: str,
+    out: str,
+    split: str = "val",
+    max_scenes: int | None = None,
+    progress: bool = True,
 ) -> dict:
     """Fits :func:`fit_sigma_scale` for ``checkpoint`` on ``split`` of ``data``; writes ``out``.
 
@@ -134,7 +139,7 @@ def calibrate_checkpoint(
         raise ValueError(f"{kind} predicts no covariance: there is no Σ to calibrate")
     names = list(dataset.meta["scenarios"])
     per_sample = evaluate_predictor(
-        predictor, dataset, split, max_scenes, desc=f"{kind} on {split}"
+        predictor, dataset, split, max_scenes, progress, desc=f"{kind} on {split}"
     )
     scales = fit_sigma_scale(per_sample["mahalanobis_sq"], per_sample["scenario"], names)
     raw = {
@@ -166,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--max-scenes", type=int, default=None, help="per scenario, fit on the first N scenes"
     )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.add_argument("--episodes", type=int, default=10, help="episodes per scenario")
     parser.add_argument("--seed", type=int, default=30000, help="seed of the first episode")
     parser.add_argument("--horizon", type=int, default=30, help="T, look-ahead steps")
@@ -178,7 +184,12 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--max-scenes must be >= 1, got {args.max_scenes}")
         try:
             fit = calibrate_checkpoint(
-                args.checkpoint, args.data, args.out, args.split, args.max_scenes
+                args.checkpoint,
+                args.data,
+                args.out,
+                args.split,
+                args.max_scenes,
+                not args.no_progress,
             )
         except (FileNotFoundError, ValueError) as err:  # CheckpointError is a ValueError
             parser.error(str(err))

@@ -40,7 +40,7 @@ def test_the_fitted_scale_reproduces_the_nominal_coverage(dataset_dir, tmp_path,
         tmp_path / "raw.pt", PredictionNet(config, torch.randn(4, config.horizon, 2) * 5).eval()
     )
     out = tmp_path / "calibrated.pt"
-    argv = ["--checkpoint", str(raw), "--data", str(dataset_dir), "--split", "val"]
+    argv = ["--checkpoint", str(raw), "--data", str(dataset_dir), "--split", "val", "--no-progress"]
     assert main([*argv, "--out", str(out)]) == 0
     assert "merge" in capsys.readouterr().out
     scale = read_checkpoint(out)["meta"]["sigma_scale"]
