@@ -414,6 +414,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw the first episode (first scenario and policy) as a GIF: vehicles, "
         "predicted modes with 1σ/2σ ellipses, the ego's plan, realized paths",
     )
+    parser.add_argument(
+        "--gif-every",
+        type=positive_int,
+        default=1,
+        help="keep every n-th step in the GIF (smaller file, same playback speed)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser
 
@@ -456,7 +462,8 @@ def main(argv: list[str] | None = None) -> int:
 
         frames: list[np.ndarray] = []
         _episode_task(scenarios[0], policies[0], args.seed, env_kwargs, frames)
-        print(f"wrote {save_gif(frames, args.gif)} ({len(frames)} frames)")
+        path = save_gif(frames, args.gif, fps=1.0 / envs.DT, every=args.gif_every)
+        print(f"wrote {path} ({len(frames)} steps, every {args.gif_every} kept)")
     results = rollout(
         scenarios,
         policies,

@@ -118,11 +118,31 @@ def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
     return Path(path)
 
 
-def save_gif(frames: list[np.ndarray], path: str | Path, fps: float = 5.0) -> Path:
-    """Writes RGB frames as a looping GIF, atomically (temporary file, then rename)."""
+def save_gif(
+    frames: list[np.ndarray],
+    path: str | Path,
+    fps: float = 5.0,
+    every: int = 1,
+    colors: int = 64,
+) -> Path:
+    """Writes RGB frames as a looping GIF, atomically (temporary file, then rename).
+
+    Args:
+        fps: frames per second of ``frames`` (the policy rate); playback stays real-time.
+        every: keep every n-th frame (smaller files, same speed).
+        colors: palette size per frame (no dithering: flat colours compress well).
+    """
     if not frames:
         raise ValueError("no frames to write")
-    images = [Image.fromarray(f) for f in frames]
+    if int(every) != every or every < 1:
+        raise ValueError(f"every must be an integer >= 1, got {every}")
+    if not 2 <= colors <= 256:
+        raise ValueError(f"colors must be in [2, 256], got {colors}")
+    images = [
+        Image.fromarray(f).quantize(colors, Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+        for f in frames[:: int(every)]
+    ]
+    fps = fps / every
     with atomic_path(path) as tmp:
         images[0].save(
             tmp,
