@@ -124,10 +124,10 @@ def calibrate_checkpoint(
     """
     from mp_planner.data.storage import load_dataset
     from mp_planner.evaluate import evaluate_predictor
-    from mp_planner.models.checkpoint import read_checkpoint, save_checkpoint
+    from mp_planner.models.checkpoint import checkpoint_kind, save_checkpoint
     from mp_planner.predictors import PREDICTORS
 
-    kind = read_checkpoint(checkpoint)["config"].kind
+    kind = checkpoint_kind(checkpoint)
     dataset = load_dataset(data)
     predictor = PREDICTORS[kind](
         checkpoint=checkpoint,

@@ -232,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from mp_planner.data.storage import load_dataset
-    from mp_planner.models.checkpoint import CheckpointError, read_checkpoint
+    from mp_planner.models.checkpoint import CheckpointError, checkpoint_kind
     from mp_planner.predictors import PREDICTORS, make_predictor
 
     try:
@@ -243,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     methods: dict[str, Predictor] = {}
     for path in args.checkpoint:
         try:
-            kind = read_checkpoint(path)["config"].kind
+            kind = checkpoint_kind(path)
             predictor = PREDICTORS[kind](checkpoint=path, horizon=horizon, include_ego=True)
         except (FileNotFoundError, CheckpointError) as err:
             parser.error(str(err))

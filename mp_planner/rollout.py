@@ -352,10 +352,9 @@ def _policies(text: str) -> list[str]:
 
 def checkpoint_policy(path: str) -> str:
     """The policy spec ``mpc-<kind>@PATH`` that drives with the checkpoint at ``path``."""
-    from mp_planner.models.checkpoint import read_checkpoint
+    from mp_planner.models.checkpoint import checkpoint_kind
 
-    kind = read_checkpoint(path)["config"].kind
-    return f"mpc-{kind}@{path}"
+    return f"mpc-{checkpoint_kind(path)}@{path}"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -73,6 +73,15 @@ def read_checkpoint(path: str | Path) -> dict:
     return payload
 
 
+def checkpoint_kind(path: str | Path) -> str:
+    """The model kind a checkpoint holds (which predictor or policy drives with it).
+
+    Raises:
+        FileNotFoundError, CheckpointError: as :func:`read_checkpoint`.
+    """
+    return read_checkpoint(path)["config"].kind
+
+
 def load_checkpoint(path: str | Path, expect: dict | None = None) -> tuple[PredictionNet, dict]:
     """The network of a checkpoint (eval mode) and its meta.
 
