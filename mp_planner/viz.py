@@ -35,6 +35,29 @@ def _box(xy, heading, length, width) -> np.ndarray:
     return np.array([xy + f + left, xy + f - left, xy - f - left, xy - f + left])
 
 
+def draw_gaussian_path(ax, mean, covariance, color, prob: float, steps, zorder: int = 3) -> None:
+    """One mode: its mean path [T, 2] (more opaque the likelier, ``prob`` in [0, 1]) and the
+    1σ / 2σ ellipses of ``covariance`` [T, 2, 2] at ``steps`` (indices into T)."""
+    ax.plot(mean[:, 0], mean[:, 1], color=color, lw=1.2, alpha=0.4 + 0.6 * prob, zorder=zorder)
+    for t in steps:
+        vals, vecs = np.linalg.eigh(covariance[t])
+        angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
+        for n_sigma, alpha in ((1, 0.15), (2, 0.07)):
+            w, h = 2 * n_sigma * np.sqrt(np.maximum(vals[::-1], 0))
+            ax.add_patch(
+                Ellipse(
+                    mean[t],
+                    w,
+                    h,
+                    angle=angle,
+                    color=color,
+                    alpha=alpha * (0.3 + prob),
+                    lw=0,
+                    zorder=zorder,
+                )
+            )
+
+
 def draw_frame(
     scene: Scene,
     prediction: Prediction | None = None,
@@ -60,27 +83,14 @@ def draw_frame(
             for k in np.argsort(-prediction.probs[a])[:3]:
                 pi = float(prediction.probs[a, k])
                 color = cmap(0.85 * (1 - pi))
-                mu = prediction.means[a, k]
-                ax.plot(mu[:, 0], mu[:, 1], color=color, lw=1.2, alpha=0.4 + 0.6 * pi, zorder=3)
-                for t in ELLIPSE_STEPS:
-                    if t >= prediction.horizon:
-                        break
-                    vals, vecs = np.linalg.eigh(prediction.covariances[a, k, t])
-                    angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
-                    for n_sigma, alpha in ((1, 0.15), (2, 0.07)):
-                        w, h = 2 * n_sigma * np.sqrt(np.maximum(vals[::-1], 0))
-                        ax.add_patch(
-                            Ellipse(
-                                mu[t],
-                                w,
-                                h,
-                                angle=angle,
-                                color=color,
-                                alpha=alpha * (0.3 + pi),
-                                lw=0,
-                                zorder=3,
-                            )
-                        )
+                draw_gaussian_path(
+                    ax,
+                    prediction.means[a, k],
+                    prediction.covariances[a, k],
+                    color,
+                    pi,
+                    [t for t in ELLIPSE_STEPS if t < prediction.horizon],
+                )
     if plan is not None:
         ax.plot(
             plan.states[:, 0],
