@@ -25,16 +25,26 @@ def covariance_from(log_sigma: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def mixture(
-    net: PredictionNet, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    net: PredictionNet,
+    batch: dict[str, torch.Tensor],
+    generator: torch.Generator | None = None,
+    samples: int | None = None,
 ) -> dict[str, torch.Tensor]:
-    """The mixture of every agent of a collated batch, output frame (see the module doc)."""
+    """The mixture of every agent of a collated batch, output frame (see the module doc).
+
+    ``samples``: how many trajectories the CVAE draws (default: its config's K); only the
+    CVAE takes it.
+    """
     cfg = net.config
     out = net(batch)
     if isinstance(net.head, CVAEHead):
-        means = net.head.sample(out["feature"], cfg.num_modes, generator)
+        k = samples or cfg.num_modes
+        means = net.head.sample(out["feature"], k, generator)
         a = len(means)
-        probs = torch.full((a, cfg.num_modes), 1.0 / cfg.num_modes)
+        probs = torch.full((a, k), 1.0 / k)
         return {"probs": probs, "means": means, "covariances": torch.zeros(*means.shape, 2)}
+    if samples is not None:
+        raise ValueError(f"samples={samples}: only the CVAE draws samples, not {cfg.kind}")
     probs = torch.softmax(out["logits"], dim=-1)
     if cfg.has_covariance:
         cov = covariance_from(out["log_sigma"], out["rho"])

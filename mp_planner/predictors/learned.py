@@ -45,6 +45,7 @@ class NetworkPredictor(Predictor):
         seed: seeds the CVAE's samples (deterministic predictions per scene).
         calibrated: scale Σ by the checkpoint's fitted ``meta["sigma_scale"]`` (the scene's
             scenario, else ``"default"``; see :mod:`mp_planner.calibrate`), if it has one.
+        samples: trajectories the CVAE draws per agent (default: its K); CVAE only.
 
     Attributes:
         sigma_scale: the applied scales by scenario (empty: raw Σ).
@@ -59,6 +60,7 @@ class NetworkPredictor(Predictor):
         include_ego: bool = False,
         seed: int = 0,
         calibrated: bool = True,
+        samples: int | None = None,
     ) -> None:
         path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{self.kind}.pt"
         if checkpoint is None and not path.exists():
@@ -71,6 +73,12 @@ class NetworkPredictor(Predictor):
             expect["horizon"] = int(horizon)
         self.net, self.meta = load_checkpoint(path, expect)
         self.config = self.net.config
+        if samples is not None and (self.config.kind != "cvae" or int(samples) < 1):
+            raise ValueError(
+                f"samples={samples!r}: only a cvae checkpoint draws samples (>= 1); "
+                f"{path} holds {self.config.kind}"
+            )
+        self.samples = samples
         super().__init__(self.config.horizon, include_ego)
         self.checkpoint = path
         self.seed = seed
@@ -88,7 +96,7 @@ class NetworkPredictor(Predictor):
     def predict(self, scene: Scene) -> Prediction:
         idx = np.array(self.agent_indices(scene), dtype=int)
         idx = idx[scene.valid[idx, -1]] if len(idx) else idx
-        t, k = self.horizon, self.config.num_modes
+        t, k = self.horizon, self.samples or self.config.num_modes
         if len(idx) == 0:
             return Prediction(
                 track_ids=scene.track_ids[idx],
@@ -118,7 +126,7 @@ class NetworkPredictor(Predictor):
         batch = collate_windows(items)
         generator = torch.Generator().manual_seed(self.seed + scene.step)
         with torch.inference_mode():
-            out = mixture(self.net, batch, generator)
+            out = mixture(self.net, batch, generator, self.samples)
             origin = torch.from_numpy(agents[idx[np.concatenate(order)], -1, :2])
             means, cov = to_world(
                 out["means"].double(),

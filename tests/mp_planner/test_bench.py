@@ -2,41 +2,97 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
+
 from mp_planner import bench
+from mp_planner.bench.prediction import _min_ade_curve, samples_to_match
 
 
 def test_bench_quick_writes_every_figure(tmp_path):
     out = tmp_path / "bench.json"
-    sections = ["env", "policy", "raster", "collector"]
-    assert bench.main(["--quick", "--json", str(out), "--only", *sections]) == 0
+    sections = ["env", "policy", "raster", "planner", "collector", "memory"]
+    args = ["--quick", "--json", str(out), "--no-progress", "--only", *sections]
+    assert bench.main(args) == 0
     report = json.loads(out.read_text())
-    assert set(report["env"]) == {"highway", "intersection", "roundabout", "merge"}
+    scenarios = {"highway", "intersection", "roundabout", "merge"}
+    assert set(report["env"]) == scenarios
     for figures in report["env"].values():
         assert figures["driving_env_ms"] > 0 and figures["highway_env_ms"] > 0
     collector = report["collector"]["intersection"]
     assert collector["collector_1_worker_frames_per_s"] > 0
     assert collector["multisync_2_workers_frames_per_s"] > 0
-    assert report["raster"]["highway"]["ms_per_scene"] > 0
-    assert report["raster"]["highway"]["agents"] >= 20
-    assert set(report["policy"]) == set(report["env"])
+    assert set(report["raster"]) == {"10", "20"}
+    assert set(report["policy"]) == scenarios
     for figures in report["policy"].values():
         assert figures["policy_ms"] > 0 and figures["ratio"] > 0
-        assert 0 < figures["solve_ms_median"] <= figures["solve_ms_p99"]
+        assert figures["predict_ms_median"] > 0 and figures["plan_ms_median"] > 0
+    assert set(report["planner"]) == scenarios
+    for paths in report["planner"].values():
+        assert set(paths) == {"CLARABEL", "OSQP", "OSQP-direct"}
+        for solver, r in paths.items():
+            assert 0 < r["solve_ms_median"] <= r["solve_ms_p99"]
+            if solver != "CLARABEL":
+                assert 0.0 <= r["same_variant"] <= 1.0
+    assert report["memory"]["rollout"]["episodes"] == 2
+    assert report["memory"]["rollout"]["peak_rss_mb"] > 100  # torch alone is more
+    assert "training_epoch_skipped" in report["memory"]
 
 
-def test_prediction_and_training_benches_of_a_checkpoint(tmp_path):
+def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset_dir):
     import torch
 
     from mp_planner.models.checkpoint import save_checkpoint
     from mp_planner.models.network import PredictionNet
     from tests.conftest import tiny_config
 
-    config = tiny_config(horizon=30)
-    path = save_checkpoint(tmp_path / "mp.pt", PredictionNet(config, torch.zeros(4, 30, 2)))
+    mp = save_checkpoint(
+        tmp_path / "mp.pt", PredictionNet(tiny_config(horizon=30), torch.zeros(4, 30, 2))
+    )
+    mp5 = save_checkpoint(tmp_path / "mp5.pt", PredictionNet(tiny_config(), torch.zeros(4, 5, 2)))
+    cvae = save_checkpoint(tmp_path / "cvae.pt", PredictionNet(tiny_config(kind="cvae")))
     out = tmp_path / "bench.json"
-    args = ["--quick", "--json", str(out), "--checkpoint", str(path)]
-    assert bench.main([*args, "--only", "prediction", "training"]) == 0
+    common = ["--quick", "--json", str(out), "--no-progress"]
+    assert bench.main([*common, "--checkpoint", str(mp), "--only", "prediction"]) == 0
     report = json.loads(out.read_text())
-    assert set(report["prediction"]) == {"1", "5", "10", "20"}
-    assert all(r["ms_per_scene"] > 0 for r in report["prediction"].values())
-    assert report["training"]["agent_samples_per_s"] > 0
+    assert set(report["prediction"]) == {"1", "5", "10", "20", "40", "scaling"}
+    assert all(r["ms_per_scene"] > 0 for k, r in report["prediction"].items() if k != "scaling")
+    args = ["--data", str(dataset_dir), "--cvae", str(cvae), "--checkpoint", str(mp5)]
+    assert bench.main([*common, *args, "--only", "sampling", "training"]) == 0
+    report = json.loads(out.read_text())
+    sampling = report["sampling"]
+    assert sampling["samples"] > 0 and sampling["multipath_modes"] == 4
+    counts = sorted(int(c) for c in sampling["cvae_curve"])
+    assert counts == list(bench.prediction.SAMPLE_COUNTS)
+    curve = [sampling["cvae_curve"][str(c)] for c in counts]
+    assert np.all(np.diff(curve) <= 1e-12)  # more samples never raise the minimum
+    training = report["training"]
+    assert training["1_process"]["agent_samples_per_s"] > 0
+    assert training["2_process"]["agent_samples_per_s"] > 0
+    assert training["ratio"] > 0 and training["in_process"]["agent_samples_per_s"] > 0
+    assert report["memory"]["training_epoch"]["peak_rss_mb"] > 100  # torch alone is more
+
+
+def test_min_ade_curve_and_samples_to_match_closed_form():
+    future = np.zeros((1, 3, 2))
+    mask = np.ones((1, 3), bool)
+    means = np.zeros((1, 4, 3, 2))
+    means[0, :, :, 0] = np.array([4.0, 3.0, 1.0, 2.0])[:, None]  # ADE of each trajectory
+    np.testing.assert_allclose(_min_ade_curve(means, future, mask, (1, 2, 3, 4)), [4, 3, 1, 1])
+    counts = (1, 2, 4, 8)
+    assert samples_to_match(counts, [4.0, 3.0, 2.0, 1.0], 5.0) == 1.0
+    assert samples_to_match(counts, [4.0, 3.0, 2.0, 1.0], 2.5) == pytest.approx(np.sqrt(8))
+    assert samples_to_match(counts, [4.0, 3.0, 2.0, 1.5], 1.0) is None
+
+
+def test_cvae_alone_draws_a_chosen_number_of_samples(tmp_path):
+    import torch
+
+    from mp_planner.models.checkpoint import save_checkpoint
+    from mp_planner.models.network import PredictionNet
+    from mp_planner.predictors import make_predictor
+    from tests.conftest import tiny_config
+
+    mp = save_checkpoint(tmp_path / "mp.pt", PredictionNet(tiny_config(), torch.zeros(4, 5, 2)))
+    with pytest.raises(ValueError, match="only a cvae"):
+        make_predictor("multipath", checkpoint=mp, samples=8)

@@ -1,0 +1,258 @@
+"""``python -m mp_planner.bench``: runs the sections, prints their tables, writes the JSON."""
+
+from __future__ import annotations
+
+import argparse
+
+from tqdm import tqdm
+
+import envs
+from mp_planner.bench.memory import rollout_memory
+from mp_planner.bench.planner import bench_solvers
+from mp_planner.bench.prediction import bench_prediction, bench_raster, bench_sampling
+from mp_planner.bench.sim import bench_collector, bench_env, bench_policy
+from mp_planner.bench.training import bench_training, bench_training_scaling
+from mp_planner.io import write_json_atomic
+
+SECTIONS = (
+    "env",
+    "policy",
+    "raster",
+    "prediction",
+    "sampling",
+    "planner",
+    "collector",
+    "training",
+    "memory",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from mp_planner.bench import __doc__ as doc
+
+    parser = argparse.ArgumentParser(
+        prog="python -m mp_planner.bench",
+        description=doc,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--quick", action="store_true", help="few steps: a smoke run (~3 min)")
+    parser.add_argument("--json", default=None, help="write the figures to this file")
+    parser.add_argument("--collector-scenario", default="intersection", choices=envs.SCENARIOS)
+    parser.add_argument(
+        "--policy",
+        default="mpc-multipath",
+        help="ego policy of the policy, planner and memory benches",
+    )
+    parser.add_argument(
+        "--checkpoint",
+        default=None,
+        help="MultiPath checkpoint of the prediction benches (default: shipped)",
+    )
+    parser.add_argument(
+        "--data",
+        default=None,
+        help="dataset directory: the sampling section's test split and the training runs "
+        "(without it those are skipped)",
+    )
+    parser.add_argument(
+        "--cvae", default=None, help="CVAE checkpoint of the sampling section (needs --data)"
+    )
+    parser.add_argument(
+        "--only", nargs="*", default=None, choices=SECTIONS, help="run only these sections"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    return parser
+
+
+def _row(cells, widths) -> str:
+    pairs = enumerate(zip(cells, widths, strict=True))
+    return "".join(f"{c:>{w}}" if i else f"{c:<{w}}" for i, (c, w) in pairs)
+
+
+def _fmt(value, spec: str = ".1f") -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def format_report(report: dict, policy: str) -> str:
+    """The printed tables of every section that ran."""
+    lines: list[str] = []
+    if report.get("env"):
+        w = (13, 15, 16, 7)
+        lines += [_row(("scenario", "DrivingEnv ms", "highway-env ms", "ratio"), w)]
+        for name, r in report["env"].items():
+            lines.append(
+                _row(
+                    (
+                        name,
+                        f"{r['driving_env_ms']:.2f}",
+                        f"{r['highway_env_ms']:.2f}",
+                        f"{r['ratio']:.2f}",
+                    ),
+                    w,
+                )
+            )
+        lines.append("")
+    if report.get("policy"):
+        w = (13, 16, 12, 10, 16, 7)
+        lines.append(
+            _row(
+                ("scenario", f"{policy} ms", "predict ms", "plan ms", "highway-env ms", "ratio"), w
+            )
+        )
+        for name, r in report["policy"].items():
+            lines.append(
+                _row(
+                    (
+                        name,
+                        f"{r['policy_ms']:.1f}",
+                        _fmt(r.get("predict_ms_median")),
+                        _fmt(r.get("plan_ms_median")),
+                        f"{r['highway_env_ms']:.2f}",
+                        f"{r['ratio']:.2f}",
+                    ),
+                    w,
+                )
+            )
+        lines.append("")
+    for n, r in report.get("raster", {}).items():
+        lines.append(f"raster, {n:>2} agents: {r['ms_per_scene']:.2f} ms per highway scene")
+    prediction = report.get("prediction", {})
+    for n, r in prediction.items():
+        if n != "scaling":
+            lines.append(
+                f"multipath predict, {n:>2} agents: {r['ms_per_scene']:.1f} ms per scene "
+                f"({r['ms_per_agent']:.2f} ms per agent)"
+            )
+    if "scaling" in prediction:
+        s = prediction["scaling"]
+        lines.append(
+            f"  cost ≈ {s['fixed_ms']:.1f} ms + {s['marginal_ms_per_agent']:.2f} ms per agent; "
+            f"log-log slope {s['log_log_slope']:.2f}"
+        )
+    sampling = report.get("sampling")
+    if sampling and "skipped" not in sampling:
+        curve = ", ".join(f"{c}: {v:.2f}" for c, v in sampling["cvae_curve"].items())
+        lines.append(
+            f"\nMultiPath minADE_{sampling['multipath_modes']} "
+            f"{sampling['multipath_min_ade']:.2f} m on {sampling['samples']} test samples; "
+            f"CVAE minADE by samples: {curve}"
+        )
+        lines.append(
+            f"CVAE samples to match: {_fmt(sampling['cvae_samples_needed'])} "
+            f"(× {_fmt(sampling['ratio'], '.1f')} MultiPath's trajectories)"
+        )
+    elif sampling:
+        lines.append(f"\nsampling: skipped ({sampling['skipped']})")
+    if report.get("planner"):
+        w = (13, 13, 13, 11, 13, 13)
+        lines.append("")
+        lines.append(
+            _row(("scenario", "solver", "median ms", "p99 ms", "same variant", "gap m p99"), w)
+        )
+        for name, paths in report["planner"].items():
+            for solver, r in paths.items():
+                lines.append(
+                    _row(
+                        (
+                            name,
+                            solver,
+                            f"{r['solve_ms_median']:.1f}",
+                            f"{r['solve_ms_p99']:.1f}",
+                            _fmt(r.get("same_variant"), ".2f"),
+                            _fmt(r.get("position_gap_m_p99"), ".3f"),
+                        ),
+                        w,
+                    )
+                )
+    for name, r in report.get("collector", {}).items():
+        lines.append(
+            f"\ncollector on {name}: 1 worker {r['collector_1_worker_frames_per_s']:.0f} frames/s, "
+            f"MultiSync 2 workers {r['multisync_2_workers_frames_per_s']:.0f} frames/s, "
+            f"ratio {r['ratio']:.2f}"
+        )
+    training = report.get("training", {})
+    if "in_process" in training:
+        r = training["in_process"]
+        lines.append(
+            f"multipath training step: {r['agent_samples_per_s']:.0f} agent samples/s in process "
+            f"(batch {r['batch_windows']} windows)"
+        )
+    if "ratio" in training:
+        one, two = training["1_process"], training["2_process"]
+        lines.append(
+            f"training from data: 1 process {one['agent_samples_per_s']:.0f}, torchrun 2 processes "
+            f"{two['agent_samples_per_s']:.0f} agent samples/s, ratio {training['ratio']:.2f}"
+        )
+    elif "skipped" in training:
+        lines.append(f"training from data: skipped ({training['skipped']})")
+    memory = report.get("memory", {})
+    if "rollout" in memory:
+        r = memory["rollout"]
+        lines.append(
+            f"\npeak RSS: {r['peak_rss_mb']:.0f} MB for a {r['episodes']}-episode rollout "
+            + (f"of {r['duration_s']:g} s episodes " if r.get("duration_s") else "")
+            + f"({r['wall_s']:.0f} s)"
+        )
+    if "training_epoch" in memory:
+        r = memory["training_epoch"]
+        lines.append(
+            f"peak RSS: {r['peak_rss_mb']:.0f} MB for one training epoch ({r['wall_s']:.0f} s)"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.cvae and not args.data:
+        parser.error("--cvae needs --data DIR (the test split it is measured on)")
+    quick = args.quick
+    sections = args.only or list(SECTIONS)
+    show = not args.no_progress
+    report: dict[str, dict] = {name: {} for name in sections}
+    steps = 30 if quick else 400
+    if "env" in sections:
+        for name in tqdm(envs.SCENARIOS, desc="env step", disable=not show):
+            report["env"][name] = bench_env(name, steps)
+    if "policy" in sections:
+        for name in tqdm(envs.SCENARIOS, desc=f"{args.policy} step", disable=not show):
+            report["policy"][name] = bench_policy(name, args.policy, steps // 2)
+    if "raster" in sections:
+        report["raster"] = bench_raster(10 if quick else 200)
+    if "prediction" in sections:
+        report["prediction"] = bench_prediction(args.checkpoint, 5 if quick else 100)
+    if "sampling" in sections:
+        if args.data and args.cvae:
+            report["sampling"] = bench_sampling(
+                args.data, args.checkpoint, args.cvae, 2 if quick else 100, progress=show
+            )
+        else:
+            report["sampling"] = {"skipped": "needs --data DIR and --cvae CKPT"}
+    if "planner" in sections:
+        for name in tqdm(envs.SCENARIOS, desc="solver paths", disable=not show):
+            report["planner"][name] = bench_solvers(name, 10 if quick else 150, args.policy)
+    if "collector" in sections:
+        report["collector"][args.collector_scenario] = bench_collector(
+            args.collector_scenario, 100 if quick else 2000
+        )
+    if "training" in sections:
+        report["training"]["in_process"] = bench_training(args.checkpoint, 3 if quick else 30)
+    if "training" in sections:
+        if args.data:  # one epoch too: its memory is the memory section's
+            scaling = bench_training_scaling(args.data, 5 if quick else 100)
+            report.setdefault("memory", {})["training_epoch"] = scaling.pop("epoch")
+            report["training"].update(scaling)
+        else:
+            report["training"]["skipped"] = "training from data needs --data DIR"
+    if "memory" in sections:
+        episodes, duration = (2, 2.0) if quick else (100, None)
+        report["memory"]["rollout"] = rollout_memory(
+            episodes, "intersection", args.policy, duration
+        )
+        if "training_epoch" not in report["memory"]:
+            report["memory"]["training_epoch_skipped"] = "needs --data DIR and the training section"
+    print(format_report(report, args.policy))
+    if args.json:
+        write_json_atomic(args.json, report)
+        print(f"wrote {args.json}")
+    return 0

@@ -1,0 +1,191 @@
+"""Prediction-side benchmarks: the rasterizer and one MultiPath forward pass per scene as the
+number of agents grows, and how many CVAE samples reach MultiPath's minADE."""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+
+import envs
+
+
+def bench_raster(scenes: int, agents: tuple[int, ...] = (10, 20)) -> dict[str, dict[str, float]]:
+    """Median ms per scene of :class:`mp_planner.raster.Rasterizer` on highway scenes cut to
+    the ego + n vehicles (road tiles cached, as in training and closed loop)."""
+    from mp_planner.raster import Rasterizer
+
+    frames = _highway_scenes(scenes)
+    raster = Rasterizer(frames[0].road_map)
+    out = {}
+    for n in agents:
+        times = []
+        for scene in frames:
+            cut = _first_agents(scene, n + 1)
+            raster.render(cut)  # road tiles of this window, cached from here on
+            start = time.perf_counter()
+            raster.render(cut)
+            times.append(time.perf_counter() - start)
+        out[str(n)] = {"ms_per_scene": 1e3 * statistics.median(times), "agents": n}
+    return out
+
+
+def _highway_scenes(count: int, seed: int = 0, vehicles: int = 20) -> list:
+    """``count`` consecutive highway scenes of an idle ego among ``vehicles`` vehicles."""
+    env = envs.make("highway", config={"vehicles_count": vehicles})
+    _, info = env.reset(seed=seed)
+    scenes = []
+    for _ in range(count):
+        scenes.append(info["scene"])
+        _, _, term, trunc, info = env.step(np.zeros(2))
+        if term or trunc:
+            _, info = env.reset(seed=seed + len(scenes))
+    env.close()
+    return scenes
+
+
+def _first_agents(scene, n: int):
+    """The scene with only its first ``n`` agents (the ego first)."""
+    from dataclasses import replace
+
+    keep = slice(0, n)
+    return replace(
+        scene,
+        track_ids=scene.track_ids[keep],
+        xy=scene.xy[keep],
+        heading=scene.heading[keep],
+        speed=scene.speed[keep],
+        length=scene.length[keep],
+        width=scene.width[keep],
+        valid=scene.valid[keep],
+    )
+
+
+def bench_prediction(
+    checkpoint: str | None, scenes: int, agents: tuple[int, ...] = (1, 5, 10, 20, 40)
+) -> dict[str, object]:
+    """Median ms of one MultiPath ``predict`` (every other agent of the scene, one forward
+    pass) on highway scenes of 45 vehicles cut to the ego + n agents, and how the cost scales:
+    the least-squares line ms = a + b·n (b: marginal ms per agent) and the log-log slope
+    between the smallest and the largest n (1: linear)."""
+    from mp_planner.predictors import make_predictor
+
+    predictor = make_predictor("multipath", checkpoint=checkpoint)
+    frames = _highway_scenes(scenes, vehicles=max(agents) + 5)
+    out: dict[str, object] = {}
+    for n in agents:
+        times = []
+        for scene in frames:
+            cut = _first_agents(scene, n + 1)
+            predictor.predict(cut)  # road tiles of this window cached from here on
+            start = time.perf_counter()
+            predictor.predict(cut)
+            times.append(time.perf_counter() - start)
+        ms = 1e3 * statistics.median(times)
+        out[str(n)] = {"ms_per_scene": ms, "ms_per_agent": ms / n}
+    counts = np.array(agents, dtype=float)
+    ms = np.array([out[str(n)]["ms_per_scene"] for n in agents])
+    slope, intercept = np.polyfit(counts, ms, 1)
+    out["scaling"] = {
+        "fixed_ms": float(intercept),
+        "marginal_ms_per_agent": float(slope),
+        "log_log_slope": float(np.log(ms[-1] / ms[0]) / np.log(counts[-1] / counts[0])),
+    }
+    return out
+
+
+SAMPLE_COUNTS = (1, 2, 4, 8, 16, 32, 64, 128, 256, 512)
+
+
+def _min_ade_curve(means, future, mask, counts) -> np.ndarray:
+    """[len(counts)] minADE over the first c of K trajectories [M, K, T, 2], per sample mean."""
+    err = np.linalg.norm(means - future[:, None], axis=-1)  # [M, K, T]
+    w = mask[:, None].astype(float)
+    ade = (err * w).sum(-1) / np.maximum(mask.sum(-1), 1)[:, None]  # [M, K]
+    return np.array([ade[:, :c].min(1).mean() for c in counts])
+
+
+def samples_to_match(counts, curve, target: float) -> float | None:
+    """The sample count at which a falling minADE ``curve`` [len(counts)] first reaches
+    ``target``: linear interpolation in log(count) between the neighbouring counts; None if it
+    never does."""
+    curve = np.asarray(curve, float)
+    below = np.flatnonzero(curve <= target)
+    if not len(below):
+        return None
+    i = int(below[0])
+    if i == 0:
+        return float(counts[0])
+    x0, x1 = np.log(counts[i - 1]), np.log(counts[i])
+    y0, y1 = curve[i - 1], curve[i]
+    return float(np.exp(x0 + (target - y0) * (x1 - x0) / (y1 - y0)))
+
+
+def bench_sampling(
+    data: str,
+    multipath: str | None,
+    cvae: str,
+    max_scenes: int,
+    counts: tuple[int, ...] = SAMPLE_COUNTS,
+    split: str = "test",
+    progress: bool = False,
+) -> dict[str, object]:
+    """How many CVAE samples reach MultiPath's minADE_K (all K = 16 modes) on the same test
+    samples (the first ``max_scenes`` scenes with samples of every scenario).
+
+    The CVAE draws max(counts) samples per agent once; minADE over its first c samples is an
+    honest c-sample draw (they are i.i.d.). Returns the curve, MultiPath's minADE_K and the
+    ratio (samples needed / K), by linear interpolation in log c; None where the curve never
+    reaches MultiPath within max(counts).
+    """
+    from tqdm import tqdm
+
+    from mp_planner.data.storage import load_dataset
+    from mp_planner.data.windows import samples_by_scene
+    from mp_planner.predictors import make_predictor
+
+    dataset = load_dataset(data)
+    mp = make_predictor("multipath", checkpoint=multipath, include_ego=True)
+    sampler = make_predictor("cvae", checkpoint=cvae, samples=max(counts), include_ego=True)
+    part = dataset.split(split)
+    scene_of = part.samples["scene"].numpy()
+    slot_of = part.samples["slot"].numpy()
+    futures = part.samples["future"].numpy().astype(np.float64)
+    masks = part.samples["future_valid"].numpy()
+    track_ids = part.scenes["track_ids"].numpy()
+    scenario_of = part.scenes["scenario"].numpy()
+    kept, seen = [], {}
+    for group in samples_by_scene(scene_of):
+        sc = int(scenario_of[scene_of[group[0]]])
+        if seen.get(sc, 0) < max_scenes:
+            seen[sc] = seen.get(sc, 0) + 1
+            kept.append(group)
+    mp_curve, cvae_curve, weights = [], [], []
+    for group in tqdm(kept, desc="multipath vs cvae samples", disable=not progress):
+        index = int(scene_of[group[0]])
+        scene = dataset.scene(split, index)
+        ids = track_ids[index, slot_of[group]]
+        future, mask = futures[group], masks[group]
+        for predictor, curve, c in ((mp, mp_curve, None), (sampler, cvae_curve, counts)):
+            pred = predictor.predict(scene)
+            row_of = {int(t): r for r, t in enumerate(pred.track_ids)}
+            means = pred.means[[row_of[int(t)] for t in ids]]
+            k = means.shape[1]
+            curve.append(_min_ade_curve(means, future, mask, c or (k,)))
+        weights.append(len(group))
+    if not weights:
+        raise ValueError(f"the {split} split of {data} has no samples")
+    w = np.asarray(weights, float) / sum(weights)
+    mp_min_ade = float(np.sum(w * np.array(mp_curve)[:, 0]))
+    curve = (w[:, None] * np.array(cvae_curve)).sum(0)
+    k = mp.config.num_modes
+    needed = samples_to_match(counts, curve, mp_min_ade)
+    return {
+        "samples": int(sum(weights)),
+        "multipath_modes": k,
+        "multipath_min_ade": mp_min_ade,
+        "cvae_curve": {str(c): float(v) for c, v in zip(counts, curve, strict=True)},
+        "cvae_samples_needed": needed,
+        "ratio": None if needed is None else needed / k,
+    }
