@@ -12,6 +12,7 @@ from mp_planner.bench.planner import bench_solvers
 from mp_planner.bench.prediction import bench_prediction, bench_raster, bench_sampling
 from mp_planner.bench.sim import bench_collector, bench_env, bench_policy
 from mp_planner.bench.training import bench_training, bench_training_scaling
+from mp_planner.cli import positive_int
 from mp_planner.io import write_json_atomic
 
 SECTIONS = (
@@ -59,6 +60,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--only", nargs="*", default=None, choices=SECTIONS, help="run only these sections"
+    )
+    parser.add_argument(
+        "--epoch",
+        action="store_true",
+        help="training: also one whole epoch of --data in one process (its peak memory)",
+    )
+    parser.add_argument(
+        "--memory-episodes",
+        type=positive_int,
+        default=100,
+        help="episodes of the memory section's rollout (intersection, one process)",
+    )
+    parser.add_argument(
+        "--memory-duration",
+        type=float,
+        default=None,
+        help="seconds per episode of that rollout (default: the scenario's 20 s)",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return parser
@@ -193,6 +211,12 @@ def format_report(report: dict, policy: str) -> str:
             + (f"of {r['duration_s']:g} s episodes " if r.get("duration_s") else "")
             + f"({r['wall_s']:.0f} s)"
         )
+    if "training_steps" in memory:
+        r = memory["training_steps"]
+        lines.append(
+            f"peak RSS: {r['peak_rss_mb']:.0f} MB for {r['steps']} training steps "
+            f"({r['wall_s']:.0f} s)"
+        )
     if "training_epoch" in memory:
         r = memory["training_epoch"]
         lines.append(
@@ -238,19 +262,24 @@ def main(argv: list[str] | None = None) -> int:
     if "training" in sections:
         report["training"]["in_process"] = bench_training(args.checkpoint, 3 if quick else 30)
     if "training" in sections:
-        if args.data:  # one epoch too: its memory is the memory section's
-            scaling = bench_training_scaling(args.data, 5 if quick else 100)
-            report.setdefault("memory", {})["training_epoch"] = scaling.pop("epoch")
+        if args.data:  # the memory section shows the training runs' peak memory
+            scaling = bench_training_scaling(args.data, 5 if quick else 100, args.epoch)
+            memory = report.setdefault("memory", {})
+            memory["training_steps"] = {
+                key: scaling["1_process"][key] for key in ("steps", "peak_rss_mb", "wall_s")
+            }
+            if "epoch" in scaling:
+                memory["training_epoch"] = scaling.pop("epoch")
             report["training"].update(scaling)
         else:
             report["training"]["skipped"] = "training from data needs --data DIR"
     if "memory" in sections:
-        episodes, duration = (2, 2.0) if quick else (100, None)
+        episodes, duration = (2, 2.0) if quick else (args.memory_episodes, args.memory_duration)
         report["memory"]["rollout"] = rollout_memory(
             episodes, "intersection", args.policy, duration
         )
-        if "training_epoch" not in report["memory"]:
-            report["memory"]["training_epoch_skipped"] = "needs --data DIR and the training section"
+        if "training_steps" not in report["memory"]:
+            report["memory"]["training_skipped"] = "needs --data DIR and the training section"
     print(format_report(report, args.policy))
     if args.json:
         write_json_atomic(args.json, report)

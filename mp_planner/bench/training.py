@@ -85,11 +85,11 @@ def _train_args(data: str, out: str, steps: int | None) -> list[str]:
     ]
 
 
-def bench_training_scaling(data: str, steps: int, epoch: bool = True) -> dict[str, object]:
+def bench_training_scaling(data: str, steps: int, epoch: bool = False) -> dict[str, object]:
     """Training agent samples/s of one process against ``torchrun`` with two (same per-process
     batch of 16 windows, ``steps`` optimizer steps each; torchrun gives each process one
-    thread), as the trainer reports them; with ``epoch``, also one whole epoch in one process
-    with its peak resident memory."""
+    thread), as the trainer reports them, with the single process's peak resident memory; with
+    ``epoch``, also one whole epoch in one process."""
     torchrun = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2"]
     out: dict[str, object] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -102,7 +102,9 @@ def bench_training_scaling(data: str, steps: int, epoch: bool = True) -> dict[st
                 raise RuntimeError(f"no throughput line in the trainer's output:\n{run['output']}")
             out[f"{processes}_process"] = {
                 "agent_samples_per_s": float(match.group(1)),
+                "steps": steps,
                 "wall_s": run["wall_s"],
+                **({"peak_rss_mb": run["peak_rss_mb"]} if "peak_rss_mb" in run else {}),
             }
         if epoch:
             run = run_job("mp_planner.train", _train_args(data, f"{tmp}/epoch.pt", None))

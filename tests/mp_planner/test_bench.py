@@ -36,7 +36,7 @@ def test_bench_quick_writes_every_figure(tmp_path):
                 assert 0.0 <= r["same_variant"] <= 1.0
     assert report["memory"]["rollout"]["episodes"] == 2
     assert report["memory"]["rollout"]["peak_rss_mb"] > 100  # torch alone is more
-    assert "training_epoch_skipped" in report["memory"]
+    assert "training_skipped" in report["memory"]
 
 
 def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset_dir):
@@ -58,7 +58,7 @@ def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset
     assert set(report["prediction"]) == {"1", "5", "10", "20", "40", "scaling"}
     assert all(r["ms_per_scene"] > 0 for k, r in report["prediction"].items() if k != "scaling")
     args = ["--data", str(dataset_dir), "--cvae", str(cvae), "--checkpoint", str(mp5)]
-    assert bench.main([*common, *args, "--only", "sampling", "training"]) == 0
+    assert bench.main([*common, *args, "--epoch", "--only", "sampling", "training"]) == 0
     report = json.loads(out.read_text())
     sampling = report["sampling"]
     assert sampling["samples"] > 0 and sampling["multipath_modes"] == 4
@@ -70,7 +70,8 @@ def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset
     assert training["1_process"]["agent_samples_per_s"] > 0
     assert training["2_process"]["agent_samples_per_s"] > 0
     assert training["ratio"] > 0 and training["in_process"]["agent_samples_per_s"] > 0
-    assert report["memory"]["training_epoch"]["peak_rss_mb"] > 100  # torch alone is more
+    assert report["memory"]["training_steps"]["peak_rss_mb"] > 100  # torch alone is more
+    assert report["memory"]["training_epoch"]["peak_rss_mb"] > 100
 
 
 def test_min_ade_curve_and_samples_to_match_closed_form():
