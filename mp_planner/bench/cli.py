@@ -155,10 +155,16 @@ def format_report(report: dict, policy: str) -> str:
             f"{sampling['multipath_min_ade']:.2f} m on {sampling['samples']} test samples; "
             f"CVAE minADE by samples: {curve}"
         )
-        lines.append(
-            f"CVAE samples to match: {_fmt(sampling['cvae_samples_needed'])} "
-            f"(× {_fmt(sampling['ratio'], '.1f')} MultiPath's trajectories)"
-        )
+        if sampling["cvae_samples_needed"] is None:
+            lines.append(
+                f"CVAE samples to match: more than {sampling['cvae_samples_needed_above']} "
+                f"(> {sampling['ratio_above']:.0f} × MultiPath's trajectories)"
+            )
+        else:
+            lines.append(
+                f"CVAE samples to match: {sampling['cvae_samples_needed']:.1f} "
+                f"({sampling['ratio']:.1f} × MultiPath's trajectories)"
+            )
     elif sampling:
         lines.append(f"\nsampling: skipped ({sampling['skipped']})")
     if report.get("planner"):

@@ -188,4 +188,7 @@ def bench_sampling(
         "cvae_curve": {str(c): float(v) for c, v in zip(counts, curve, strict=True)},
         "cvae_samples_needed": needed,
         "ratio": None if needed is None else needed / k,
+        # not reached: at least this many samples, this many times MultiPath's K
+        "cvae_samples_needed_above": None if needed is not None else max(counts),
+        "ratio_above": None if needed is not None else max(counts) / k,
     }

@@ -62,6 +62,8 @@ def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset
     report = json.loads(out.read_text())
     sampling = report["sampling"]
     assert sampling["samples"] > 0 and sampling["multipath_modes"] == 4
+    # either the count that matches MultiPath or the largest count tried as a lower bound
+    assert (sampling["cvae_samples_needed"] is None) == (sampling["ratio_above"] is not None)
     counts = sorted(int(c) for c in sampling["cvae_curve"])
     assert counts == list(bench.prediction.SAMPLE_COUNTS)
     curve = [sampling["cvae_curve"][str(c)] for c in counts]
