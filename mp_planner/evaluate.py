@@ -35,6 +35,23 @@ from mp_planner.predictors.base import Predictor
 TABLE_KEYS = ("ll", "ade", "fde", "min_ade_5", "min_fde_5", "miss_5", "in_1sigma", "in_2sigma")
 
 
+def sample_groups(data, max_scenes: int | None = None) -> list[np.ndarray]:
+    """The sample indices of each scene of a split (``dataset.split(name)``) that has samples;
+    with ``max_scenes``, only the first N such scenes of every scenario (quick runs)."""
+    scene_of = data.samples["scene"].numpy()
+    groups = samples_by_scene(scene_of)
+    if max_scenes is None:
+        return groups
+    scenario_of = data.scenes["scenario"].numpy()
+    kept, seen = [], {}
+    for group in groups:
+        scenario = int(scenario_of[scene_of[group[0]]])
+        if seen.get(scenario, 0) < max_scenes:
+            seen[scenario] = seen.get(scenario, 0) + 1
+            kept.append(group)
+    return kept
+
+
 def evaluate_predictor(
     predictor: Predictor,
     dataset,
@@ -57,15 +74,7 @@ def evaluate_predictor(
     agents = data.scenes["agents"].numpy()
     track_ids = data.scenes["track_ids"].numpy()
     scenario_of = data.scenes["scenario"].numpy()
-    groups = samples_by_scene(scene_of)
-    if max_scenes is not None:
-        kept, seen = [], {}
-        for g in groups:
-            sc = int(scenario_of[scene_of[g[0]]])
-            if seen.get(sc, 0) < max_scenes:
-                seen[sc] = seen.get(sc, 0) + 1
-                kept.append(g)
-        groups = kept
+    groups = sample_groups(data, max_scenes)
     parts: list[dict[str, np.ndarray]] = []
     for group in tqdm(groups, desc=desc or "evaluate", disable=not progress):
         index = int(scene_of[group[0]])

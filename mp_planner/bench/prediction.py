@@ -142,7 +142,7 @@ def bench_sampling(
     from tqdm import tqdm
 
     from mp_planner.data.storage import load_dataset
-    from mp_planner.data.windows import samples_by_scene
+    from mp_planner.evaluate import sample_groups
     from mp_planner.predictors import make_predictor
 
     dataset = load_dataset(data)
@@ -154,13 +154,7 @@ def bench_sampling(
     futures = part.samples["future"].numpy().astype(np.float64)
     masks = part.samples["future_valid"].numpy()
     track_ids = part.scenes["track_ids"].numpy()
-    scenario_of = part.scenes["scenario"].numpy()
-    kept, seen = [], {}
-    for group in samples_by_scene(scene_of):
-        sc = int(scenario_of[scene_of[group[0]]])
-        if seen.get(sc, 0) < max_scenes:
-            seen[sc] = seen.get(sc, 0) + 1
-            kept.append(group)
+    kept = sample_groups(part, max_scenes)
     mp_curve, cvae_curve, weights = [], [], []
     for group in tqdm(kept, desc="multipath vs cvae samples", disable=not progress):
         index = int(scene_of[group[0]])
