@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.special import logsumexp
 from tqdm import tqdm
 
 from mp_planner.io import write_json_atomic
@@ -142,6 +143,18 @@ def _gauss_log(sq: np.ndarray, dims: int, sigma: float) -> np.ndarray:
     return -0.5 * sq / sigma**2 - dims * math.log(math.sqrt(2.0 * math.pi) * sigma)
 
 
+def _log_mean_kernel(points: np.ndarray, centres: np.ndarray, sigma: float, chunk: int):
+    """log mean_g N(points_m; centres_g, σ² I) [M] for points [M, D] and centres [G, D], in
+    chunks of points (‖y − x‖² = ‖y‖² − 2 yᵀx + ‖x‖², one matrix product per chunk)."""
+    c2 = np.sum(centres**2, axis=1)
+    out = np.empty(len(points))
+    for start in range(0, len(points), chunk):
+        y = points[start : start + chunk]
+        sq = np.maximum(np.sum(y**2, 1)[:, None] - 2.0 * y @ centres.T + c2[None], 0.0)
+        out[start : start + chunk] = logsumexp(_gauss_log(sq, points.shape[1], sigma), axis=1)
+    return out - math.log(len(centres))
+
+
 def bayes_log_density(
     futures: np.ndarray,
     omega_nodes: int = 256,
@@ -152,21 +165,16 @@ def bayes_log_density(
     """log p(y) [M] of the generator for trajectories [M, T, 2], nats (whole trajectory)."""
     om, ph = quadrature_grid(omega_nodes, phase_nodes)
     offsets = lateral_offset(om, ph, times())  # [G, T]
-    off_sq = np.sum(offsets**2, axis=1)
     lateral, along = _residuals(futures)
-    t = HORIZON
-    out = np.empty((3, len(futures)))
-    for b in range(3):
-        for start in range(0, len(futures), chunk):
-            e = lateral[b, start : start + chunk]  # [m, T]
-            sq = np.sum(e**2, 1)[:, None] - 2.0 * e @ offsets.T + off_sq[None]  # [m, G]
-            log_inner = _gauss_log(np.maximum(sq, 0.0), t, NOISE_SIGMA)
-            peak = log_inner.max(axis=1, keepdims=True)
-            lat = peak[:, 0] + np.log(np.mean(np.exp(log_inner - peak), axis=1))
-            al = _gauss_log(np.sum(along[b, start : start + chunk] ** 2, 1), t, NOISE_SIGMA)
-            out[b, start : start + chunk] = math.log(probs[b]) + lat + al
-    peak = out.max(axis=0)
-    return peak + np.log(np.sum(np.exp(out - peak), axis=0))
+    out = np.stack(
+        [
+            math.log(probs[b])
+            + _log_mean_kernel(lateral[b], offsets, NOISE_SIGMA, chunk)  # over (ω, φ)
+            + _gauss_log(np.sum(along[b] ** 2, 1), HORIZON, NOISE_SIGMA)
+            for b in range(3)
+        ]
+    )
+    return logsumexp(out, axis=0)
 
 
 def offset_moments(omega_nodes: int = 256, phase_nodes: int = 256) -> tuple[np.ndarray, np.ndarray]:
@@ -205,16 +213,7 @@ def kde_ll(samples: np.ndarray, futures: np.ndarray, bandwidth: float, chunk: in
     """Per-sample log p / 2T [M] of an isotropic Gaussian KDE on ``samples`` [S, T, 2]."""
     x = samples.reshape(len(samples), -1)
     y = futures.reshape(len(futures), -1)
-    dims = x.shape[1]
-    out = np.empty(len(y))
-    x2 = np.sum(x**2, 1)
-    for start in range(0, len(y), chunk):
-        yb = y[start : start + chunk]
-        sq = np.maximum(np.sum(yb**2, 1)[:, None] - 2 * yb @ x.T + x2[None], 0.0)
-        log_k = _gauss_log(sq, dims, bandwidth)
-        peak = log_k.max(1, keepdims=True)
-        out[start : start + chunk] = peak[:, 0] + np.log(np.mean(np.exp(log_k - peak), 1))
-    return out / dims
+    return _log_mean_kernel(y, x, bandwidth, chunk) / x.shape[1]
 
 
 # -- models ----------------------------------------------------------------------------------
