@@ -18,17 +18,23 @@ def bench_raster(scenes: int, agents: tuple[int, ...] = (10, 20)) -> dict[str, d
 
     frames = _highway_scenes(scenes)
     raster = Rasterizer(frames[0].road_map)
-    out = {}
-    for n in agents:
-        times = []
-        for scene in frames:
-            cut = _first_agents(scene, n + 1)
-            raster.render(cut)  # road tiles of this window, cached from here on
-            start = time.perf_counter()
-            raster.render(cut)
-            times.append(time.perf_counter() - start)
-        out[str(n)] = {"ms_per_scene": 1e3 * statistics.median(times), "agents": n}
-    return out
+    return {
+        str(n): {"ms_per_scene": _warm_median_ms(raster.render, frames, n), "agents": n}
+        for n in agents
+    }
+
+
+def _warm_median_ms(work, frames: list, agents: int) -> float:
+    """Median ms of ``work(scene)`` over ``frames`` cut to the ego + ``agents``, each timed on
+    its second call (the first fills the road-tile caches, as in training and closed loop)."""
+    times = []
+    for scene in frames:
+        cut = _first_agents(scene, agents + 1)
+        work(cut)
+        start = time.perf_counter()
+        work(cut)
+        times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
 
 
 def _highway_scenes(count: int, seed: int = 0, vehicles: int = 20) -> list:
@@ -75,14 +81,7 @@ def bench_prediction(
     frames = _highway_scenes(scenes, vehicles=max(agents) + 5)
     out: dict[str, object] = {}
     for n in agents:
-        times = []
-        for scene in frames:
-            cut = _first_agents(scene, n + 1)
-            predictor.predict(cut)  # road tiles of this window cached from here on
-            start = time.perf_counter()
-            predictor.predict(cut)
-            times.append(time.perf_counter() - start)
-        ms = 1e3 * statistics.median(times)
+        ms = _warm_median_ms(predictor.predict, frames, n)
         out[str(n)] = {"ms_per_scene": ms, "ms_per_agent": ms / n}
     counts = np.array(agents, dtype=float)
     ms = np.array([out[str(n)]["ms_per_scene"] for n in agents])
