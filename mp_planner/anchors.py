@@ -216,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m mp_planner.anchors --data DIR --k 16 --method kmeans --out anchors.pt``."""
     import argparse
 
+    from mp_planner.cli import non_negative_int, positive_int
+
     parser = argparse.ArgumentParser(
         prog="python -m mp_planner.anchors",
         description="Fit MultiPath anchors on a dataset's complete train futures (agent frame), "
@@ -226,19 +228,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--data", required=True, help="dataset directory (python -m mp_planner.data build)"
     )
-    parser.add_argument("--k", type=int, default=16, help="anchors to save")
+    parser.add_argument("--k", type=positive_int, default=16, help="anchors to save")
     parser.add_argument("--method", choices=METHODS, default="kmeans")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--out", required=True, help="torch file for the anchors")
     parser.add_argument("--png", default=None, help="picture of the anchors over the futures")
     args = parser.parse_args(argv)
 
     from mp_planner.data.loader import PredictionSamples
-    from mp_planner.data.storage import load_dataset
+    from mp_planner.data.storage import DatasetError, load_dataset
 
     try:
         dataset = load_dataset(args.data)
-    except FileNotFoundError as err:
+    except (FileNotFoundError, DatasetError) as err:
         parser.error(str(err))
     train = PredictionSamples(dataset, "train").agent_frame_futures()
     val = (

@@ -27,6 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 import envs
+from mp_planner.cli import non_negative_int, positive_int
 from mp_planner.io import write_json_atomic
 from policies import make_policy
 
@@ -169,19 +170,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", default="val", choices=("train", "val", "test"))
     parser.add_argument("--out", default=None, help="calibrated checkpoint to write")
     parser.add_argument(
-        "--max-scenes", type=int, default=None, help="per scenario, fit on the first N scenes"
+        "--max-scenes",
+        type=positive_int,
+        default=None,
+        help="per scenario, fit on the first N scenes",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    parser.add_argument("--episodes", type=int, default=10, help="episodes per scenario")
-    parser.add_argument("--seed", type=int, default=30000, help="seed of the first episode")
-    parser.add_argument("--horizon", type=int, default=30, help="T, look-ahead steps")
+    parser.add_argument("--episodes", type=positive_int, default=10, help="episodes per scenario")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=30000, help="seed of the first episode"
+    )
+    parser.add_argument("--horizon", type=positive_int, default=30, help="T, look-ahead steps")
     parser.add_argument("--json", default=None, help="write the fit and per-step RMS here")
     args = parser.parse_args(argv)
     if args.checkpoint is not None:
         if args.data is None or args.out is None:
             parser.error("--checkpoint needs --data DIR and --out PATH")
-        if args.max_scenes is not None and args.max_scenes < 1:
-            parser.error(f"--max-scenes must be >= 1, got {args.max_scenes}")
         try:
             fit = calibrate_checkpoint(
                 args.checkpoint,
@@ -199,8 +203,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:<13} Σ × {s:.3f}{seen}")
         print(f"wrote {args.out}")
         return 0
-    if args.episodes < 1 or args.horizon < 1:
-        parser.error("--episodes and --horizon must be >= 1")
     per_scenario = {}
     for name in tqdm(envs.SCENARIOS, desc="scenarios"):
         err = cv_errors(name, args.episodes, args.seed, args.horizon)

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from mp_planner.cli import positive_int
 from mp_planner.data.windows import samples_by_scene
 from mp_planner.geometry import to_agent_frame
 from mp_planner.io import write_json_atomic
@@ -226,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
     parser.add_argument(
         "--max-scenes",
-        type=int,
+        type=positive_int,
         default=None,
         help="per scenario, only the first N scenes (quick runs)",
     )
@@ -240,13 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from mp_planner.data.storage import load_dataset
+    from mp_planner.data.storage import DatasetError, load_dataset
     from mp_planner.models.checkpoint import CheckpointError, checkpoint_kind
     from mp_planner.predictors import PREDICTORS, make_predictor
 
     try:
         dataset = load_dataset(args.data)
-    except FileNotFoundError as err:
+    except (FileNotFoundError, DatasetError) as err:
         parser.error(str(err))
     horizon = int(dataset.meta["horizon"])
     methods: dict[str, Predictor] = {}

@@ -18,7 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 import envs
-from mp_planner.cli import json_object, positive_int
+from mp_planner.cli import json_object, non_negative_int, positive_float, positive_int
 from mp_planner.io import write_json_atomic
 from mp_planner.metrics import comfort, time_to_collision
 from mp_planner.metrics.chance import chance_violations
@@ -392,11 +392,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--list-policies", action="store_true", help="list policies and exit")
     parser.add_argument("--episodes", type=positive_int, default=10, help="episodes per scenario")
-    parser.add_argument("--seed", type=int, default=10000, help="seed of the first episode")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=10000, help="seed of the first episode"
+    )
     parser.add_argument("--workers", type=positive_int, default=1, help="processes")
     parser.add_argument(
         "--duration",
-        type=float,
+        type=positive_float,
         default=None,
         help="episode length in seconds (default: each scenario's own)",
     )
@@ -446,8 +448,6 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"policy {spec}: {err}")
     env_kwargs: dict = {}
     if args.duration is not None:
-        if not args.duration > 0:
-            parser.error(f"--duration must be > 0 s, got {args.duration}")
         env_kwargs["duration"] = args.duration
     if args.env_config:
         env_kwargs["config"] = args.env_config

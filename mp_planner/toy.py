@@ -41,6 +41,7 @@ import torch
 from scipy.special import logsumexp
 from tqdm import tqdm
 
+from mp_planner.cli import non_negative_int
 from mp_planner.io import write_json_atomic
 from mp_planner.metrics.prediction import mixture_log_prob
 from mp_planner.models.config import ModelConfig
@@ -547,7 +548,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--quick", action="store_true", help="small sizes (under 2 minutes on 2 cores)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of data and training")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=0, help="seed of data and training"
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser
 

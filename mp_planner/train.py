@@ -31,7 +31,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mp_planner.cli import json_object, positive_int
+from mp_planner.cli import (
+    json_object,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from mp_planner.models.checkpoint import read_checkpoint, save_checkpoint
 from mp_planner.models.config import MODEL_KINDS, ModelConfig
 from mp_planner.models.losses import ASSIGNMENTS, cvae_loss, mixture_loss
@@ -149,16 +155,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume continues the same schedule",
     )
     parser.add_argument("--batch-size", type=positive_int, default=16, help="windows per batch")
-    parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--warmup", type=int, default=200, help="LR warm-up steps")
-    parser.add_argument("--weight-decay", type=float, default=1e-4)
+    parser.add_argument("--lr", type=positive_float, default=1e-3)
+    parser.add_argument("--warmup", type=non_negative_int, default=200, help="LR warm-up steps")
+    parser.add_argument("--weight-decay", type=non_negative_float, default=1e-4)
     parser.add_argument("--assignment", choices=ASSIGNMENTS, default="hard")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--checkpoint-every", type=positive_int, default=500)
     parser.add_argument("--val-every", type=positive_int, default=500)
     parser.add_argument("--val-windows", type=positive_int, default=256)
     parser.add_argument(
-        "--loader-workers", type=int, default=1, help="DataLoader worker processes drawing rasters"
+        "--loader-workers",
+        type=non_negative_int,
+        default=1,
+        help="DataLoader worker processes drawing rasters",
     )
     parser.add_argument(
         "--no-heading-normalization",
@@ -242,20 +251,18 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not args.online and not args.data:
         parser.error("offline training needs --data DIR (or pass --online)")
-    if args.lr <= 0:
-        parser.error(f"--lr must be > 0, got {args.lr}")
     rank, world = _distributed()
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
 
-    from mp_planner.data.storage import load_dataset
+    from mp_planner.data.storage import DatasetError, load_dataset
     from mp_planner.data.windows import SceneWindows, collate_windows
 
     dataset = None
     if args.data:
         try:
             dataset = load_dataset(args.data)
-        except FileNotFoundError as err:
+        except (FileNotFoundError, DatasetError) as err:
             parser.error(str(err))
     horizon = dataset.meta["horizon"] if dataset else 30
     history = dataset.meta["history"] if dataset else 5

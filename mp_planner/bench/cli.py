@@ -12,7 +12,7 @@ from mp_planner.bench.planner import bench_solvers
 from mp_planner.bench.prediction import bench_prediction, bench_raster, bench_sampling
 from mp_planner.bench.sim import bench_collector, bench_env, bench_policy
 from mp_planner.bench.training import bench_training, bench_training_scaling
-from mp_planner.cli import positive_int
+from mp_planner.cli import positive_float, positive_int
 from mp_planner.io import write_json_atomic
 
 SECTIONS = (
@@ -74,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--memory-duration",
-        type=float,
+        type=positive_float,
         default=None,
         help="seconds per episode of that rollout (default: the scenario's 20 s)",
     )

@@ -12,8 +12,8 @@ import sys
 
 import numpy as np
 
-from mp_planner.cli import json_object, positive_int
-from mp_planner.data.storage import SPLITS, load_dataset, read_meta
+from mp_planner.cli import json_object, non_negative_int, positive_float, positive_int
+from mp_planner.data.storage import SPLITS, DatasetError, load_dataset, read_meta
 
 
 def _cap(text: str) -> float | None:
@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="collector workers (MultiSyncCollector when > 1)",
     )
-    b.add_argument("--seed", type=int, default=0, help="episode i uses seed S + i")
+    b.add_argument("--seed", type=non_negative_int, default=0, help="episode i uses seed S + i")
     b.add_argument("--out", required=True, help="dataset directory to write (atomically)")
     b.add_argument("--policy", default="idm", help="ego policy driving the episodes")
     b.add_argument(
@@ -59,7 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="highway-env config overrides (JSON object)",
     )
     b.add_argument(
-        "--duration", type=float, default=None, help="episode length, s (default: the scenario's)"
+        "--duration",
+        type=positive_float,
+        default=None,
+        help="episode length, s (default: the scenario's)",
     )
     b.add_argument("--horizon", type=positive_int, default=30, help="T, future steps per sample")
     b.add_argument(
@@ -78,13 +81,19 @@ def build_parser() -> argparse.ArgumentParser:
         "default nice 15 starves its workers behind any busy process",
     )
     b.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    b.add_argument(
+        "--fresh",
+        action="store_true",
+        help="discard the finished episodes an interrupted build of --out left (a rerun with "
+        "the same arguments otherwise resumes from them)",
+    )
     b.add_argument("--no-progress", action="store_true", help="hide progress bars")
     i = sub.add_parser("info", help="print a dataset's statistics")
     i.add_argument("dir")
     s = sub.add_parser("show", help="draw one sample as a PNG")
     s.add_argument("dir")
     s.add_argument("--split", default="train", choices=SPLITS)
-    s.add_argument("--index", type=int, default=0, help="sample index in the split")
+    s.add_argument("--index", type=non_negative_int, default=0, help="sample index in the split")
     s.add_argument("--png", required=True, help="output image")
     return parser
 
@@ -205,8 +214,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.env_config:
             env_kwargs["config"] = args.env_config
         if args.duration is not None:
-            if not args.duration > 0:
-                parser.error(f"--duration must be > 0 s, got {args.duration}")
             env_kwargs["duration"] = args.duration
         try:
             build(
@@ -222,9 +229,17 @@ def main(argv: list[str] | None = None) -> int:
                 overwrite=args.overwrite,
                 progress=not args.no_progress,
                 ray_address=args.ray,
+                fresh=args.fresh,
             )
         except (FileExistsError, ValueError, KeyError) as err:
             parser.error(str(err))
+        except KeyboardInterrupt:
+            print(
+                f"interrupted: nothing written to {args.out}; the finished episodes are kept, "
+                "rerun the same command to resume",
+                file=sys.stderr,
+            )
+            return 130
         print(info(args.out))
         return 0
     try:
@@ -232,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
             print(info(args.dir))
         else:
             print(f"wrote {show(args.dir, args.split, args.index, args.png)}")
-    except (FileNotFoundError, IndexError) as err:
+    except (FileNotFoundError, DatasetError, IndexError) as err:
         parser.error(str(err))
     return 0
 

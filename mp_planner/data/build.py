@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import functools
 import importlib.metadata
+import itertools
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -23,6 +25,7 @@ from tqdm import tqdm
 import envs
 from envs.seeded import PADDING_SEED
 from mp_planner.data.balance import BalanceGrid, future_shape, stratified_selection
+from mp_planner.data.partial import PartialBuild
 from mp_planner.data.samples import EpisodeObservations, label_episode
 from mp_planner.data.storage import SPLITS, SplitData, episodes_to_split, split_of, write_dataset
 from policies import make_policy
@@ -133,27 +136,58 @@ def build(
     overwrite: bool = False,
     progress: bool = True,
     ray_address: str | None = None,
+    fresh: bool = False,
 ) -> dict:
     """Builds a dataset at ``out``; returns its meta (also written to ``meta.json``).
 
     ``balance_cap`` (None: off) balances the train split only; val and test keep every sample.
+    Every finished episode is kept in a :class:`~mp_planner.data.partial.PartialBuild` until
+    the dataset is written, so an interrupted build resumes when rerun with the same
+    arguments (``fresh``: discard such episodes and start over).
+
+    Raises:
+        FileExistsError: ``out`` exists and ``overwrite`` is False (checked before collecting).
+        ValueError: unfinished episodes of a build with other arguments are there.
     """
     grid = grid or BalanceGrid()
     env_kwargs = env_kwargs or {}
+    if Path(out).exists() and not overwrite:
+        raise FileExistsError(f"{out} exists; choose another --out or pass --overwrite")
+    partial = PartialBuild(
+        out,
+        {
+            "scenarios": list(scenarios),
+            "episodes": episodes,
+            "seed": seed,
+            "policy": policy,
+            "env_kwargs": env_kwargs,
+            "horizon": horizon,
+        },
+        fresh=fresh,
+    )
     labelled: dict[str, list] = {name: [] for name in SPLITS}
     counts: dict[str, dict] = {}
     shape = None
     start = time.perf_counter()
-    total_samples = 0
+    total_samples = resumed = 0
     for index, scenario in enumerate(scenarios):
         seeds = [seed + i for i in range(episodes)]
         counts[scenario] = {name: {"episodes": 0, "scenes": 0, "samples": 0} for name in SPLITS}
-        episodes_of = collect_episodes(
-            scenario, seeds, workers, policy, env_kwargs, progress, ray_address
+        done = sorted(set(partial.done_seeds(scenario)) & set(seeds))
+        missing = [s for s in seeds if s not in done]
+        resumed += len(done)
+        if done and progress:
+            print(f"{scenario}: {len(done)} episodes kept in {partial.path}, {len(missing)} to go")
+        stored = ((s, partial.load(scenario, s)) for s in done)
+        collected = (
+            collect_episodes(scenario, missing, workers, policy, env_kwargs, progress, ray_address)
+            if missing
+            else ()
         )
-        for ep_seed, obs in episodes_of:
-            shape = obs.agents.shape[1:]
-            ep = label_episode(obs, horizon)
+        for ep_seed, ep in itertools.chain(stored, _labelled(collected, horizon)):
+            if ep_seed not in done:
+                partial.save(scenario, ep_seed, ep)
+            shape = ep.agents.shape[1:]
             split = split_of(ep_seed - seed)
             labelled[split].append((index, ep_seed, ep))
             c = counts[scenario][split]
@@ -195,6 +229,7 @@ def build(
         "workers": workers,
         "ray": ray_address is not None,
         "collect_seconds": collect_s,
+        "resumed_episodes": resumed,
         "samples_per_second": total_samples / collect_s,
         "versions": {
             p: importlib.metadata.version(p)
@@ -203,7 +238,14 @@ def build(
     }
     road_maps = {name: road_map_of(name, env_kwargs, seed) for name in scenarios}
     write_dataset(out, splits, meta, road_maps, overwrite=overwrite)
+    partial.discard()
     return meta
+
+
+def _labelled(collected, horizon: int):
+    """(seed, LabelledEpisode) of each collected (seed, EpisodeObservations)."""
+    for ep_seed, obs in collected:
+        yield ep_seed, label_episode(obs, horizon)
 
 
 def _drop_unused_scenes(data: SplitData) -> SplitData:

@@ -43,6 +43,10 @@ SPLITS = ("train", "val", "test")
 FORMAT_VERSION = 1
 
 
+class DatasetError(ValueError):
+    """A directory that holds no complete, readable dataset of this format version."""
+
+
 def split_of(episode_index: int) -> str:
     """The split of the i-th episode of a scenario: i mod 10 in 0–7 train, 8 val, 9 test
     (by episode, never by sample; an episode keeps its split as a dataset grows)."""
@@ -175,6 +179,8 @@ def _quiet_torchrl():
 
 
 def _load(path: Path) -> TensorDictBase:
+    if not path.is_dir():
+        raise DatasetError(f"{path} is missing: the dataset is half-written or was altered")
     if (path / "empty.json").exists():
         schema = json.loads((path / "empty.json").read_text())
         return TensorDict(
@@ -184,11 +190,33 @@ def _load(path: Path) -> TensorDictBase:
             },
             [0],
         )
-    meta = json.loads((path / "storage_metadata.json").read_text())
-    with _quiet_torchrl():
-        storage = LazyMemmapStorage(int(meta["len"]))  # the dumped row count
-        storage.loads(path)
-        return storage[torch.arange(len(storage))]
+    try:
+        meta = json.loads((path / "storage_metadata.json").read_text())
+        _check_memmap_sizes(path)
+        with _quiet_torchrl():
+            storage = LazyMemmapStorage(int(meta["len"]))  # the dumped row count
+            storage.loads(path)
+            return storage[torch.arange(len(storage))]
+    except (OSError, ValueError, KeyError, RuntimeError) as err:  # missing or truncated files
+        raise DatasetError(f"{path} cannot be read ({type(err).__name__}: {err})") from err
+
+
+def _check_memmap_sizes(path: Path) -> None:
+    """Raises DatasetError for a memmap file shorter or longer than its recorded shape (torchrl
+    would load a short one as zeros, silently)."""
+    columns = json.loads((path / "meta.json").read_text())
+    for key, spec in columns.items():
+        if not isinstance(spec, dict) or "dtype" not in spec:
+            continue
+        itemsize = torch.empty(0, dtype=getattr(torch, spec["dtype"].split(".")[-1])).itemsize
+        want = itemsize * int(np.prod(spec["shape"]))
+        file = path / f"{key}.memmap"
+        got = file.stat().st_size if file.exists() else None
+        if got != want:
+            raise DatasetError(
+                f"{file} holds {got} bytes, its recorded shape {spec['shape']} needs {want}: "
+                "the file is truncated or was altered"
+            )
 
 
 def write_dataset(
@@ -274,26 +302,69 @@ def read_meta(path: str | Path) -> dict:
     """``meta.json`` of a complete dataset.
 
     Raises:
-        FileNotFoundError: not a dataset, or an interrupted build (no complete meta.json).
+        FileNotFoundError: no directory at ``path``.
+        DatasetError: not a dataset, an interrupted build (no complete meta.json) or one
+            written by another format version.
     """
     path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f"no dataset directory at {path}")
     meta_file = path / "meta.json"
     if not meta_file.exists():
-        raise FileNotFoundError(f"{path} is not a complete dataset (no meta.json)")
-    meta = json.loads(meta_file.read_text())
-    if not meta.get("complete"):
-        raise FileNotFoundError(f"{path} is not a complete dataset (meta.json not complete)")
+        raise DatasetError(
+            f"{path} is not a complete dataset (no meta.json): an interrupted build? "
+            "rerun `python -m mp_planner.data build` with the same arguments"
+        )
+    try:
+        meta = json.loads(meta_file.read_text())
+    except json.JSONDecodeError as err:
+        raise DatasetError(f"{meta_file} is not valid JSON ({err})") from None
+    if not isinstance(meta, dict) or not meta.get("complete"):
+        raise DatasetError(f"{path} is not a complete dataset (meta.json not complete)")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{path} has dataset format version {meta.get('format_version')!r}; this code reads "
+            f"version {FORMAT_VERSION}: rebuild it with `python -m mp_planner.data build`"
+        )
     return meta
 
 
 def load_dataset(path: str | Path) -> Dataset:
-    """Loads every split of the dataset at ``path`` into memory."""
+    """Loads every split of the dataset at ``path`` into memory, checking each split's row
+    counts and array shapes against ``meta.json``.
+
+    Raises:
+        FileNotFoundError, DatasetError: as :func:`read_meta`; DatasetError also for a split
+            that is missing, truncated or does not match ``meta.json``.
+    """
     path = Path(path)
     meta = read_meta(path)
-    splits = {
-        name: SplitData(_load(path / name / "scenes"), _load(path / name / "samples"))
-        for name in SPLITS
-        if (path / name).exists()
+    missing = [k for k in ("split_counts", "history", "horizon", "max_agents") if k not in meta]
+    if missing:
+        raise DatasetError(f"{path / 'meta.json'} lacks {', '.join(missing)}")
+    splits = {}
+    for name, counts in meta["split_counts"].items():
+        split = SplitData(_load(path / name / "scenes"), _load(path / name / "samples"))
+        _check_split(path / name, split, counts, meta)
+        splits[name] = split
+    try:
+        maps = json.loads((path / "road_maps.json").read_text())
+        road_maps = {k: road_map_from_json(v) for k, v in maps.items()}
+    except (OSError, ValueError, KeyError) as err:
+        raise DatasetError(f"{path / 'road_maps.json'} cannot be read ({err})") from err
+    return Dataset(path, meta, splits, road_maps)
+
+
+def _check_split(where: Path, split: SplitData, counts: dict, meta: dict) -> None:
+    """Raises DatasetError where ``split`` does not hold what ``meta.json`` says."""
+    h1, t = meta["history"] + 1, meta["horizon"]
+    expected = {
+        ("scenes", "agents"): (counts["scenes"], meta["max_agents"], h1, 6),
+        ("samples", "future"): (counts["samples"], t, 2),
     }
-    maps = json.loads((path / "road_maps.json").read_text())
-    return Dataset(path, meta, splits, {k: road_map_from_json(v) for k, v in maps.items()})
+    for (part, key), shape in expected.items():
+        got = tuple(getattr(split, part)[key].shape)
+        if got != shape:
+            raise DatasetError(
+                f"{where / part} holds {key} of shape {got}, but meta.json says {shape}"
+            )

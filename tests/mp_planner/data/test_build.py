@@ -12,7 +12,8 @@ import envs
 from mp_planner.data import storage
 from mp_planner.data.__main__ import main as data_main
 from mp_planner.data.loader import PredictionSamples
-from mp_planner.data.storage import load_dataset
+from mp_planner.data import build as build_module
+from mp_planner.data.storage import DatasetError, load_dataset
 from policies import make_policy
 from tests.conftest import SMALL_DATASET_ENV as ENV
 from tests.conftest import SMALL_DATASET_HORIZON as HORIZON
@@ -89,7 +90,7 @@ def test_two_workers_build_the_same_dataset(dataset_dir, tmp_path):
     _assert_same_data(load_dataset(dataset_dir), load_dataset(out))
 
 
-def test_an_interrupted_build_leaves_nothing_loadable(tmp_path, monkeypatch):
+def test_an_interrupted_write_leaves_nothing_loadable(tmp_path, monkeypatch):
     out = tmp_path / "broken"
     calls = []
 
@@ -104,10 +105,65 @@ def test_an_interrupted_build_leaves_nothing_loadable(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         build_small_dataset(out, episodes=1)
     assert not out.exists()
-    assert list(tmp_path.iterdir()) == []  # the temporary directory is gone too
-    (out / "train").mkdir(parents=True)  # a directory without a complete meta.json
-    with pytest.raises(FileNotFoundError, match="not a complete dataset"):
+    # the temporary dataset directory is gone; only the finished-episode cache is left
+    assert [p.name for p in tmp_path.iterdir()] == [".broken.partial"]
+    with pytest.raises(FileNotFoundError, match="no dataset directory"):
         load_dataset(out)
+    (out / "train").mkdir(parents=True)  # a directory without a complete meta.json
+    with pytest.raises(DatasetError, match="not a complete dataset"):
+        load_dataset(out)
+    with pytest.raises(DatasetError, match="not a complete dataset"):
+        load_dataset(tmp_path / ".broken.partial")
+
+
+def test_an_interrupted_collection_resumes_to_the_uninterrupted_dataset(
+    dataset_dir, tmp_path, monkeypatch
+):
+    out = tmp_path / "resumed"
+    labelled = []
+
+    def interrupt_after_three(obs, horizon):
+        if len(labelled) == 3:
+            raise KeyboardInterrupt  # what Ctrl-C raises in the main process
+        labelled.append(obs)
+        return real_label(obs, horizon)
+
+    real_label = build_module.label_episode
+    monkeypatch.setattr(build_module, "label_episode", interrupt_after_three)
+    with pytest.raises(KeyboardInterrupt):
+        build_small_dataset(out)
+    monkeypatch.undo()
+    assert not out.exists()
+    partial = tmp_path / ".resumed.partial"
+    assert len(list((partial / "merge").glob("*.npz"))) == 3
+    with pytest.raises(ValueError, match="other arguments .*horizon=5"):
+        build_small_dataset(out, horizon=4)  # another build's episodes are never mixed in
+    meta = build_small_dataset(out) and load_dataset(out).meta
+    assert meta["resumed_episodes"] == 3
+    assert not partial.exists()
+    _assert_same_data(load_dataset(dataset_dir), load_dataset(out))
+
+
+def test_half_written_or_foreign_version_datasets_are_refused(dataset_dir, tmp_path):
+    import shutil
+
+    meta = json.loads((dataset_dir / "meta.json").read_text())
+    old = tmp_path / "old"
+    shutil.copytree(dataset_dir, old)
+    (old / "meta.json").write_text(json.dumps({**meta, "format_version": 0}))
+    with pytest.raises(DatasetError, match="format version 0; this code reads version 1"):
+        load_dataset(old)
+    half = tmp_path / "half"
+    shutil.copytree(dataset_dir, half)
+    shutil.rmtree(half / "val" / "samples")
+    with pytest.raises(DatasetError, match="val/samples is missing"):
+        load_dataset(half)
+    truncated = tmp_path / "truncated"
+    shutil.copytree(dataset_dir, truncated)
+    big = max((truncated / "train" / "scenes").rglob("*.memmap"), key=lambda p: p.stat().st_size)
+    big.write_bytes(big.read_bytes()[:100])
+    with pytest.raises(DatasetError, match="train/scenes"):
+        load_dataset(truncated)
 
 
 def test_loader_items_and_batches(dataset_dir):
