@@ -257,7 +257,7 @@ class DrivingEnv(gym.Env):
             route=self.route,
             road_map=self.road_map,
             ego_index=0,
-        )
+        ).validate()  # a non-finite simulator state raises here, naming the step and agent
 
     def _observation(self, scene: Scene) -> dict[str, np.ndarray]:
         n, t1 = self.max_agents, self.history + 1

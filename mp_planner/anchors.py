@@ -19,6 +19,8 @@ anchors ``[K, T, 2]``. Only complete futures (every step valid) are fitted.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 METHODS = ("kmeans", "uniform", "enumerated")
@@ -178,12 +180,25 @@ def save_anchors(path: str, anchors: np.ndarray, **info) -> str:
 
 
 def load_anchors(path: str) -> tuple[np.ndarray, dict]:
-    """(anchors [K, T, 2], the rest of the file) of :func:`save_anchors`."""
+    """(anchors [K, T, 2], the rest of the file) of :func:`save_anchors`; loaded without
+    executing pickled code.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not an anchors file (corrupt, truncated, or no [K, T, 2] ``anchors``).
+    """
     import torch
 
-    data = torch.load(path, weights_only=True)
-    anchors = data.pop("anchors").numpy().astype(np.float64)
-    return anchors, data
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"no anchors file at {path}")
+    try:
+        data = torch.load(path, weights_only=True)
+    except Exception as err:  # torch raises several types for corrupt or unsafe files
+        raise ValueError(f"{path} is not a loadable anchors file: {err}") from err
+    anchors = data.pop("anchors", None) if isinstance(data, dict) else None
+    if not isinstance(anchors, torch.Tensor) or anchors.ndim != 3 or anchors.shape[-1] != 2:
+        raise ValueError(f"{path} holds no [K, T, 2] anchors tensor")
+    return anchors.numpy().astype(np.float64), data
 
 
 def draw(futures: np.ndarray, anchors: np.ndarray, path: str, title: str = "") -> str:

@@ -81,6 +81,10 @@ def evaluate_predictor(
         index = int(scene_of[group[0]])
         scene = dataset.scene(split, index)
         pred = predictor.predict(scene)
+        try:
+            pred.validate()
+        except ValueError as err:
+            raise ValueError(f"{predictor.name} on {split} scene {index}: {err}") from err
         ids = track_ids[index, slot_of[group]]
         row_of = {int(t): r for r, t in enumerate(pred.track_ids)}
         missing = [int(t) for t in ids if int(t) not in row_of]
@@ -143,24 +147,27 @@ def _cell(value: float | None, key: str) -> str:
     return f"{value:.2f}"
 
 
-def format_table(results: dict[str, dict], where: str = "mean_over_scenarios") -> str:
-    """A text table of every method: rows = methods, columns = :data:`TABLE_KEYS`."""
+def format_table(
+    results: dict[str, dict], where: str = "mean_over_scenarios", keys=TABLE_KEYS
+) -> str:
+    """A text table of every method: rows = methods, columns = ``keys`` (of
+    :data:`TABLE_KEYS`)."""
     width = max([22] + [len(name) + 2 for name in results])
-    head = f"{'method':<{width}}" + "".join(f"{k:>11}" for k in TABLE_KEYS)
+    head = f"{'method':<{width}}" + "".join(f"{k:>11}" for k in keys)
     lines = [head]
     for name, res in results.items():
         row = (
             res[where] if where in ("mean_over_scenarios", "pooled") else res["per_scenario"][where]
         )
-        lines.append(f"{name:<{width}}" + "".join(f"{_cell(row[k], k):>11}" for k in TABLE_KEYS))
+        lines.append(f"{name:<{width}}" + "".join(f"{_cell(row[k], k):>11}" for k in keys))
     return "\n".join(lines)
 
 
-def markdown_table(results: dict[str, dict], scenarios: list[str]) -> str:
-    """A markdown table: one row per (scenario or mean, method), columns :data:`TABLE_KEYS`."""
+def markdown_table(results: dict[str, dict], scenarios: list[str], keys=TABLE_KEYS) -> str:
+    """A markdown table: one row per (scenario or mean, method), columns ``keys``."""
     lines = [
-        "| scenario | method | " + " | ".join(TABLE_KEYS) + " |",
-        "|---|---|" + "---|" * len(TABLE_KEYS),
+        "| scenario | method | " + " | ".join(keys) + " |",
+        "|---|---|" + "---|" * len(keys),
     ]
     for where in [*scenarios, "mean_over_scenarios"]:
         for name, res in results.items():
@@ -170,7 +177,7 @@ def markdown_table(results: dict[str, dict], scenarios: list[str]) -> str:
                 row, label = res["per_scenario"][where], where
             else:
                 continue
-            cells = " | ".join(_cell(row[k], k) for k in TABLE_KEYS)
+            cells = " | ".join(_cell(row[k], k) for k in keys)
             lines.append(f"| {label} | {name} | {cells} |")
     return "\n".join(lines)
 
@@ -210,6 +217,16 @@ def plot_step_error(results: dict[str, dict], path: Path) -> Path:
     return save_figure(fig, path)
 
 
+def _metric_names(text: str) -> tuple[str, ...]:
+    names = tuple(t.strip() for t in text.split(","))
+    for name in names:
+        if name not in TABLE_KEYS:
+            raise argparse.ArgumentTypeError(
+                f"unknown metric {name!r}; choose from {', '.join(TABLE_KEYS)}"
+            )
+    return names
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m mp_planner.evaluate",
@@ -230,6 +247,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int,
         default=None,
         help="per scenario, only the first N scenes (quick runs)",
+    )
+    parser.add_argument(
+        "--metrics",
+        type=_metric_names,
+        default=",".join(TABLE_KEYS),
+        help="comma-separated columns of the printed and markdown tables (the JSON keeps all)",
     )
     parser.add_argument("--json", default=None, help="write the results here")
     parser.add_argument("--png-dir", default=None, help="write the error-per-step plot here")
@@ -257,6 +280,11 @@ def main(argv: list[str] | None = None) -> int:
             predictor = PREDICTORS[kind](checkpoint=path, horizon=horizon, include_ego=True)
         except (FileNotFoundError, CheckpointError) as err:
             parser.error(str(err))
+        if predictor.config.history != dataset.meta["history"]:
+            parser.error(
+                f"{path} reads H = {predictor.config.history} past steps, "
+                f"{args.data} has H = {dataset.meta['history']}"
+            )
         stem = Path(path).stem
         methods[kind if stem == kind else f"{kind} ({stem})"] = predictor
     names = (["linear"] if args.linear else []) + list(args.predictor)
@@ -280,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         if where in scenarios and where not in next(iter(results.values()))["per_scenario"]:
             continue
         print(f"\n{where} ({args.split} split)")
-        print(format_table(results, where))
+        print(format_table(results, where, args.metrics))
     print()
     print(format_category_table(results, "ade"))
     print(format_category_table(results, "min_ade_5"))
@@ -303,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
         from mp_planner.io import atomic_path
 
         with atomic_path(args.markdown) as tmp:
-            tmp.write_text(markdown_table(results, scenarios) + "\n")
+            tmp.write_text(markdown_table(results, scenarios, args.metrics) + "\n")
         print(f"wrote {args.markdown}")
     if args.png_dir:
         print(f"wrote {plot_step_error(results, Path(args.png_dir) / 'step_error.png')}")

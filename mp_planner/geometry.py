@@ -98,7 +98,18 @@ def interpolate_polyline(
 
     Returns:
         xy: [..., 2] metres; heading: [...] radians.
+
+    Repeated vertices are skipped (a zero-length segment has no direction).
+
+    Raises:
+        ValueError: fewer than two distinct vertices.
     """
+    polyline = np.asarray(polyline, dtype=float)
+    keep = np.ones(len(polyline), dtype=bool)
+    keep[1:] = np.linalg.norm(np.diff(polyline, axis=0), axis=-1) > 0
+    polyline = polyline[keep]
+    if len(polyline) < 2:
+        raise ValueError(f"a polyline needs two distinct vertices to interpolate, got {polyline}")
     cum = arc_length(polyline)
     s_arr = np.clip(np.asarray(s, dtype=float), 0.0, cum[-1])
     idx = np.clip(np.searchsorted(cum, s_arr, side="right") - 1, 0, len(polyline) - 2)

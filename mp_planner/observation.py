@@ -39,11 +39,15 @@ def route_from_observation(obs: Observation) -> Route:
 def scene_from_observation(
     obs: Observation, road_map: RoadMap, dt: float = 0.2, step: int = 0
 ) -> Scene:
-    """A Scene of the observed agents (slot 0, the ego, first)."""
+    """A Scene of the observed agents (slot 0, the ego, first).
+
+    Raises:
+        ValueError: a non-finite value (naming the step and agent), or a broken invariant.
+    """
     used = obs["track_ids"] >= 0
     agents = obs["agents"][used].astype(float)
     valid = obs["agents_valid"][used].astype(bool)
-    return Scene(
+    scene = Scene(
         scenario=road_map.scenario,
         step=step,
         dt=dt,
@@ -58,3 +62,4 @@ def scene_from_observation(
         road_map=road_map,
         ego_index=0,
     )
+    return scene.validate()

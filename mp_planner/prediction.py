@@ -90,7 +90,11 @@ class Prediction(ArrayRecord):
         for name in ("probs", "means", "covariances"):
             bad = ~np.isfinite(getattr(self, name))
             if bad.any():
-                raise ValueError(f"{name} is not finite at index {tuple(np.argwhere(bad)[0])}")
+                idx = tuple(int(i) for i in np.argwhere(bad)[0])
+                where = f"mode {idx[1]}" + (f", look-ahead step {idx[2]}" if len(idx) > 2 else "")
+                raise ValueError(
+                    f"{name} of agent {self.track_ids[idx[0]]} is not finite ({where})"
+                )
         if (self.probs < -atol).any():
             raise ValueError(
                 f"negative mode probability at {tuple(np.argwhere(self.probs < -atol)[0])}"

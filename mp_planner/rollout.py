@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import traceback
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -187,6 +189,32 @@ def run_episode(
     )
 
 
+@dataclass(frozen=True)
+class EpisodeFailure:
+    """An episode that raised instead of finishing: what ran and the error.
+
+    Attributes:
+        scenario, policy, seed: what ran (``seed`` reproduces it).
+        error: ``"ExceptionType: message"``.
+        traceback: the formatted traceback, from the process that ran the episode.
+    """
+
+    scenario: str
+    policy: str
+    seed: int
+    error: str
+    traceback: str
+
+
+class RolloutError(RuntimeError):
+    """Episodes of a :func:`rollout` failed (raised after every other episode finished)."""
+
+    def __init__(self, failures: list[EpisodeFailure]) -> None:
+        self.failures = failures
+        lines = [f"{f.scenario} {f.policy} seed {f.seed}: {f.error}" for f in failures]
+        super().__init__(f"{len(failures)} episode(s) failed:\n" + "\n".join(lines))
+
+
 def summarize(results: list[EpisodeResult]) -> dict[str, object]:
     """Rates with Wilson 95 % intervals, and means / medians of the per-episode figures."""
     n = len(results)
@@ -238,6 +266,52 @@ def _episode_task(
         env.close()
 
 
+def _failure(task: tuple[str, str, int], err: BaseException) -> EpisodeFailure:
+    scenario, name, seed = task
+    text = "".join(traceback.format_exception(err))
+    return EpisodeFailure(scenario, name, seed, f"{type(err).__name__}: {err}", text)
+
+
+def _guarded_task(
+    scenario: str, policy_name: str, seed: int, env_kwargs: dict
+) -> EpisodeResult | EpisodeFailure:
+    """:func:`_episode_task` in a worker process; an exception comes back as a failure record
+    with the worker's own traceback."""
+    try:
+        return _episode_task(scenario, policy_name, seed, env_kwargs)
+    except Exception as err:
+        return _failure((scenario, policy_name, seed), err)
+
+
+def serial_episodes(
+    tasks: list[tuple[str, str, int]], env_kwargs: dict | None = None
+) -> Iterator[EpisodeResult | EpisodeFailure]:
+    """Drives ``tasks`` (scenario, policy, seed) one after another in this process, yielding
+    each episode's result (or failure, after which its policy and env are rebuilt). One
+    policy and env serve consecutive tasks of the same scenario and policy, as a long run
+    would use them."""
+    env_kwargs = env_kwargs or {}
+    cache: dict[tuple[str, str], tuple] = {}
+    for scenario, name, seed in tasks:
+        try:
+            if (scenario, name) not in cache:
+                for _, old_env in cache.values():
+                    old_env.close()
+                policy = make_policy(name)
+                env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
+                policy.bind_env(env)
+                cache = {(scenario, name): (policy, env)}
+            policy, env = cache[(scenario, name)]
+            yield run_episode(env, policy, seed)
+        except Exception as err:
+            for _, old_env in cache.values():
+                old_env.close()
+            cache = {}
+            yield _failure((scenario, name, seed), err)
+    for _, old_env in cache.values():
+        old_env.close()
+
+
 def _one_thread() -> None:
     """Worker initializer: one torch thread per process, so W workers use W cores."""
     import torch
@@ -253,41 +327,55 @@ def rollout(
     env_kwargs: dict | None = None,
     workers: int = 1,
     progress: bool = True,
+    failures: list[EpisodeFailure] | None = None,
 ) -> list[EpisodeResult]:
     """Runs ``episodes`` seeded episodes of every policy on every scenario.
 
-    With ``workers`` > 1 the episodes are spread over that many processes.
+    With ``workers`` > 1 the episodes are spread over that many processes. An episode that
+    raises (or whose worker process dies) does not stop the others: it is reported on the
+    progress bar and appended to ``failures``; without that list, a :class:`RolloutError`
+    naming every failed seed is raised once all other episodes finished.
+
+    Returns:
+        the finished episodes, in task order (scenario, policy, seed).
     """
     env_kwargs = env_kwargs or {}
     tasks = [(s, p, seed + i) for s in scenarios for p in policy_names for i in range(episodes)]
     bar = tqdm(total=len(tasks), disable=not progress, unit="episode")
     results: list[EpisodeResult] = []
+    failed: list[EpisodeFailure] = []
+
+    def record(task: tuple[str, str, int], outcome: EpisodeResult | EpisodeFailure) -> None:
+        scenario, name, s = task
+        if isinstance(outcome, EpisodeFailure):
+            failed.append(outcome)
+            tqdm.write(f"episode {scenario} {name} seed {s} FAILED: {outcome.error}")
+            bar.set_postfix_str(f"{scenario} {name} seed {s}: FAILED ({len(failed)} so far)")
+        else:
+            results.append(outcome)
+            bar.set_postfix_str(f"{scenario} {name} seed {s}: {outcome.outcome}")
+        bar.update()
+
     if workers <= 1:
-        cache: dict[tuple[str, str], tuple] = {}
-        for scenario, name, s in tasks:
-            if (scenario, name) not in cache:
-                policy = make_policy(name)
-                env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
-                policy.bind_env(env)
-                cache = {(scenario, name): (policy, env)}
-            policy, env = cache[(scenario, name)]
-            results.append(run_episode(env, policy, s))
-            bar.set_postfix_str(f"{scenario} {name} seed {s}: {results[-1].outcome}")
-            bar.update()
+        for task, outcome in zip(tasks, serial_episodes(tasks, env_kwargs), strict=True):
+            record(task, outcome)
     else:
         with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
-            futures = {pool.submit(_episode_task, *t, env_kwargs): t for t in tasks}
+            futures = {pool.submit(_guarded_task, *t, env_kwargs): t for t in tasks}
             for future in as_completed(futures):
-                scenario, name, s = futures[future]
                 try:
-                    results.append(future.result())
-                except Exception as err:
-                    raise RuntimeError(f"episode {scenario} {name} seed {s} failed: {err}") from err
-                bar.set_postfix_str(f"{scenario} {name} seed {s}: {results[-1].outcome}")
-                bar.update()
-        order = {t: i for i, t in enumerate(tasks)}
-        results.sort(key=lambda r: order[(r.scenario, r.policy, r.seed)])
+                    outcome = future.result()
+                except Exception as err:  # the worker process itself died (BrokenProcessPool)
+                    outcome = _failure(futures[future], err)
+                record(futures[future], outcome)
     bar.close()
+    order = {t: i for i, t in enumerate(tasks)}
+    results.sort(key=lambda r: order[(r.scenario, r.policy, r.seed)])
+    failed.sort(key=lambda f: order[(f.scenario, f.policy, f.seed)])
+    if failures is None and failed:
+        raise RolloutError(failed)
+    if failures is not None:
+        failures.extend(failed)
     return results
 
 
@@ -463,6 +551,7 @@ def main(argv: list[str] | None = None) -> int:
         _episode_task(scenarios[0], policies[0], args.seed, env_kwargs, frames)
         path = save_gif(frames, args.gif, fps=1.0 / envs.DT, every=args.gif_every)
         print(f"wrote {path} ({len(frames)} steps, every {args.gif_every} kept)")
+    failures: list[EpisodeFailure] = []
     results = rollout(
         scenarios,
         policies,
@@ -471,26 +560,35 @@ def main(argv: list[str] | None = None) -> int:
         env_kwargs,
         workers=args.workers,
         progress=not args.no_progress,
+        failures=failures,
     )
     groups = []
     for scenario in scenarios:
         for policy in policies:
             rows = [r for r in results if r.scenario == scenario and r.policy == policy]
+            failed = [f for f in failures if f.scenario == scenario and f.policy == policy]
             groups.append(
                 {
                     "scenario": scenario,
                     "policy": policy,
                     "episodes": len(rows),
                     "seed": args.seed,
-                    "summary": summarize(rows),
+                    "summary": summarize(rows) if rows else None,
                     "per_episode": [asdict(r) for r in rows],
+                    "failed": [asdict(f) for f in failed],
                 }
             )
     print(f"seeds {args.seed}..{args.seed + args.episodes - 1}; rates with 95 % intervals")
-    print(format_table(groups))
+    print(format_table([g for g in groups if g["summary"] is not None]))
     if args.json:
         write_json_atomic(args.json, groups[0] if len(groups) == 1 else groups)
         print(f"wrote {args.json}")
+    if failures:
+        print(f"\n{len(failures)} episode(s) FAILED (not in the table):", file=sys.stderr)
+        for f in failures:
+            print(f"  {f.scenario} {f.policy} seed {f.seed}: {f.error}", file=sys.stderr)
+        print(f"traceback of the first:\n{failures[0].traceback}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -22,9 +22,11 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
+import threading
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +40,7 @@ from mp_planner.cli import (
     positive_float,
     positive_int,
 )
-from mp_planner.models.checkpoint import read_checkpoint, save_checkpoint
+from mp_planner.models.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from mp_planner.models.config import MODEL_KINDS, ModelConfig
 from mp_planner.models.losses import ASSIGNMENTS, cvae_loss, mixture_loss
 from mp_planner.models.network import PredictionNet, count_parameters
@@ -103,6 +105,44 @@ def quick_validation(net: PredictionNet, batches) -> dict[str, float]:
         "val_ade": float(np.concatenate(ade).mean()) if n else float("nan"),
         "val_min_ade_5": float(np.concatenate(min_ade).mean()) if n else float("nan"),
     }
+
+
+class StopRequest:
+    """Turns the first Ctrl-C (SIGINT) into a request to stop at the next step boundary, where
+    the checkpoint is consistent (weights, optimizer, step and RNG of one and the same step); a
+    second Ctrl-C interrupts at once (no checkpoint: the last periodic one stays). Restores
+    the previous handler on exit.
+
+    Args:
+        enabled: False leaves SIGINT alone (under torchrun, where ranks would stop at
+            different steps; also off outside the main thread, which cannot set handlers).
+    """
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.requested = False
+        self._previous = None
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        tqdm.write("Ctrl-C: stopping after this step (press again to quit without a checkpoint)")
+
+    def __enter__(self) -> StopRequest:
+        if self.enabled:
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+def _ignore_sigint(worker_id: int) -> None:
+    """DataLoader worker init: a terminal's Ctrl-C reaches the whole process group; the
+    workers leave it to the main process (which stops at a step boundary)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def epoch_batches(num_items: int, batch_size: int, seed: int, epoch: int) -> list[list[int]]:
@@ -212,15 +252,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def make_config(args, horizon: int, history: int) -> ModelConfig:
+    """The ModelConfig of the command line (``--config`` JSON over the defaults).
+
+    Raises:
+        ValueError: an unknown ``--config`` key or a bad value, named.
+    """
     k = args.num_modes or (1 if args.model.startswith("regression") else 16)
     extra = dict(args.config)
+    known = {f.name for f in fields(ModelConfig)}
+    if set(extra) - known:
+        raise ValueError(
+            f"unknown --config key(s) {sorted(set(extra) - known)}; known: {sorted(known)}"
+        )
     if isinstance(extra.get("raster"), dict):
         from mp_planner.raster import RasterConfig
 
         try:
             extra["raster"] = RasterConfig(**extra["raster"])
         except (TypeError, ValueError) as err:
-            raise SystemExit(f"python -m mp_planner.train: error: --config raster: {err}") from None
+            raise ValueError(f"--config raster: {err}") from None
     try:
         config = ModelConfig(
             kind=args.model,
@@ -232,7 +282,7 @@ def make_config(args, horizon: int, history: int) -> ModelConfig:
         )
         return replace(config, **extra) if extra else config
     except (TypeError, ValueError) as err:
-        raise SystemExit(f"python -m mp_planner.train: error: {err}") from None
+        raise ValueError(f"--config: {err}") from None
 
 
 def _distributed() -> tuple[int, int]:
@@ -271,13 +321,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.resume:
         if not Path(args.out).exists():
             parser.error(f"--resume: no checkpoint at {args.out}")
-        payload = read_checkpoint(args.out)
+        try:
+            payload = read_checkpoint(args.out)
+        except CheckpointError as err:
+            parser.error(f"--resume: {err}")
         config = payload["config"]
         if config.kind != args.model:
             parser.error(f"--resume: {args.out} holds a {config.kind} model, not {args.model}")
         resume_state = payload
     else:
-        config = make_config(args, horizon, history)
+        try:
+            config = make_config(args, horizon, history)
+        except ValueError as err:
+            parser.error(str(err))
     if dataset and config.horizon != horizon:
         parser.error(f"model horizon {config.horizon} differs from the data's T = {horizon}")
 
@@ -302,7 +358,15 @@ def main(argv: list[str] | None = None) -> int:
         elif args.anchors:
             from mp_planner.anchors import load_anchors
 
-            values, _ = load_anchors(args.anchors)
+            try:
+                values, _ = load_anchors(args.anchors)
+            except (FileNotFoundError, ValueError) as err:
+                parser.error(f"--anchors: {err}")
+            if values.shape[:2] != (config.num_modes, config.horizon):
+                parser.error(
+                    f"--anchors {args.anchors} holds K, T = {values.shape[:2]}, the model needs "
+                    f"{(config.num_modes, config.horizon)} (--num-modes, the data's horizon)"
+                )
             anchors = torch.from_numpy(np.asarray(values)).float()
         else:
             from mp_planner.anchors import kmeans
@@ -412,6 +476,7 @@ def main(argv: list[str] | None = None) -> int:
                 collate_fn=collate_windows,
                 num_workers=args.loader_workers,
                 generator=torch.Generator().manual_seed(args.seed),  # leaves the global RNG alone
+                worker_init_fn=_ignore_sigint if args.loader_workers else None,
             )
             yield from loader
             s = (epoch + 1) * batches_per_epoch
@@ -425,32 +490,53 @@ def main(argv: list[str] | None = None) -> int:
     )
     model.train()
     samples, t0 = 0, time.perf_counter()
+    stop = StopRequest(enabled=world == 1)
     try:
-        for batch in batches:
-            if step >= total or (args.stop_at is not None and step >= args.stop_at):
-                break
-            for group in optimizer.param_groups:
-                group["lr"] = lr_at(step, total, args.warmup, args.lr)
-            parts = compute_loss(model, batch, args.assignment)
-            optimizer.zero_grad(set_to_none=True)
-            parts["loss"].backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-            optimizer.step()
-            step += 1
-            samples += len(batch["future"])
-            rate = samples * world / (time.perf_counter() - t0)
-            bar.set_postfix(loss=f"{float(parts['loss'].detach()):.3f}", samples_s=f"{rate:.0f}")
-            bar.update()
-            if val_batches and rank == 0 and (step % args.val_every == 0 or step == total):
-                record = {"step": step, **quick_validation(net, val_batches)}
-                history_log.append(record)
-                tqdm.write(
-                    f"step {step}: val loss {record['val_loss']:.3f}, "
-                    f"ADE {record['val_ade']:.2f} m, minADE_5 {record['val_min_ade_5']:.2f} m"
+        with stop:
+            for batch in batches:
+                if (
+                    stop.requested
+                    or step >= total
+                    or (args.stop_at is not None and step >= args.stop_at)
+                ):
+                    break
+                for group in optimizer.param_groups:
+                    group["lr"] = lr_at(step, total, args.warmup, args.lr)
+                parts = compute_loss(model, batch, args.assignment)
+                optimizer.zero_grad(set_to_none=True)
+                parts["loss"].backward()
+                torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+                optimizer.step()
+                step += 1
+                samples += len(batch["future"])
+                rate = samples * world / (time.perf_counter() - t0)
+                bar.set_postfix(
+                    loss=f"{float(parts['loss'].detach()):.3f}", samples_s=f"{rate:.0f}"
                 )
-            if step % args.checkpoint_every == 0:
-                checkpoint()
-    except KeyboardInterrupt:
+                bar.update()
+                if val_batches and rank == 0 and (step % args.val_every == 0 or step == total):
+                    record = {"step": step, **quick_validation(net, val_batches)}
+                    history_log.append(record)
+                    tqdm.write(
+                        f"step {step}: val loss {record['val_loss']:.3f}, "
+                        f"ADE {record['val_ade']:.2f} m, minADE_5 {record['val_min_ade_5']:.2f} m"
+                    )
+                if step % args.checkpoint_every == 0:
+                    checkpoint()
+                if stop.requested:
+                    break
+    except KeyboardInterrupt:  # a second Ctrl-C, or any under torchrun: mid-step, not saved
+        bar.close()
+        print(
+            f"interrupted during step {step + 1}: no checkpoint written (it would mix two "
+            f"steps); the last periodic one in {args.out} continues with --resume",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        if source is not None:
+            source.close()
+    if stop.requested and step < total:
         checkpoint()
         bar.close()
         print(
@@ -458,9 +544,6 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
-    finally:
-        if source is not None:
-            source.close()
     bar.close()
     elapsed = time.perf_counter() - t0
     checkpoint()

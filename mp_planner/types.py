@@ -283,7 +283,11 @@ class Scene(ArrayRecord):
         return np.stack([v * np.cos(h), v * np.sin(h)], axis=-1)
 
     def validate(self) -> Scene:
-        """Checks shapes, finiteness and invariants; returns self or raises ValueError."""
+        """Checks shapes, finiteness (of valid steps) and invariants; returns self.
+
+        Raises:
+            ValueError: naming the step, the agent's track id and the field that breaks one.
+        """
         a, t1 = self.valid.shape
         expected = {
             "track_ids": (a,),
@@ -298,10 +302,17 @@ class Scene(ArrayRecord):
             if got != shape:
                 raise ValueError(f"Scene.{name} has shape {got}, expected {shape}")
         for name in ("xy", "heading", "speed", "length", "width"):
-            bad = ~np.isfinite(getattr(self, name))
+            values = getattr(self, name)
+            bad = ~np.isfinite(values)
+            if name in ("xy", "heading", "speed"):  # invalid (padding) steps are not read
+                bad &= self.valid if values.ndim == 2 else self.valid[..., None]
             if bad.any():
                 idx = np.argwhere(bad)[0]
-                raise ValueError(f"Scene.{name} is not finite at index {tuple(idx)}")
+                when = "" if values.ndim == 1 else f" (history index {idx[1]} of {t1})"
+                raise ValueError(
+                    f"{self.scenario} step {self.step}: agent {self.track_ids[idx[0]]} has a "
+                    f"non-finite {name} {values[tuple(idx[:2])]}{when}"
+                )
         if len(np.unique(self.track_ids)) != a:
             raise ValueError(f"Scene.track_ids are not unique: {self.track_ids}")
         if a and not self.valid[:, -1].all():

@@ -48,6 +48,11 @@ class MpcPolicy(Policy):
         self.config = config or MpcConfig()
         if predictor is None and self.predictor_name is not None:
             predictor = make_predictor(self.predictor_name, horizon=self.config.horizon)
+        if predictor is not None and predictor.horizon < self.config.horizon:
+            raise ValueError(
+                f"the predictor ({predictor.name}) predicts {predictor.horizon} steps, "
+                f"fewer than the planner's horizon of {self.config.horizon}"
+            )
         self.predictor = predictor
         self.planner = MpcPlanner(self.config)
         self.road_map: RoadMap | None = None
@@ -70,6 +75,11 @@ class MpcPolicy(Policy):
         self._step += 1
         start = time.perf_counter()
         prediction = self.predictor.predict(scene) if self.predictor is not None else None
+        if prediction is not None:
+            try:
+                prediction.validate()
+            except ValueError as err:
+                raise ValueError(f"{scene.scenario} step {scene.step}: {err}") from err
         if prediction is not None and self.map_only:
             prediction = prediction.most_likely()
         mid = time.perf_counter()

@@ -21,7 +21,10 @@ Every speed and scale claim of the product, measured in one run on the machine a
 - ``training`` (:mod:`.training`): training steps in process, and with ``--data`` one
   process against ``torchrun`` with two;
 - ``memory`` (:mod:`.memory`): peak resident memory of a 100-episode rollout and (with
-  ``--data``) of one training epoch, each a child process.
+  ``--data``) of one training epoch, each a child process;
+- ``soak`` (:mod:`.soak`): resident memory over 500 short episodes in one process (growth from
+  after the first episode to the end; target <= 50 MB). For a clean figure run it alone:
+  ``--only soak``.
 """
 
 from mp_planner.bench.cli import main

@@ -11,6 +11,7 @@ from mp_planner.bench.memory import rollout_memory
 from mp_planner.bench.planner import bench_solvers
 from mp_planner.bench.prediction import bench_prediction, bench_raster, bench_sampling
 from mp_planner.bench.sim import bench_collector, bench_env, bench_policy
+from mp_planner.bench.soak import soak
 from mp_planner.bench.training import bench_training, bench_training_scaling
 from mp_planner.cli import positive_float, positive_int
 from mp_planner.io import write_json_atomic
@@ -25,6 +26,7 @@ SECTIONS = (
     "collector",
     "training",
     "memory",
+    "soak",
 )
 
 
@@ -77,6 +79,18 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_float,
         default=None,
         help="seconds per episode of that rollout (default: the scenario's 20 s)",
+    )
+    parser.add_argument(
+        "--soak-episodes",
+        type=positive_int,
+        default=500,
+        help="episodes of the soak section (intersection, --policy, one process)",
+    )
+    parser.add_argument(
+        "--soak-duration",
+        type=positive_float,
+        default=2.0,
+        help="seconds per soak episode (short episodes: many resets, where leaks show)",
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return parser
@@ -228,6 +242,15 @@ def format_report(report: dict, policy: str) -> str:
         lines.append(
             f"peak RSS: {r['peak_rss_mb']:.0f} MB for one training epoch ({r['wall_s']:.0f} s)"
         )
+    soaked = report.get("soak")
+    if soaked:
+        lines.append(
+            f"\nsoak: {soaked['episodes']} {soaked['policy']} episodes of "
+            f"{soaked['duration_s']:g} s in one process ({soaked['wall_s']:.0f} s): RSS "
+            f"{soaked['rss_start_mb']:.0f} MB after the first, {soaked['rss_end_mb']:.0f} MB at "
+            f"the end, growth {soaked['growth_mb']:+.1f} MB (target <= 50), "
+            f"{soaked['slope_mb_per_100']:+.1f} MB per 100 episodes over the second half"
+        )
     return "\n".join(lines)
 
 
@@ -286,6 +309,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         if "training_steps" not in report["memory"]:
             report["memory"]["training_skipped"] = "needs --data DIR and the training section"
+    if "soak" in sections:  # last: the other sections' garbage is collected before it
+        episodes = 5 if quick else args.soak_episodes
+        report["soak"] = soak(
+            episodes, "intersection", args.policy, args.soak_duration, progress=show
+        )
     print(format_report(report, args.policy))
     if args.json:
         write_json_atomic(args.json, report)

@@ -68,8 +68,13 @@ def read_checkpoint(path: str | Path) -> dict:
             f"{path} has checkpoint version {payload.get('version')}, this code reads {VERSION}"
         )
     payload = dict(payload)
-    payload["config"] = ModelConfig.from_dict(json.loads(payload["config"]))
-    payload["meta"] = json.loads(payload["meta"])
+    try:
+        payload["config"] = ModelConfig.from_dict(json.loads(payload["config"]))
+        payload["meta"] = json.loads(payload["meta"])
+    except (KeyError, TypeError, ValueError) as err:  # JSONDecodeError is a ValueError
+        raise CheckpointError(f"{path} holds no valid model config: {err}") from err
+    if not isinstance(payload.get("state_dict"), dict):
+        raise CheckpointError(f"{path} holds no state_dict")
     return payload
 
 

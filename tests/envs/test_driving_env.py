@@ -205,3 +205,20 @@ def test_route_progress_counts_along_the_start_route():
             break
     x = info["scene"].current_xy[0, 0]
     assert info["route_progress"] - start == pytest.approx(x - 30.0, abs=0.5)
+
+
+def test_a_non_finite_simulator_state_raises_naming_the_step_and_agent():
+    env = envs.make("highway")
+    env.reset(seed=0)
+    env.step(np.zeros(2))
+    tid = env.tracks.track_id(env.sim.road.vehicles[1])
+    real = env.tracks.histories
+
+    def corrupted(ids):  # what a broken simulator state would leave in the tracks
+        states, valid = real(ids)
+        states[ids.index(tid), -1, 3] = np.nan
+        return states, valid
+
+    env.tracks.histories = corrupted
+    with pytest.raises(ValueError, match=rf"highway step 2: agent {tid} has a non-finite speed"):
+        env.step(np.zeros(2))

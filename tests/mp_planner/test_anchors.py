@@ -105,4 +105,4 @@ def test_cli_fits_saves_and_draws(dataset_dir, tmp_path, capsys):
     assert "ADE to the nearest anchor" in text and "\n   8" in text
     with pytest.raises(SystemExit):
         anchors.main(["--data", str(tmp_path / "none"), "--out", str(out)])
-    assert "not a complete dataset" in capsys.readouterr().err
+    assert "no dataset directory at" in capsys.readouterr().err

@@ -11,7 +11,7 @@ from mp_planner.bench.prediction import _min_ade_curve, samples_to_match
 
 def test_bench_quick_writes_every_figure(tmp_path):
     out = tmp_path / "bench.json"
-    sections = ["env", "policy", "raster", "planner", "collector", "memory"]
+    sections = ["env", "policy", "raster", "planner", "collector", "memory", "soak"]
     args = ["--quick", "--json", str(out), "--no-progress", "--only", *sections]
     assert bench.main(args) == 0
     report = json.loads(out.read_text())
@@ -37,6 +37,32 @@ def test_bench_quick_writes_every_figure(tmp_path):
     assert report["memory"]["rollout"]["episodes"] == 2
     assert report["memory"]["rollout"]["peak_rss_mb"] > 100  # torch alone is more
     assert "training_skipped" in report["memory"]
+    soaked = report["soak"]
+    assert soaked["episodes"] == 5 and len(soaked["rss_mb"]) == 5
+    assert soaked["rss_start_mb"] == soaked["rss_mb"][0] > 100
+    assert sum(soaked["outcomes"].values()) == 5
+
+
+def _soak_growth(episodes: int, policy: str, duration: float) -> dict:
+    from mp_planner.bench.soak import soak
+
+    result = soak(episodes, "intersection", policy, duration, progress=False)
+    assert len(result["rss_mb"]) == episodes and sum(result["outcomes"].values()) == episodes
+    assert result["growth_mb"] == pytest.approx(result["rss_end_mb"] - result["rss_start_mb"])
+    return result
+
+
+def test_a_short_soak_keeps_resident_memory_flat():
+    """40 one-second episodes of mpc-cv in this process: growth within the 500-episode
+    budget of 50 MB (a leak above 1.25 MB an episode fails it)."""
+    result = _soak_growth(40, "mpc-cv", 1.0)
+    assert result["growth_mb"] <= 50.0, result["rss_mb"]
+
+
+@pytest.mark.slow
+def test_a_500_episode_soak_grows_resident_memory_by_at_most_50_mb():
+    result = _soak_growth(500, "mpc-multipath", 2.0)
+    assert result["growth_mb"] <= 50.0, result["rss_mb"][::50]
 
 
 def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset_dir):

@@ -80,3 +80,66 @@ def test_agent_frame_round_trips_and_puts_the_heading_on_plus_x():
     np.testing.assert_allclose(
         to_agent_frame(turned[:, None], origin, heading)[:, 0], [[0, 2]] * 4, atol=1e-9
     )
+
+
+# --- properties (hypothesis) ---
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from hypothesis.extra.numpy import arrays  # noqa: E402
+
+from mp_planner.geometry import to_agent_frame, to_world_frame  # noqa: E402
+
+coordinate = st.floats(-1e4, 1e4, allow_nan=False, allow_infinity=False)
+points = arrays(np.float64, st.tuples(st.integers(1, 6), st.just(2)), elements=coordinate)
+
+
+@given(xy=points, ox=coordinate, oy=coordinate, heading=st.floats(-20.0, 20.0))
+def test_agent_frame_round_trips_and_is_rigid(xy, ox, oy, heading):
+    origin = np.array([ox, oy])
+    local = to_agent_frame(xy, origin, np.array(heading))
+    np.testing.assert_allclose(to_world_frame(local, origin, np.array(heading)), xy, atol=1e-7)
+    np.testing.assert_allclose(  # distances to the origin are kept: a rotation, no flip
+        np.linalg.norm(local, axis=-1), np.linalg.norm(xy - origin, axis=-1), atol=1e-7
+    )
+    ahead = origin + 7.0 * np.array([np.cos(heading), np.sin(heading)])
+    np.testing.assert_allclose(
+        to_agent_frame(ahead[None], origin, heading), [[7.0, 0.0]], atol=1e-6
+    )
+
+
+@given(angle=st.floats(-1e4, 1e4))
+def test_wrap_angle_lands_in_range_and_keeps_the_direction(angle):
+    w = float(wrap_angle(angle))
+    assert -np.pi <= w < np.pi
+    assert np.cos(w) == pytest.approx(np.cos(angle), abs=1e-9)
+    assert np.sin(w) == pytest.approx(np.sin(angle), abs=1e-9)
+
+
+polylines = arrays(
+    np.float64, st.tuples(st.integers(2, 8), st.just(2)), elements=st.floats(-100, 100)
+)
+
+
+@given(polyline=polylines, fraction=st.floats(0.0, 1.0), repeat=st.integers(0, 8))
+def test_interpolation_is_finite_even_with_coincident_vertices(polyline, fraction, repeat):
+    at = min(repeat, len(polyline) - 1)
+    doubled = np.insert(polyline, at, polyline[at], axis=0)  # a repeated vertex, anywhere
+    cum = arc_length(doubled)
+    assert np.all(np.diff(cum) >= 0) and cum[-1] == pytest.approx(arc_length(polyline)[-1])
+    if cum[-1] < 1e-6:
+        return  # every vertex the same point: no path
+    xy, heading = interpolate_polyline(doubled, fraction * cum[-1])
+    assert np.isfinite(xy).all() and np.isfinite(heading)
+    np.testing.assert_allclose(xy, interpolate_polyline(polyline, fraction * cum[-1])[0], atol=1e-6)
+
+
+@given(polyline=polylines, fraction=st.floats(0.0, 1.0))
+def test_a_point_on_a_polyline_projects_to_its_own_arc_length(polyline, fraction):
+    polyline = polyline[distinct_vertex_mask(polyline)]
+    cum = arc_length(polyline)
+    if len(polyline) < 2 or cum[-1] < 1e-3:
+        return
+    point, _ = interpolate_polyline(polyline, fraction * cum[-1])
+    s_hat, d, _ = project_to_polyline(polyline, point)
+    np.testing.assert_allclose(interpolate_polyline(polyline, s_hat)[0], point, atol=1e-6)
+    assert abs(float(d)) < 1e-6

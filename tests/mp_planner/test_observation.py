@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import envs
 from mp_planner.observation import scene_from_observation
@@ -38,3 +39,18 @@ def test_route_past_its_end_becomes_a_stub_from_the_ego():
     route = route_from_observation(obs)
     np.testing.assert_allclose(route.points, [[60.0, 1.0], [70.0, 1.0]])
     assert route.yield_arc_length is None
+
+
+def test_a_non_finite_observation_raises_naming_the_step_and_agent():
+    env = envs.make("merge")
+    obs, _ = env.reset(seed=1)
+    other = int(np.flatnonzero(obs["track_ids"] >= 0)[1])
+    obs["agents"][other, -1, 3] = np.nan  # the speed of the second observed vehicle, now
+    tid = int(obs["track_ids"][other])
+    with pytest.raises(ValueError, match=rf"merge step 7: agent {tid} has a non-finite speed nan"):
+        scene_from_observation(obs, env.road_map, step=7)
+    obs["agents"][other, -1, 3] = 10.0
+    obs["agents"][other, 0, 0] = np.inf  # an old position of a valid track
+    if obs["agents_valid"][other, 0]:
+        with pytest.raises(ValueError, match=rf"agent {tid} has a non-finite xy .*history index 0"):
+            scene_from_observation(obs, env.road_map, step=7)

@@ -102,3 +102,86 @@ def test_bad_config_names_the_value():
         RasterConfig(size=127)
     with pytest.raises(ValueError, match="resolution must be > 0"):
         RasterConfig(resolution=0.0)
+
+
+# --- properties (hypothesis): random boxes, coincident agents, boxes off the window ---
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+PROP = RasterConfig(size=64, resolution=RES)  # a 32 m window at (row0, col0) = (0, 0)
+
+
+def _box(x, y, heading, length, width):
+    return (
+        np.array([[[x, y]]]),
+        np.array([[heading]]),
+        np.array([length]),
+        np.array([width]),
+        np.ones((1, 1), bool),
+    )
+
+
+inside = st.floats(10.0, 22.0)  # centres that keep any box below on the 32 m window
+lengths, widths = st.floats(1.0, 8.0), st.floats(0.5, 3.0)
+
+
+@given(x=inside, y=inside, heading=st.floats(-7.0, 7.0), length=lengths, width=widths)
+def test_a_box_covers_its_area_in_pixels(x, y, heading, length, width):
+    image = draw_boxes(*_box(x, y, heading, length, width), 0, 0, PROP)[0]
+    area_px = length * width / RES**2
+    perimeter_px = 2 * (length + width) / RES
+    assert abs(image.sum() - area_px) <= perimeter_px + 4  # pixel centres inside the box
+    assert set(np.unique(image)) <= {0.0, 1.0}
+
+
+def _on_edge(x, y, heading, length, width, tol=1e-6):
+    """[64, 64] pixels whose centre lies on the box's outline (within ``tol`` m): where
+    rounding may put a pixel on either side."""
+    centres = (np.arange(64) + 0.5) * RES
+    px, py = centres[None, :] - x, centres[:, None] - y
+    c, s = np.cos(heading), np.sin(heading)
+    along, across = np.abs(c * px + s * py), np.abs(-s * px + c * py)
+    return (np.abs(along - length / 2) < tol) | (np.abs(across - width / 2) < tol)
+
+
+@given(x=inside, y=inside, heading=st.floats(-7.0, 7.0), length=lengths, width=widths)
+def test_box_rasters_are_symmetric_under_a_half_turn_and_idempotent(x, y, heading, length, width):
+    one = draw_boxes(*_box(x, y, heading, length, width), 0, 0, PROP)
+    turned = draw_boxes(*_box(x, y, heading + np.pi, length, width), 0, 0, PROP)
+    differ = one[0] != turned[0]
+    assert not (differ & ~_on_edge(x, y, heading, length, width)).any()
+    xy, h, ln, wd, valid = _box(x, y, heading, length, width)
+    twice = draw_boxes(
+        *(np.concatenate([v, v]) for v in (xy, h, ln, wd, valid)), 0, 0, PROP
+    )  # two coincident agents draw exactly what one does
+    np.testing.assert_array_equal(twice, one)
+
+
+@given(
+    x=inside,
+    y=inside,
+    heading=st.floats(-7.0, 7.0),
+    shift_x=st.integers(-8, 8),
+    shift_y=st.integers(-8, 8),
+)
+def test_moving_a_box_by_whole_pixels_moves_its_raster(x, y, heading, shift_x, shift_y):
+    x2, y2 = x + shift_x * RES, y + shift_y * RES
+    base = draw_boxes(*_box(x, y, heading, 4.0, 2.0), 0, 0, PROP)[0]
+    moved = draw_boxes(*_box(x2, y2, heading, 4.0, 2.0), 0, 0, PROP)[0]
+    differ = np.roll(base, (shift_y, shift_x), axis=(0, 1)) != moved
+    assert not (differ & ~_on_edge(x2, y2, heading, 4.0, 2.0, tol=1e-5)).any()
+
+
+@given(
+    x=st.floats(-1e4, 1e4),
+    y=st.floats(-1e4, 1e4),
+    heading=st.floats(-7.0, 7.0),
+    length=lengths,
+    width=widths,
+)
+def test_boxes_anywhere_draw_inside_the_window_or_nothing(x, y, heading, length, width):
+    image = draw_boxes(*_box(x, y, heading, length, width), 0, 0, PROP)
+    far = min(x, y) > 32.0 + length or max(x, y) < -length
+    assert image.shape == (1, 64, 64) and (not far or image.sum() == 0)
+    xy, h, ln, wd, valid = _box(x, y, heading, length, width)
+    assert draw_boxes(xy, h, ln, wd, ~valid, 0, 0, PROP).sum() == 0  # invalid: not drawn

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -133,3 +134,50 @@ def test_rollout_cli_bad_input_exits_2(argv, message, capsys):
         rollout.main([*argv, "--no-progress"])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+FAULT = """
+import os
+
+if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
+    import mp_planner.rollout as rollout
+
+    real = rollout.run_episode
+
+    def fails_on_seed_2(env, policy, seed, frames=None):
+        if seed == int(os.environ["MP_PLANNER_TEST_FAIL_SEED"]):
+            raise RuntimeError("injected fault")
+        return real(env, policy, seed, frames)
+
+    rollout.run_episode = fails_on_seed_2
+"""
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_an_episode_that_raises_is_reported_with_its_seed_and_the_others_finish(
+    workers, monkeypatch, tmp_path, capsys
+):
+    """Seed 2 raises: in this process (1 worker), or inside a spawned worker process, where
+    the fault is planted by a ``sitecustomize`` module that the workers import at start-up."""
+    (tmp_path / "sitecustomize.py").write_text(FAULT)
+    monkeypatch.setenv("PYTHONPATH", f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    monkeypatch.setenv("MP_PLANNER_TEST_FAIL_SEED", "2")
+    monkeypatch.setattr(rollout, "run_episode", rollout.run_episode)  # restored afterwards
+    exec(FAULT, {})  # the same fault in this process, for the serial path
+    out = tmp_path / "r.json"
+    argv = ["--scenario", "merge", "--policy", "idm", "--episodes", "4", "--seed", "0"]
+    argv += ["--duration", "1", "--workers", str(workers), "--json", str(out), "--no-progress"]
+    assert rollout.main(argv) == 1
+    err = capsys.readouterr().err
+    assert "merge idm seed 2: RuntimeError: injected fault" in err
+    assert "fails_on_seed_2" in err  # the worker's traceback comes back
+    report = json.loads(out.read_text())
+    assert [e["seed"] for e in report["per_episode"]] == [0, 1, 3]
+    assert [f["seed"] for f in report["failed"]] == [2] and report["summary"]["episodes"] == 3
+    failures = []
+    finished = rollout.rollout(
+        ["merge"], ["idm"], 4, 0, {"duration": 1.0}, workers, False, failures
+    )
+    assert [r.seed for r in finished] == [0, 1, 3] and [f.seed for f in failures] == [2]
+    with pytest.raises(rollout.RolloutError, match="merge idm seed 2: RuntimeError"):
+        rollout.rollout(["merge"], ["idm"], 4, 0, {"duration": 1.0}, workers, progress=False)

@@ -9,10 +9,10 @@ import pytest
 import torch
 
 import envs
+from mp_planner.data import build as build_module
 from mp_planner.data import storage
 from mp_planner.data.__main__ import main as data_main
 from mp_planner.data.loader import PredictionSamples
-from mp_planner.data import build as build_module
 from mp_planner.data.storage import DatasetError, load_dataset
 from policies import make_policy
 from tests.conftest import SMALL_DATASET_ENV as ENV
@@ -136,7 +136,7 @@ def test_an_interrupted_collection_resumes_to_the_uninterrupted_dataset(
     assert not out.exists()
     partial = tmp_path / ".resumed.partial"
     assert len(list((partial / "merge").glob("*.npz"))) == 3
-    with pytest.raises(ValueError, match="other arguments .*horizon=5"):
+    with pytest.raises(ValueError, match=r"other arguments .*horizon=5"):
         build_small_dataset(out, horizon=4)  # another build's episodes are never mixed in
     meta = build_small_dataset(out) and load_dataset(out).meta
     assert meta["resumed_episodes"] == 3

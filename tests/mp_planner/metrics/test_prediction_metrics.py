@@ -101,3 +101,85 @@ def test_summarize_marks_unfillable_cells_as_none():
     s = summarize(out)
     assert s["count"] == 2 and s["ade"] == 0.0
     assert s["ll"] is None and s["min_ade_5"] is None and s["in_2sigma"] is None
+
+
+# --- properties (hypothesis) ---
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from hypothesis.extra.numpy import arrays  # noqa: E402
+
+position = st.floats(-50.0, 50.0, allow_nan=False)
+
+
+@st.composite
+def mixtures(draw, k_max=6, t=4):
+    """(probs [1, K], means [1, K, T, 2], covariances [1, K, T, 2, 2], future [1, T, 2],
+    mask [1, T]) with positive definite Σ and at least one valid step."""
+    k = draw(st.integers(1, k_max))
+    weights = draw(arrays(np.float64, k, elements=st.floats(0.01, 1.0)))
+    means = draw(arrays(np.float64, (1, k, t, 2), elements=position))
+    future = draw(arrays(np.float64, (1, t, 2), elements=position))
+    sig = draw(arrays(np.float64, (1, k, t, 2), elements=st.floats(0.1, 5.0)))
+    rho = draw(arrays(np.float64, (1, k, t), elements=st.floats(-0.9, 0.9)))
+    cov = np.empty((1, k, t, 2, 2))
+    cov[..., 0, 0], cov[..., 1, 1] = sig[..., 0] ** 2, sig[..., 1] ** 2
+    cov[..., 0, 1] = cov[..., 1, 0] = rho * sig[..., 0] * sig[..., 1]
+    mask = draw(arrays(bool, (1, t))) | (np.arange(t) == draw(st.integers(0, t - 1)))
+    return (weights / weights.sum())[None], means, cov, future, mask
+
+
+@given(mixtures(k_max=6))
+def test_min_ade_never_exceeds_the_most_likely_modes_ade(mixture):
+    from mp_planner.metrics.prediction import MIN_M
+
+    m = sample_metrics(*mixture)
+    assert m["ade"][0] >= 0 and m["fde"][0] >= 0
+    k = mixture[0].shape[1]
+    previous = m["ade"][0]  # min over the top 1 mode
+    for top in (n for n in MIN_M if n <= k):  # more modes can only lower the minimum
+        assert m[f"min_ade_{top}"][0] <= previous + 1e-9
+        previous = m[f"min_ade_{top}"][0]
+
+
+@given(mixtures(), st.floats(-3.0, 3.0), position, position)
+def test_metrics_do_not_change_under_a_rigid_motion_of_the_scene(mixture, angle, dx, dy):
+    probs, means, cov, future, mask = mixture
+    r = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    shift = np.array([dx, dy])
+    moved = (probs, means @ r.T + shift, r @ cov @ r.T, future @ r.T + shift, mask)
+    a, b = sample_metrics(*mixture), sample_metrics(*moved)
+    for key in ("ade", "fde", "ll", "in_2sigma"):
+        np.testing.assert_allclose(a[key], b[key], rtol=1e-6, atol=1e-6, err_msg=key)
+
+
+@given(mixtures(), arrays(np.float64, (1, 4, 2), elements=position))
+def test_masked_steps_do_not_count(mixture, other):
+    probs, means, cov, future, mask = mixture
+    changed = np.where(mask[..., None], future, other)  # only the masked steps change
+    a, b = sample_metrics(*mixture), sample_metrics(probs, means, cov, changed, mask)
+    for key in ("ade", "fde", "ll"):
+        np.testing.assert_allclose(a[key], b[key], rtol=1e-9, atol=1e-9, err_msg=key)
+
+
+@given(mixtures(k_max=1))
+def test_a_mixture_of_copies_has_the_likelihood_of_one_mode(mixture):
+    probs, means, cov, future, mask = mixture
+    copies = 3
+    ll_one = mixture_log_prob(probs, means, cov, future, mask)
+    ll_many = mixture_log_prob(
+        np.full((1, copies), 1.0 / copies),
+        np.repeat(means, copies, axis=1),
+        np.repeat(cov, copies, axis=1),
+        future,
+        mask,
+    )
+    np.testing.assert_allclose(ll_one, ll_many, rtol=1e-9, atol=1e-9)
+
+
+@given(mixtures())
+def test_a_perfect_prediction_has_zero_error(mixture):
+    probs, means, cov, future, mask = mixture
+    means = means.copy()
+    means[0, int(np.argmax(probs))] = future[0]
+    m = sample_metrics(probs, means, cov, future, mask)
+    assert m["ade"][0] == 0.0 and m["fde"][0] == 0.0 and m["in_1sigma"][0] == 1.0

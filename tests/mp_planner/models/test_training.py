@@ -1,6 +1,12 @@
 """Training: a tiny model overfits, the CLI trains, checkpoints, resumes and evaluates."""
 
 import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -71,6 +77,37 @@ def test_resume_reaches_the_weights_of_an_uninterrupted_run(dataset_dir, tmp_pat
     _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--resume")
     resumed, meta_r = load_checkpoint(tmp_path / "resumed.pt")
     assert meta_r["steps"] == 6
+    for key, value in full.state_dict().items():
+        assert torch.allclose(resumed.state_dict()[key].float(), value.float(), atol=1e-6), key
+
+
+def test_ctrl_c_writes_a_checkpoint_and_resume_reaches_the_uninterrupted_weights(
+    dataset_dir, tmp_path
+):
+    """A real SIGINT to the trainer's process group (as a terminal's Ctrl-C, reaching the
+    DataLoader worker too) once its first periodic checkpoint exists."""
+    steps = ["--steps", "150", "--checkpoint-every", "2", "--loader-workers", "1"]
+    _train(dataset_dir, tmp_path / "full.pt", *steps)
+    out = tmp_path / "interrupted.pt"
+    args = ["--data", str(dataset_dir), "--out", str(out), "--num-modes", "4"]
+    args += ["--config", json.dumps(TINY_MODEL), "--batch-size", "4", "--warmup", "2"]
+    args += ["--no-progress", "--val-every", "3", *steps]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mp_planner.train", *args],
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 120
+    while not out.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    stopped = int(re.search(r"interrupted at step (\d+)", err).group(1))
+    assert 2 <= stopped < 150 and load_checkpoint(out)[1]["steps"] == stopped
+    _train(dataset_dir, out, *steps, "--resume")
+    full, resumed = load_checkpoint(tmp_path / "full.pt")[0], load_checkpoint(out)[0]
     for key, value in full.state_dict().items():
         assert torch.allclose(resumed.state_dict()[key].float(), value.float(), atol=1e-6), key
 

@@ -68,3 +68,72 @@ def test_discs_cover_the_box(count):
     world = local @ np.array([[c, s], [-s, c]]) + np.array([3.0, -1.0])
     dist = np.linalg.norm(world[:, None] - centres[None], axis=-1).min(axis=1)
     assert np.all(dist <= cover.radius + 1e-9)
+
+
+# --- properties (hypothesis): random valid inputs and the degenerate ones ---
+
+finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
+angles = st.floats(-10.0, 10.0)
+
+
+@st.composite
+def covariances(draw):
+    """A symmetric PSD 2x2 matrix: rotated diag(a, b) with a, b >= 0 (0 allowed: degenerate)."""
+    a, b = draw(st.floats(0.0, 100.0)), draw(st.floats(0.0, 100.0))
+    t = draw(angles)
+    r = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    return r @ np.diag([a, b]) @ r.T
+
+
+@given(risk=st.floats(1e-6, 0.5), angle=angles, cov=covariances(), scale=st.floats(0.0, 50.0))
+def test_tightening_is_the_exact_gaussian_quantile_and_scales_with_sigma(risk, angle, cov, scale):
+    from scipy.stats import norm
+
+    normal = np.array([np.cos(angle), np.sin(angle)])
+    value = float(tightening(risk, normal, cov))
+    sigma = float(np.sqrt(max(normal @ cov @ normal, 0.0)))
+    assert value >= -1e-12 and np.isfinite(value)  # ε <= 0.5: never a loosening
+    if sigma > 1e-6:  # P(nᵀ(X − μ) > tightening) = ε exactly
+        assert norm.sf(value / sigma) == pytest.approx(risk, rel=1e-6, abs=1e-12)
+    scaled = float(tightening(risk, normal, scale**2 * cov))  # σ -> scale · σ
+    assert scaled == pytest.approx(scale * value, rel=1e-9, abs=1e-9)
+    assert float(tightening(risk, normal, np.zeros((2, 2)))) == 0.0  # a certain prediction
+
+
+@given(risk_lo=st.floats(1e-6, 0.5), risk_hi=st.floats(1e-6, 0.5), angle=angles, cov=covariances())
+def test_tightening_shrinks_as_the_risk_grows(risk_lo, risk_hi, angle, cov):
+    lo, hi = sorted((risk_lo, risk_hi))
+    normal = np.array([np.cos(angle), np.sin(angle)])
+    assert tightening(hi, normal, cov) <= tightening(lo, normal, cov) + 1e-12
+
+
+@given(
+    probs=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=8).filter(lambda w: sum(w) > 0),
+    epsilon=st.floats(1e-4, 0.5),
+)
+def test_risk_allocation_edge_cases_one_hot_and_uniform(probs, epsilon):
+    k = len(probs)
+    one_hot = np.eye(k)[int(np.argmax(probs))]
+    risks = allocate_risk(one_hot, epsilon)
+    assert float(one_hot @ risks) <= epsilon * (1 + 1e-9)  # the certain mode is never dropped
+    assert risks[int(np.argmax(one_hot))] == pytest.approx(min(epsilon, 0.5))
+    uniform = allocate_risk(np.full(k, 1.0 / k), epsilon)
+    assert float(np.full(k, 1.0 / k) @ uniform) <= epsilon * (1 + 1e-9)
+
+
+@given(
+    length=st.floats(0.5, 20.0),
+    width=st.floats(0.5, 5.0),
+    count=st.integers(1, 4),
+    x=finite,
+    y=finite,
+    heading=angles,
+    u=st.floats(-0.5, 0.5),
+    v=st.floats(-0.5, 0.5),
+)
+def test_discs_cover_any_point_of_any_box(length, width, count, x, y, heading, u, v):
+    cover = DiscCover.of_box(length, width, count)
+    centres = cover.centres(np.array([x, y]), np.array(heading))
+    c, s = np.cos(heading), np.sin(heading)
+    point = np.array([x, y]) + u * length * np.array([c, s]) + v * width * np.array([-s, c])
+    assert np.linalg.norm(centres - point, axis=-1).min() <= cover.radius * (1 + 1e-9) + 1e-9

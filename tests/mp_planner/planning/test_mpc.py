@@ -151,3 +151,35 @@ def test_a_follower_with_one_stopping_mode_is_still_a_follower():
     plan = MpcPlanner().plan(_scene(), prediction)
     assert plan.rows is None and plan.variant in ("go", "brake")
     assert np.abs(plan.states[:, 1]).max() < 0.05  # no swerve
+
+
+def _broken_solve(problem, fault: str):
+    """What a failing solver does to ``problem``: raise, hand back 'optimal' with non-finite
+    values, or report it infeasible."""
+    import cvxpy as cp
+
+    def solve(*args, **kwargs):
+        if fault == "solver_error":
+            raise cp.error.SolverError("injected failure")
+        if fault == "nan_solution":
+            for var in problem.variables():  # past cvxpy's own value check
+                var.save_value(np.full(var.shape, np.nan))
+        problem._status = "optimal" if fault == "nan_solution" else "infeasible"
+        problem._value = 0.0
+
+    return solve
+
+
+@pytest.mark.parametrize("fault", ["solver_error", "nan_solution", "infeasible"])
+def test_a_solver_failing_on_every_step_ends_in_fallbacks_not_an_exception(fault, monkeypatch):
+    import envs
+    from mp_planner.rollout import run_episode
+    from policies import make_policy
+
+    policy = make_policy("mpc-cv")
+    for problem in (policy.planner.problem.hard, policy.planner.problem.soft):
+        monkeypatch.setattr(problem, "solve", _broken_solve(problem, fault))
+    env = envs.make("intersection", duration=2.0)
+    result = run_episode(env, policy, seed=3)
+    assert result.steps == 10 and result.fallback_rate == 1.0
+    assert policy.last_plan.variant == "emergency" and policy.last_plan.status == "fallback"

@@ -1,0 +1,39 @@
+"""The MPC policy's input gates: a non-finite prediction is an error naming step and agent."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import envs
+from mp_planner.predictors.constant_velocity import ConstantVelocityPredictor
+from policies.mpc import MpcPolicy
+
+
+class _NanAfter(ConstantVelocityPredictor):
+    """Constant velocity, until step ``bad_step``, where one agent's mean turns NaN."""
+
+    bad_step = 3
+
+    def predict(self, scene):
+        prediction = super().predict(scene)
+        if scene.step == self.bad_step and prediction.num_agents:
+            prediction.means[0, 0, 4, 1] = np.nan
+        return prediction
+
+
+def test_a_non_finite_prediction_raises_naming_the_step_and_agent():
+    policy = MpcPolicy(_NanAfter(horizon=30))
+    env = envs.make("merge")
+    obs, _ = env.reset(seed=2)
+    policy.reset(obs, env.road_map)
+    for _ in range(_NanAfter.bad_step):
+        obs, *_ = env.step(policy.act(obs))
+    message = r"merge step 3: means of agent \d+ is not finite \(mode 0, look-ahead step 4\)"
+    with pytest.raises(ValueError, match=message):
+        policy.act(obs)
+
+
+def test_a_predictor_shorter_than_the_planner_is_refused_at_construction():
+    with pytest.raises(ValueError, match="predicts 10 steps, fewer than the planner's horizon"):
+        MpcPolicy(ConstantVelocityPredictor(horizon=10))
