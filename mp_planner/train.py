@@ -328,6 +328,11 @@ def main(argv: list[str] | None = None) -> int:
         config = payload["config"]
         if config.kind != args.model:
             parser.error(f"--resume: {args.out} holds a {config.kind} model, not {args.model}")
+        if args.num_modes is not None and args.num_modes != config.num_modes:
+            parser.error(
+                f"--resume: {args.out} has K = {config.num_modes} modes, not --num-modes "
+                f"{args.num_modes}"
+            )
         resume_state = payload
     else:
         try:

@@ -63,6 +63,8 @@ def files(tmp_path_factory, dataset_dir):
     config = tiny_config()
     net = PredictionNet(config, torch.randn(config.num_modes, config.horizon, 2))
     tiny = save_checkpoint(root / "tiny.pt", net)
+    short = tiny_config(history=3)
+    save_checkpoint(root / "h3.pt", PredictionNet(short, torch.randn(4, 5, 2)))
     (root / "garbage.pt").write_bytes(b"not a checkpoint")
     (root / "truncated.pt").write_bytes(tiny.read_bytes()[:3000])
     (root / "half" / "train").mkdir(parents=True)
@@ -110,6 +112,11 @@ CASES = [
     ),
     (
         train.main,
+        ["--data", "{data}", "--out", "{root}/tiny.pt", "--resume", "--num-modes", "16"],
+        "--resume: {root}/tiny.pt has K = 4 modes, not --num-modes 16",
+    ),
+    (
+        train.main,
         ["--data", "{data}", "--out", "{root}/garbage.pt", "--resume"],
         "--resume: {root}/garbage.pt is not a loadable checkpoint",
     ),
@@ -127,6 +134,7 @@ CASES = [
     (evaluate.main, ["--data", "{data}", "--predictor", "psychic"], "unknown predictor 'psychic'"),
     (evaluate.main, ["--data", "{data}", "--checkpoint", SHIPPED], "horizon = 30, but 5 was"),
     (evaluate.main, ["--data", "{data}", "--checkpoint", "{root}/truncated.pt"], "not a loadable"),
+    (evaluate.main, ["--data", "{data}", "--checkpoint", "{root}/h3.pt"], "reads H = 3 past steps"),
     (evaluate.main, ["--data", "{data}", "--linear", "--max-scenes", "0"], "must be >= 1"),
     # the others
     (calibrate.main, ["--checkpoint", SHIPPED], "--checkpoint needs --data DIR and --out PATH"),
