@@ -14,6 +14,8 @@ from __future__ import annotations
 import functools
 import importlib.metadata
 import itertools
+import multiprocessing
+import signal
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -35,6 +37,11 @@ FRAMES_PER_BATCH = 200  # per worker
 
 
 def _make_env(scenario: str, seeds: list[int], env_kwargs: dict):
+    if multiprocessing.parent_process() is not None:
+        # a collector worker: a terminal's Ctrl-C reaches the whole process group; the main
+        # process handles it (keeps the finished episodes, shuts the collector down), so the
+        # workers do not die mid-step with tracebacks of their own
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     return envs.make_torchrl(scenario, episode_seeds=seeds, **env_kwargs)
 
 
