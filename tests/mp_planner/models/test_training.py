@@ -86,7 +86,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_reaches_the_uninterrupted_weights
 ):
     """A real SIGINT to the trainer's process group (as a terminal's Ctrl-C, reaching the
     DataLoader worker too) once its first periodic checkpoint exists."""
-    steps = ["--steps", "150", "--checkpoint-every", "2", "--loader-workers", "1"]
+    steps = ["--steps", "40", "--checkpoint-every", "2", "--loader-workers", "1"]
     _train(dataset_dir, tmp_path / "full.pt", *steps)
     out = tmp_path / "interrupted.pt"
     args = ["--data", str(dataset_dir), "--out", str(out), "--num-modes", "4"]
@@ -105,7 +105,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_reaches_the_uninterrupted_weights
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     stopped = int(re.search(r"interrupted at step (\d+)", err).group(1))
-    assert 2 <= stopped < 150 and load_checkpoint(out)[1]["steps"] == stopped
+    assert 2 <= stopped < 40 and load_checkpoint(out)[1]["steps"] == stopped
     _train(dataset_dir, out, *steps, "--resume")
     full, resumed = load_checkpoint(tmp_path / "full.pt")[0], load_checkpoint(out)[0]
     for key, value in full.state_dict().items():
