@@ -215,6 +215,15 @@ class RolloutError(RuntimeError):
         super().__init__(f"{len(failures)} episode(s) failed:\n" + "\n".join(lines))
 
 
+class RolloutInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a :func:`rollout`; ``results`` and ``failures`` hold what finished (in
+    task order), the episodes under way were dropped."""
+
+    def __init__(self, results: list[EpisodeResult], failures: list[EpisodeFailure]) -> None:
+        super().__init__(f"interrupted after {len(results) + len(failures)} finished episode(s)")
+        self.results, self.failures = results, failures
+
+
 def summarize(results: list[EpisodeResult]) -> dict[str, object]:
     """Rates with Wilson 95 % intervals, and means / medians of the per-episode figures."""
     n = len(results)
@@ -292,24 +301,65 @@ def serial_episodes(
     would use them."""
     env_kwargs = env_kwargs or {}
     cache: dict[tuple[str, str], tuple] = {}
-    for scenario, name, seed in tasks:
+
+    def drop() -> None:
+        for _, old_env in cache.values():
+            old_env.close()
+        cache.clear()
+
+    try:
+        for scenario, name, seed in tasks:
+            try:
+                if (scenario, name) not in cache:
+                    drop()
+                    policy = make_policy(name)
+                    env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
+                    policy.bind_env(env)
+                    cache[(scenario, name)] = (policy, env)
+                policy, env = cache[(scenario, name)]
+                yield run_episode(env, policy, seed)
+            except Exception as err:
+                drop()
+                yield _failure((scenario, name, seed), err)
+    finally:
+        drop()
+
+
+def _run_in_pool(tasks, env_kwargs: dict, workers: int, record) -> bool:
+    """Runs ``tasks`` on ``workers`` processes, calling ``record(task, outcome)`` as each
+    finishes; returns whether Ctrl-C interrupted (a terminal's reaches the workers too: their
+    episodes under way end with KeyboardInterrupt and are dropped)."""
+    interrupted = False
+
+    def outcome_of(future):
+        nonlocal interrupted
         try:
-            if (scenario, name) not in cache:
-                for _, old_env in cache.values():
-                    old_env.close()
-                policy = make_policy(name)
-                env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
-                policy.bind_env(env)
-                cache = {(scenario, name): (policy, env)}
-            policy, env = cache[(scenario, name)]
-            yield run_episode(env, policy, seed)
-        except Exception as err:
-            for _, old_env in cache.values():
-                old_env.close()
-            cache = {}
-            yield _failure((scenario, name, seed), err)
-    for _, old_env in cache.values():
-        old_env.close()
+            return future.result()
+        except KeyboardInterrupt:  # the worker's episode was interrupted: dropped
+            interrupted = True
+            return None
+        except Exception as err:  # the worker process itself died (BrokenProcessPool)
+            return _failure(futures[future], err)
+
+    with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
+        futures = {pool.submit(_guarded_task, *t, env_kwargs): t for t in tasks}
+        waiting = set(futures)
+        try:
+            for future in as_completed(futures):
+                waiting.discard(future)
+                if (outcome := outcome_of(future)) is not None:
+                    record(futures[future], outcome)
+        except KeyboardInterrupt:
+            interrupted = True
+            running = [f for f in waiting if not f.cancel()]
+            tqdm.write(
+                f"Ctrl-C: {len(waiting) - len(running)} episodes cancelled; of the "
+                f"{len(running)} already handed to the workers, the interrupted are dropped"
+            )
+            for future in as_completed(running):  # queued ones still run to the end
+                if (outcome := outcome_of(future)) is not None:
+                    record(futures[future], outcome)
+    return interrupted
 
 
 def _one_thread() -> None:
@@ -334,7 +384,9 @@ def rollout(
     With ``workers`` > 1 the episodes are spread over that many processes. An episode that
     raises (or whose worker process dies) does not stop the others: it is reported on the
     progress bar and appended to ``failures``; without that list, a :class:`RolloutError`
-    naming every failed seed is raised once all other episodes finished.
+    naming every failed seed is raised once all other episodes finished. Ctrl-C cancels the
+    episodes not yet started, drops those under way and raises :class:`RolloutInterrupted`
+    holding every finished one.
 
     Returns:
         the finished episodes, in task order (scenario, policy, seed).
@@ -356,22 +408,21 @@ def rollout(
             bar.set_postfix_str(f"{scenario} {name} seed {s}: {outcome.outcome}")
         bar.update()
 
-    if workers <= 1:
-        for task, outcome in zip(tasks, serial_episodes(tasks, env_kwargs), strict=True):
-            record(task, outcome)
-    else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
-            futures = {pool.submit(_guarded_task, *t, env_kwargs): t for t in tasks}
-            for future in as_completed(futures):
-                try:
-                    outcome = future.result()
-                except Exception as err:  # the worker process itself died (BrokenProcessPool)
-                    outcome = _failure(futures[future], err)
-                record(futures[future], outcome)
+    interrupted = False
+    try:
+        if workers <= 1:
+            for task, outcome in zip(tasks, serial_episodes(tasks, env_kwargs), strict=True):
+                record(task, outcome)
+        else:
+            interrupted = _run_in_pool(tasks, env_kwargs, workers, record)
+    except KeyboardInterrupt:
+        interrupted = True
     bar.close()
     order = {t: i for i, t in enumerate(tasks)}
     results.sort(key=lambda r: order[(r.scenario, r.policy, r.seed)])
     failed.sort(key=lambda f: order[(f.scenario, f.policy, f.seed)])
+    if interrupted:
+        raise RolloutInterrupted(results, failed)
     if failures is None and failed:
         raise RolloutError(failed)
     if failures is not None:
@@ -451,6 +502,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m mp_planner.rollout",
         description=__doc__.split("\n\n")[1],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog="Exit status: 0 every episode finished; 1 some raised (each is reported with its "
+        "seed as it happens, the others run on; --json lists them under 'failed'); 2 bad "
+        "input; 130 Ctrl-C (the episodes not started are cancelled, those under way dropped, "
+        "the finished ones still printed and written).",
     )
     parser.add_argument(
         "--scenario",
@@ -552,16 +607,26 @@ def main(argv: list[str] | None = None) -> int:
         path = save_gif(frames, args.gif, fps=1.0 / envs.DT, every=args.gif_every)
         print(f"wrote {path} ({len(frames)} steps, every {args.gif_every} kept)")
     failures: list[EpisodeFailure] = []
-    results = rollout(
-        scenarios,
-        policies,
-        args.episodes,
-        args.seed,
-        env_kwargs,
-        workers=args.workers,
-        progress=not args.no_progress,
-        failures=failures,
-    )
+    interrupted = False
+    try:
+        results = rollout(
+            scenarios,
+            policies,
+            args.episodes,
+            args.seed,
+            env_kwargs,
+            workers=args.workers,
+            progress=not args.no_progress,
+            failures=failures,
+        )
+    except RolloutInterrupted as stop:
+        interrupted, results, failures = True, stop.results, stop.failures
+        total = len(scenarios) * len(policies) * args.episodes
+        print(
+            f"interrupted: {len(results) + len(failures)} of {total} episodes finished; "
+            "their results follow",
+            file=sys.stderr,
+        )
     groups = []
     for scenario in scenarios:
         for policy in policies:
@@ -576,6 +641,7 @@ def main(argv: list[str] | None = None) -> int:
                     "summary": summarize(rows) if rows else None,
                     "per_episode": [asdict(r) for r in rows],
                     "failed": [asdict(f) for f in failed],
+                    "interrupted": interrupted,
                 }
             )
     print(f"seeds {args.seed}..{args.seed + args.episodes - 1}; rates with 95 % intervals")
@@ -588,8 +654,7 @@ def main(argv: list[str] | None = None) -> int:
         for f in failures:
             print(f"  {f.scenario} {f.policy} seed {f.seed}: {f.error}", file=sys.stderr)
         print(f"traceback of the first:\n{failures[0].traceback}", file=sys.stderr)
-        return 1
-    return 0
+    return 130 if interrupted else 1 if failures else 0
 
 
 if __name__ == "__main__":

@@ -146,24 +146,32 @@ if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
 
     def fails_on_seed_2(env, policy, seed, frames=None):
         if seed == int(os.environ["MP_PLANNER_TEST_FAIL_SEED"]):
-            raise RuntimeError("injected fault")
+            raise {"interrupt": KeyboardInterrupt}.get(
+                os.environ.get("MP_PLANNER_TEST_FAULT"), RuntimeError
+            )("injected fault")
         return real(env, policy, seed, frames)
 
     rollout.run_episode = fails_on_seed_2
 """
 
 
+def _plant_fault(monkeypatch, tmp_path, fault: str = "error") -> None:
+    """Seed 2 raises, in this process and in spawned workers (a ``sitecustomize`` module on
+    their PYTHONPATH plants it at start-up)."""
+    (tmp_path / "sitecustomize.py").write_text(FAULT)
+    monkeypatch.setenv("PYTHONPATH", f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    monkeypatch.setenv("MP_PLANNER_TEST_FAIL_SEED", "2")
+    monkeypatch.setenv("MP_PLANNER_TEST_FAULT", fault)
+    monkeypatch.setattr(rollout, "run_episode", rollout.run_episode)  # restored afterwards
+    exec(FAULT, {})  # the same fault in this process, for the serial path
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_an_episode_that_raises_is_reported_with_its_seed_and_the_others_finish(
     workers, monkeypatch, tmp_path, capsys
 ):
-    """Seed 2 raises: in this process (1 worker), or inside a spawned worker process, where
-    the fault is planted by a ``sitecustomize`` module that the workers import at start-up."""
-    (tmp_path / "sitecustomize.py").write_text(FAULT)
-    monkeypatch.setenv("PYTHONPATH", f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    monkeypatch.setenv("MP_PLANNER_TEST_FAIL_SEED", "2")
-    monkeypatch.setattr(rollout, "run_episode", rollout.run_episode)  # restored afterwards
-    exec(FAULT, {})  # the same fault in this process, for the serial path
+    """Seed 2 raises: in this process (1 worker), or inside a spawned worker process."""
+    _plant_fault(monkeypatch, tmp_path)
     out = tmp_path / "r.json"
     argv = ["--scenario", "merge", "--policy", "idm", "--episodes", "4", "--seed", "0"]
     argv += ["--duration", "1", "--workers", str(workers), "--json", str(out), "--no-progress"]
@@ -181,3 +189,19 @@ def test_an_episode_that_raises_is_reported_with_its_seed_and_the_others_finish(
     assert [r.seed for r in finished] == [0, 1, 3] and [f.seed for f in failures] == [2]
     with pytest.raises(rollout.RolloutError, match="merge idm seed 2: RuntimeError"):
         rollout.rollout(["merge"], ["idm"], 4, 0, {"duration": 1.0}, workers, progress=False)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_keeps_and_writes_the_finished_episodes(workers, monkeypatch, tmp_path, capsys):
+    """A KeyboardInterrupt in episode seed 2 (what Ctrl-C raises there): serially the run
+    stops with seeds 0 and 1 finished; with workers, the episodes in other processes go on."""
+    _plant_fault(monkeypatch, tmp_path, "interrupt")
+    out = tmp_path / "r.json"
+    argv = ["--scenario", "merge", "--policy", "idm", "--episodes", "4", "--seed", "0"]
+    argv += ["--duration", "1", "--workers", str(workers), "--json", str(out), "--no-progress"]
+    assert rollout.main(argv) == 130
+    assert "interrupted:" in capsys.readouterr().err
+    report = json.loads(out.read_text())
+    seeds = [e["seed"] for e in report["per_episode"]]
+    assert report["interrupted"] is True and report["failed"] == [] and 2 not in seeds
+    assert seeds == ([0, 1] if workers == 1 else [0, 1, 3])
