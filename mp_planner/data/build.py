@@ -160,6 +160,7 @@ def build(
     env_kwargs = env_kwargs or {}
     if Path(out).exists() and not overwrite:
         raise FileExistsError(f"{out} exists; choose another --out or pass --overwrite")
+    make_policy(policy)  # an unknown policy fails here, before any collector starts
     partial = PartialBuild(
         out,
         {

@@ -33,7 +33,7 @@ class PartialBuild:
         out = Path(out)
         self.path = out.parent / f".{out.name}.partial"
         self.arguments = json.loads(json.dumps(arguments))  # as it reads back from JSON
-        record = self.path / "build.json"
+        self._record = record = self.path / "build.json"
         if fresh and self.path.exists():
             shutil.rmtree(self.path)
         if record.exists():
@@ -47,10 +47,6 @@ class PartialBuild:
                     f"{self.path} holds the finished episodes of a build with other arguments "
                     f"({was}); rerun with those to finish it, or pass --fresh to discard it"
                 )
-        else:
-            self.path.mkdir(parents=True, exist_ok=True)
-            with atomic_path(record) as tmp:
-                tmp.write_text(json.dumps(self.arguments, indent=1) + "\n")
 
     def _file(self, scenario: str, seed: int) -> Path:
         return self.path / scenario / f"{seed}.npz"
@@ -63,6 +59,11 @@ class PartialBuild:
         return sorted(int(p.stem) for p in folder.glob("*.npz") if p.stem.lstrip("-").isdigit())
 
     def save(self, scenario: str, seed: int, episode: LabelledEpisode) -> None:
+        """Keeps one finished episode (the directory and ``build.json`` appear with the
+        first, so a build that fails before any episode leaves nothing behind)."""
+        if not self._record.exists():
+            with atomic_path(self._record) as tmp:
+                tmp.write_text(json.dumps(self.arguments, indent=1) + "\n")
         path = self._file(scenario, seed)
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp, open(tmp, "wb") as f:

@@ -258,3 +258,9 @@ def test_balanced_train_split_keeps_only_referenced_scenes(tmp_path):
     assert (kept > 0).all()  # no scene without a sample
     after = np.array(bal["train_after"])
     assert after.max() <= 0.2 * after.sum()
+
+
+def test_a_build_that_fails_before_any_episode_leaves_nothing(tmp_path):
+    with pytest.raises(ValueError, match="unknown policy 'autopilot'"):
+        build_small_dataset(tmp_path / "x", policy="autopilot")
+    assert list(tmp_path.iterdir()) == []  # no dataset, no finished-episode cache
