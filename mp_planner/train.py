@@ -333,6 +333,13 @@ def main(argv: list[str] | None = None) -> int:
                 f"--resume: {args.out} has K = {config.num_modes} modes, not --num-modes "
                 f"{args.num_modes}"
             )
+        saved = config.to_dict()
+        for key, value in args.config.items():  # a resumed model keeps its own config
+            have = saved.get(key)
+            if isinstance(value, dict) and isinstance(have, dict):  # e.g. some raster fields
+                have = {k: have.get(k) for k in value}
+            if key in saved and have != value:
+                parser.error(f"--resume: {args.out} has {key} = {have!r}, not {value!r}")
         resume_state = payload
     else:
         try:

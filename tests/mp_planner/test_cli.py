@@ -117,6 +117,11 @@ CASES = [
     ),
     (
         train.main,
+        ["--data", "{data}", "--out", "{root}/tiny.pt", "--resume", "--config", '{"width": 9}'],
+        "--resume: {root}/tiny.pt has width = 8, not 9",
+    ),
+    (
+        train.main,
         ["--data", "{data}", "--out", "{root}/garbage.pt", "--resume"],
         "--resume: {root}/garbage.pt is not a loadable checkpoint",
     ),
