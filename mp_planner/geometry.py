@@ -105,12 +105,13 @@ def interpolate_polyline(
         ValueError: fewer than two distinct vertices.
     """
     polyline = np.asarray(polyline, dtype=float)
-    keep = np.ones(len(polyline), dtype=bool)
-    keep[1:] = np.linalg.norm(np.diff(polyline, axis=0), axis=-1) > 0
-    polyline = polyline[keep]
+    cum = arc_length(polyline)
+    moves = np.diff(cum) > 0
+    if not moves.all():  # drop each vertex that repeats the one before it
+        keep = np.concatenate([[True], moves])
+        polyline, cum = polyline[keep], cum[keep]
     if len(polyline) < 2:
         raise ValueError(f"a polyline needs two distinct vertices to interpolate, got {polyline}")
-    cum = arc_length(polyline)
     s_arr = np.clip(np.asarray(s, dtype=float), 0.0, cum[-1])
     idx = np.clip(np.searchsorted(cum, s_arr, side="right") - 1, 0, len(polyline) - 2)
     seg = polyline[idx + 1] - polyline[idx]
