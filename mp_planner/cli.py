@@ -54,6 +54,30 @@ def non_negative_float(text: str) -> float:
     return _finite(text, zero_allowed=True)
 
 
+def comma_names(text: str, known, kind: str, everything: str | None = None) -> list[str]:
+    """Comma-separated names, each one of ``known`` (``everything``, e.g. "all": every one).
+
+    Use as ``type=lambda t: comma_names(t, KNOWN, "metric")`` (see :func:`scenario_names`).
+    """
+    if everything is not None and text == everything:
+        return list(known)
+    names = [t.strip() for t in text.split(",")]
+    for name in names:
+        if name not in known:
+            also = f" or {everything!r}" if everything else ""
+            raise argparse.ArgumentTypeError(
+                f"unknown {kind} {name!r}; choose from {', '.join(known)}{also}"
+            )
+    return names
+
+
+def scenario_names(text: str) -> list[str]:
+    """Comma-separated scenario names, or 'all'."""
+    import envs  # here, not at the top: envs imports highway-env
+
+    return comma_names(text, envs.SCENARIOS, "scenario", everything="all")
+
+
 def json_object(text: str) -> dict:
     """A JSON object, e.g. highway-env config overrides."""
     try:

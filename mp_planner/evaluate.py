@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from mp_planner.cli import positive_int
+from mp_planner.cli import comma_names, positive_int
 from mp_planner.data.windows import samples_by_scene
 from mp_planner.geometry import to_agent_frame
 from mp_planner.io import write_json_atomic
@@ -218,13 +218,7 @@ def plot_step_error(results: dict[str, dict], path: Path) -> Path:
 
 
 def _metric_names(text: str) -> tuple[str, ...]:
-    names = tuple(t.strip() for t in text.split(","))
-    for name in names:
-        if name not in TABLE_KEYS:
-            raise argparse.ArgumentTypeError(
-                f"unknown metric {name!r}; choose from {', '.join(TABLE_KEYS)}"
-            )
-    return names
+    return tuple(comma_names(text, TABLE_KEYS, "metric"))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -20,7 +20,13 @@ import numpy as np
 from tqdm import tqdm
 
 import envs
-from mp_planner.cli import json_object, non_negative_int, positive_float, positive_int
+from mp_planner.cli import (
+    json_object,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    scenario_names,
+)
 from mp_planner.io import write_json_atomic
 from mp_planner.metrics import comfort, time_to_collision
 from mp_planner.metrics.chance import chance_violations
@@ -458,24 +464,6 @@ def format_table(groups: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _names(text: str, known, kind: str, everything: str | None = None) -> list[str]:
-    """Comma-separated names, each checked against ``known``; ``everything`` means all."""
-    if everything is not None and text == everything:
-        return list(known)
-    names = [t.strip() for t in text.split(",")]
-    for name in names:
-        if name not in known:
-            also = f" or {everything!r}" if everything else ""
-            raise argparse.ArgumentTypeError(
-                f"unknown {kind} {name!r}; choose from {', '.join(known)}{also}"
-            )
-    return names
-
-
-def _scenarios(text: str) -> list[str]:
-    return _names(text, envs.SCENARIOS, "scenario", everything="all")
-
-
 def _policies(text: str) -> list[str]:
     """Comma-separated ``NAME`` or ``NAME@CHECKPOINT`` specs, each checked."""
     specs = [t.strip() for t in text.split(",")]
@@ -509,7 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--scenario",
-        type=_scenarios,
+        type=scenario_names,
         default="intersection",
         help=f"comma-separated scenario names or 'all' ({scenario_help})",
     )

@@ -39,6 +39,7 @@ from mp_planner.cli import (
     non_negative_int,
     positive_float,
     positive_int,
+    scenario_names,
 )
 from mp_planner.models.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from mp_planner.models.config import MODEL_KINDS, ModelConfig
@@ -225,7 +226,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     online = parser.add_argument_group("online training inside TorchRL collectors")
     online.add_argument("--online", action="store_true")
-    online.add_argument("--scenarios", default="intersection,roundabout,highway,merge")
+    online.add_argument(
+        "--scenarios",
+        type=scenario_names,
+        default="intersection,roundabout,highway,merge",
+        help="comma-separated scenario names, or 'all'",
+    )
     online.add_argument(
         "--frames",
         type=positive_int,
@@ -404,7 +410,7 @@ def main(argv: list[str] | None = None) -> int:
         from mp_planner.online import OnlineWindows
 
         source = OnlineWindows(
-            scenarios=[s for s in args.scenarios.split(",") if s],
+            scenarios=args.scenarios,
             frames=args.frames,
             workers=args.workers,
             config=config,

@@ -12,7 +12,13 @@ import sys
 
 import numpy as np
 
-from mp_planner.cli import json_object, non_negative_int, positive_float, positive_int
+from mp_planner.cli import (
+    json_object,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    scenario_names,
+)
 from mp_planner.data.storage import SPLITS, DatasetError, load_dataset, read_meta
 
 
@@ -39,8 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument(
         "--scenarios",
+        type=scenario_names,
         default="intersection,roundabout,highway,merge",
-        help="comma-separated scenario names",
+        help="comma-separated scenario names, or 'all'",
     )
     b.add_argument("--episodes", type=positive_int, default=10, help="episodes per scenario")
     b.add_argument(
@@ -203,13 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command == "build":
-        import envs
         from mp_planner.data.build import build
 
-        scenarios = [s.strip() for s in args.scenarios.split(",")]
-        for name in scenarios:
-            if name not in envs.SCENARIOS:
-                parser.error(f"unknown scenario {name!r}; choose from {', '.join(envs.SCENARIOS)}")
+        scenarios = args.scenarios
         env_kwargs = {}
         if args.env_config:
             env_kwargs["config"] = args.env_config

@@ -98,6 +98,7 @@ CASES = [
     # train
     (train.main, ["--data", "{data}", "--out", "{root}/m.pt", "--model", "gpt"], "invalid choice"),
     (train.main, ["--data", "{data}", "--out", "{root}/m.pt", "--lr", "nan"], "--lr: must be a"),
+    (train.main, ["--online", "--out", "{root}/m.pt", "--scenarios", "mars"], "unknown scenario"),
     (train.main, ["--data", "{root}/old", "--out", "{root}/m.pt"], "format version 99"),
     (train.main, ["--data", "{data}", "--out", "{root}/m.pt", "--num-modes", "0"], "must be >= 1"),
     (
