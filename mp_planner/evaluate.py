@@ -80,11 +80,9 @@ def evaluate_predictor(
     for group in tqdm(groups, desc=desc or "evaluate", disable=not progress):
         index = int(scene_of[group[0]])
         scene = dataset.scene(split, index)
-        pred = predictor.predict(scene)
-        try:
-            pred.validate()
-        except ValueError as err:
-            raise ValueError(f"{predictor.name} on {split} scene {index}: {err}") from err
+        pred = predictor.predict(scene).validate(
+            context=f"{predictor.name} on {split} scene {index}"
+        )
         ids = track_ids[index, slot_of[group]]
         row_of = {int(t): r for r, t in enumerate(pred.track_ids)}
         missing = [int(t) for t in ids if int(t) not in row_of]

@@ -71,12 +71,23 @@ class Prediction(ArrayRecord):
         """T, future steps."""
         return self.means.shape[2]
 
-    def validate(self, atol: float = 1e-5) -> Prediction:
+    def validate(self, atol: float = 1e-5, context: str = "") -> Prediction:
         """Checks shapes, finiteness, π on the simplex and Σ symmetric PSD; returns self.
+
+        Args:
+            context: prefixed to the error, e.g. ``"merge step 3"``.
 
         Raises:
             ValueError: naming the first agent, mode and step that breaks an invariant.
         """
+        try:
+            return self._check(atol)
+        except ValueError as err:
+            if not context:
+                raise
+            raise ValueError(f"{context}: {err}") from err
+
+    def _check(self, atol: float) -> Prediction:
         a, k = self.probs.shape
         if self.track_ids.shape != (a,):
             raise ValueError(f"track_ids has shape {self.track_ids.shape}, expected ({a},)")

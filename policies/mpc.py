@@ -76,10 +76,7 @@ class MpcPolicy(Policy):
         start = time.perf_counter()
         prediction = self.predictor.predict(scene) if self.predictor is not None else None
         if prediction is not None:
-            try:
-                prediction.validate()
-            except ValueError as err:
-                raise ValueError(f"{scene.scenario} step {scene.step}: {err}") from err
+            prediction.validate(context=f"{scene.scenario} step {scene.step}")
         if prediction is not None and self.map_only:
             prediction = prediction.most_likely()
         mid = time.perf_counter()
