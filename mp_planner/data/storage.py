@@ -184,10 +184,7 @@ def _load(path: Path) -> TensorDictBase:
     if (path / "empty.json").exists():
         schema = json.loads((path / "empty.json").read_text())
         return TensorDict(
-            {
-                k: torch.zeros((0, *shape), dtype=getattr(torch, d.split(".")[-1]))
-                for k, (shape, d) in schema.items()
-            },
+            {k: torch.zeros((0, *shape), dtype=_dtype(d)) for k, (shape, d) in schema.items()},
             [0],
         )
     try:
@@ -197,8 +194,15 @@ def _load(path: Path) -> TensorDictBase:
             storage = LazyMemmapStorage(int(meta["len"]))  # the dumped row count
             storage.loads(path)
             return storage[torch.arange(len(storage))]
+    except DatasetError:
+        raise
     except (OSError, ValueError, KeyError, RuntimeError) as err:  # missing or truncated files
         raise DatasetError(f"{path} cannot be read ({type(err).__name__}: {err})") from err
+
+
+def _dtype(name: str) -> torch.dtype:
+    """``"torch.float32"`` (or ``"float32"``) as the torch dtype."""
+    return getattr(torch, name.split(".")[-1])
 
 
 def _check_memmap_sizes(path: Path) -> None:
@@ -208,7 +212,7 @@ def _check_memmap_sizes(path: Path) -> None:
     for key, spec in columns.items():
         if not isinstance(spec, dict) or "dtype" not in spec:
             continue
-        itemsize = torch.empty(0, dtype=getattr(torch, spec["dtype"].split(".")[-1])).itemsize
+        itemsize = torch.empty(0, dtype=_dtype(spec["dtype"])).itemsize
         want = itemsize * int(np.prod(spec["shape"]))
         file = path / f"{key}.memmap"
         got = file.stat().st_size if file.exists() else None
