@@ -269,12 +269,18 @@ def summarize(results: list[EpisodeResult]) -> dict[str, object]:
     return out
 
 
-def _episode_task(
-    scenario: str, policy_name: str, seed: int, env_kwargs: dict, frames=None
-) -> EpisodeResult:
+def _policy_and_env(scenario: str, policy_name: str, env_kwargs: dict):
+    """A new policy and the env it drives (its ego driver), bound to each other."""
     policy = make_policy(policy_name)
     env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
     policy.bind_env(env)
+    return policy, env
+
+
+def _episode_task(
+    scenario: str, policy_name: str, seed: int, env_kwargs: dict, frames=None
+) -> EpisodeResult:
+    policy, env = _policy_and_env(scenario, policy_name, env_kwargs)
     try:
         return run_episode(env, policy, seed, frames)
     finally:
@@ -318,10 +324,7 @@ def serial_episodes(
             try:
                 if (scenario, name) not in cache:
                     drop()
-                    policy = make_policy(name)
-                    env = envs.make(scenario, ego_driver=policy.ego_driver, **env_kwargs)
-                    policy.bind_env(env)
-                    cache[(scenario, name)] = (policy, env)
+                    cache[(scenario, name)] = _policy_and_env(scenario, name, env_kwargs)
                 policy, env = cache[(scenario, name)]
                 yield run_episode(env, policy, seed)
             except Exception as err:
