@@ -44,8 +44,11 @@ def project_to_polyline(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Projects points onto the closest segment of a polyline.
 
-    Points before the start or past the end project onto the extension of the first or last
-    segment, so ``s`` may be negative or exceed the length.
+    The closest point of the polyline itself is taken; where that is the first (last) vertex
+    and the point lies before the start (past the end), it projects onto the extension of the
+    first (last) segment, so ``s`` may be negative or exceed the length. (An extension never
+    wins over a segment of the polyline: a path that comes back near its start keeps its own
+    arc length there.)
 
     Args:
         polyline: [P, 2] vertices, metres.
@@ -67,18 +70,17 @@ def project_to_polyline(
     unit = seg / seg_len[:, None]
     rel = flat[:, None, :] - a[None, :, :]  # [Q, S, 2]
     along = np.einsum("qsk,sk->qs", rel, unit)  # [Q, S]
-    n_seg = len(seg)
-    lo = np.full(n_seg, 0.0)
-    hi = seg_len.copy()
-    lo[0] = -np.inf  # extend the first segment backwards
-    hi[-1] = np.inf  # and the last one forwards
-    along_c = np.clip(along, lo, hi)
+    along_c = np.clip(along, 0.0, seg_len)
     closest = a[None] + along_c[..., None] * unit[None]
     dist2 = np.sum((flat[:, None, :] - closest) ** 2, axis=-1)
     best = np.argmin(dist2, axis=1)  # [Q]
     q = np.arange(len(flat))
+    offset = along_c[q, best]
+    before = (best == 0) & (along[q, 0] < 0)  # nearest the start and behind it: extend back
+    past = (best == len(seg) - 1) & (along[q, -1] > seg_len[-1])  # past the end: extend on
+    offset = np.where(before | past, along[q, best], offset)
     cum = arc_length(polyline)
-    s = cum[best] + along_c[q, best]
+    s = cum[best] + offset
     u = unit[best]
     r = rel[q, best]
     d = u[:, 0] * r[:, 1] - u[:, 1] * r[:, 0]

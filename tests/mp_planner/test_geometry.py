@@ -143,3 +143,16 @@ def test_a_point_on_a_polyline_projects_to_its_own_arc_length(polyline, fraction
     s_hat, d, _ = project_to_polyline(polyline, point)
     np.testing.assert_allclose(interpolate_polyline(polyline, s_hat)[0], point, atol=1e-6)
     assert abs(float(d)) < 1e-6
+
+
+def test_a_path_that_doubles_back_keeps_its_own_arc_length_over_an_extension():
+    # east 1 m, back west 2 m: (-1, 0) is the end (s = 3), and also on the first segment's
+    # backward extension (s = -1); the polyline's own point wins
+    path = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [-1.0, 0.0]])
+    s, d, heading = project_to_polyline(path, np.array([-1.0, 0.0]))
+    assert float(s) == pytest.approx(3.0) and abs(float(d)) < 1e-12
+    assert float(heading) == pytest.approx(np.pi)
+    s, _, _ = project_to_polyline(path, np.array([-3.0, 0.5]))  # past the end: extended on
+    assert float(s) == pytest.approx(5.0)
+    s, _, _ = project_to_polyline(L_PATH, np.array([-4.0, 0.0]))  # before the start: back
+    assert float(s) == pytest.approx(-4.0)
