@@ -163,7 +163,7 @@ def run_episode(
     chance_violated = chance_total = 0.0
     for k, plan in enumerate(plans):
         if plan is not None and planner is not None:
-            v, t = chance_violations(plan, realized[k:], planner.ego_cover, planner.agent_cover)
+            v, t = chance_violations(plan, realized[k:])
             chance_violated += v
             chance_total += t
     ride = comfort(np.asarray(speeds), np.asarray(headings), env.dt) if steps >= 2 else None

@@ -6,7 +6,9 @@ the shipped MultiPath checkpoint, all K modes with their covariances — the def
 ``mpc-multipath-map`` around MultiPath's most likely mode only, without covariance
 tightening (the ablation); ``mpc-oracle`` around the simulator's own future (evaluation only:
 it needs the env through ``bind_env``). A new predictor becomes a policy by one more
-registration; the planner is unchanged.
+registration; the planner is unchanged. Every one of them plans a contingency tree; the
+``-single`` names (``mpc-cv-single``, ``mpc-multipath-single``, ``mpc-oracle-single``) are
+the single-trajectory ablation: the same planner with one branch over the whole horizon.
 
 Network policies take ``checkpoint=PATH`` (``make_policy("mpc-regression@runs/reg.pt")``);
 without it they load the package's ``mp_planner/checkpoints/<model>.pt``.
@@ -15,13 +17,14 @@ without it they load the package's ``mp_planner/checkpoints/<model>.pt``.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import ClassVar
 
 import numpy as np
 
 from mp_planner.models.config import MODEL_KINDS
 from mp_planner.observation import scene_from_observation
-from mp_planner.planning.mpc import MpcConfig, MpcPlanner, Plan
+from mp_planner.planning.mpc import SINGLE, MpcConfig, MpcPlanner, Plan
 from mp_planner.prediction import Prediction
 from mp_planner.predictors import Predictor, make_predictor
 from mp_planner.types import RoadMap
@@ -43,9 +46,13 @@ class MpcPolicy(Policy):
     predictor_name: ClassVar[str | None] = None
     map_only: ClassVar[bool] = False
     """Plan around each agent's most likely mode only, as certain (the MAP ablation)."""
+    single: ClassVar[bool] = False
+    """Plan one trajectory for every mode (the single-trajectory ablation), not a tree."""
 
     def __init__(self, predictor: Predictor | None = None, config: MpcConfig | None = None):
         self.config = config or MpcConfig()
+        if self.single:
+            self.config = replace(self.config, **SINGLE)
         if predictor is None and self.predictor_name is not None:
             predictor = make_predictor(self.predictor_name, horizon=self.config.horizon)
         if predictor is not None and predictor.horizon < self.config.horizon:
@@ -102,6 +109,13 @@ class MpcCvPolicy(MpcPolicy):
     predictor_name = "cv"
 
 
+@register_policy("mpc-cv-single")
+class MpcCvSinglePolicy(MpcCvPolicy):
+    """The single-trajectory ablation of mpc-cv (one plan for every mode, no branches)."""
+
+    single = True
+
+
 class MpcNetworkPolicy(MpcPolicy):
     """The MPC around a trained network's predictions (one forward pass a step).
 
@@ -124,8 +138,8 @@ class MpcNetworkPolicy(MpcPolicy):
         super().__init__(predictor, config)
 
 
-def _register_network_policy(kind: str, map_only: bool = False) -> None:
-    name = f"mpc-{kind}-map" if map_only else f"mpc-{kind}"
+def _register_network_policy(kind: str, map_only: bool = False, single: bool = False) -> None:
+    name = f"mpc-{kind}-map" if map_only else f"mpc-{kind}-single" if single else f"mpc-{kind}"
     what = (
         f"the most likely mode of {kind} only, as certain (no covariance tightening)"
         if map_only
@@ -136,10 +150,20 @@ def _register_network_policy(kind: str, map_only: bool = False) -> None:
             else ""
         )
     )
+    if single:
+        what += " (the single-trajectory ablation: one plan for every mode, no branches)"
     cls = type(
-        "Mpc" + kind.title().replace("-", "") + ("Map" if map_only else "") + "Policy",
+        "Mpc"
+        + kind.title().replace("-", "")
+        + ("Map" if map_only else "Single" if single else "")
+        + "Policy",
         (MpcNetworkPolicy,),
-        {"model_kind": kind, "map_only": map_only, "__doc__": f"The MPC around {what}."},
+        {
+            "model_kind": kind,
+            "map_only": map_only,
+            "single": single,
+            "__doc__": f"The MPC around {what}.",
+        },
     )
     cls.__module__ = __name__
     register_policy(name)(cls)
@@ -148,6 +172,7 @@ def _register_network_policy(kind: str, map_only: bool = False) -> None:
 for _kind in MODEL_KINDS:
     _register_network_policy(_kind)
 _register_network_policy("multipath", map_only=True)
+_register_network_policy("multipath", single=True)
 
 
 @register_policy("mpc-oracle")
@@ -167,3 +192,10 @@ class MpcOraclePolicy(MpcPolicy):
                 "mpc-oracle needs bind_env(env) before reset: it reads the simulator"
             )
         super().reset(observation, road_map)
+
+
+@register_policy("mpc-oracle-single")
+class MpcOracleSinglePolicy(MpcOraclePolicy):
+    """The single-trajectory ablation of mpc-oracle (evaluation only)."""
+
+    single = True

@@ -182,11 +182,10 @@ def format_report(report: dict, policy: str) -> str:
     elif sampling:
         lines.append(f"\nsampling: skipped ({sampling['skipped']})")
     if report.get("planner"):
-        w = (13, 13, 13, 11, 13, 13)
+        w = (13, 7, 10, 9, 11, 10, 8, 10)
         lines.append("")
-        lines.append(
-            _row(("scenario", "solver", "median ms", "p99 ms", "same variant", "gap m p99"), w)
-        )
+        head = ("scenario", "solver", "plan ms", "plan p99", "solve ms", "solve p99", "failed")
+        lines.append(_row((*head, "gap m p99"), w))
         for name, paths in report["planner"].items():
             for solver, r in paths.items():
                 lines.append(
@@ -194,9 +193,11 @@ def format_report(report: dict, policy: str) -> str:
                         (
                             name,
                             solver,
-                            f"{r['solve_ms_median']:.1f}",
+                            f"{r['plan_ms_median']:.1f}",
+                            f"{r['plan_ms_p99']:.1f}",
+                            f"{r['solve_ms_median']:.2f}",
                             f"{r['solve_ms_p99']:.1f}",
-                            _fmt(r.get("same_variant"), ".2f"),
+                            f"{r['failed_steps']}",
                             _fmt(r.get("position_gap_m_p99"), ".3f"),
                         ),
                         w,

@@ -1,60 +1,42 @@
-"""The chance-constrained MPC ego planner: an LTV-MPC QP built once in cvxpy, solved by OSQP.
+"""The chance-constrained contingency MPC ego planner: one QP per step over a scenario tree.
 
 Each policy step, the planner
 
-1. builds two nominal trajectories along the route: *go* (the previous plan shifted by a step,
-   or the reference at the current speed when there is none) and *brake* (decelerating along
-   the route to a stop);
-2. for each, linearizes the bicycle model about it, fixes the normals of the chance
-   constraints from it (:mod:`mp_planner.planning.chance`) and solves the QP with hard
-   constraints; the cheaper feasible solution wins — this decides per step whether to cross
-   ahead of traffic or yield, which one linearization cannot switch;
-3. if neither is feasible, re-solves the brake variant with L1-penalized slack on the
-   collision rows; if that fails too, falls back to emergency braking along the route.
+1. keeps the predicted modes within reach of the ego (:mod:`.contingency`), classifies which
+   of them take the ego's space ahead, and builds the scenario tree: controls shared for the
+   first ``commit_steps`` steps, then one branch per scenario (nobody critical takes the
+   ego's space / critical agent j does), each weighted by its probability and constrained by
+   its own scenario's modes; the shared steps by every mode;
+2. linearizes the bicycle model about one nominal per branch (its previous solution shifted
+   by a step and laid back on the route; braking for a new branch) and turns each kept mode
+   into separating-line rows between oriented boxes (:mod:`.footprint`), tightened by
+   Φ⁻¹(1 − ε_k)·√(nᵀΣn) (:mod:`.chance`);
+3. solves the whole tree as one always-feasible QP (:mod:`.tree_qp`: exact L1 penalty on the
+   collision and lane slack), its matrices updated in place; only a failed solve falls back
+   to emergency braking along the route.
 
-The problem lives in an ego-centred frame (the ego at the origin) for conditioning; the
-returned :class:`Plan` is in the world frame.
+``branches = 1`` is the single-trajectory ablation: one trajectory that satisfies every kept
+mode of every agent over the whole horizon. The problem lives in an ego-centred frame (the
+ego at the origin) for conditioning; the returned :class:`Plan` is in the world frame.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
-import cvxpy as cp
 import numpy as np
 
 from mp_planner.geometry import curvature_at, curve_speed, interpolate_polyline, wrap_angle
-from mp_planner.planning.chance import (
-    INACTIVE_BOUND,
-    CollisionRows,
-    DiscCover,
-    allocate_risk,
-    collision_rows,
-)
-from mp_planner.planning.osqp_direct import DirectOsqp
+from mp_planner.planning.chance import tightening
+from mp_planner.planning.contingency import ScenarioTree, build_tree, mode_geometry
+from mp_planner.planning.footprint import SUBSTEP, separating_rows, substep_margin
 from mp_planner.planning.tracking import pure_pursuit_steering
+from mp_planner.planning.tree_qp import TreeData, TreeLimits, TreeQp, TreeShape, TreeWeights
 from mp_planner.planning.vehicle_model import BicycleModel
 from mp_planner.prediction import Prediction
 from mp_planner.types import ArrayRecord, Route, Scene
 
-SOLVED = ("optimal", "optimal_inaccurate")
 SLACK_TOLERANCE = 1e-3  # [m] summed slack below this counts as a hard-feasible solution
-
-
-@dataclass(frozen=True)
-class MpcWeights:
-    """Quadratic cost weights (per step) and the L1 slack penalty."""
-
-    lateral: float = 1.0  # [1/m2]
-    heading: float = 2.0  # [1/rad2]
-    speed: float = 0.5  # [s2/m2]
-    acceleration: float = 0.02  # [s4/m2]
-    steering: float = 0.5  # [1/rad2]
-    acceleration_rate: float = 0.1
-    steering_rate: float = 5.0
-    slack: float = 1.0e3  # [1/m] on collision rows
-    lateral_slack: float = 1.0e4  # [1/m] leaving the lane costs more than a collision row
 
 
 @dataclass(frozen=True)
@@ -63,48 +45,43 @@ class MpcConfig:
 
     Attributes:
         horizon: N, planning steps of ``dt`` (default 15 = 3 s).
-        max_rows: collision rows per step (agents × modes × disc pairs beyond it are dropped,
-            least binding first, and counted).
+        branches: B, scenario branches after the shared steps (1: the single trajectory).
+        commit_steps: C, steps whose controls every branch shares (default 3 = 0.6 s: the
+            time the ego needs to see which scenario happens — a mode's path separates from
+            the others by a metre or more within about half a second at junction speeds —
+            and short enough that braking from its end still stops before a conflict).
+        max_rows: collision rows per tree node (the least binding beyond it are dropped and
+            counted).
         epsilon: per-agent collision-risk budget ε.
-        drop_fraction: share of ε that dropped modes may use.
-        drop_blocking: spend that share on the modes that block the nominal plan first
-            (:func:`~mp_planner.planning.chance.allocate_risk`), not only the least likely.
+        drop_fraction: share of ε that dropped modes may use (conflicting modes first).
+        charge_fraction: largest share of ε the contingency charge of one agent may take.
         agent_radius: agents farther than this from the ego now are ignored, metres.
-        acceleration_range: (min, max) acceleration of hard-feasible plans, m/s², inside
-            nuPlan's comfort limits (−4.05…2.40); slack plans may also brake at the vehicle's
-            −5 (ContinuousAction's bound), as does the emergency brake.
+        acceleration_range: (min, max) planned acceleration, m/s², inside nuPlan's comfort
+            limits (−4.05…2.40); the emergency brake uses the vehicle's −5.
         max_jerk: |Δa| / dt bound, m/s³ (nuPlan's comfort limit is 8.37).
         max_yaw_rate, max_lateral_acceleration_planned: comfort bounds (rad/s, m/s²; nuPlan:
             0.95 and 4.89) turned into a steering bound per step from the nominal speed v:
             ψ̇ = v sin β / (L/2) ≤ min(ω, A / v) with β = atan(½ tan δ).
         max_steering_rate: |Δδ| / dt bound, rad/s.
-        brake_deceleration: deceleration of the brake nominal, m/s².
+        brake_deceleration: deceleration of a new branch's nominal, m/s².
         max_lateral_acceleration: caps the reference speed in curves, m/s².
         lateral_limit: |offset| of the ego centre from the route, metres (exceeding it costs
-            the slack penalty): keeps the ego on the road instead of swerving around traffic.
+            the lane slack penalty).
         base_margin: metres added to every collision row.
         follower_distance: agents this far behind the ego (metres, along its heading) that
             drive its way are left out: planning cannot avoid a car from behind.
-        ego_discs, agent_discs: covering discs per footprint.
-        weights: cost weights.
-        solver: a cvxpy solver name, or ``"OSQP-direct"`` (:mod:`.osqp_direct`: one OSQP
-            instance updated in place, warm-started). CLARABEL by default: through cvxpy,
-            OSQP's warm-start update fails here ("Problem data validation") and then reports
-            stale solutions; the direct path agrees with Clarabel and is faster on feasible steps
-            (about 5 ms a solve), but proving the hard problem infeasible takes OSQP thousands
-            of iterations (median 66 ms a policy step at the intersection against Clarabel's
-            24 ms). ``osqp`` holds the OSQP settings.
-        strategy: ``"hard-first"`` solves each variant's hard problem and the slack problem
-            only when none is feasible; ``"exact-penalty"`` solves only the slack problem
-            of each variant (an exact L1 penalty: zero slack when the hard one is feasible),
-            one solve per variant and never an infeasible one.
+        weights: cost weights and slack penalties.
+        solver: ``"OSQP"`` (warm-started in place) or ``"PIQP"``.
+        solver_settings: passed to the solver.
     """
 
     horizon: int = 15
-    max_rows: int = 48
+    branches: int = 3
+    commit_steps: int = 3
+    max_rows: int = 20
     epsilon: float = 0.05
     drop_fraction: float = 0.5
-    drop_blocking: bool = True
+    charge_fraction: float = 0.5
     agent_radius: float = 50.0
     acceleration_range: tuple[float, float] = (-4.0, 2.3)
     max_jerk: float = 8.0
@@ -116,14 +93,66 @@ class MpcConfig:
     lateral_limit: float = 1.5
     base_margin: float = 0.3
     follower_distance: float = 3.0
-    ego_discs: int = 2
-    agent_discs: int = 2
-    weights: MpcWeights = field(default_factory=MpcWeights)
-    solver: str = "CLARABEL"
-    strategy: str = "hard-first"
-    osqp: dict = field(
-        default_factory=lambda: {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 10000}
-    )
+    weights: TreeWeights = field(default_factory=TreeWeights)
+    solver: str = "PIQP"
+    solver_settings: dict = field(default_factory=dict)
+
+
+SINGLE = {"branches": 1, "commit_steps": 15}
+"""The single-trajectory ablation's overrides of :class:`MpcConfig`."""
+
+
+@dataclass(frozen=True, eq=False)
+class PlanRows(ArrayRecord):
+    """The collision rows a plan satisfies, each (agent, mode, step) once, on the branch the
+    ego would follow if that mode happens: ``normal ᵀ p_ego ≥ bound``.
+
+    Attributes (M rows):
+        normal: [M, 2] unit normals from the agent towards the ego (ego-centred frame = world
+            directions).
+        bound: [M] right-hand side in the frame centred on ``Plan.states[0]``, metres.
+        margin: [M] base + substep margin in it, metres (no tightening).
+        step: [M] planning step 1..N; branch: [M] branch whose path carries the row.
+        track_id, mode: [M] the agent's track id and its mode; weight: [M] π of the mode.
+        agent_half: [M, 2] the agent's half length and width, metres.
+        ego_half: [2] the ego's half length and width, metres.
+    """
+
+    normal: np.ndarray
+    bound: np.ndarray
+    margin: np.ndarray
+    step: np.ndarray
+    branch: np.ndarray
+    track_id: np.ndarray
+    mode: np.ndarray
+    weight: np.ndarray
+    agent_half: np.ndarray
+    ego_half: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlanTelemetry:
+    """What one step's planning did: counts and the scenario tree's shape.
+
+    Attributes:
+        agents, modes: agents and (agent, mode) pairs predicted within ``agent_radius``.
+        irrelevant_modes: of those, modes beyond the ego's reach (no rows).
+        conflicting_modes: relevant modes entering the ego's band ahead.
+        rows: active collision rows in the QP; overflow: rows beyond ``max_rows`` a node.
+        critical: [B] track id of each branch's critical agent (−1 none).
+        risk_bound: largest per-agent bound Σ_k π_k ε_k + c_j (≤ ε).
+        solver_status: the QP solver's status word.
+    """
+
+    agents: int = 0
+    modes: int = 0
+    irrelevant_modes: int = 0
+    conflicting_modes: int = 0
+    rows: int = 0
+    overflow: int = 0
+    critical: tuple[int, ...] = ()
+    risk_bound: float = 0.0
+    solver_status: str = ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,14 +160,19 @@ class Plan(ArrayRecord):
     """One solution of the planner, world frame.
 
     Attributes:
-        states: [N + 1, 4] (x [m], y [m], ψ [rad], v [m/s]), the current state first.
-        controls: [N, 2] (a [m/s²], δ [rad]).
-        status: solver status of the chosen solution, or ``"fallback"``.
-        variant: ``"go"``, ``"brake"``, ``"soft"`` (slack allowed) or ``"emergency"``.
-        slack_used: summed slack of the collision rows, metres (0 unless ``soft``).
-        solve_ms: wall time of all solves this step, milliseconds.
-        cost: objective value of the chosen solution (inf for the emergency fallback).
-        rows: the chance-constraint rows the chosen solution satisfied (None: no agents).
+        states: [N + 1, 4] (x [m], y [m], ψ [rad], v [m/s]) along the most likely branch,
+            the current state first.
+        controls: [N, 2] (a [m/s²], δ [rad]) along it; the first is the one applied.
+        status: ``"solved"``, or the solver's word for why not (then ``"fallback"``).
+        variant: ``"plan"`` (no slack on the shared steps or the likeliest branch),
+            ``"soft"`` (slack there: no hard-feasible plan) or ``"emergency"``.
+        slack_used: summed collision and lane slack over the whole tree, metres.
+        solve_ms: wall time of the QP (update and solve), milliseconds.
+        cost: objective value (inf for the emergency fallback).
+        rows: the collision rows of the plan (None: no agent had any).
+        branch_states: [B, N + 1, 4] every branch's states; branch_weights: [B].
+        commit_steps: C.
+        telemetry: counts of this step (:class:`PlanTelemetry`).
     """
 
     states: np.ndarray
@@ -148,160 +182,51 @@ class Plan(ArrayRecord):
     slack_used: float
     solve_ms: float
     cost: float
-    rows: CollisionRows | None = field(default=None, repr=False)
+    rows: PlanRows | None = field(default=None, repr=False)
+    branch_states: np.ndarray | None = field(default=None, repr=False)
+    branch_controls: np.ndarray | None = field(default=None, repr=False)
+    branch_weights: np.ndarray | None = None
+    commit_steps: int = 0
+    telemetry: PlanTelemetry = field(default_factory=PlanTelemetry)
 
     @property
     def fallback(self) -> bool:
         return self.variant == "emergency"
 
     def action(self, model: BicycleModel) -> np.ndarray:
-        """The first control as a ContinuousAction in [-1, 1]²."""
+        """The first control as a ContinuousAction in [-1, 1]², never braking into reverse."""
         a, delta = self.controls[0]
+        a = max(a, -max(float(self.states[0, 3]), 0.0) / model.dt)
         return np.clip([a / model.max_acceleration, delta / model.max_steering], -1.0, 1.0).astype(
             np.float32
         )
 
 
-class MpcProblem:
-    """The QP, built once with cvxpy Parameters (DPP), re-solved with new parameter values.
-
-    Two problems share every variable and parameter: ``hard`` (collision rows and the lane
-    limit as constraints) and ``soft`` (both relaxed by L1-penalized slack). Keeping the slack
-    out of the hard problem makes it about a quarter of the size.
-    """
-
-    def __init__(self, config: MpcConfig, model: BicycleModel) -> None:
-        n, r, w = config.horizon, config.max_rows, config.weights
-        self.config, self.model = config, model
-        x = cp.Variable((n + 1, 4))
-        u = cp.Variable((n, 2))
-        slack = cp.Variable(n * r, nonneg=True)
-        lateral_slack = cp.Variable(n, nonneg=True)
-        self.x0 = cp.Parameter(4)
-        self.a_mats = [cp.Parameter((4, 4)) for _ in range(n)]
-        self.b_mats = [cp.Parameter((4, 2)) for _ in range(n)]
-        self.offsets = [cp.Parameter(4) for _ in range(n)]
-        self.ref_normal = cp.Parameter((n, 2))
-        self.ref_lateral_offset = cp.Parameter(n)  # n_refᵀ p_ref
-        self.ref_heading = cp.Parameter(n)
-        self.ref_speed = cp.Parameter(n)
-        self.u_prev = cp.Parameter(2)
-        self.row_normals = cp.Parameter((n * r, 2))
-        self.row_bounds = cp.Parameter(n * r)
-        self.lateral_limit = cp.Parameter(n, nonneg=True)
-        self.lateral_slack_cap = cp.Parameter(nonneg=True)  # how far past the limit, metres
-        self.steering_limit = cp.Parameter(n, nonneg=True)  # comfort |δ| bound per step [rad]
-
-        base = [x[0] == self.x0]
-        for k in range(n):
-            base.append(x[k + 1] == self.a_mats[k] @ x[k] + self.b_mats[k] @ u[k] + self.offsets[k])
-        du_first = u[0] - self.u_prev
-        du_rest = u[1:] - u[:-1]
-        a_min, a_max = config.acceleration_range
-        base += [
-            u[:, 0] <= a_max,
-            cp.abs(u[:, 1]) <= self.steering_limit,
-            x[1:, 3] >= 0.0,
-            cp.abs(du_first[0]) <= config.max_jerk * model.dt,
-            cp.abs(du_first[1]) <= config.max_steering_rate * model.dt,
-            cp.abs(du_rest[:, 0]) <= config.max_jerk * model.dt,
-            cp.abs(du_rest[:, 1]) <= config.max_steering_rate * model.dt,
-        ]
-        select = np.kron(np.eye(n), np.ones((r, 1)))  # row -> its step
-        row_lhs = cp.sum(cp.multiply(self.row_normals, select @ x[1:, :2]), axis=1)
-        lateral = cp.sum(cp.multiply(self.ref_normal, x[1:, :2]), axis=1) - self.ref_lateral_offset
-        cost = (
-            w.lateral * cp.sum_squares(lateral)
-            + w.heading * cp.sum_squares(x[1:, 2] - self.ref_heading)
-            + w.speed * cp.sum_squares(x[1:, 3] - self.ref_speed)
-            + w.acceleration * cp.sum_squares(u[:, 0])
-            + w.steering * cp.sum_squares(u[:, 1])
-            + w.acceleration_rate * (cp.square(du_first[0]) + cp.sum_squares(du_rest[:, 0]))
-            + w.steering_rate * (cp.square(du_first[1]) + cp.sum_squares(du_rest[:, 1]))
-        )
-        self.hard = cp.Problem(
-            cp.Minimize(cost),
-            [
-                *base,
-                u[:, 0] >= a_min,
-                row_lhs >= self.row_bounds,
-                cp.abs(lateral) <= self.lateral_limit,
-            ],
-        )
-        self.soft = cp.Problem(
-            cp.Minimize(cost + w.slack * cp.sum(slack) + w.lateral_slack * cp.sum(lateral_slack)),
-            [
-                *base,
-                u[:, 0] >= -model.max_acceleration,  # slack plans may brake as hard as it can
-                row_lhs + slack >= self.row_bounds,
-                cp.abs(lateral) <= self.lateral_limit + lateral_slack,
-                lateral_slack <= self.lateral_slack_cap,
-            ],
-        )
-        for problem in (self.hard, self.soft):
-            if not problem.is_dcp(dpp=True):
-                raise AssertionError("the MPC problems must be DPP to be re-solved fast")
-        self.x, self.u, self.slack, self.lateral_slack = x, u, slack, lateral_slack
-        self.direct = {id(p): DirectOsqp(p, config.osqp) for p in (self.hard, self.soft)}
-
-    def solve(self, soft: bool = False) -> tuple[str, float, float]:
-        """Solves the hard (or soft) problem with the current parameters.
-
-        Returns:
-            (status, objective value, seconds); the variables hold the solution.
-
-        Raises:
-            ValueError: a parameter holds a non-finite value (a bug upstream, never hidden).
-        """
-        problem = self.soft if soft else self.hard
-        for param in problem.parameters():
-            if not np.all(np.isfinite(param.value)):
-                raise ValueError(f"MPC parameter {param.name()} is not finite: {param.value}")
-        start = time.perf_counter()
-        try:
-            if self.config.solver == "OSQP-direct":
-                self.direct[id(problem)].solve()
-            elif self.config.solver == "OSQP":
-                problem.solve(solver=cp.OSQP, warm_start=True, **self.config.osqp)
-            else:
-                problem.solve(solver=self.config.solver)
-            status = problem.status
-        except cp.error.SolverError as err:
-            status = f"solver_error: {err}"
-        if status in SOLVED and not self._plausible():
-            status = "rejected: inaccurate solution"  # e.g. optimal_inaccurate with garbage
-        value = float(problem.value) if status in SOLVED else float("inf")
-        return status, value, time.perf_counter() - start
-
-    def _plausible(self) -> bool:
-        """Finite, bounded (|x| <= 1e4 in the ego-centred frame) and dynamically consistent."""
-        x, u = self.x.value, self.u.value
-        if x is None or u is None or not (np.isfinite(x).all() and np.isfinite(u).all()):
-            return False
-        if np.abs(x).max() > 1.0e4:
-            return False
-        for k in range(self.config.horizon):
-            pred = self.a_mats[k].value @ x[k] + self.b_mats[k].value @ u[k] + self.offsets[k].value
-            if np.abs(pred - x[k + 1]).max() > 1e-2:
-                return False
-        return True
-
-
 @dataclass(frozen=True)
-class _Nominal:
-    """A nominal trajectory in the ego-centred frame: states [N + 1, 4], controls [N, 2].
-
-    ``hold_position`` fixes the constraint normals from the ego's current position instead of
-    the nominal's (the yield variant: stay on this side of every agent).
-    """
+class _Nominals:
+    """Per branch path b: states [B, N + 1, 4] (ego-centred), controls [B, N, 2], arc lengths
+    [B, N + 1] on the route, and the braking nominal's positions [N + 1, 2]."""
 
     states: np.ndarray
     controls: np.ndarray
-    hold_position: bool = False
+    s: np.ndarray
+    brake_xy: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Agents:
+    """The predicted agents the rows are built from (ego-centred), M = A·K flattened modes."""
+
+    index: np.ndarray  # [A] into the prediction
+    means: np.ndarray  # [A, K, N, 2]
+    cov: np.ndarray  # [A, K, N, 2, 2]
+    heading: np.ndarray  # [A, K, N]
+    velocity: np.ndarray  # [A, K, N, 2]
+    half: np.ndarray  # [A, 2]
 
 
 class MpcPlanner:
-    """Receding-horizon planner around :class:`MpcProblem`.
+    """Receding-horizon contingency planner around :class:`~.tree_qp.TreeQp`.
 
     Args:
         config: :class:`MpcConfig`.
@@ -309,11 +234,23 @@ class MpcPlanner:
     """
 
     def __init__(self, config: MpcConfig | None = None, model: BicycleModel | None = None):
-        self.config = config or MpcConfig()
+        self.config = cfg = config or MpcConfig()
         self.model = model or BicycleModel()
-        self.problem = MpcProblem(self.config, self.model)
-        self.ego_cover = DiscCover.of_box(5.0, 2.0, self.config.ego_discs)
-        self.agent_cover = DiscCover.of_box(5.0, 2.0, self.config.agent_discs)
+        commit = min(cfg.commit_steps, cfg.horizon)
+        self.shape = TreeShape(cfg.horizon, commit, cfg.branches, cfg.max_rows)
+        self.qp = TreeQp(
+            self.shape,
+            cfg.weights,
+            TreeLimits(cfg.acceleration_range, cfg.max_jerk, cfg.max_steering_rate, self.model.dt),
+            cfg.solver,
+            cfg.solver_settings,
+        )
+        self._paths = np.stack([self.shape.path(b) for b in range(cfg.branches)])  # [B, N]
+        self._node_branch = np.full(self.shape.nodes, -1)  # −1: trunk
+        self._node_step = self.shape.steps()
+        for b in range(cfg.branches):
+            own = self._paths[b][commit:]
+            self._node_branch[own] = b
         self.reset()
 
     def reset(self) -> None:
@@ -321,7 +258,7 @@ class MpcPlanner:
         self.previous: Plan | None = None
         self.u_applied = np.zeros(2)
 
-    # -- reference ---------------------------------------------------------------------------
+    # -- nominals and reference --------------------------------------------------------------
 
     def _speed_profile(self, route: Route, s: np.ndarray) -> np.ndarray:
         """Reference speed [m/s] at arc lengths ``s``: route speed capped in curves."""
@@ -329,57 +266,42 @@ class MpcPlanner:
         kappa = curvature_at(route.points, s)
         return np.minimum(v_route, curve_speed(kappa, self.config.max_lateral_acceleration))
 
-    def _along_route(self, route: Route, s0: float, speeds: np.ndarray, origin) -> _Nominal:
-        """A nominal that follows the route centreline at ``speeds`` [N + 1]."""
-        dt = self.model.dt
-        s = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (speeds[1:] + speeds[:-1]) * dt)])
+    def _nominals(self, route: Route, x0: np.ndarray, s0: float) -> _Nominals:
+        """One nominal per branch path, laid on the route at that path's speeds."""
+        cfg, model, n = self.config, self.model, self.config.horizon
+        dt, v0 = model.dt, float(x0[3])
+        ramp = np.arange(n + 1)
+        brake = np.maximum(v0 - cfg.brake_deceleration * dt * ramp, 0.0)
+        prev = self.previous
+        speeds = np.empty((cfg.branches, n + 1))
+        for b in range(cfg.branches):
+            if prev is not None and prev.branch_states is not None:
+                v = prev.branch_states[b, 1:, 3]
+                speeds[b] = np.concatenate([[v0], v[1:], v[-1:]])
+            elif b == 0:
+                target = float(self._speed_profile(route, np.array([s0]))[0])
+                speeds[b] = np.minimum(v0 + 2.0 * dt * ramp, max(target, v0))
+            else:
+                speeds[b] = brake
+        speeds = np.maximum(speeds, 0.0)
+        s = s0 + np.concatenate(
+            [
+                np.zeros((cfg.branches, 1)),
+                np.cumsum(0.5 * (speeds[:, 1:] + speeds[:, :-1]) * dt, 1),
+            ],
+            axis=1,
+        )
         xy, heading = interpolate_polyline(route.points, s)
-        states = np.column_stack([xy - origin, heading, speeds])
-        accel = np.diff(speeds) / dt
-        return _Nominal(states=states, controls=np.column_stack([accel, np.zeros(len(accel))]))
-
-    def _nominals(self, scene: Scene, x0: np.ndarray) -> dict[str, _Nominal]:
-        n, dt = self.config.horizon, self.model.dt
-        route, origin = scene.route, x0[:2]
-        s0 = float(route.project(x0[:2])[0])
-        v0 = float(x0[3])
-        nominals = {}
-        if self.previous is not None:
-            controls = np.vstack([self.previous.controls[1:], self.previous.controls[-1:]])
-            start = x0.copy()
-            start[:2] = 0.0
-            nominals["go"] = _Nominal(self.model.rollout(start, controls), controls)
-        else:
-            target = float(self._speed_profile(route, np.array([s0]))[0])
-            ramp = np.minimum(v0 + 2.0 * dt * np.arange(n + 1), max(target, v0))
-            nominals["go"] = self._along_route(route, s0, ramp, origin)
-        brake = np.maximum(v0 - self.config.brake_deceleration * dt * np.arange(n + 1), 0.0)
-        along = self._along_route(route, s0, brake, origin)
-        nominals["brake"] = _Nominal(along.states, along.controls, hold_position=True)
-        for nominal in nominals.values():  # heading continuity with the actual state
-            nominal.states[:, 2] = x0[2] + np.unwrap(wrap_angle(nominal.states[:, 2] - x0[2]))
-            nominal.states[0] = np.array([0.0, 0.0, x0[2], x0[3]])
-        return nominals
-
-    # -- parameters --------------------------------------------------------------------------
-
-    def _set_reference(self, scene: Scene, nominal: _Nominal, origin: np.ndarray) -> None:
-        route = scene.route
-        xy = nominal.states[1:, :2] + origin
-        s, _, _ = route.project(xy)
-        p_ref, h_ref = interpolate_polyline(route.points, s)
-        normal = np.column_stack([-np.sin(h_ref), np.cos(h_ref)])
-        prob = self.problem
-        prob.ref_normal.value = normal
-        prob.ref_lateral_offset.value = np.sum(normal * (p_ref - origin), axis=1)
-        psi = nominal.states[1:, 2]
-        prob.ref_heading.value = psi + wrap_angle(h_ref - psi)
-        prob.ref_speed.value = self._speed_profile(route, s)
-        prob.lateral_limit.value = np.full(self.config.horizon, self.config.lateral_limit)
-        prob.steering_limit.value = self._steering_limit(nominal.states[:-1, 3])
-        # the soft problem may exceed the lane limit only as far as the ego already does
-        _, d_now, _ = scene.route.project(nominal.states[0, :2] + origin)
-        prob.lateral_slack_cap.value = max(abs(float(d_now)) - self.config.lateral_limit, 0.0) + 0.1
+        heading = x0[2] + np.unwrap(wrap_angle(heading - x0[2]), axis=1)
+        states = np.concatenate([xy - x0[:2], heading[..., None], speeds[..., None]], axis=-1)
+        states[:, 0] = [0.0, 0.0, x0[2], x0[3]]
+        kappa = curvature_at(route.points, s[:, :-1])
+        beta = np.arcsin(np.clip(kappa * model.length / 2.0, -1.0, 1.0))
+        steer = np.clip(np.arctan(2.0 * np.tan(beta)), -model.max_steering, model.max_steering)
+        controls = np.stack([np.diff(speeds, axis=1) / dt, steer], axis=-1)
+        s_brake = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (brake[1:] + brake[:-1]) * dt)])
+        brake_xy, _ = interpolate_polyline(route.points, s_brake)
+        return _Nominals(states, controls, s, brake_xy - x0[:2])
 
     def _steering_limit(self, speeds: np.ndarray) -> np.ndarray:
         """|δ| [rad] that keeps yaw rate and lateral acceleration comfortable at ``speeds``."""
@@ -389,173 +311,321 @@ class MpcPlanner:
         beta = np.arcsin(np.minimum(1.0, omega * model.length / (2.0 * v)))
         return np.minimum(np.arctan(2.0 * np.tan(beta)), model.max_steering)
 
-    def _set_dynamics(self, nominal: _Nominal) -> None:
-        a_mats, b_mats, offsets = self.model.linearize(nominal.states[:-1], nominal.controls)
-        for k in range(self.config.horizon):
-            self.problem.a_mats[k].value = a_mats[k]
-            self.problem.b_mats[k].value = b_mats[k]
-            self.problem.offsets[k].value = offsets[k]
+    def _node_values(self, nominals: _Nominals) -> tuple[np.ndarray, ...]:
+        """Per node: the nominal state [V, 4], the edge's linearization point (state, control)
+        and the arc length [V], each taken from the node's own branch path (trunk: path 0)."""
+        branch = np.maximum(self._node_branch, 0)
+        step = self._node_step
+        return (
+            nominals.states[branch, step],
+            nominals.states[branch, step - 1],
+            nominals.controls[branch, step - 1],
+            nominals.s[branch, step],
+        )
 
-    def _rows(self, prediction: Prediction | None, x0, nominal: _Nominal) -> CollisionRows | None:
+    # -- agents and rows ---------------------------------------------------------------------
+
+    def _agents(self, scene: Scene, prediction: Prediction | None, x0) -> _Agents | None:
         cfg, n = self.config, self.config.horizon
         if prediction is None or prediction.num_agents == 0:
             return None
         if prediction.horizon < n:
             raise ValueError(f"prediction horizon {prediction.horizon} < planning horizon {n}")
-        origin = x0[:2]
-        means = prediction.means[:, :, :n] - origin
+        means = prediction.means[:, :, :n] - x0[:2]
         near = np.linalg.norm(means[:, :, 0], axis=-1).min(axis=1) <= cfg.agent_radius
-        # followers: behind the ego and driving its way; it cannot avoid them by planning,
-        # and their constant-velocity futures would only freeze it
+        # followers: behind the ego and driving its way; it cannot avoid them by planning
         forward = np.array([np.cos(x0[2]), np.sin(x0[2])])
         behind = (means[:, :, 0] @ forward < -cfg.follower_distance).all(axis=1)
-        # the mixture's expected first-step motion: one creeping or stopping mode among K does
-        # not make a follower a threat to plan against
         motion = prediction.means[:, :, min(1, n - 1)] - prediction.means[:, :, 0]
         same_way = np.einsum("ak,akd->ad", prediction.probs, motion) @ forward > 0.0
         near &= ~(behind & same_way)
         if not near.any():
             return None
-        means = means[near]
-        cov = prediction.covariances[near][:, :, :n]
-        probs = prediction.probs[near]
-        risks = np.stack([allocate_risk(p, cfg.epsilon, cfg.drop_fraction) for p in probs])
-        steps = np.diff(
-            np.concatenate([means[:, :, :1], means], axis=2), axis=2
-        )  # first step: zero displacement -> heading from the next one
-        steps[:, :, 0] = steps[:, :, 1] if n > 1 else steps[:, :, 0]
+        index = np.flatnonzero(near)
+        means = means[index]
+        steps = np.diff(np.concatenate([means[:, :, :1], means], axis=2), axis=2)
+        if n > 1:
+            steps[:, :, 0] = steps[:, :, 1]
+        moving = np.linalg.norm(steps, axis=-1) > 1e-3
         heading = np.arctan2(steps[..., 1], steps[..., 0])
-        velocity = steps / self.model.dt
-        nom = nominal.states[1:].copy()
-        if nominal.hold_position:
-            nom[:, :2] = 0.0  # the ego-centred frame's origin is the ego now
-        nominal_velocity = nom[:, 3:4] * np.column_stack([np.cos(nom[:, 2]), np.sin(nom[:, 2])])
+        # a standing mode keeps the heading the agent has now
+        row_of = {int(t): i for i, t in enumerate(scene.track_ids)}
+        rows = np.array([row_of.get(int(t), -1) for t in prediction.track_ids[index]])
+        now = np.where(rows >= 0, scene.heading[np.maximum(rows, 0), -1], 0.0)
+        heading = np.where(moving, heading, now[:, None, None])
+        length = np.where(rows >= 0, scene.length[np.maximum(rows, 0)], 5.0)
+        width = np.where(rows >= 0, scene.width[np.maximum(rows, 0)], 2.0)
+        return _Agents(
+            index=index,
+            means=means,
+            cov=prediction.covariances[index][:, :, :n],
+            heading=heading,
+            velocity=steps / self.model.dt,
+            half=np.column_stack([length, width]) / 2.0,
+        )
 
-        def rows_for(risks: np.ndarray) -> CollisionRows:
-            return collision_rows(
-                means,
-                cov,
-                risks,
-                heading,
-                nom[:, :2],
-                nom[:, 2],
-                nominal_velocity,
-                velocity,
-                self.ego_cover,
-                self.agent_cover,
-                cfg.max_rows,
-                cfg.base_margin,
-            )
+    def _rows(
+        self,
+        agents: _Agents,
+        tree: ScenarioTree,
+        node_state: np.ndarray,
+        brake_xy: np.ndarray,
+        ego_half: tuple[float, float],
+        in_lane_ahead: np.ndarray,
+    ):
+        """Rows per node [V, R] (normals, bounds) and the record of what they are."""
+        cfg = self.config
+        v_count, r_count = self.shape.nodes, cfg.max_rows
+        a_count, k_count = tree.risks.shape
+        step = self._node_step - 1  # [V] 0-based
+        branch = self._node_branch
+        # which (agent, mode) constrains which node: trunk nodes every kept relevant mode
+        mask = np.where(
+            (branch < 0)[:, None, None], tree.trunk[None], tree.member[np.maximum(branch, 0)]
+        )  # [V, A, K]
+        c = agents.means[:, :, step].transpose(2, 0, 1, 3)  # [V, A, K, 2]
+        psi_o = agents.heading[:, :, step].transpose(2, 0, 1)
+        vel_o = agents.velocity[:, :, step].transpose(2, 0, 1, 3)
+        cov = agents.cov[:, :, step].transpose(2, 0, 1, 3, 4)
+        half = np.broadcast_to(agents.half[None, :, None], (v_count, a_count, k_count, 2))
+        p_nom = node_state[:, None, None, :2]
+        psi_e = node_state[:, None, None, 2]
+        normal, reach, gap = separating_rows(p_nom, psi_e, ego_half, c, psi_o, half)
+        # a nominal that runs into the agent picks its side badly, and one that jumps past a
+        # car ahead in the ego's lane would plan to drive through it: take the braking
+        # nominal's axis there (stay on this side of the agent, as a yielding driver does)
+        p_brk = brake_xy[step][:, None, None, :]
+        n_b, reach_b, gap_b = separating_rows(p_brk, psi_e, ego_half, c, psi_o, half)
+        ahead = in_lane_ahead[:, :, step].transpose(2, 0, 1)
+        use_brake = ((gap < 0.0) & (gap_b > gap)) | ahead
+        normal = np.where(use_brake[..., None], n_b, normal)
+        reach = np.where(use_brake, reach_b, reach)
+        ego_vel = node_state[:, 3:4] * np.column_stack(
+            [np.cos(node_state[:, 2]), np.sin(node_state[:, 2])]
+        )
+        margin = cfg.base_margin + substep_margin(normal, ego_vel[:, None, None], vel_o)
+        risk = np.broadcast_to(np.minimum(tree.risks, 0.5)[None], mask.shape)
+        tight = tightening(risk, normal, cov)
+        bound = np.einsum("...i,...i->...", normal, c) + reach + margin + tight
+        slack_nom = np.einsum("...i,...i->...", normal, p_nom) - bound
+        flat_slack = np.where(mask, slack_nom, np.inf).reshape(v_count, -1)
+        order = np.argsort(flat_slack, axis=1, kind="stable")[:, :r_count]
+        picked = np.take_along_axis(flat_slack, order, axis=1)
+        active = np.isfinite(picked)
+        overflow = int(mask.reshape(v_count, -1).sum() - active.sum())
+        flat_n = normal.reshape(v_count, -1, 2)
+        flat_b = bound.reshape(v_count, -1)
+        normals = np.where(active[..., None], np.take_along_axis(flat_n, order[..., None], 1), 0.0)
+        bounds = np.where(active, np.take_along_axis(flat_b, order, 1), -np.inf)
+        if normals.shape[1] < r_count:  # fewer candidates than slots
+            pad = r_count - normals.shape[1]
+            normals = np.concatenate([normals, np.zeros((v_count, pad, 2))], axis=1)
+            bounds = np.concatenate([bounds, np.full((v_count, pad), -np.inf)], axis=1)
+            active = np.concatenate([active, np.zeros((v_count, pad), dtype=bool)], axis=1)
+            order = np.concatenate([order, np.zeros((v_count, pad), dtype=int)], axis=1)
+        detail = {
+            "node": np.repeat(np.arange(v_count), r_count).reshape(v_count, r_count)[active],
+            "pair": order[active],
+            "normal": normals[active],
+            "bound": bounds[active],
+            "margin": margin.reshape(v_count, -1)[
+                np.repeat(np.arange(v_count), r_count).reshape(v_count, r_count)[active],
+                order[active],
+            ],
+        }
+        return normals, bounds, overflow, int(active.sum()), detail
 
-        rows = rows_for(risks)
-        if cfg.drop_blocking and probs.shape[1] > 1:
-            # modes whose rows the nominal plan violates are dropped first, budget permitting
-            blocking = np.zeros(probs.shape, dtype=bool)
-            hit = (rows.agent >= 0) & (rows.slack_at_nominal < 0)
-            blocking[rows.agent[hit], rows.mode[hit]] = True
-            if blocking.any():
-                risks = np.stack(
-                    [
-                        allocate_risk(p, cfg.epsilon, cfg.drop_fraction, b)
-                        for p, b in zip(probs, blocking, strict=True)
-                    ]
-                )
-                rows = rows_for(risks)
-        # name each row's agent by track id and weigh it by its mode's probability
-        on = rows.agent >= 0
-        agent = np.flatnonzero(near)[np.where(on, rows.agent, 0)]
-        rows.track_id[on] = prediction.track_ids[agent[on]]
-        rows.weight[on] = prediction.probs[agent[on], rows.mode[on]]
-        return rows
-
-    def _set_rows(self, rows: CollisionRows | None) -> None:
-        n, r = self.config.horizon, self.config.max_rows
-        if rows is None:
-            self.problem.row_normals.value = np.zeros((n * r, 2))
-            self.problem.row_bounds.value = np.full(n * r, INACTIVE_BOUND)
-        else:
-            self.problem.row_normals.value = rows.normals.reshape(n * r, 2)
-            self.problem.row_bounds.value = rows.bounds.reshape(n * r)
-
-    def _slack_used(self) -> float:
-        """Summed collision and lane slack of the latest soft solution, metres."""
-        return float(np.sum(self.problem.slack.value) + np.sum(self.problem.lateral_slack.value))
-
-    def _configure(
-        self, scene: Scene, nominal: _Nominal, rows: CollisionRows | None, origin
-    ) -> None:
-        """Sets every parameter that depends on the variant's nominal trajectory."""
-        self._set_dynamics(nominal)
-        self._set_reference(scene, nominal, origin)
-        self._set_rows(rows)
+    def _plan_rows(
+        self, detail, agents: _Agents, tree: ScenarioTree, prediction, best: int, ego_half
+    ) -> PlanRows:
+        """Each (agent, mode, step) once, on the branch the ego follows if that mode happens:
+        the critical agent's branch for its conflicting modes, else the likeliest branch."""
+        k_count = tree.risks.shape[1]
+        agent, mode = np.divmod(detail["pair"], k_count)
+        node = detail["node"]
+        branch = self._node_branch[node]
+        own = np.full(tree.risks.shape, best)
+        for g, j in enumerate(tree.critical):
+            if j >= 0:
+                own[j, tree.member[g, j] & ~tree.member[0, j]] = g
+        want = own[agent, mode]
+        keep = (branch < 0) | (branch == want)  # trunk rows belong to every branch
+        agent, mode, node = agent[keep], mode[keep], node[keep]
+        pidx = agents.index[agent]
+        return PlanRows(
+            normal=detail["normal"][keep],
+            bound=detail["bound"][keep],
+            margin=detail["margin"][keep],
+            step=self._node_step[node],
+            branch=np.where(self._node_branch[node] < 0, want[keep], self._node_branch[node]),
+            track_id=prediction.track_ids[pidx],
+            mode=mode,
+            weight=prediction.probs[pidx, mode],
+            agent_half=agents.half[agent],
+            ego_half=np.asarray(ego_half, dtype=float),
+        )
 
     # -- planning ----------------------------------------------------------------------------
 
     def plan(self, scene: Scene, prediction: Prediction | None) -> Plan:
         """Plans from the scene's ego state, avoiding ``prediction`` (None: no agents)."""
+        cfg, model = self.config, self.model
         ego = scene.ego_index
         x0 = np.array([*scene.current_xy[ego], scene.heading[ego, -1], scene.speed[ego, -1]])
-        origin = x0[:2].copy()
-        prob = self.problem
-        prob.x0.value = np.array([0.0, 0.0, x0[2], x0[3]])
-        prob.u_prev.value = self.u_applied
-        nominals = self._nominals(scene, x0)
-        solve_s = 0.0
-        best = None
-        rows_of: dict[str, CollisionRows | None] = {}
-        soft_first = self.config.strategy == "exact-penalty"
-        softs = []  # (value, variant, status, x, u, rows, slack) of soft solutions with slack
-        for variant, nominal in nominals.items():
-            rows_of[variant] = self._rows(prediction, x0, nominal)
-            self._configure(scene, nominal, rows_of[variant], origin)
-            status, value, secs = prob.solve(soft=soft_first)
-            solve_s += secs
-            if status not in SOLVED:
-                continue
-            slack = self._slack_used() if soft_first else 0.0
-            solution = (
-                value,
-                variant,
-                status,
-                prob.x.value.copy(),
-                prob.u.value.copy(),
-                rows_of[variant],
-                slack,
+        ego_half = (float(scene.length[ego]) / 2.0, float(scene.width[ego]) / 2.0)
+        route = scene.route
+        s0, d0, _ = route.project(x0[:2])
+        s0 = float(s0)
+        nominals = self._nominals(route, x0, s0)
+        node_state, lin_state, lin_control, node_s = self._node_values(nominals)
+        lateral_cap = max(abs(float(d0)) - cfg.lateral_limit, 0.0) + 0.1
+
+        agents = self._agents(scene, prediction, x0)
+        v_count, r_count = self.shape.nodes, cfg.max_rows
+        telemetry = PlanTelemetry()
+        tree = None
+        if agents is not None:
+            tree, normals, bounds, telemetry, detail = self._collision(
+                agents, route, x0, s0, lateral_cap, ego_half, nominals, node_state, prediction
             )
-            if slack > SLACK_TOLERANCE:
-                softs.append(solution)
-            elif best is None or value < best[2]:
-                best = (variant, status, value, *solution[3:])
-        if best is None and softs:  # every variant needs slack: the cheapest
-            value, _, status, xs, us, rows, slack = min(softs, key=lambda sol: sol[0])
-            best = ("soft", status, value, xs, us, rows, slack)
-        elif best is None and not soft_first:  # no hard-feasible variant: brake with slack
-            rows = rows_of["brake"]
-            self._configure(scene, nominals["brake"], rows, origin)
-            status, value, secs = prob.solve(soft=True)
-            solve_s += secs
-            if status in SOLVED:
-                best = (
-                    "soft",
-                    status,
-                    value,
-                    prob.x.value.copy(),
-                    prob.u.value.copy(),
-                    rows,
-                    self._slack_used(),
-                )
-        if best is None:
-            plan = self._emergency(scene, x0, solve_s)
         else:
-            variant, status, cost, xs, us, rows, slack = best
-            xs = xs.copy()
-            xs[:, :2] += origin
-            plan = Plan(xs, us, status, variant, slack, 1e3 * solve_s, cost, rows)
+            normals = np.zeros((v_count, r_count, 2))
+            bounds = np.full((v_count, r_count), -np.inf)
+        weights = tree.weight if tree is not None else self._default_weights()
+        node_weight = np.zeros(v_count)
+        for b in range(cfg.branches):
+            node_weight[self._paths[b]] += weights[b]
+
+        a_mats, b_mats, offsets = model.linearize(lin_state, lin_control)
+        # the linearization points are ego-centred already; x₀ = (0, 0, ψ, v)
+        p_ref, h_ref = interpolate_polyline(route.points, node_s)
+        lane_normal = np.column_stack([-np.sin(h_ref), np.cos(h_ref)])
+        psi = node_state[:, 2]
+        data = TreeData(
+            x0=np.array([0.0, 0.0, x0[2], x0[3]]),
+            a_mats=a_mats,
+            b_mats=b_mats,
+            offsets=offsets,
+            weight=node_weight,
+            lane_normal=lane_normal,
+            lane_offset=np.sum(lane_normal * (p_ref - x0[:2]), axis=1),
+            heading_ref=psi + wrap_angle(h_ref - psi),
+            speed_ref=self._speed_profile(route, node_s),
+            steering_limit=self._steering_limit(lin_state[:, 3]),
+            row_normals=normals,
+            row_bounds=bounds,
+            u_prev=self.u_applied,
+            lateral_limit=cfg.lateral_limit,
+            lateral_cap=lateral_cap,
+        )
+        self.last_data = data  # the QP of this step, for benchmarks and reference checks
+        solution = self.qp.solve(data)
+        telemetry = _with_status(telemetry, solution.status)
+        if solution.status != "solved" or not self._plausible(data, solution):
+            plan = self._emergency(scene, x0, 1e3 * solution.seconds, telemetry)
+        else:
+            best = int(np.argmax(weights))
+            states = np.stack(
+                [np.vstack([data.x0, solution.states[self._paths[b]]]) for b in range(cfg.branches)]
+            )
+            states[:, :, :2] += x0[:2]
+            controls = np.stack([solution.controls[self._paths[b]] for b in range(cfg.branches)])
+            on_path = np.union1d(self._paths[best], np.arange(self.shape.commit))
+            slack_path = float(
+                solution.slack[on_path].sum() + solution.lateral_slack[on_path].sum()
+            )
+            rows = None
+            if tree is not None and len(detail["pair"]):
+                rows = self._plan_rows(detail, agents, tree, prediction, best, ego_half)
+            plan = Plan(
+                states=states[best],
+                controls=controls[best],
+                status="solved",
+                variant="soft" if slack_path > SLACK_TOLERANCE else "plan",
+                slack_used=float(solution.slack.sum() + solution.lateral_slack.sum()),
+                solve_ms=1e3 * solution.seconds,
+                cost=solution.cost,
+                rows=rows,
+                branch_states=states,
+                branch_controls=controls,
+                branch_weights=weights,
+                commit_steps=self.shape.commit,
+                telemetry=telemetry,
+            )
         self.previous = plan if not plan.fallback else None
         self.u_applied = plan.controls[0].copy()
         return plan
 
-    def _emergency(self, scene: Scene, x0: np.ndarray, solve_s: float) -> Plan:
+    def _default_weights(self) -> np.ndarray:
+        from mp_planner.planning.contingency import UNUSED_WEIGHT
+
+        w = np.full(self.config.branches, UNUSED_WEIGHT)
+        w[0] = 1.0
+        return w / w.sum()
+
+    def _collision(self, agents, route, x0, s0, lateral_cap, ego_half, nominals, node_state, pred):
+        cfg, model = self.config, self.model
+        a_count, k_count, n = agents.means.shape[:3]
+        rs, rd, _ = route.project(agents.means + x0[:2])
+        agent_radius = np.hypot(agents.half[:, 0], agents.half[:, 1])
+        speed_o = np.linalg.norm(agents.velocity, axis=-1)
+        v_max = float(x0[3]) + cfg.acceleration_range[1] * model.dt * n
+        margin_bound = cfg.base_margin + SUBSTEP * (v_max + speed_o)
+        geometry = mode_geometry(
+            agents.means,
+            agents.cov,
+            agent_radius,
+            agents.half[:, 1],
+            rs,
+            rd,
+            s0,
+            float(x0[3]),
+            float(np.hypot(*ego_half)),
+            ego_half[0],
+            ego_half[1],
+            cfg.lateral_limit + lateral_cap,
+            cfg.acceleration_range[1],
+            model.dt,
+            margin_bound,
+        )
+        probs = pred.probs[agents.index]
+        tree = build_tree(
+            probs, geometry, cfg.branches, cfg.epsilon, cfg.drop_fraction, cfg.charge_fraction
+        )
+        in_lane_ahead = (rs > s0) & (
+            np.abs(rd) <= cfg.lateral_limit + ego_half[1] + agents.half[:, None, None, 1]
+        )
+        normals, bounds, overflow, active, detail = self._rows(
+            agents, tree, node_state, nominals.brake_xy, ego_half, in_lane_ahead
+        )
+        crit = tuple(int(pred.track_ids[agents.index[j]]) if j >= 0 else -1 for j in tree.critical)
+        telemetry = PlanTelemetry(
+            agents=a_count,
+            modes=a_count * k_count,
+            irrelevant_modes=int((~geometry.relevant).sum()),
+            conflicting_modes=int(geometry.conflict.sum()),
+            rows=active,
+            overflow=overflow,
+            critical=crit,
+            risk_bound=float(tree.bound(probs).max()),
+        )
+        return tree, normals, bounds, telemetry, detail
+
+    def _plausible(self, data: TreeData, solution) -> bool:
+        """Finite, bounded (|x| <= 1e4 in the ego-centred frame) and dynamically consistent."""
+        x, u = solution.states, solution.controls
+        if not (np.isfinite(x).all() and np.isfinite(u).all()) or np.abs(x).max() > 1.0e4:
+            return False
+        parent = self.qp.parent
+        prev = np.where((parent >= 0)[:, None], x[np.maximum(parent, 0)], data.x0[None])
+        pred = (
+            np.einsum("vij,vj->vi", data.a_mats, prev)
+            + np.einsum("vij,vj->vi", data.b_mats, u)
+            + data.offsets
+        )
+        return bool(np.abs(pred - x).max() <= 1e-2)
+
+    def _emergency(self, scene: Scene, x0: np.ndarray, solve_ms: float, telemetry) -> Plan:
         """Full braking (never into reverse) while steering along the route."""
         model, n = self.model, self.config.horizon
         states, controls = [x0], []
@@ -573,7 +643,14 @@ class MpcPlanner:
             "fallback",
             "emergency",
             0.0,
-            1e3 * solve_s,
+            solve_ms,
             float("inf"),
             None,
+            telemetry=telemetry,
         )
+
+
+def _with_status(telemetry: PlanTelemetry, status: str) -> PlanTelemetry:
+    from dataclasses import replace
+
+    return replace(telemetry, solver_status=status)

@@ -29,11 +29,14 @@ def test_bench_quick_writes_every_figure(tmp_path):
         assert figures["predict_ms_median"] > 0 and figures["plan_ms_median"] > 0
     assert set(report["planner"]) == scenarios
     for paths in report["planner"].values():
-        assert set(paths) == {"CLARABEL", "OSQP", "OSQP-direct"}
+        assert set(paths) == {"PIQP", "OSQP"}
         for solver, r in paths.items():
             assert 0 < r["solve_ms_median"] <= r["solve_ms_p99"]
-            if solver != "CLARABEL":
-                assert 0.0 <= r["same_variant"] <= 1.0
+            assert r["solve_ms_median"] < r["plan_ms_median"]  # plan = rows + tree + solve
+            assert 0 <= r["failed_steps"] <= r["steps"]
+            if solver != "PIQP":
+                gap = r["position_gap_m_median"]
+                assert gap is None or gap >= 0.0
     assert report["memory"]["rollout"]["episodes"] == 2
     assert report["memory"]["rollout"]["peak_rss_mb"] > 100  # torch alone is more
     assert "training_skipped" in report["memory"]

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mp_planner.planning.chance import DiscCover, allocate_risk, normal_quantile, tightening
+from mp_planner.planning.chance import allocate_risk, normal_quantile, tightening
 
 
 def test_tightening_hand_computation():
@@ -58,18 +58,6 @@ def test_blocking_modes_are_dropped_first_and_a_mode_too_big_is_skipped():
     np.testing.assert_array_equal(plain == 1.0, [True, True, False, False, False])
 
 
-@pytest.mark.parametrize("count", [1, 2, 3])
-def test_discs_cover_the_box(count):
-    cover = DiscCover.of_box(5.0, 2.0, count)
-    centres = cover.centres(np.array([3.0, -1.0]), np.array(0.7))
-    u = np.linspace(-0.5, 0.5, 41)
-    local = np.stack(np.meshgrid(5.0 * u, 2.0 * u), axis=-1).reshape(-1, 2)
-    c, s = np.cos(0.7), np.sin(0.7)
-    world = local @ np.array([[c, s], [-s, c]]) + np.array([3.0, -1.0])
-    dist = np.linalg.norm(world[:, None] - centres[None], axis=-1).min(axis=1)
-    assert np.all(dist <= cover.radius + 1e-9)
-
-
 # --- properties (hypothesis): random valid inputs and the degenerate ones ---
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
@@ -119,21 +107,3 @@ def test_risk_allocation_edge_cases_one_hot_and_uniform(probs, epsilon):
     assert risks[int(np.argmax(one_hot))] == pytest.approx(min(epsilon, 0.5))
     uniform = allocate_risk(np.full(k, 1.0 / k), epsilon)
     assert float(np.full(k, 1.0 / k) @ uniform) <= epsilon * (1 + 1e-9)
-
-
-@given(
-    length=st.floats(0.5, 20.0),
-    width=st.floats(0.5, 5.0),
-    count=st.integers(1, 4),
-    x=finite,
-    y=finite,
-    heading=angles,
-    u=st.floats(-0.5, 0.5),
-    v=st.floats(-0.5, 0.5),
-)
-def test_discs_cover_any_point_of_any_box(length, width, count, x, y, heading, u, v):
-    cover = DiscCover.of_box(length, width, count)
-    centres = cover.centres(np.array([x, y]), np.array(heading))
-    c, s = np.cos(heading), np.sin(heading)
-    point = np.array([x, y]) + u * length * np.array([c, s]) + v * width * np.array([-s, c])
-    assert np.linalg.norm(centres - point, axis=-1).min() <= cover.radius * (1 + 1e-9) + 1e-9

@@ -1,0 +1,485 @@
+"""The contingency MPC's QP: a scenario tree of the linearized bicycle, built once with a fixed
+sparsity pattern, its values updated in place each step, solved by OSQP or PIQP.
+
+Tree. Steps 1..C (the commitment) are shared: one state node and one control per step. From
+step C on, each of B branches has its own states and controls up to N. Node v holds the state
+at one step of one branch (the C trunk nodes first, then branch 0's N − C, branch 1's, ...);
+the control that leads *into* node v has the same index v (edge v), so V = C + B (N − C)
+nodes and as many edges. With B = 1 the tree is one trajectory (the single-trajectory
+ablation).
+
+Variables z = [X (V × 4: x, y, ψ, v), U (V × 2: a, δ), s_col (V), s_lat (V)]; the current
+state x₀ is data. Cost ½ zᵀPz + qᵀz; constraints
+
+    dynamics   X_v − A_v X_parent(v) − B_v U_v = c_v                (x₀ folded into c)
+    collision  n_vrᵀ (x, y)_v + s_col,v ≥ b_vr,   r = 1..R           (R fixed rows a node)
+    lane       |n_vᵀ(x, y)_v − o_v| ≤ L + s_lat,v
+    rates      |a_v − a_parent| ≤ j dt,  |δ_v − δ_parent| ≤ δ̇ dt      (u_prev at the root)
+    bounds     a ∈ [a_min, a_max],  |δ_v| ≤ δ_max,v,  v ≥ −0.5,  s_col ≥ 0,  0 ≤ s_lat ≤ cap
+
+Slack enters linearly: an exact L1 penalty, so the QP is always feasible and, once the weight
+exceeds the constraints' multipliers, its solution is the hard problem's whenever that one
+is feasible. One slack per node (not per row) keeps the problem small; it bounds the worst
+row of the node (an L∞ penalty over the node's rows, exact for the same reason).
+
+The pattern (which entries of P and of the constraint matrix may be non-zero) never changes:
+inactive collision rows keep their entries with value 0 and bound −∞. Each step fills one
+value array per matrix in a fixed order (:class:`_Pattern`) and the solver is updated in place
+(OSQP warm-started from its last solution).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+SOLVERS = ("OSQP", "PIQP")
+INF = np.inf
+MIN_PLANNED_SPEED = -0.5  # [m/s] not 0: a jerk-limited stop cannot reach exactly v = 0, and
+# v ≥ 0 with |Δa| ≤ j dt made the QP infeasible at standstill; the applied control never
+# reverses (Plan.action)
+INACTIVE_BOUND = -1.0e3  # [m] bound of an unused collision row (0 + s ≥ −1e3 always holds)
+
+
+class _Pattern:
+    """A sparse matrix whose entries are listed once as (row, col) and filled by value arrays
+    in that order each time; repeated (row, col) pairs are summed."""
+
+    def __init__(self, shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray) -> None:
+        self.shape = shape
+        keys = cols.astype(np.int64) * shape[0] + rows.astype(np.int64)  # column-major order
+        unique, self.inverse = np.unique(keys, return_inverse=True)
+        self.nnz = len(unique)
+        self.count = len(rows)
+        u_rows, u_cols = unique % shape[0], unique // shape[0]
+        self.matrix = sp.csc_matrix(
+            (np.zeros(self.nnz), (u_rows, u_cols)), shape=shape
+        )  # sorted, no duplicates: data order == unique order
+        self.matrix.indices = self.matrix.indices.astype(np.int32)
+        self.matrix.indptr = self.matrix.indptr.astype(np.int32)
+        if self.matrix.nnz != self.nnz:
+            raise AssertionError("pattern lost entries while building")
+
+    def fill(self, values: np.ndarray) -> sp.csc_matrix:
+        """The matrix with ``values`` [count] (in listing order) as its entries."""
+        if values.shape != (self.count,):
+            raise ValueError(f"expected {self.count} values, got {values.shape}")
+        self.matrix.data = np.bincount(self.inverse, weights=values, minlength=self.nnz)
+        return self.matrix
+
+
+@dataclass(frozen=True)
+class TreeShape:
+    """Sizes of the tree: horizon N, commitment C (1 ≤ C ≤ N), branches B, rows per node R."""
+
+    horizon: int
+    commit: int
+    branches: int
+    rows: int
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.commit <= self.horizon:
+            raise ValueError(f"commit steps must lie in [1, {self.horizon}], got {self.commit}")
+        if self.branches < 1 or self.rows < 1:
+            raise ValueError(f"branches and rows must be >= 1, got {self.branches}, {self.rows}")
+
+    @property
+    def nodes(self) -> int:
+        return self.commit + self.branches * (self.horizon - self.commit)
+
+    def node(self, branch: int, step: int) -> int:
+        """Node index of ``step`` (1..N) on ``branch``."""
+        if step <= self.commit:
+            return step - 1
+        return self.commit + branch * (self.horizon - self.commit) + step - self.commit - 1
+
+    def path(self, branch: int) -> np.ndarray:
+        """[N] node indices of steps 1..N along ``branch``."""
+        return np.array([self.node(branch, k) for k in range(1, self.horizon + 1)])
+
+    def parents(self) -> np.ndarray:
+        """[V] parent node of each node, −1 for the first (whose parent is x₀)."""
+        parent = np.full(self.nodes, -1)
+        for b in range(self.branches):
+            p = self.path(b)
+            parent[p[1:]] = p[:-1]
+        return parent
+
+    def steps(self) -> np.ndarray:
+        """[V] the step (1..N) of each node."""
+        step = np.zeros(self.nodes, dtype=int)
+        for b in range(self.branches):
+            step[self.path(b)] = np.arange(1, self.horizon + 1)
+        return step
+
+
+@dataclass
+class TreeData:
+    """One step's values of the QP, per node v / edge v (see the module docstring).
+
+    Attributes:
+        x0: [4] current state (ego-centred frame).
+        a_mats, b_mats, offsets: [V, 4, 4], [V, 4, 2], [V, 4] dynamics of edge v.
+        weight: [V] cost weight of each node (summed probability of the branches through it).
+        lane_normal, lane_offset: [V, 2], [V] lateral direction of the reference and nᵀp_ref.
+        heading_ref, speed_ref: [V] rad, m/s.
+        steering_limit: [V] |δ| bound of edge v, rad.
+        row_normals: [V, R, 2]; row_bounds: [V, R] (−inf: inactive).
+        u_prev: [2] control applied last step.
+        lateral_limit, lateral_cap: metres (how far off the reference the centre may be, and
+            how much further with slack).
+    """
+
+    x0: np.ndarray
+    a_mats: np.ndarray
+    b_mats: np.ndarray
+    offsets: np.ndarray
+    weight: np.ndarray
+    lane_normal: np.ndarray
+    lane_offset: np.ndarray
+    heading_ref: np.ndarray
+    speed_ref: np.ndarray
+    steering_limit: np.ndarray
+    row_normals: np.ndarray
+    row_bounds: np.ndarray
+    u_prev: np.ndarray
+    lateral_limit: float
+    lateral_cap: float
+
+
+@dataclass(frozen=True)
+class TreeWeights:
+    """Cost weights per node (scaled by the node's probability) and the slack penalties."""
+
+    lateral: float = 1.0  # [1/m2]
+    heading: float = 2.0  # [1/rad2]
+    speed: float = 0.5  # [s2/m2]
+    acceleration: float = 0.02  # [s4/m2]
+    steering: float = 0.5  # [1/rad2]
+    acceleration_rate: float = 0.1
+    steering_rate: float = 5.0
+    slack: float = 300.0  # [1/m] per node, on its worst collision row
+    lateral_slack: float = 1000.0  # [1/m] leaving the lane costs more than a collision row
+    slack_floor: float = 0.05  # a node's slack weight is at least this share of the full one
+
+
+@dataclass(frozen=True)
+class TreeLimits:
+    """Hard bounds: acceleration range [m/s²], jerk [m/s³], steering rate [rad/s], dt [s]."""
+
+    acceleration_range: tuple[float, float]
+    max_jerk: float
+    max_steering_rate: float
+    dt: float
+
+
+@dataclass
+class TreeSolution:
+    """states [V, 4], controls [V, 2], collision and lane slack [V]; status; solve seconds."""
+
+    states: np.ndarray
+    controls: np.ndarray
+    slack: np.ndarray
+    lateral_slack: np.ndarray
+    status: str
+    seconds: float
+    cost: float
+
+
+class TreeQp:
+    """The QP of the module docstring with a fixed pattern, updated in place each step.
+
+    Args:
+        shape: tree sizes.
+        weights: cost weights; limits: hard bounds.
+        solver: one of :data:`SOLVERS`.
+        settings: solver settings (OSQP: eps_abs, eps_rel, max_iter, ...).
+    """
+
+    def __init__(
+        self,
+        shape: TreeShape,
+        weights: TreeWeights,
+        limits: TreeLimits,
+        solver: str = "PIQP",
+        settings: dict | None = None,
+    ) -> None:
+        if solver not in SOLVERS:
+            raise ValueError(f"unknown QP solver {solver!r}; choose from {SOLVERS}")
+        self.shape, self.weights, self.limits, self.solver_name = shape, weights, limits, solver
+        self.settings = dict(settings or {})
+        v, r = shape.nodes, shape.rows
+        self.parent = shape.parents()
+        self.n_var = 8 * v
+        self.ix = np.arange(4 * v).reshape(v, 4)  # state variables of node v
+        self.iu = 4 * v + np.arange(2 * v).reshape(v, 2)  # control of edge v
+        self.isc = 6 * v + np.arange(v)  # collision slack of node v
+        self.isl = 7 * v + np.arange(v)  # lane slack of node v
+        self._build_cost_pattern()
+        self._build_constraint_pattern(v, r)
+        self._solver = None
+        self.last: TreeSolution | None = None
+
+    # -- patterns ----------------------------------------------------------------------------
+
+    def _build_cost_pattern(self) -> None:
+        ix, iu, has_parent = self.ix, self.iu, self.parent >= 0
+        pp = self.parent[has_parent]
+        rows, cols = [], []
+        # node blocks: (x, y) 2 × 2 upper triangle, ψ, v; edge: a, δ and the rate couplings
+        for i, j in ((0, 0), (0, 1), (1, 1), (2, 2), (3, 3)):
+            rows.append(ix[:, i])
+            cols.append(ix[:, j])
+        for i in (0, 1):
+            rows.append(iu[:, i])
+            cols.append(iu[:, i])
+            rows.append(iu[pp, i])  # parent's control on its own diagonal (rate term)
+            cols.append(iu[pp, i])
+            lo, hi = (
+                np.minimum(iu[pp, i], iu[has_parent, i]),
+                np.maximum(iu[pp, i], iu[has_parent, i]),
+            )
+            rows.append(lo)
+            cols.append(hi)
+        self.p_pattern = _Pattern(
+            (self.n_var, self.n_var), np.concatenate(rows), np.concatenate(cols)
+        )
+
+    def _build_constraint_pattern(self, v: int, r: int) -> None:
+        """Equalities (dynamics) then inequalities (rows, lane, rates); box bounds apart."""
+        ix, iu, parent = self.ix, self.iu, self.parent
+        rows, cols = [], []
+        # dynamics: 4 rows per edge; X_v (identity), −A (if parent), −B
+        dyn = np.arange(4 * v).reshape(v, 4)
+        rows.append(dyn.ravel())
+        cols.append(ix.ravel())
+        child = np.flatnonzero(parent >= 0)
+        r_a = np.repeat(dyn[child], 4, axis=1)  # [c, 16] row of each A entry
+        c_a = np.tile(ix[parent[child]], (1, 4))
+        rows.append(r_a.ravel())
+        cols.append(c_a.ravel())
+        rows.append(np.repeat(dyn, 2, axis=1).ravel())
+        cols.append(np.tile(iu, (1, 4)).ravel())
+        self.n_eq = 4 * v
+        self.eq_pattern = _Pattern(
+            (self.n_eq, self.n_var), np.concatenate(rows), np.concatenate(cols)
+        )
+        self._dyn_child = child
+        # inequalities
+        rows, cols = [], []
+        col_rows = np.arange(v * r).reshape(v, r)
+        rows += [col_rows.ravel(), col_rows.ravel(), col_rows.ravel()]
+        cols += [np.repeat(ix[:, 0], r), np.repeat(ix[:, 1], r), np.repeat(self.isc, r)]
+        base = v * r
+        lane_hi = base + np.arange(v)  # nᵀp − s_lat ≤ o + L
+        lane_lo = base + v + np.arange(v)  # nᵀp + s_lat ≥ o − L
+        rows += [lane_hi, lane_hi, lane_hi, lane_lo, lane_lo, lane_lo]
+        cols += [ix[:, 0], ix[:, 1], self.isl, ix[:, 0], ix[:, 1], self.isl]
+        base += 2 * v
+        rate = base + np.arange(2 * v).reshape(v, 2)  # a and δ rate of edge v
+        for i in (0, 1):
+            rows += [rate[:, i], rate[child, i]]
+            cols += [iu[:, i], iu[parent[child], i]]
+        self.n_ineq = base + 2 * v
+        self.ineq_pattern = _Pattern(
+            (self.n_ineq, self.n_var), np.concatenate(rows), np.concatenate(cols)
+        )
+
+    # -- values ------------------------------------------------------------------------------
+
+    def _cost(self, d: TreeData) -> tuple[np.ndarray, np.ndarray]:
+        w, om = self.weights, d.weight
+        has_parent = self.parent >= 0
+        n = d.lane_normal
+        two = 2.0 * om
+        vals = [
+            two * w.lateral * n[:, 0] ** 2,
+            two * w.lateral * n[:, 0] * n[:, 1],
+            two * w.lateral * n[:, 1] ** 2,
+            two * w.heading * np.ones_like(om),
+            two * w.speed * np.ones_like(om),
+        ]
+        q = np.zeros(self.n_var)
+        q[self.ix[:, 0]] = -two * w.lateral * d.lane_offset * n[:, 0]
+        q[self.ix[:, 1]] = -two * w.lateral * d.lane_offset * n[:, 1]
+        q[self.ix[:, 2]] = -two * w.heading * d.heading_ref
+        q[self.ix[:, 3]] = -two * w.speed * d.speed_ref
+        for i, (mag, rate) in enumerate(
+            ((w.acceleration, w.acceleration_rate), (w.steering, w.steering_rate))
+        ):
+            # own magnitude + rate to the parent edge (or u_prev at the root): om (u − u_p)²
+            vals.append(two * (mag + rate))
+            vals.append(two[has_parent] * rate)  # parent's diagonal share of the rate term
+            vals.append(-two[has_parent] * rate)
+            root = ~has_parent
+            q[self.iu[root, i]] += -two[root] * rate * d.u_prev[i]
+        floor = w.slack_floor
+        q[self.isc] = w.slack * np.maximum(om, floor)
+        q[self.isl] = w.lateral_slack * np.maximum(om, floor)
+        return np.concatenate(vals), q
+
+    def _constraints(self, d: TreeData):
+        sh, lim = self.shape, self.limits
+        v, r = sh.nodes, sh.rows
+        parent, child = self.parent, self._dyn_child
+        b_eq = d.offsets.copy()
+        root = parent < 0
+        b_eq[root] += np.einsum("vij,j->vi", d.a_mats[root], d.x0)
+        eq_vals = np.concatenate(
+            [
+                np.ones(4 * v),
+                -d.a_mats[child].reshape(-1),
+                -d.b_mats.reshape(-1),
+            ]
+        )
+        ones = np.ones(v * r)
+        n_rows = d.row_normals.reshape(v * r, 2)
+        ln = d.lane_normal
+        jerk, steer_rate = lim.max_jerk * lim.dt, lim.max_steering_rate * lim.dt
+        has = parent >= 0
+        ineq_vals = [n_rows[:, 0], n_rows[:, 1], ones]
+        ineq_vals += [ln[:, 0], ln[:, 1], -np.ones(v), ln[:, 0], ln[:, 1], np.ones(v)]
+        for _ in (0, 1):
+            ineq_vals += [np.ones(v), -np.ones(int(has.sum()))]
+        lower = np.concatenate(
+            [
+                np.maximum(d.row_bounds.reshape(v * r), INACTIVE_BOUND),
+                np.full(v, -INF),
+                d.lane_offset - d.lateral_limit,
+                self._rate_bound(-jerk, d.u_prev[0], root),
+                self._rate_bound(-steer_rate, d.u_prev[1], root),
+            ]
+        )
+        upper = np.concatenate(
+            [
+                np.full(v * r, INF),
+                d.lane_offset + d.lateral_limit,
+                np.full(v, INF),
+                self._rate_bound(jerk, d.u_prev[0], root),
+                self._rate_bound(steer_rate, d.u_prev[1], root),
+            ]
+        )
+        # rate rows are interleaved (a, δ) per edge in the pattern: reorder the bounds
+        k = v * r + 2 * v
+        lower[k:] = np.column_stack([lower[k : k + v], lower[k + v :]]).ravel()
+        upper[k:] = np.column_stack([upper[k : k + v], upper[k + v :]]).ravel()
+        a_min, a_max = lim.acceleration_range
+        x_lo = np.full(self.n_var, -INF)
+        x_hi = np.full(self.n_var, INF)
+        x_lo[self.ix[:, 3]] = MIN_PLANNED_SPEED
+        x_lo[self.iu[:, 0]], x_hi[self.iu[:, 0]] = a_min, a_max
+        x_lo[self.iu[:, 1]], x_hi[self.iu[:, 1]] = -d.steering_limit, d.steering_limit
+        x_lo[self.isc] = 0.0
+        x_lo[self.isl], x_hi[self.isl] = 0.0, d.lateral_cap
+        return b_eq.ravel(), eq_vals, np.concatenate(ineq_vals), lower, upper, x_lo, x_hi
+
+    @staticmethod
+    def _rate_bound(bound: float, u_prev: float, root: np.ndarray) -> np.ndarray:
+        return np.where(root, u_prev + bound, bound)
+
+    # -- solving -----------------------------------------------------------------------------
+
+    def solve(self, data: TreeData) -> TreeSolution:
+        """Updates every value from ``data`` and solves.
+
+        Raises:
+            ValueError: a value is not finite (a bug upstream, never hidden).
+        """
+        for name in (
+            "x0",
+            "a_mats",
+            "b_mats",
+            "offsets",
+            "weight",
+            "lane_normal",
+            "lane_offset",
+            "heading_ref",
+            "speed_ref",
+            "steering_limit",
+            "row_normals",
+            "u_prev",
+        ):
+            value = getattr(data, name)
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"MPC data {name} is not finite: {value}")
+        if np.isnan(data.row_bounds).any() or np.isposinf(data.row_bounds).any():
+            raise ValueError("MPC collision bounds hold NaN or +inf")
+        start = time.perf_counter()
+        p_vals, q = self._cost(data)
+        b_eq, eq_vals, ineq_vals, lower, upper, x_lo, x_hi = self._constraints(data)
+        p_mat = self.p_pattern.fill(p_vals)
+        a_eq = self.eq_pattern.fill(eq_vals)
+        g_mat = self.ineq_pattern.fill(ineq_vals)
+        if self.solver_name == "OSQP":
+            z, status, cost = self._solve_osqp(
+                p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi
+            )
+        else:
+            z, status, cost = self._solve_piqp(
+                p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi
+            )
+        seconds = time.perf_counter() - start
+        v = self.shape.nodes
+        if z is None or not np.all(np.isfinite(z)):
+            z = np.full(self.n_var, np.nan)
+            status = status if status != "solved" else "rejected: non-finite solution"
+        self.last = TreeSolution(
+            states=z[: 4 * v].reshape(v, 4),
+            controls=z[4 * v : 6 * v].reshape(v, 2),
+            slack=z[self.isc],
+            lateral_slack=z[self.isl],
+            status=status,
+            seconds=seconds,
+            cost=cost,
+        )
+        return self.last
+
+    def _solve_osqp(self, p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi):
+        import osqp
+
+        eye = sp.identity(self.n_var, format="csc")
+        a_all = sp.vstack([a_eq, g_mat, eye], format="csc")
+        a_all.indices = a_all.indices.astype(np.int32)
+        a_all.indptr = a_all.indptr.astype(np.int32)
+        l_all = np.concatenate([b_eq, lower, x_lo])
+        u_all = np.concatenate([b_eq, upper, x_hi])
+        if self._solver is None:
+            self._solver = osqp.OSQP()
+            settings = {
+                "verbose": False,
+                "polishing": False,
+                "warm_starting": True,
+                "eps_abs": 1e-4,
+                "eps_rel": 1e-4,
+                "max_iter": 4000,
+                **self.settings,
+            }
+            self._solver.setup(p_mat, q, a_all, l_all, u_all, **settings)
+        else:
+            self._solver.update(q=q, l=l_all, u=u_all, Px=p_mat.data, Ax=a_all.data)
+        result = self._solver.solve(raise_error=False)
+        self._iters = result.info.iter
+        status = result.info.status
+        solved = status in ("solved", "solved inaccurate")
+        cost = float(result.info.obj_val) if solved else float("inf")
+        return (result.x if solved else None), ("solved" if status == "solved" else status), cost
+
+    def _solve_piqp(self, p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi):
+        import piqp
+
+        if self._solver is None:
+            self._solver = piqp.SparseSolver()
+            self._solver.settings.verbose = False
+            for key, value in self.settings.items():
+                setattr(self._solver.settings, key, value)
+            self._solver.setup(p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
+        else:
+            self._solver.update(p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
+        status = self._solver.solve()
+        self._iters = self._solver.result.info.iter
+        if status != piqp.PIQP_SOLVED:
+            return None, f"piqp: {status.name if hasattr(status, 'name') else status}", float("inf")
+        return np.array(self._solver.result.x), "solved", float(self._solver.result.info.primal_obj)

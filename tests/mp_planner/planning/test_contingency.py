@@ -1,0 +1,95 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from mp_planner.planning.contingency import ModeGeometry, build_tree, mode_geometry
+
+
+def _geometry(conflict: np.ndarray) -> ModeGeometry:
+    relevant = np.ones_like(conflict, dtype=bool)
+    return ModeGeometry(relevant, conflict, np.where(conflict, 5, 16))
+
+
+@st.composite
+def predictions(draw):
+    a = draw(st.integers(1, 6))
+    k = draw(st.integers(1, 6))
+    raw = np.array(draw(st.lists(st.floats(0.01, 1.0), min_size=a * k, max_size=a * k)))
+    probs = raw.reshape(a, k) / raw.reshape(a, k).sum(axis=1, keepdims=True)
+    conflict = np.array(draw(st.lists(st.booleans(), min_size=a * k, max_size=a * k)))
+    return probs, conflict.reshape(a, k)
+
+
+@given(pred=predictions(), branches=st.integers(1, 5), epsilon=st.floats(0.01, 0.2))
+def test_every_agents_mixture_bound_stays_within_epsilon(pred, branches, epsilon):
+    probs, conflict = pred
+    tree = build_tree(probs, _geometry(conflict), branches, epsilon, drop_fraction=0.5)
+    assert np.all(tree.bound(probs) <= epsilon * (1 + 1e-9))
+    np.testing.assert_allclose(tree.weight.sum(), 1.0)
+    q = np.sum(np.where(conflict, probs, 0.0), axis=1)
+    critical = [j for j in tree.critical if j >= 0]
+    for g in critical:  # the charge is the union bound over the other critical agents
+        assert tree.charge[g] == pytest.approx(q[g] * (q[critical].sum() - q[g]))
+    for b in range(branches):
+        assert not (tree.member[b] & ~tree.trunk).any()  # a branch never has what the trunk lacks
+    # a mode on no branch at all must be dropped or irrelevant: it carries no risk claim
+    on_some = tree.member.any(axis=0)
+    assert np.all(on_some == tree.trunk)
+
+
+def test_a_critical_agents_conflicting_modes_live_on_its_branch_only():
+    # agent 0: 30 % of its mass crosses the ego's path; agent 1: never; agent 2: 20 %
+    probs = np.array([[0.7, 0.3], [0.5, 0.5], [0.8, 0.2]])
+    conflict = np.array([[False, True], [False, False], [False, True]])
+    tree = build_tree(probs, _geometry(conflict), branches=3, epsilon=0.2, drop_fraction=0.1)
+    assert list(tree.critical) == [-1, 0, 2]
+    assert not tree.member[0, 0, 1] and tree.member[1, 0, 1] and not tree.member[2, 0, 1]
+    assert not tree.member[0, 2, 1] and tree.member[2, 2, 1] and not tree.member[1, 2, 1]
+    assert tree.member[:, 1].all()  # the other agent's modes are on every branch
+    assert tree.trunk.all()  # and the shared steps carry everything
+    np.testing.assert_allclose(tree.weight, np.array([0.7 * 0.8, 0.3 * 0.8, 0.2 * 0.7]) / 0.94)
+    np.testing.assert_allclose(tree.charge, [0.3 * 0.2, 0.0, 0.2 * 0.3])
+
+
+def test_one_branch_is_the_single_trajectory_and_a_too_costly_split_is_refused():
+    probs = np.array([[0.6, 0.4], [0.5, 0.5]])
+    conflict = np.array([[False, True], [False, True]])
+    single = build_tree(probs, _geometry(conflict), branches=1, epsilon=0.05, drop_fraction=0.5)
+    assert single.member[0].all() and (single.critical == -1).all()
+    # two agents each 40-50 % likely to cross: splitting would charge 0.2 > ε / 2
+    tree = build_tree(probs, _geometry(conflict), branches=3, epsilon=0.05, drop_fraction=0.5)
+    assert (tree.critical >= 0).sum() == 1 and tree.charge.max() == 0.0
+
+
+def test_far_modes_are_irrelevant_and_modes_ahead_in_the_lane_conflict():
+    n = 15
+    t = 0.2 * np.arange(1, n + 1)
+    ahead = np.stack([20.0 + 0 * t, 0 * t], axis=-1)  # standing 20 m ahead on the route
+    far = np.stack([0 * t + 200.0, 0 * t + 200.0], axis=-1)
+    beside = np.stack([10.0 - 8 * t, 0 * t + 6.0], axis=-1)  # oncoming, two lanes over
+    means = np.stack([ahead, far, beside])[:, None]  # [3, 1, N, 2]
+    cov = np.zeros((3, 1, n, 2, 2))
+    geometry = mode_geometry(
+        means,
+        cov,
+        np.full(3, np.hypot(2.5, 1.0)),
+        np.full(3, 1.0),
+        route_s=means[..., 0],
+        route_d=means[..., 1],
+        ego_s=0.0,
+        ego_speed=10.0,
+        ego_radius=np.hypot(2.5, 1.0),
+        ego_half_length=2.5,
+        ego_half_width=1.0,
+        band=1.6,
+        max_acceleration=2.3,
+        dt=0.2,
+        margin=np.full((3, 1, n), 0.3),
+    )
+    np.testing.assert_array_equal(geometry.relevant[:, 0], [True, False, True])
+    np.testing.assert_array_equal(geometry.conflict[:, 0], [True, False, False])
+    # first within reach: 10 t + 1.15 t² + 2 · 2.69 + 0.3 ≥ 20 m first holds at t = 1.4 s
+    assert geometry.first_conflict[0, 0] == 7

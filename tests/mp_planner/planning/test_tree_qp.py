@@ -1,0 +1,128 @@
+"""The in-place tree QP against cvxpy's solution of the same problem, written independently
+from the module docstring's formulation (not from the pattern code)."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+import envs
+from mp_planner.planning.mpc import MpcConfig
+from mp_planner.planning.tree_qp import MIN_PLANNED_SPEED, TreeQp
+from policies import make_policy
+
+
+def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(states, controls, slack, objective) of the tree QP by cvxpy + Clarabel."""
+    v, w, lim = qp.shape.nodes, qp.weights, qp.limits
+    parent = qp.parent
+    x, u = cp.Variable((v, 4)), cp.Variable((v, 2))
+    sc, sl = cp.Variable(v, nonneg=True), cp.Variable(v, nonneg=True)
+    cons, cost = [sl <= d.lateral_cap, x[:, 3] >= MIN_PLANNED_SPEED], 0
+    a_min, a_max = lim.acceleration_range
+    cons += [u[:, 0] >= a_min, u[:, 0] <= a_max, cp.abs(u[:, 1]) <= d.steering_limit]
+    for i in range(v):
+        prev = d.x0 if parent[i] < 0 else x[parent[i]]
+        u_prev = d.u_prev if parent[i] < 0 else u[parent[i]]
+        cons.append(x[i] == d.a_mats[i] @ prev + d.b_mats[i] @ u[i] + d.offsets[i])
+        cons += [cp.abs(u[i, 0] - u_prev[0]) <= lim.max_jerk * lim.dt]
+        cons += [cp.abs(u[i, 1] - u_prev[1]) <= lim.max_steering_rate * lim.dt]
+        lateral = d.lane_normal[i] @ x[i, :2] - d.lane_offset[i]
+        cons.append(cp.abs(lateral) <= d.lateral_limit + sl[i])
+        rows = np.isfinite(d.row_bounds[i])
+        if rows.any():
+            cons.append(d.row_normals[i][rows] @ x[i, :2] + sc[i] >= d.row_bounds[i][rows])
+        om = d.weight[i]
+        cost += om * (
+            w.lateral * cp.square(lateral)
+            + w.heading * cp.square(x[i, 2] - d.heading_ref[i])
+            + w.speed * cp.square(x[i, 3] - d.speed_ref[i])
+            + w.acceleration * cp.square(u[i, 0])
+            + w.steering * cp.square(u[i, 1])
+            + w.acceleration_rate * cp.square(u[i, 0] - u_prev[0])
+            + w.steering_rate * cp.square(u[i, 1] - u_prev[1])
+        )
+        floor = max(om, w.slack_floor)
+        cost += floor * (w.slack * sc[i] + w.lateral_slack * sl[i])
+    problem = cp.Problem(cp.Minimize(cost), cons)
+    problem.solve(solver=cp.CLARABEL)
+    assert problem.status == "optimal"
+    return x.value, u.value, sc.value, float(problem.value)
+
+
+def _recorded(steps: int = 12):
+    """TreeData of the first steps of a seeded intersection episode (mpc-multipath)."""
+    policy = make_policy("mpc-multipath")
+    env = envs.make("intersection", duration=4.0)
+    obs, _ = env.reset(seed=20007)
+    policy.reset(obs, env.road_map)
+    recorded = []
+    for _ in range(steps):
+        action = policy.act(obs)
+        recorded.append(policy.planner.last_data)
+        obs, _, term, trunc, _ = env.step(action)
+        assert not (term or trunc)
+    env.close()
+    return policy.planner, recorded
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    return _recorded()
+
+
+@pytest.mark.parametrize("solver", ["PIQP", "OSQP"])
+def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver):
+    planner, problems = recorded
+    settings = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 100000} if solver == "OSQP" else {}
+    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, solver, settings)
+    assert any(np.isfinite(d.row_bounds).any() for d in problems)  # agents were in the rows
+    for d in problems[::3]:  # one solver instance, updated in place from problem to problem
+        got = qp.solve(d)
+        assert got.status == "solved"
+        x, u, slack, _ = _reference(qp, d)
+        np.testing.assert_allclose(got.states[:, :2], x[:, :2], atol=0.05)
+        np.testing.assert_allclose(got.states[:, 3], x[:, 3], atol=0.05)
+        np.testing.assert_allclose(got.controls[0], u[0], atol=0.05)
+        np.testing.assert_allclose(got.slack, slack, atol=0.05)
+
+
+def test_a_branch_that_is_infeasible_alone_does_not_make_the_step_infeasible(recorded):
+    planner, problems = recorded
+    cfg = planner.config
+    d = problems[-1]
+    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
+    clean = qp.solve(d)
+    # a wall 1 m ahead of the ego on every node of the last branch only: no plan can meet it
+    last = planner._paths[cfg.branches - 1][planner.shape.commit :]
+    normals, bounds = d.row_normals.copy(), d.row_bounds.copy()
+    heading = d.x0[2]
+    forward = np.array([np.cos(heading), np.sin(heading)])
+    normals[last, 0] = -forward  # −forwardᵀ p ≥ 1  ⇔  forwardᵀ p ≤ −1: behind the start
+    bounds[last, 0] = 1.0
+    from dataclasses import replace
+
+    walled = qp.solve(replace(d, row_normals=normals, row_bounds=bounds))
+    assert walled.status == "solved"  # exact penalty: the QP never becomes infeasible
+    assert walled.slack[last].max() > 0.5  # the walled branch pays slack ...
+    trunk = np.arange(planner.shape.commit)
+    assert walled.slack[trunk].max() < 1e-3  # ... the shared steps do not
+    assert np.isfinite(walled.controls[0]).all() and np.isfinite(clean.controls[0]).all()
+
+
+def test_the_tree_has_one_fixed_sparsity_pattern():
+    planner_cfg = MpcConfig()
+    from mp_planner.planning.mpc import MpcPlanner
+
+    planner = MpcPlanner(planner_cfg)
+    qp = planner.qp
+    v = planner.shape.nodes
+    assert v == planner_cfg.commit_steps + planner_cfg.branches * (
+        planner_cfg.horizon - planner_cfg.commit_steps
+    )
+    # every node's parent is one step earlier on the same path
+    steps = planner.shape.steps()
+    parent = qp.parent
+    assert (steps[parent[parent >= 0]] == steps[parent >= 0] - 1).all()
+    assert qp.ineq_pattern.shape == (v * planner_cfg.max_rows + 4 * v, 8 * v)
