@@ -30,6 +30,7 @@ from mp_planner.cli import (
 from mp_planner.io import write_json_atomic
 from mp_planner.metrics import comfort, time_to_collision
 from mp_planner.metrics.chance import chance_violations
+from mp_planner.metrics.failures import FAILURE_CLASSES, classify, lane_ahead_blocked
 from mp_planner.metrics.summary import mean_interval, wilson_interval
 from policies import POLICIES, make_policy, parse_policy_spec
 
@@ -62,6 +63,8 @@ class EpisodeResult:
         plan_ms_median, plan_ms_p99, predict_ms_median: MPC planning and prediction times
             (NaN for policies without them).
         wall_s: wall time of the episode.
+        failure: why it failed (:mod:`mp_planner.metrics.failures`; "" for a success);
+        collided_with, collision_side: the other vehicle of a collision and where it was.
     """
 
     scenario: str
@@ -86,6 +89,9 @@ class EpisodeResult:
     plan_ms_p99: float
     predict_ms_median: float
     wall_s: float
+    failure: str = ""
+    collided_with: int = -1
+    collision_side: str = ""
 
 
 def _scene_safety(scene) -> tuple[float, float]:
@@ -109,7 +115,7 @@ def run_episode(
     obs, info = env.reset(seed=seed)
     policy.reset(obs, env.road_map)
     progress0 = info["route_progress"]
-    speeds, headings, ttcs, dists, act_ms = [], [], [], [], []
+    speeds, headings, ttcs, dists, act_ms, blocked = [], [], [], [], [], []
     fallbacks = slacked = 0
     speeds.append(float(obs["ego"][3]))
     headings.append(float(obs["ego"][2]))
@@ -155,6 +161,7 @@ def run_episode(
                 }
             )
         ttc, dist = _scene_safety(scene)
+        blocked.append(lane_ahead_blocked(scene))
         ttcs.append(ttc)
         dists.append(dist)
         if terminated or truncated:
@@ -167,6 +174,7 @@ def run_episode(
             chance_violated += v
             chance_total += t
     ride = comfort(np.asarray(speeds), np.asarray(headings), env.dt) if steps >= 2 else None
+    failure = classify(info["outcome"], scene, np.asarray(speeds[1:]), np.asarray(blocked))
     plan_ms = getattr(policy, "plan_ms", None) or [float("nan")]
     predict_ms = getattr(policy, "predict_ms", None) or [float("nan")]
     return EpisodeResult(
@@ -192,6 +200,9 @@ def run_episode(
         plan_ms_p99=float(np.percentile(plan_ms, 99)),
         predict_ms_median=float(np.median(predict_ms)),
         wall_s=time.perf_counter() - start,
+        failure=failure.failure,
+        collided_with=failure.collided_with,
+        collision_side=failure.collision_side,
     )
 
 
@@ -258,6 +269,7 @@ def summarize(results: list[EpisodeResult]) -> dict[str, object]:
     ):
         mean, lo, hi = mean_interval(column(name))
         out[name], out[f"{name}_ci95"] = mean, (lo, hi)
+    out["failures"] = {c: sum(r.failure == c for r in results) for c in FAILURE_CLASSES}
     total = column("chance_total").sum()
     out["chance_violation_rate"] = float(column("chance_violated").sum() / total) if total else None
     out["min_ttc_s"] = float(np.median(column("min_ttc_s")))  # median of per-episode minima
@@ -437,6 +449,37 @@ def rollout(
     if failures is not None:
         failures.extend(failed)
     return results
+
+
+def provenance() -> dict[str, object]:
+    """What produced a table: the git commit (``dirty`` if the tree had changes) and the
+    versions that change closed-loop behaviour."""
+    import subprocess
+    from importlib.metadata import PackageNotFoundError, version
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = bool(
+            subprocess.run(
+                ["git", "status", "--porcelain", "--untracked-files=no"],
+                cwd=root,
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout.strip()
+        )
+    except (OSError, subprocess.CalledProcessError):  # not a git checkout (an installed wheel)
+        commit, dirty = None, None
+    versions = {}
+    for name in ("highway-env", "gymnasium", "torch", "numpy", "cvxpy", "piqp", "osqp"):
+        try:
+            versions[name] = version(name)
+        except PackageNotFoundError:
+            versions[name] = None
+    return {"commit": commit, "dirty": dirty, "python": sys.version.split()[0], **versions}
 
 
 def _fmt_rate(s: dict, key: str) -> str:
@@ -619,6 +662,7 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
     groups = []
+    made_by = provenance()
     for scenario in scenarios:
         for policy in policies:
             rows = [r for r in results if r.scenario == scenario and r.policy == policy]
@@ -633,10 +677,16 @@ def main(argv: list[str] | None = None) -> int:
                     "per_episode": [asdict(r) for r in rows],
                     "failed": [asdict(f) for f in failed],
                     "interrupted": interrupted,
+                    "provenance": made_by,
                 }
             )
     print(f"seeds {args.seed}..{args.seed + args.episodes - 1}; rates with 95 % intervals")
     print(format_table([g for g in groups if g["summary"] is not None]))
+    for g in groups:
+        counts = (g["summary"] or {}).get("failures", {})
+        named = ", ".join(f"{c} {n}" for c, n in counts.items() if n)
+        if named:
+            print(f"failures {g['scenario']} {g['policy']}: {named}")
     if args.json:
         write_json_atomic(args.json, groups[0] if len(groups) == 1 else groups)
         print(f"wrote {args.json}")

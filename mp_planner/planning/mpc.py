@@ -373,67 +373,79 @@ class MpcPlanner:
         ego_half: tuple[float, float],
         in_lane_ahead: np.ndarray,
     ):
-        """Rows per node [V, R] (normals, bounds) and the record of what they are."""
+        """Rows per node [V, R] (normals, bounds) and the record of what they are.
+
+        Only the (node, agent, mode) pairs that constrain a node are built; each node keeps
+        the R most binding of them (smallest slack at its nominal)."""
         cfg = self.config
         v_count, r_count = self.shape.nodes, cfg.max_rows
-        a_count, k_count = tree.risks.shape
-        step = self._node_step - 1  # [V] 0-based
+        k_count = tree.risks.shape[1]
         branch = self._node_branch
         # which (agent, mode) constrains which node: trunk nodes every kept relevant mode
         mask = np.where(
             (branch < 0)[:, None, None], tree.trunk[None], tree.member[np.maximum(branch, 0)]
         )  # [V, A, K]
-        c = agents.means[:, :, step].transpose(2, 0, 1, 3)  # [V, A, K, 2]
-        psi_o = agents.heading[:, :, step].transpose(2, 0, 1)
-        vel_o = agents.velocity[:, :, step].transpose(2, 0, 1, 3)
-        cov = agents.cov[:, :, step].transpose(2, 0, 1, 3, 4)
-        half = np.broadcast_to(agents.half[None, :, None], (v_count, a_count, k_count, 2))
-        p_nom = node_state[:, None, None, :2]
-        psi_e = node_state[:, None, None, 2]
+        node, agent, mode = np.nonzero(mask)
+        if len(node) == 0:
+            empty = np.zeros(0, dtype=int)
+            detail = {
+                "node": empty,
+                "pair": empty,
+                "normal": np.zeros((0, 2)),
+                "bound": np.zeros(0),
+                "margin": np.zeros(0),
+            }
+            return (
+                np.zeros((v_count, r_count, 2)),
+                np.full((v_count, r_count), -np.inf),
+                0,
+                0,
+                detail,
+            )
+        t = self._node_step[node] - 1  # 0-based step of each pair
+        c = agents.means[agent, mode, t]  # [P, 2]
+        psi_o = agents.heading[agent, mode, t]
+        half = agents.half[agent]
+        p_nom = node_state[node, :2]
+        psi_e = node_state[node, 2]
         normal, reach, gap = separating_rows(p_nom, psi_e, ego_half, c, psi_o, half)
         # a nominal that runs into the agent picks its side badly, and one that jumps past a
         # car ahead in the ego's lane would plan to drive through it: take the braking
         # nominal's axis there (stay on this side of the agent, as a yielding driver does)
-        p_brk = brake_xy[step][:, None, None, :]
-        n_b, reach_b, gap_b = separating_rows(p_brk, psi_e, ego_half, c, psi_o, half)
-        ahead = in_lane_ahead[:, :, step].transpose(2, 0, 1)
-        use_brake = ((gap < 0.0) & (gap_b > gap)) | ahead
-        normal = np.where(use_brake[..., None], n_b, normal)
-        reach = np.where(use_brake, reach_b, reach)
-        ego_vel = node_state[:, 3:4] * np.column_stack(
-            [np.cos(node_state[:, 2]), np.sin(node_state[:, 2])]
-        )
-        margin = cfg.base_margin + substep_margin(normal, ego_vel[:, None, None], vel_o)
-        risk = np.broadcast_to(np.minimum(tree.risks, 0.5)[None], mask.shape)
-        tight = tightening(risk, normal, cov)
-        bound = np.einsum("...i,...i->...", normal, c) + reach + margin + tight
-        slack_nom = np.einsum("...i,...i->...", normal, p_nom) - bound
-        flat_slack = np.where(mask, slack_nom, np.inf).reshape(v_count, -1)
-        order = np.argsort(flat_slack, axis=1, kind="stable")[:, :r_count]
-        picked = np.take_along_axis(flat_slack, order, axis=1)
-        active = np.isfinite(picked)
-        overflow = int(mask.reshape(v_count, -1).sum() - active.sum())
-        flat_n = normal.reshape(v_count, -1, 2)
-        flat_b = bound.reshape(v_count, -1)
-        normals = np.where(active[..., None], np.take_along_axis(flat_n, order[..., None], 1), 0.0)
-        bounds = np.where(active, np.take_along_axis(flat_b, order, 1), -np.inf)
-        if normals.shape[1] < r_count:  # fewer candidates than slots
-            pad = r_count - normals.shape[1]
-            normals = np.concatenate([normals, np.zeros((v_count, pad, 2))], axis=1)
-            bounds = np.concatenate([bounds, np.full((v_count, pad), -np.inf)], axis=1)
-            active = np.concatenate([active, np.zeros((v_count, pad), dtype=bool)], axis=1)
-            order = np.concatenate([order, np.zeros((v_count, pad), dtype=int)], axis=1)
+        redo = (gap < 0.0) | in_lane_ahead[agent, mode, t]
+        if redo.any():
+            n_b, reach_b, gap_b = separating_rows(
+                brake_xy[t[redo]], psi_e[redo], ego_half, c[redo], psi_o[redo], half[redo]
+            )
+            use = (gap[redo] < 0.0) & (gap_b > gap[redo]) | in_lane_ahead[agent, mode, t][redo]
+            idx = np.flatnonzero(redo)[use]
+            normal[idx], reach[idx] = n_b[use], reach_b[use]
+        speed = node_state[node, 3:4]
+        ego_vel = speed * np.column_stack([np.cos(psi_e), np.sin(psi_e)])
+        margin = cfg.base_margin + substep_margin(normal, ego_vel, agents.velocity[agent, mode, t])
+        risk = np.minimum(tree.risks[agent, mode], 0.5)
+        tight = tightening(risk, normal, agents.cov[agent, mode, t])
+        bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight
+        slack_nom = np.einsum("pi,pi->p", normal, p_nom) - bound
+        # the R most binding pairs of each node: sort by (node, slack), rank within the node
+        order = np.lexsort((slack_nom, node))
+        sorted_node = node[order]
+        first = np.searchsorted(sorted_node, sorted_node, side="left")
+        rank = np.arange(len(order)) - first
+        keep = order[rank < r_count]
+        slot = rank[rank < r_count]
+        normals = np.zeros((v_count, r_count, 2))
+        bounds = np.full((v_count, r_count), -np.inf)
+        normals[node[keep], slot] = normal[keep]
+        bounds[node[keep], slot] = bound[keep]
         detail = {
-            "node": np.repeat(np.arange(v_count), r_count).reshape(v_count, r_count)[active],
-            "pair": order[active],
-            "normal": normals[active],
-            "bound": bounds[active],
-            "margin": margin.reshape(v_count, -1)[
-                np.repeat(np.arange(v_count), r_count).reshape(v_count, r_count)[active],
-                order[active],
-            ],
+            "node": node[keep],
+            "pair": agent[keep] * k_count + mode[keep],
+            "normal": normal[keep],
+            "bound": bound[keep],
+            "margin": margin[keep],
         }
-        return normals, bounds, overflow, int(active.sum()), detail
+        return normals, bounds, int(len(node) - len(keep)), len(keep), detail
 
     def _plan_rows(
         self, detail, agents: _Agents, tree: ScenarioTree, prediction, best: int, ego_half

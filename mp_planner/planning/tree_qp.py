@@ -14,8 +14,12 @@ state x₀ is data. Cost ½ zᵀPz + qᵀz; constraints
     dynamics   X_v − A_v X_parent(v) − B_v U_v = c_v                (x₀ folded into c)
     collision  n_vrᵀ (x, y)_v + s_col,v ≥ b_vr,   r = 1..R           (R fixed rows a node)
     lane       |n_vᵀ(x, y)_v − o_v| ≤ L + s_lat,v
-    rates      |a_v − a_parent| ≤ j dt,  |δ_v − δ_parent| ≤ δ̇ dt      (u_prev at the root)
-    bounds     a ∈ [a_min, a_max],  |δ_v| ≤ δ_max,v,  v ≥ −0.5,  s_col ≥ 0,  0 ≤ s_lat ≤ cap
+    rates      a_v − a_parent ≥ −j dt,  |δ_v − δ_parent| ≤ δ̇ dt       (u_prev at the root)
+    bounds     a ∈ [a_min, a_max],  |δ_v| ≤ δ_max,v,  v ≥ 0,  s_col ≥ 0,  0 ≤ s_lat ≤ cap
+
+The jerk bound limits how fast braking sets in, not how fast it is released: with both sides,
+a stop (a jumps back to 0 as v reaches 0) made v ≥ 0 infeasible; acceleration ramps are
+limited by the cost's rate term (comfort is measured per episode).
 
 Slack enters linearly: an exact L1 penalty, so the QP is always feasible and, once the weight
 exceeds the constraints' multipliers, its solution is the hard problem's whenever that one
@@ -38,9 +42,7 @@ import scipy.sparse as sp
 
 SOLVERS = ("OSQP", "PIQP")
 INF = np.inf
-MIN_PLANNED_SPEED = -0.5  # [m/s] not 0: a jerk-limited stop cannot reach exactly v = 0, and
-# v ≥ 0 with |Δa| ≤ j dt made the QP infeasible at standstill; the applied control never
-# reverses (Plan.action)
+MIN_PLANNED_SPEED = 0.0  # [m/s] the plan never reverses
 INACTIVE_BOUND = -1.0e3  # [m] bound of an unused collision row (0 + s ≥ −1e3 always holds)
 
 
@@ -358,7 +360,7 @@ class TreeQp:
                 np.full(v * r, INF),
                 d.lane_offset + d.lateral_limit,
                 np.full(v, INF),
-                self._rate_bound(jerk, d.u_prev[0], root),
+                np.full(v, INF),
                 self._rate_bound(steer_rate, d.u_prev[1], root),
             ]
         )

@@ -26,7 +26,7 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
         prev = d.x0 if parent[i] < 0 else x[parent[i]]
         u_prev = d.u_prev if parent[i] < 0 else u[parent[i]]
         cons.append(x[i] == d.a_mats[i] @ prev + d.b_mats[i] @ u[i] + d.offsets[i])
-        cons += [cp.abs(u[i, 0] - u_prev[0]) <= lim.max_jerk * lim.dt]
+        cons += [u[i, 0] - u_prev[0] >= -lim.max_jerk * lim.dt]
         cons += [cp.abs(u[i, 1] - u_prev[1]) <= lim.max_steering_rate * lim.dt]
         lateral = d.lane_normal[i] @ x[i, :2] - d.lane_offset[i]
         cons.append(cp.abs(lateral) <= d.lateral_limit + sl[i])
