@@ -149,20 +149,6 @@ class Prediction(ArrayRecord):
             dt=self.dt,
         )
 
-    def quantized(self) -> Prediction:
-        """The prediction rounded to 1 mm, 1e-6 m² and π to 1e-6 (renormalized).
-
-        A network's outputs differ in their last bits with the number of torch threads; a
-        planner fed the rounded values sees the same numbers either way (except for a value
-        that falls on a rounding boundary), so a seeded closed-loop episode does not depend
-        on how many threads or workers ran it.
-        """
-        probs = np.round(self.probs, 6)
-        probs = probs / probs.sum(axis=1, keepdims=True)
-        cov = np.round(self.covariances, 6)
-        cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
-        return Prediction(self.track_ids, probs, np.round(self.means, 3), cov, self.dt)
-
     def most_likely(self) -> Prediction:
         """The most likely mode of each agent as a certain prediction (K = 1, π = 1, Σ = 0).
 

@@ -84,7 +84,6 @@ class MpcPolicy(Policy):
         prediction = self.predictor.predict(scene) if self.predictor is not None else None
         if prediction is not None:
             prediction.validate(context=f"{scene.scenario} step {scene.step}")
-            prediction = prediction.quantized()  # independent of the torch thread count
         if prediction is not None and self.map_only:
             prediction = prediction.most_likely()
         mid = time.perf_counter()

@@ -9,6 +9,7 @@ others with ``python -m mp_planner.train``). The checkpoint's kind must match th
 from __future__ import annotations
 
 import weakref
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,26 @@ def scene_agents(scene: Scene) -> np.ndarray:
     return np.concatenate(
         [scene.xy, scene.heading[..., None], scene.speed[..., None], size], axis=-1
     ).astype(np.float32)
+
+
+@contextmanager
+def one_torch_thread():
+    """Runs the block on one torch thread, then restores the count.
+
+    A convolution's sums differ in their last bits with the number of threads, and in closed
+    loop such bits can move a plan (and an episode) by a step; on one thread a seeded episode
+    is the same whether it runs in this process, in a worker, or under any ``torch`` thread
+    setting. (Rounding the outputs does not do it: among thousands of values a few always lie
+    within the bit error of a rounding boundary.)
+    """
+    threads = torch.get_num_threads()
+    if threads != 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if threads != 1:
+            torch.set_num_threads(threads)
 
 
 class NetworkPredictor(Predictor):
@@ -125,7 +146,7 @@ class NetworkPredictor(Predictor):
                 order.append(members)
         batch = collate_windows(items)
         generator = torch.Generator().manual_seed(self.seed + scene.step)
-        with torch.inference_mode():
+        with torch.inference_mode(), one_torch_thread():
             out = mixture(self.net, batch, generator, self.samples)
             origin = torch.from_numpy(agents[idx[np.concatenate(order)], -1, :2])
             means, cov = to_world(

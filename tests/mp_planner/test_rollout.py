@@ -205,3 +205,69 @@ def test_ctrl_c_keeps_and_writes_the_finished_episodes(workers, monkeypatch, tmp
     seeds = [e["seed"] for e in report["per_episode"]]
     assert report["interrupted"] is True and report["failed"] == [] and 2 not in seeds
     assert seeds == ([0, 1] if workers == 1 else [0, 1, 3])
+
+
+_TIMING = {
+    "wall_s",
+    "policy_ms_median",
+    "policy_ms_p99",
+    "plan_ms_median",
+    "plan_ms_p99",
+    "predict_ms_median",
+}
+
+
+def _records(results) -> list[dict]:
+    from dataclasses import asdict
+
+    return [{k: v for k, v in asdict(r).items() if k not in _TIMING} for r in results]
+
+
+def test_a_seeded_episode_is_the_same_with_one_or_two_workers_and_any_thread_count():
+    import torch
+
+    tasks = dict(
+        scenarios=["intersection"],
+        policy_names=["mpc-multipath"],
+        episodes=2,
+        seed=20011,
+        env_kwargs={"duration": 6.0},
+        progress=False,
+    )
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        two_threads = rollout.rollout(**tasks, workers=1)
+        torch.set_num_threads(1)
+        one_thread = rollout.rollout(**tasks, workers=1)
+    finally:
+        torch.set_num_threads(threads)
+    in_workers = rollout.rollout(**tasks, workers=2)  # one torch thread each
+    assert _records(two_threads) == _records(one_thread) == _records(in_workers)
+
+
+def test_every_failed_episode_has_a_failure_class_and_the_json_its_provenance(tmp_path):
+    out = tmp_path / "r.json"
+    code = rollout.main(
+        [
+            "--scenario",
+            "merge",
+            "--policy",
+            "stand-still",
+            "--episodes",
+            "1",
+            "--duration",
+            "3",
+            "--json",
+            str(out),
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    group = json.loads(out.read_text())
+    episode = group["per_episode"][0]
+    assert episode["outcome"] == "timeout" and episode["failure"].startswith("timeout-")
+    assert group["summary"]["failures"][episode["failure"]] == 1
+    made_by = group["provenance"]
+    assert made_by["highway-env"] and made_by["torch"] and made_by["piqp"]
+    assert made_by["commit"] is None or len(made_by["commit"]) == 40
