@@ -37,6 +37,7 @@ from mp_planner.prediction import Prediction
 from mp_planner.types import ArrayRecord, Route, Scene
 
 SLACK_TOLERANCE = 1e-3  # [m] summed slack below this counts as a hard-feasible solution
+CURVATURE_DS = 5.0  # [m] the route's heading change over this distance gives its curvature
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ class MpcConfig:
     max_steering_rate: float = 1.0
     brake_deceleration: float = 4.0
     max_lateral_acceleration: float = 3.0
-    lateral_limit: float = 1.5
+    lateral_limit: float = 0.8
     base_margin: float = 0.3
     follower_distance: float = 3.0
     weights: TreeWeights = field(default_factory=TreeWeights)
@@ -295,7 +296,10 @@ class MpcPlanner:
         heading = x0[2] + np.unwrap(wrap_angle(heading - x0[2]), axis=1)
         states = np.concatenate([xy - x0[:2], heading[..., None], speeds[..., None]], axis=-1)
         states[:, 0] = [0.0, 0.0, x0[2], x0[3]]
-        kappa = curvature_at(route.points, s[:, :-1])
+        # signed curvature (curvature_at is unsigned): steering of the same sign as the turn
+        _, h_ahead = interpolate_polyline(route.points, s[:, :-1] + CURVATURE_DS)
+        _, h_here = interpolate_polyline(route.points, s[:, :-1])
+        kappa = wrap_angle(h_ahead - h_here) / CURVATURE_DS
         beta = np.arcsin(np.clip(kappa * model.length / 2.0, -1.0, 1.0))
         steer = np.clip(np.arctan(2.0 * np.tan(beta)), -model.max_steering, model.max_steering)
         controls = np.stack([np.diff(speeds, axis=1) / dt, steer], axis=-1)
@@ -486,11 +490,15 @@ class MpcPlanner:
         x0 = np.array([*scene.current_xy[ego], scene.heading[ego, -1], scene.speed[ego, -1]])
         ego_half = (float(scene.length[ego]) / 2.0, float(scene.width[ego]) / 2.0)
         route = scene.route
-        s0, d0, _ = route.project(x0[:2])
+        s0, d0, h0 = route.project(x0[:2])
         s0 = float(s0)
         nominals = self._nominals(route, x0, s0)
         node_state, lin_state, lin_control, node_s = self._node_values(nominals)
-        lateral_cap = max(abs(float(d0)) - cfg.lateral_limit, 0.0) + 0.1
+        # slack may take the centre past the lane limit only as far as the ego already is, plus
+        # the drift it cannot stop at once (its sideways speed for 3 steps): enough that the
+        # QP stays feasible, too little to swerve out of the lane around traffic
+        drift = 3 * model.dt * abs(float(x0[3]) * np.sin(wrap_angle(float(x0[2]) - float(h0))))
+        lateral_cap = max(abs(float(d0)) - cfg.lateral_limit, 0.0) + 0.1 + drift
 
         agents = self._agents(scene, prediction, x0)
         v_count, r_count = self.shape.nodes, cfg.max_rows
@@ -509,6 +517,8 @@ class MpcPlanner:
             node_weight[self._paths[b]] += weights[b]
 
         a_mats, b_mats, offsets = model.linearize(lin_state, lin_control)
+        steering_limit = self._steering_limit(lin_state[:, 3])
+        lim0 = float(steering_limit[0])
         # the linearization points are ego-centred already; x₀ = (0, 0, ψ, v)
         p_ref, h_ref = interpolate_polyline(route.points, node_s)
         lane_normal = np.column_stack([-np.sin(h_ref), np.cos(h_ref)])
@@ -523,17 +533,19 @@ class MpcPlanner:
             lane_offset=np.sum(lane_normal * (p_ref - x0[:2]), axis=1),
             heading_ref=psi + wrap_angle(h_ref - psi),
             speed_ref=self._speed_profile(route, node_s),
-            steering_limit=self._steering_limit(lin_state[:, 3]),
+            steering_limit=steering_limit,
             row_normals=normals,
             row_bounds=bounds,
-            u_prev=self.u_applied,
+            # the last control, inside this step's steering bound (an emergency brake or a
+            # faster nominal can leave it outside, and the rate bound would then be infeasible)
+            u_prev=np.array([self.u_applied[0], np.clip(self.u_applied[1], -lim0, lim0)]),
             lateral_limit=cfg.lateral_limit,
             lateral_cap=lateral_cap,
         )
         self.last_data = data  # the QP of this step, for benchmarks and reference checks
         solution = self.qp.solve(data)
         telemetry = _with_status(telemetry, solution.status)
-        if solution.status != "solved" or not self._plausible(data, solution):
+        if not solution.status.startswith("solved") or not self._plausible(data, solution):
             plan = self._emergency(scene, x0, 1e3 * solution.seconds, telemetry)
         else:
             best = int(np.argmax(weights))
@@ -552,7 +564,7 @@ class MpcPlanner:
             plan = Plan(
                 states=states[best],
                 controls=controls[best],
-                status="solved",
+                status=solution.status,
                 variant="soft" if slack_path > SLACK_TOLERANCE else "plan",
                 slack_used=float(solution.slack.sum() + solution.lateral_slack.sum()),
                 solve_ms=1e3 * solution.seconds,

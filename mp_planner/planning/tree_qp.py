@@ -165,7 +165,6 @@ class TreeWeights:
     steering_rate: float = 5.0
     slack: float = 300.0  # [1/m] per node, on its worst collision row
     lateral_slack: float = 1000.0  # [1/m] leaving the lane costs more than a collision row
-    slack_floor: float = 0.05  # a node's slack weight is at least this share of the full one
 
 
 @dataclass(frozen=True)
@@ -222,7 +221,8 @@ class TreeQp:
         self.isl = 7 * v + np.arange(v)  # lane slack of node v
         self._build_cost_pattern()
         self._build_constraint_pattern(v, r)
-        self._solver = None
+        self._solver = None  # PIQP's instance
+        self._osqp = None  # OSQP's: the solver, or PIQP's second chance
         self.last: TreeSolution | None = None
 
     # -- patterns ----------------------------------------------------------------------------
@@ -318,9 +318,11 @@ class TreeQp:
             vals.append(-two[has_parent] * rate)
             root = ~has_parent
             q[self.iu[root, i]] += -two[root] * rate * d.u_prev[i]
-        floor = w.slack_floor
-        q[self.isc] = w.slack * np.maximum(om, floor)
-        q[self.isl] = w.lateral_slack * np.maximum(om, floor)
+        # not scaled by the node's probability: the penalty stays exact on every branch, so an
+        # unlikely branch cannot buy its way through its rows (it did: the ego crept into the
+        # junction on the likely branch and stood in the way when the unlikely one happened)
+        q[self.isc] = w.slack
+        q[self.isl] = w.lateral_slack
         return np.concatenate(vals), q
 
     def _constraints(self, d: TreeData):
@@ -415,19 +417,19 @@ class TreeQp:
         p_mat = self.p_pattern.fill(p_vals)
         a_eq = self.eq_pattern.fill(eq_vals)
         g_mat = self.ineq_pattern.fill(ineq_vals)
+        args = (p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
         if self.solver_name == "OSQP":
-            z, status, cost = self._solve_osqp(
-                p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi
-            )
+            z, status, cost = self._solve_osqp(*args)
         else:
-            z, status, cost = self._solve_piqp(
-                p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi
-            )
+            z, status, cost = self._solve_piqp(*args)
+            if status != "solved":  # PIQP's iteration cap: OSQP on the same data, not a brake
+                z, second, cost = self._solve_osqp(*args)
+                status = f"solved by OSQP after {status}" if second == "solved" else status
         seconds = time.perf_counter() - start
         v = self.shape.nodes
         if z is None or not np.all(np.isfinite(z)):
             z = np.full(self.n_var, np.nan)
-            status = status if status != "solved" else "rejected: non-finite solution"
+            status = "rejected: non-finite solution" if status.startswith("solved") else status
         self.last = TreeSolution(
             states=z[: 4 * v].reshape(v, 4),
             controls=z[4 * v : 6 * v].reshape(v, 2),
@@ -448,8 +450,8 @@ class TreeQp:
         a_all.indptr = a_all.indptr.astype(np.int32)
         l_all = np.concatenate([b_eq, lower, x_lo])
         u_all = np.concatenate([b_eq, upper, x_hi])
-        if self._solver is None:
-            self._solver = osqp.OSQP()
+        if self._osqp is None:
+            self._osqp = osqp.OSQP()
             settings = {
                 "verbose": False,
                 "polishing": False,
@@ -457,12 +459,12 @@ class TreeQp:
                 "eps_abs": 1e-4,
                 "eps_rel": 1e-4,
                 "max_iter": 4000,
-                **self.settings,
+                **(self.settings if self.solver_name == "OSQP" else {}),
             }
-            self._solver.setup(p_mat, q, a_all, l_all, u_all, **settings)
+            self._osqp.setup(p_mat, q, a_all, l_all, u_all, **settings)
         else:
-            self._solver.update(q=q, l=l_all, u=u_all, Px=p_mat.data, Ax=a_all.data)
-        result = self._solver.solve(raise_error=False)
+            self._osqp.update(q=q, l=l_all, u=u_all, Px=p_mat.data, Ax=a_all.data)
+        result = self._osqp.solve(raise_error=False)
         self._iters = result.info.iter
         status = result.info.status
         solved = status in ("solved", "solved inaccurate")
@@ -474,8 +476,10 @@ class TreeQp:
 
         if self._solver is None:
             self._solver = piqp.SparseSolver()
-            self._solver.settings.verbose = False
-            for key, value in self.settings.items():
+            # the planner needs centimetres, not PIQP's default 1e-8: fewer iterations, and
+            # the iteration cap is met on far fewer steps (each one an emergency fallback)
+            defaults = {"verbose": False, "eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 500}
+            for key, value in {**defaults, **self.settings}.items():
                 setattr(self._solver.settings, key, value)
             self._solver.setup(p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
         else:

@@ -84,7 +84,10 @@ def test_tightening_is_the_exact_gaussian_quantile_and_scales_with_sigma(risk, a
     if sigma > 1e-6:  # P(nᵀ(X − μ) > tightening) = ε exactly
         assert norm.sf(value / sigma) == pytest.approx(risk, rel=1e-6, abs=1e-12)
     scaled = float(tightening(risk, normal, scale**2 * cov))  # σ -> scale · σ
-    assert scaled == pytest.approx(scale * value, rel=1e-9, abs=1e-9)
+    # nᵀΣn of a near-singular Σ is rounding noise of order 1e-16 · trace(Σ); its square root
+    # is what the two sides may differ by (hypothesis found 1.8e-9 for a 1e-9 tolerance)
+    noise = abs(norm.isf(risk)) * np.sqrt(4e-16 * np.trace(cov) * max(scale, 1.0) ** 2)
+    assert scaled == pytest.approx(scale * value, rel=1e-9, abs=max(1e-9, noise))
     assert float(tightening(risk, normal, np.zeros((2, 2)))) == 0.0  # a certain prediction
 
 

@@ -43,8 +43,7 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
             + w.acceleration_rate * cp.square(u[i, 0] - u_prev[0])
             + w.steering_rate * cp.square(u[i, 1] - u_prev[1])
         )
-        floor = max(om, w.slack_floor)
-        cost += floor * (w.slack * sc[i] + w.lateral_slack * sl[i])
+        cost += w.slack * sc[i] + w.lateral_slack * sl[i]
     problem = cp.Problem(cp.Minimize(cost), cons)
     problem.solve(solver=cp.CLARABEL)
     assert problem.status == "optimal"
@@ -82,10 +81,13 @@ def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver
         got = qp.solve(d)
         assert got.status == "solved"
         x, u, slack, _ = _reference(qp, d)
-        np.testing.assert_allclose(got.states[:, :2], x[:, :2], atol=0.05)
-        np.testing.assert_allclose(got.states[:, 3], x[:, 3], atol=0.05)
+        # a branch without a scenario is a copy of branch 0 at weight 1e-3: its optimum is
+        # nearly flat, so solvers may differ there; compare the nodes that carry weight
+        on = d.weight >= 0.01
+        np.testing.assert_allclose(got.states[on, :2], x[on, :2], atol=0.05)
+        np.testing.assert_allclose(got.states[on, 3], x[on, 3], atol=0.05)
         np.testing.assert_allclose(got.controls[0], u[0], atol=0.05)
-        np.testing.assert_allclose(got.slack, slack, atol=0.05)
+        np.testing.assert_allclose(got.slack[on], slack[on], atol=0.05)
 
 
 def test_a_branch_that_is_infeasible_alone_does_not_make_the_step_infeasible(recorded):

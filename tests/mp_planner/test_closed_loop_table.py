@@ -1,0 +1,56 @@
+"""The committed closed-loop table (docs/closed_loop.json, the README's tables) still
+describes the code: a few of its episodes — the shortest success, collision and timeout of the
+MPC policies it holds — are driven again and must end the same way at the same step."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import envs
+from mp_planner.rollout import run_episode
+from policies import make_policy
+
+TABLE = Path(__file__).parent.parent.parent / "docs" / "closed_loop.json"
+CHEAP = ("mpc-cv", "mpc-multipath")  # policies without the oracle's simulator copies
+
+
+def _picks() -> list[tuple[str, str, int, str, int]]:
+    groups = json.loads(TABLE.read_text())
+    episodes = [
+        e
+        for g in groups
+        if g["policy"] in CHEAP and g.get("provenance")  # rows of the current planner only
+        for e in g["per_episode"]
+    ]
+    picks = []
+    for outcome in ("success", "collision", "timeout"):
+        of = [e for e in episodes if e["outcome"] == outcome]
+        if of:
+            e = min(of, key=lambda e: (e["steps"], e["scenario"], e["policy"], e["seed"]))
+            picks.append((e["scenario"], e["policy"], e["seed"], e["outcome"], e["steps"]))
+    return picks
+
+
+def test_the_table_records_what_produced_it():
+    groups = json.loads(TABLE.read_text())
+    current = [g for g in groups if g.get("provenance")]
+    assert current, "no group of the table records its commit and versions"
+    for g in current:
+        made_by = g["provenance"]
+        assert made_by["commit"] and made_by["highway-env"] and made_by["torch"]
+        assert made_by["piqp"] and made_by["cvxpy"]
+
+
+@pytest.mark.parametrize("scenario, policy, seed, outcome, steps", _picks())
+def test_a_committed_episode_ends_as_the_table_says(scenario, policy, seed, outcome, steps):
+    agent = make_policy(policy)
+    env = envs.make(scenario)
+    agent.bind_env(env)
+    try:
+        result = run_episode(env, agent, seed)
+    finally:
+        env.close()
+    assert (result.outcome, result.steps) == (outcome, steps)
