@@ -141,11 +141,18 @@ def resample_polyline(polyline: np.ndarray, spacing: float) -> np.ndarray:
     return xy
 
 
-def curvature_at(polyline: np.ndarray, s: np.ndarray | float, ds: float = 5.0) -> np.ndarray:
-    """|Curvature| [1/m] at arc lengths ``s``: the heading change over the next ``ds`` metres."""
+def curvature_at(
+    polyline: np.ndarray, s: np.ndarray | float, ds: float = 5.0, signed: bool = False
+) -> np.ndarray:
+    """Curvature [1/m] at arc lengths ``s``: the heading change over the next ``ds`` metres.
+
+    Unsigned by default (speed caps); ``signed=True`` keeps the turn's sign (positive towards
+    increasing heading), as steering needs.
+    """
     _, h0 = interpolate_polyline(polyline, s)
     _, h1 = interpolate_polyline(polyline, np.asarray(s) + ds)
-    return np.abs(wrap_angle(h1 - h0)) / ds
+    kappa = wrap_angle(h1 - h0) / ds
+    return kappa if signed else np.abs(kappa)
 
 
 def curve_speed(kappa: np.ndarray | float, max_lateral_acceleration: float) -> np.ndarray:

@@ -22,13 +22,18 @@ ego at the origin) for conditioning; the returned :class:`Plan` is in the world 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from mp_planner.geometry import curvature_at, curve_speed, interpolate_polyline, wrap_angle
 from mp_planner.planning.chance import tightening
-from mp_planner.planning.contingency import ScenarioTree, build_tree, mode_geometry
+from mp_planner.planning.contingency import (
+    UNUSED_WEIGHT,
+    ScenarioTree,
+    build_tree,
+    mode_geometry,
+)
 from mp_planner.planning.footprint import SUBSTEP, separating_rows, substep_margin
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.planning.tree_qp import TreeData, TreeLimits, TreeQp, TreeShape, TreeWeights
@@ -37,7 +42,6 @@ from mp_planner.prediction import Prediction
 from mp_planner.types import ArrayRecord, Route, Scene
 
 SLACK_TOLERANCE = 1e-3  # [m] summed slack below this counts as a hard-feasible solution
-CURVATURE_DS = 5.0  # [m] the route's heading change over this distance gives its curvature
 
 
 @dataclass(frozen=True)
@@ -296,10 +300,7 @@ class MpcPlanner:
         heading = x0[2] + np.unwrap(wrap_angle(heading - x0[2]), axis=1)
         states = np.concatenate([xy - x0[:2], heading[..., None], speeds[..., None]], axis=-1)
         states[:, 0] = [0.0, 0.0, x0[2], x0[3]]
-        # signed curvature (curvature_at is unsigned): steering of the same sign as the turn
-        _, h_ahead = interpolate_polyline(route.points, s[:, :-1] + CURVATURE_DS)
-        _, h_here = interpolate_polyline(route.points, s[:, :-1])
-        kappa = wrap_angle(h_ahead - h_here) / CURVATURE_DS
+        kappa = curvature_at(route.points, s[:, :-1], signed=True)  # steer with the turn
         beta = np.arcsin(np.clip(kappa * model.length / 2.0, -1.0, 1.0))
         steer = np.clip(np.arctan(2.0 * np.tan(beta)), -model.max_steering, model.max_steering)
         controls = np.stack([np.diff(speeds, axis=1) / dt, steer], axis=-1)
@@ -581,8 +582,6 @@ class MpcPlanner:
         return plan
 
     def _default_weights(self) -> np.ndarray:
-        from mp_planner.planning.contingency import UNUSED_WEIGHT
-
         w = np.full(self.config.branches, UNUSED_WEIGHT)
         w[0] = 1.0
         return w / w.sum()
@@ -675,6 +674,4 @@ class MpcPlanner:
 
 
 def _with_status(telemetry: PlanTelemetry, status: str) -> PlanTelemetry:
-    from dataclasses import replace
-
     return replace(telemetry, solver_status=status)
