@@ -12,8 +12,11 @@ Each policy step, the planner
    into separating-line rows between oriented boxes (:mod:`.footprint`), tightened by
    Φ⁻¹(1 − ε_k)·√(nᵀΣn) (:mod:`.chance`);
 3. solves the whole tree as one always-feasible QP (:mod:`.tree_qp`: exact L1 penalty on the
-   collision and lane slack), its matrices updated in place; only a failed solve falls back
-   to emergency braking along the route.
+   collision and lane slack, and a costlier one on the same rows untightened, so that the mean
+   footprints stay apart when no tightened plan exists), its matrices updated in place; only a
+   failed solve falls back to emergency braking along the route;
+4. before a yield line, enters only on a plan without slack (``yield_gate``): otherwise it
+   solves once more with the ego held short of the line.
 
 ``branches = 1`` is the single-trajectory ablation: one trajectory that satisfies every kept
 mode of every agent over the whole horizon. The problem lives in an ego-centred frame (the
@@ -75,6 +78,12 @@ class MpcConfig:
         base_margin: metres added to every collision row.
         follower_distance: agents this far behind the ego (metres, along its heading) that
             drive its way are left out: planning cannot avoid a car from behind.
+        yield_gate: before the route's yield line, enter only on a plan that needs no slack
+            on any branch: a plan whose likeliest path would cross the line while some node
+            needs slack is solved again with a row (in both tiers) that holds the ego's front
+            ``yield_clearance`` metres short of the line, as long as it can still stop there
+            at ``brake_deceleration``. Entering on a soft plan left the ego standing inside the
+            junction, in the lane of crossing traffic that does not yield to it.
         weights: cost weights and slack penalties.
         solver: ``"OSQP"`` (warm-started in place) or ``"PIQP"``.
         solver_settings: passed to the solver.
@@ -98,6 +107,8 @@ class MpcConfig:
     lateral_limit: float = 0.8
     base_margin: float = 0.3
     follower_distance: float = 3.0
+    yield_gate: bool = True
+    yield_clearance: float = 1.0
     weights: TreeWeights = field(default_factory=TreeWeights)
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
@@ -378,7 +389,8 @@ class MpcPlanner:
         ego_half: tuple[float, float],
         in_lane_ahead: np.ndarray,
     ):
-        """Rows per node [V, R] (normals, bounds) and the record of what they are.
+        """Rows per node [V, R] (normals, bounds, the bounds without tightening) and the
+        record of what they are.
 
         Only the (node, agent, mode) pairs that constrain a node are built; each node keeps
         the R most binding of them (smallest slack at its nominal)."""
@@ -402,6 +414,7 @@ class MpcPlanner:
             }
             return (
                 np.zeros((v_count, r_count, 2)),
+                np.full((v_count, r_count), -np.inf),
                 np.full((v_count, r_count), -np.inf),
                 0,
                 0,
@@ -441,8 +454,10 @@ class MpcPlanner:
         slot = rank[rank < r_count]
         normals = np.zeros((v_count, r_count, 2))
         bounds = np.full((v_count, r_count), -np.inf)
+        floors = np.full((v_count, r_count), -np.inf)
         normals[node[keep], slot] = normal[keep]
         bounds[node[keep], slot] = bound[keep]
+        floors[node[keep], slot] = bound[keep] - tight[keep]
         detail = {
             "node": node[keep],
             "pair": agent[keep] * k_count + mode[keep],
@@ -450,7 +465,7 @@ class MpcPlanner:
             "bound": bound[keep],
             "margin": margin[keep],
         }
-        return normals, bounds, int(len(node) - len(keep)), len(keep), detail
+        return normals, bounds, floors, int(len(node) - len(keep)), len(keep), detail
 
     def _plan_rows(
         self, detail, agents: _Agents, tree: ScenarioTree, prediction, best: int, ego_half
@@ -506,12 +521,13 @@ class MpcPlanner:
         telemetry = PlanTelemetry()
         tree = None
         if agents is not None:
-            tree, normals, bounds, telemetry, detail = self._collision(
+            tree, normals, bounds, floors, telemetry, detail = self._collision(
                 agents, route, x0, s0, lateral_cap, ego_half, nominals, node_state, prediction
             )
         else:
             normals = np.zeros((v_count, r_count, 2))
             bounds = np.full((v_count, r_count), -np.inf)
+            floors = bounds.copy()
         weights = tree.weight if tree is not None else self._default_weights()
         node_weight = np.zeros(v_count)
         for b in range(cfg.branches):
@@ -537,14 +553,28 @@ class MpcPlanner:
             steering_limit=steering_limit,
             row_normals=normals,
             row_bounds=bounds,
+            row_floors=floors,
             # the last control, inside this step's steering bound (an emergency brake or a
             # faster nominal can leave it outside, and the rate bound would then be infeasible)
             u_prev=np.array([self.u_applied[0], np.clip(self.u_applied[1], -lim0, lim0)]),
             lateral_limit=cfg.lateral_limit,
             lateral_cap=lateral_cap,
         )
-        self.last_data = data  # the QP of this step, for benchmarks and reference checks
         solution = self.qp.solve(data)
+        hold = self._hold_row(route, x0, s0, ego_half)
+        if hold is not None and solution.status.startswith("solved"):
+            best = int(np.argmax(weights))
+            on_path = np.union1d(self._paths[best], np.arange(self.shape.commit))
+            crosses = float(node_s[on_path].max()) > hold[2]
+            slack = _slack(solution, np.arange(v_count))
+            if crosses and slack > SLACK_TOLERANCE:
+                normals, bounds, floors = normals.copy(), bounds.copy(), floors.copy()
+                # in both tiers: the overlap tier's own slack keeps the line from being
+                # crossed for free where the node's collision slack is spent already
+                normals[:, -1], bounds[:, -1], floors[:, -1] = hold[0], hold[1], hold[1]
+                data = replace(data, row_normals=normals, row_bounds=bounds, row_floors=floors)
+                solution = self.qp.solve(data)
+        self.last_data = data  # the QP of this step, for benchmarks and reference checks
         telemetry = _with_status(telemetry, solution.status)
         if not solution.status.startswith("solved") or not self._plausible(data, solution):
             plan = self._emergency(scene, x0, 1e3 * solution.seconds, telemetry)
@@ -556,9 +586,7 @@ class MpcPlanner:
             states[:, :, :2] += x0[:2]
             controls = np.stack([solution.controls[self._paths[b]] for b in range(cfg.branches)])
             on_path = np.union1d(self._paths[best], np.arange(self.shape.commit))
-            slack_path = float(
-                solution.slack[on_path].sum() + solution.lateral_slack[on_path].sum()
-            )
+            slack_path = _slack(solution, on_path)
             rows = None
             if tree is not None and len(detail["pair"]):
                 rows = self._plan_rows(detail, agents, tree, prediction, best, ego_half)
@@ -567,7 +595,7 @@ class MpcPlanner:
                 controls=controls[best],
                 status=solution.status,
                 variant="soft" if slack_path > SLACK_TOLERANCE else "plan",
-                slack_used=float(solution.slack.sum() + solution.lateral_slack.sum()),
+                slack_used=_slack(solution, np.arange(v_count)),
                 solve_ms=1e3 * solution.seconds,
                 cost=solution.cost,
                 rows=rows,
@@ -580,6 +608,21 @@ class MpcPlanner:
         self.previous = plan if not plan.fallback else None
         self.u_applied = plan.controls[0].copy()
         return plan
+
+    def _hold_row(self, route: Route, x0: np.ndarray, s0: float, ego_half) -> tuple | None:
+        """The row that keeps the ego's centre behind the hold point before the yield line,
+        ``(normal [2], bound, s_hold)`` in the ego-centred frame; None when there is no line
+        ahead or the ego can no longer stop before it."""
+        cfg = self.config
+        if not cfg.yield_gate or route.yield_arc_length is None:
+            return None
+        s_hold = float(route.yield_arc_length) - ego_half[0] - cfg.yield_clearance
+        v = max(float(x0[3]), 0.0)
+        if s_hold - s0 < v * v / (2.0 * cfg.brake_deceleration) - 0.5:
+            return None  # past the point of no return (or the line): go on
+        xy, heading = interpolate_polyline(route.points, np.array([s_hold]))
+        tangent = np.array([np.cos(heading[0]), np.sin(heading[0])])
+        return -tangent, float(-tangent @ (xy[0] - x0[:2])), s_hold
 
     def _default_weights(self) -> np.ndarray:
         w = np.full(self.config.branches, UNUSED_WEIGHT)
@@ -618,7 +661,7 @@ class MpcPlanner:
         in_lane_ahead = (rs > s0) & (
             np.abs(rd) <= cfg.lateral_limit + ego_half[1] + agents.half[:, None, None, 1]
         )
-        normals, bounds, overflow, active, detail = self._rows(
+        normals, bounds, floors, overflow, active, detail = self._rows(
             agents, tree, node_state, nominals.brake_xy, ego_half, in_lane_ahead
         )
         crit = tuple(int(pred.track_ids[agents.index[j]]) if j >= 0 else -1 for j in tree.critical)
@@ -632,7 +675,7 @@ class MpcPlanner:
             critical=crit,
             risk_bound=float(tree.bound(probs).max()),
         )
-        return tree, normals, bounds, telemetry, detail
+        return tree, normals, bounds, floors, telemetry, detail
 
     def _plausible(self, data: TreeData, solution) -> bool:
         """Finite, bounded (|x| <= 1e4 in the ego-centred frame) and dynamically consistent."""
@@ -675,3 +718,9 @@ class MpcPlanner:
 
 def _with_status(telemetry: PlanTelemetry, status: str) -> PlanTelemetry:
     return replace(telemetry, solver_status=status)
+
+
+def _slack(solution, nodes: np.ndarray) -> float:
+    """Collision and lane slack summed over ``nodes``, metres (the overlap slack of a node is
+    never more than its collision slack: the same rows, less tightened)."""
+    return float(solution.slack[nodes].sum() + solution.lateral_slack[nodes].sum())

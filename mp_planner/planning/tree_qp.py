@@ -8,14 +8,15 @@ the control that leads *into* node v has the same index v (edge v), so V = C + B
 nodes and as many edges. With B = 1 the tree is one trajectory (the single-trajectory
 ablation).
 
-Variables z = [X (V × 4: x, y, ψ, v), U (V × 2: a, δ), s_col (V), s_lat (V)]; the current
-state x₀ is data. Cost ½ zᵀPz + qᵀz; constraints
+Variables z = [X (V × 4: x, y, ψ, v), U (V × 2: a, δ), s_col (V), s_lat (V), s_ovl (V)];
+the current state x₀ is data. Cost ½ zᵀPz + qᵀz; constraints
 
     dynamics   X_v − A_v X_parent(v) − B_v U_v = c_v                (x₀ folded into c)
     collision  n_vrᵀ (x, y)_v + s_col,v ≥ b_vr,   r = 1..R           (R fixed rows a node)
+    overlap    n_vrᵀ (x, y)_v + s_ovl,v ≥ f_vr                       (the same rows untightened)
     lane       |n_vᵀ(x, y)_v − o_v| ≤ L + s_lat,v
     rates      a_v − a_parent ≥ −j dt,  |δ_v − δ_parent| ≤ δ̇ dt       (u_prev at the root)
-    bounds     a ∈ [a_min, a_max],  |δ_v| ≤ δ_max,v,  v ≥ 0,  s_col ≥ 0,  0 ≤ s_lat ≤ cap
+    bounds     a ∈ [a_min, a_max],  |δ_v| ≤ δ_max,v,  v ≥ 0,  s_col, s_ovl ≥ 0,  0 ≤ s_lat ≤ cap
 
 The jerk bound limits how fast braking sets in, not how fast it is released: with both sides,
 a stop (a jumps back to 0 as v reaches 0) made v ≥ 0 infeasible; acceleration ramps are
@@ -25,6 +26,13 @@ Slack enters linearly: an exact L1 penalty, so the QP is always feasible and, on
 exceeds the constraints' multipliers, its solution is the hard problem's whenever that one
 is feasible. One slack per node (not per row) keeps the problem small; it bounds the worst
 row of the node (an L∞ penalty over the node's rows, exact for the same reason).
+
+Two tiers. The collision rows b carry the chance-constraint tightening; the overlap rows f are
+the same separating lines at the mean footprints (margins, no tightening) with their own,
+costlier slack. When wide covariances make every tightened plan infeasible, the solution then
+still keeps the boxes apart at the mean before it trades metres of tightening for progress:
+with one tier a metre of tightening and a metre of overlap cost the same, and the ego drove into
+a car ahead whose tube covered the whole road.
 
 The pattern (which entries of P and of the constraint matrix may be non-zero) never changes:
 inactive collision rows keep their entries with value 0 and bound −∞. Each step fills one
@@ -130,6 +138,8 @@ class TreeData:
         heading_ref, speed_ref: [V] rad, m/s.
         steering_limit: [V] |δ| bound of edge v, rad.
         row_normals: [V, R, 2]; row_bounds: [V, R] (−inf: inactive).
+        row_floors: [V, R] the same rows without tightening (−inf: inactive; None: no overlap
+            tier).
         u_prev: [2] control applied last step.
         lateral_limit, lateral_cap: metres (how far off the reference the centre may be, and
             how much further with slack).
@@ -150,6 +160,7 @@ class TreeData:
     u_prev: np.ndarray
     lateral_limit: float
     lateral_cap: float
+    row_floors: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -165,6 +176,7 @@ class TreeWeights:
     steering_rate: float = 5.0
     slack: float = 300.0  # [1/m] per node, on its worst collision row
     lateral_slack: float = 1000.0  # [1/m] leaving the lane costs more than a collision row
+    overlap_slack: float = 3000.0  # [1/m] per node, on its worst untightened row: boxes overlap
 
 
 @dataclass(frozen=True)
@@ -179,12 +191,14 @@ class TreeLimits:
 
 @dataclass
 class TreeSolution:
-    """states [V, 4], controls [V, 2], collision and lane slack [V]; status; solve seconds."""
+    """states [V, 4], controls [V, 2], collision, lane and overlap slack [V] (metres); status;
+    solve seconds."""
 
     states: np.ndarray
     controls: np.ndarray
     slack: np.ndarray
     lateral_slack: np.ndarray
+    overlap_slack: np.ndarray
     status: str
     seconds: float
     cost: float
@@ -214,11 +228,12 @@ class TreeQp:
         self.settings = dict(settings or {})
         v, r = shape.nodes, shape.rows
         self.parent = shape.parents()
-        self.n_var = 8 * v
+        self.n_var = 9 * v
         self.ix = np.arange(4 * v).reshape(v, 4)  # state variables of node v
         self.iu = 4 * v + np.arange(2 * v).reshape(v, 2)  # control of edge v
         self.isc = 6 * v + np.arange(v)  # collision slack of node v
         self.isl = 7 * v + np.arange(v)  # lane slack of node v
+        self.iso = 8 * v + np.arange(v)  # overlap slack of node v
         self._build_cost_pattern()
         self._build_constraint_pattern(v, r)
         self._solver = None  # PIQP's instance
@@ -273,9 +288,10 @@ class TreeQp:
         # inequalities
         rows, cols = [], []
         col_rows = np.arange(v * r).reshape(v, r)
-        rows += [col_rows.ravel(), col_rows.ravel(), col_rows.ravel()]
-        cols += [np.repeat(ix[:, 0], r), np.repeat(ix[:, 1], r), np.repeat(self.isc, r)]
-        base = v * r
+        for offset, slack in ((0, self.isc), (v * r, self.iso)):  # tightened, then overlap
+            rows += [offset + col_rows.ravel()] * 3
+            cols += [np.repeat(ix[:, 0], r), np.repeat(ix[:, 1], r), np.repeat(slack, r)]
+        base = 2 * v * r
         lane_hi = base + np.arange(v)  # nᵀp − s_lat ≤ o + L
         lane_lo = base + v + np.arange(v)  # nᵀp + s_lat ≥ o − L
         rows += [lane_hi, lane_hi, lane_hi, lane_lo, lane_lo, lane_lo]
@@ -323,6 +339,7 @@ class TreeQp:
         # junction on the likely branch and stood in the way when the unlikely one happened)
         q[self.isc] = w.slack
         q[self.isl] = w.lateral_slack
+        q[self.iso] = w.overlap_slack
         return np.concatenate(vals), q
 
     def _constraints(self, d: TreeData):
@@ -344,13 +361,15 @@ class TreeQp:
         ln = d.lane_normal
         jerk, steer_rate = lim.max_jerk * lim.dt, lim.max_steering_rate * lim.dt
         has = parent >= 0
-        ineq_vals = [n_rows[:, 0], n_rows[:, 1], ones]
+        ineq_vals = [n_rows[:, 0], n_rows[:, 1], ones] * 2
+        floors = d.row_floors if d.row_floors is not None else np.full((v, r), -INF)
         ineq_vals += [ln[:, 0], ln[:, 1], -np.ones(v), ln[:, 0], ln[:, 1], np.ones(v)]
         for _ in (0, 1):
             ineq_vals += [np.ones(v), -np.ones(int(has.sum()))]
         lower = np.concatenate(
             [
                 np.maximum(d.row_bounds.reshape(v * r), INACTIVE_BOUND),
+                np.maximum(floors.reshape(v * r), INACTIVE_BOUND),
                 np.full(v, -INF),
                 d.lane_offset - d.lateral_limit,
                 self._rate_bound(-jerk, d.u_prev[0], root),
@@ -359,7 +378,7 @@ class TreeQp:
         )
         upper = np.concatenate(
             [
-                np.full(v * r, INF),
+                np.full(2 * v * r, INF),
                 d.lane_offset + d.lateral_limit,
                 np.full(v, INF),
                 np.full(v, INF),
@@ -367,7 +386,7 @@ class TreeQp:
             ]
         )
         # rate rows are interleaved (a, δ) per edge in the pattern: reorder the bounds
-        k = v * r + 2 * v
+        k = 2 * v * r + 2 * v
         lower[k:] = np.column_stack([lower[k : k + v], lower[k + v :]]).ravel()
         upper[k:] = np.column_stack([upper[k : k + v], upper[k + v :]]).ravel()
         a_min, a_max = lim.acceleration_range
@@ -377,6 +396,7 @@ class TreeQp:
         x_lo[self.iu[:, 0]], x_hi[self.iu[:, 0]] = a_min, a_max
         x_lo[self.iu[:, 1]], x_hi[self.iu[:, 1]] = -d.steering_limit, d.steering_limit
         x_lo[self.isc] = 0.0
+        x_lo[self.iso] = 0.0
         x_lo[self.isl], x_hi[self.isl] = 0.0, d.lateral_cap
         return b_eq.ravel(), eq_vals, np.concatenate(ineq_vals), lower, upper, x_lo, x_hi
 
@@ -411,6 +431,9 @@ class TreeQp:
                 raise ValueError(f"MPC data {name} is not finite: {value}")
         if np.isnan(data.row_bounds).any() or np.isposinf(data.row_bounds).any():
             raise ValueError("MPC collision bounds hold NaN or +inf")
+        floors = data.row_floors
+        if floors is not None and (np.isnan(floors).any() or np.isposinf(floors).any()):
+            raise ValueError("MPC overlap bounds hold NaN or +inf")
         start = time.perf_counter()
         p_vals, q = self._cost(data)
         b_eq, eq_vals, ineq_vals, lower, upper, x_lo, x_hi = self._constraints(data)
@@ -435,6 +458,7 @@ class TreeQp:
             controls=z[4 * v : 6 * v].reshape(v, 2),
             slack=z[self.isc],
             lateral_slack=z[self.isl],
+            overlap_slack=z[self.iso],
             status=status,
             seconds=seconds,
             cost=cost,

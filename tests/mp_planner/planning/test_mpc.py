@@ -195,3 +195,42 @@ def test_a_solver_failing_on_every_step_ends_in_fallbacks_not_an_exception(fault
     result = run_episode(env, policy, seed=3)
     assert result.steps == 10 and result.fallback_rate == 1.0
     assert policy.last_plan.variant == "emergency" and policy.last_plan.status == "fallback"
+
+
+def _uncertain_crossing(sigma: float, horizon: int = 30) -> Prediction:
+    """One car 30 m ahead crossing the ego's lane from 12 m to the left at 6 m/s (π = 1), its
+    position uncertain by ``sigma`` metres each way."""
+    t = 0.2 * np.arange(1, horizon + 1)
+    cross = np.stack([np.full(horizon, 30.0), 12.0 - 6.0 * t], axis=-1)
+    cov = np.broadcast_to(np.eye(2) * sigma**2, (1, 1, horizon, 2, 2)).copy()
+    return Prediction(np.array([4]), np.ones((1, 1)), cross[None, None], cov)
+
+
+@pytest.mark.parametrize("gate", [True, False])
+def test_the_ego_enters_past_the_yield_line_only_on_a_plan_without_slack(gate):
+    scene = _scene(speed=8.0)  # stops within 8 m at 4 m/s²: 20 m before the line is enough
+    scene = replace(scene, route=replace(scene.route, yield_arc_length=20.0))
+    config = MpcConfig(yield_gate=gate)
+    hold = 20.0 - 2.5 - config.yield_clearance  # the ego's centre holds here
+    clear = MpcPlanner(config).plan(scene, _uncertain_crossing(0.0))
+    assert clear.variant == "plan" and clear.branch_states[0, -1, 0] > 30.0  # a gap: go
+    for sigma in (1.0, 3.0):  # no tightened plan exists: going would need slack
+        plan = MpcPlanner(config).plan(scene, _uncertain_crossing(sigma))
+        assert plan.variant == "soft"
+        reach = plan.branch_states[..., 0].max()
+        if gate:  # every branch holds short of the line, slack spent elsewhere or not
+            assert reach <= hold + 1e-2
+        else:  # the ablation trades the tightening for progress and enters
+            assert reach > hold + 1.0
+
+
+def test_past_the_point_of_no_return_the_gate_lets_the_ego_go_on():
+    scene = _scene(speed=12.0)  # needs 18 m to stop at 4 m/s²; the line is 10 m ahead
+    scene = replace(scene, route=replace(scene.route, yield_arc_length=10.0))
+    planner = MpcPlanner()
+    assert planner._hold_row(scene.route, np.array([0.0, 0.0, 0.0, 12.0]), 0.0, (2.5, 1.0)) is None
+    slow = planner._hold_row(scene.route, np.array([0.0, 0.0, 0.0, 3.0]), 0.0, (2.5, 1.0))
+    normal, bound, s_hold = slow
+    assert s_hold == pytest.approx(10.0 - 2.5 - planner.config.yield_clearance)
+    # the row −xᵀ·p ≥ bound holds exactly up to the hold point
+    assert normal @ np.array([s_hold, 0.0]) == pytest.approx(bound)

@@ -19,6 +19,7 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
     parent = qp.parent
     x, u = cp.Variable((v, 4)), cp.Variable((v, 2))
     sc, sl = cp.Variable(v, nonneg=True), cp.Variable(v, nonneg=True)
+    so = cp.Variable(v, nonneg=True)
     cons, cost = [sl <= d.lateral_cap, x[:, 3] >= MIN_PLANNED_SPEED], 0
     a_min, a_max = lim.acceleration_range
     cons += [u[:, 0] >= a_min, u[:, 0] <= a_max, cp.abs(u[:, 1]) <= d.steering_limit]
@@ -33,6 +34,9 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
         rows = np.isfinite(d.row_bounds[i])
         if rows.any():
             cons.append(d.row_normals[i][rows] @ x[i, :2] + sc[i] >= d.row_bounds[i][rows])
+        floors = np.isfinite(d.row_floors[i])
+        if floors.any():
+            cons.append(d.row_normals[i][floors] @ x[i, :2] + so[i] >= d.row_floors[i][floors])
         om = d.weight[i]
         cost += om * (
             w.lateral * cp.square(lateral)
@@ -43,11 +47,11 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
             + w.acceleration_rate * cp.square(u[i, 0] - u_prev[0])
             + w.steering_rate * cp.square(u[i, 1] - u_prev[1])
         )
-        cost += w.slack * sc[i] + w.lateral_slack * sl[i]
+        cost += w.slack * sc[i] + w.lateral_slack * sl[i] + w.overlap_slack * so[i]
     problem = cp.Problem(cp.Minimize(cost), cons)
     problem.solve(solver=cp.CLARABEL)
     assert problem.status == "optimal"
-    return x.value, u.value, sc.value, float(problem.value)
+    return x.value, u.value, (sc.value, so.value), float(problem.value)
 
 
 def _recorded(steps: int = 12):
@@ -87,7 +91,8 @@ def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver
         np.testing.assert_allclose(got.states[on, :2], x[on, :2], atol=0.05)
         np.testing.assert_allclose(got.states[on, 3], x[on, 3], atol=0.05)
         np.testing.assert_allclose(got.controls[0], u[0], atol=0.05)
-        np.testing.assert_allclose(got.slack[on], slack[on], atol=0.05)
+        np.testing.assert_allclose(got.slack[on], slack[0][on], atol=0.05)
+        np.testing.assert_allclose(got.overlap_slack[on], slack[1][on], atol=0.05)
 
 
 def test_a_branch_that_is_infeasible_alone_does_not_make_the_step_infeasible(recorded):
@@ -127,4 +132,26 @@ def test_the_tree_has_one_fixed_sparsity_pattern():
     steps = planner.shape.steps()
     parent = qp.parent
     assert (steps[parent[parent >= 0]] == steps[parent >= 0] - 1).all()
-    assert qp.ineq_pattern.shape == (v * planner_cfg.max_rows + 4 * v, 8 * v)
+    # two tiers of R collision rows a node, two lane and two rate rows; 9 variables a node
+    assert qp.ineq_pattern.shape == (2 * v * planner_cfg.max_rows + 4 * v, 9 * v)
+
+
+def test_when_the_tightened_rows_cannot_hold_the_untightened_ones_still_do(recorded):
+    planner, problems = recorded
+    d = problems[-1]
+    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
+    forward = np.array([np.cos(d.x0[2]), np.sin(d.x0[2])])
+    stop = d.x0[3] ** 2 / (2.0 * 4.0) + 2.0  # braking at 4 m/s² stops within this, metres
+    normals = np.zeros_like(d.row_normals)
+    normals[:, 0] = -forward
+    bounds = np.full(d.row_bounds.shape, -np.inf)
+    floors = bounds.copy()
+    bounds[:, 0] = 1.0  # tightened: behind the start, which no plan reaches
+    floors[:, 0] = -stop  # untightened: short of a wall the ego can stop before
+    from dataclasses import replace
+
+    got = qp.solve(replace(d, row_normals=normals, row_bounds=bounds, row_floors=floors))
+    assert got.status == "solved"
+    assert got.slack.max() > 0.5  # the tightened row is given up ...
+    assert got.overlap_slack.max() < 1e-3  # ... the boxes stay apart at the mean
+    assert (got.states[:, :2] @ forward <= stop + 1e-3).all()
