@@ -13,9 +13,9 @@ Every speed and scale claim of the product, measured in one run on the machine a
   1, 5, 10, 20, 40 agents, and how the cost scales;
 - ``sampling`` (:mod:`.prediction`): how many CVAE samples reach MultiPath's minADE at K = 16
   on the same test samples (needs ``--data`` and ``--cvae``);
-- ``planner`` (:mod:`.planner`): MPC solve ms (median, p99) per scenario through cvxpy +
-  Clarabel (the default), cvxpy + OSQP and OSQP updated in place, on the same problems, with
-  their agreement;
+- ``planner`` (:mod:`.planner`): the whole of ``plan`` and the QP solve alone (median, p99)
+  per scenario for each solver path (PIQP, the default, and OSQP warm-started, both updated in
+  place) on the same problems, with failed solves and their agreement;
 - ``collector`` (:mod:`.sim`): TorchRL ``Collector`` frames/s with 1 worker against
   ``MultiSyncCollector`` with 2;
 - ``training`` (:mod:`.training`): training steps in process, and with ``--data`` one

@@ -12,10 +12,10 @@ Each policy step, the planner
    into separating-line rows between oriented boxes (:mod:`.footprint`), tightened by
    Φ⁻¹(1 − ε_k)·√(nᵀΣn) (:mod:`.chance`);
 3. solves the whole tree as one always-feasible QP (:mod:`.tree_qp`: exact L1 penalty on the
-   collision and lane slack, and a costlier one on the same rows untightened, so that the mean
-   footprints stay apart when no tightened plan exists), its matrices updated in place; only a
-   failed solve falls back to emergency braking along the route;
-4. before a yield line, enters only on a plan without slack (``yield_gate``): otherwise it
+   collision and lane slack; with ``overlap_tier`` a costlier one on the same rows untightened,
+   so that the mean footprints stay apart when no tightened plan exists), its matrices updated
+   in place; only a failed solve falls back to emergency braking along the route;
+4. with ``yield_gate``, before a yield line, enters only on a plan without slack: otherwise it
    solves once more with the ego held short of the line.
 
 ``branches = 1`` is the single-trajectory ablation: one trajectory that satisfies every kept
@@ -63,6 +63,9 @@ class MpcConfig:
         epsilon: per-agent collision-risk budget ε.
         drop_fraction: share of ε that dropped modes may use (conflicting modes first).
         charge_fraction: largest share of ε the contingency charge of one agent may take.
+        nested_scenarios: branch over the nested partition of the critical agents' outcomes
+            (:mod:`.contingency`: no charge, so any agent with a conflicting mass in (0, 1)
+            can be split) instead of one branch per agent with the union-bound charge.
         agent_radius: agents farther than this from the ego now are ignored, metres.
         acceleration_range: (min, max) planned acceleration, m/s², inside nuPlan's comfort
             limits (−4.05…2.40); the emergency brake uses the vehicle's −5.
@@ -78,6 +81,9 @@ class MpcConfig:
         base_margin: metres added to every collision row.
         follower_distance: agents this far behind the ego (metres, along its heading) that
             drive its way are left out: planning cannot avoid a car from behind.
+        overlap_tier: give the QP the overlap tier (:mod:`.tree_qp`): the same rows
+            untightened with a costlier slack of their own, so that where no tightened plan
+            exists the mean footprints still stay apart.
         yield_gate: before the route's yield line, enter only on a plan that needs no slack
             on any branch: a plan whose likeliest path would cross the line while some node
             needs slack is solved again with a row (in both tiers) that holds the ego's front
@@ -96,6 +102,7 @@ class MpcConfig:
     epsilon: float = 0.05
     drop_fraction: float = 0.5
     charge_fraction: float = 0.5
+    nested_scenarios: bool = False
     agent_radius: float = 50.0
     acceleration_range: tuple[float, float] = (-4.0, 2.3)
     max_jerk: float = 8.0
@@ -107,7 +114,8 @@ class MpcConfig:
     lateral_limit: float = 0.8
     base_margin: float = 0.3
     follower_distance: float = 3.0
-    yield_gate: bool = True
+    overlap_tier: bool = False
+    yield_gate: bool = False
     yield_clearance: float = 1.0
     weights: TreeWeights = field(default_factory=TreeWeights)
     solver: str = "PIQP"
@@ -260,6 +268,7 @@ class MpcPlanner:
             TreeLimits(cfg.acceleration_range, cfg.max_jerk, cfg.max_steering_rate, self.model.dt),
             cfg.solver,
             cfg.solver_settings,
+            cfg.overlap_tier,
         )
         self._paths = np.stack([self.shape.path(b) for b in range(cfg.branches)])  # [B, N]
         self._node_branch = np.full(self.shape.nodes, -1)  # −1: trunk
@@ -656,7 +665,13 @@ class MpcPlanner:
         )
         probs = pred.probs[agents.index]
         tree = build_tree(
-            probs, geometry, cfg.branches, cfg.epsilon, cfg.drop_fraction, cfg.charge_fraction
+            probs,
+            geometry,
+            cfg.branches,
+            cfg.epsilon,
+            cfg.drop_fraction,
+            cfg.charge_fraction,
+            cfg.nested_scenarios,
         )
         in_lane_ahead = (rs > s0) & (
             np.abs(rd) <= cfg.lateral_limit + ego_half[1] + agents.half[:, None, None, 1]

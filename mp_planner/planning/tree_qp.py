@@ -27,17 +27,12 @@ exceeds the constraints' multipliers, its solution is the hard problem's wheneve
 is feasible. One slack per node (not per row) keeps the problem small; it bounds the worst
 row of the node (an L∞ penalty over the node's rows, exact for the same reason).
 
-Two tiers. The collision rows b carry the chance-constraint tightening; the overlap rows f are
-the same separating lines at the mean footprints (margins, no tightening) with their own,
-costlier slack. When wide covariances make every tightened plan infeasible, the solution then
-still keeps the boxes apart at the mean before it trades metres of tightening for progress:
-with one tier a metre of tightening and a metre of overlap cost the same, and the ego drove into
-a car ahead whose tube covered the whole road.
-
-The pattern (which entries of P and of the constraint matrix may be non-zero) never changes:
-inactive collision rows keep their entries with value 0 and bound −∞. Each step fills one
-value array per matrix in a fixed order (:class:`_Pattern`) and the solver is updated in place
-(OSQP warm-started from its last solution).
+Two tiers (``overlap=True``). The collision rows b carry the chance-constraint tightening;
+the overlap rows f are the same separating lines at the mean footprints (margins, no
+tightening) with their own, costlier slack. When wide covariances make every tightened plan
+infeasible, the solution then still keeps the boxes apart at the mean before it trades metres
+of tightening for progress: with one tier a metre of tightening and a metre of overlap cost
+the same, and the ego drove into a car ahead whose tube covered the whole road.
 """
 
 from __future__ import annotations
@@ -212,6 +207,8 @@ class TreeQp:
         weights: cost weights; limits: hard bounds.
         solver: one of :data:`SOLVERS`.
         settings: solver settings (OSQP: eps_abs, eps_rel, max_iter, ...).
+        overlap: build the overlap tier (its rows and slack); without it ``row_floors`` is
+            ignored and the QP is the one-tier problem.
     """
 
     def __init__(
@@ -221,19 +218,22 @@ class TreeQp:
         limits: TreeLimits,
         solver: str = "PIQP",
         settings: dict | None = None,
+        overlap: bool = False,
     ) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"unknown QP solver {solver!r}; choose from {SOLVERS}")
         self.shape, self.weights, self.limits, self.solver_name = shape, weights, limits, solver
         self.settings = dict(settings or {})
+        self.overlap = overlap
         v, r = shape.nodes, shape.rows
+        self.tiers = 2 if overlap else 1
         self.parent = shape.parents()
-        self.n_var = 9 * v
+        self.n_var = (8 + overlap) * v
         self.ix = np.arange(4 * v).reshape(v, 4)  # state variables of node v
         self.iu = 4 * v + np.arange(2 * v).reshape(v, 2)  # control of edge v
         self.isc = 6 * v + np.arange(v)  # collision slack of node v
         self.isl = 7 * v + np.arange(v)  # lane slack of node v
-        self.iso = 8 * v + np.arange(v)  # overlap slack of node v
+        self.iso = 8 * v + np.arange(v if overlap else 0)  # overlap slack of node v
         self._build_cost_pattern()
         self._build_constraint_pattern(v, r)
         self._solver = None  # PIQP's instance
@@ -288,10 +288,10 @@ class TreeQp:
         # inequalities
         rows, cols = [], []
         col_rows = np.arange(v * r).reshape(v, r)
-        for offset, slack in ((0, self.isc), (v * r, self.iso)):  # tightened, then overlap
+        for offset, slack in ((0, self.isc), (v * r, self.iso))[: self.tiers]:  # then overlap
             rows += [offset + col_rows.ravel()] * 3
             cols += [np.repeat(ix[:, 0], r), np.repeat(ix[:, 1], r), np.repeat(slack, r)]
-        base = 2 * v * r
+        base = self.tiers * v * r
         lane_hi = base + np.arange(v)  # nᵀp − s_lat ≤ o + L
         lane_lo = base + v + np.arange(v)  # nᵀp + s_lat ≥ o − L
         rows += [lane_hi, lane_hi, lane_hi, lane_lo, lane_lo, lane_lo]
@@ -361,15 +361,15 @@ class TreeQp:
         ln = d.lane_normal
         jerk, steer_rate = lim.max_jerk * lim.dt, lim.max_steering_rate * lim.dt
         has = parent >= 0
-        ineq_vals = [n_rows[:, 0], n_rows[:, 1], ones] * 2
+        ineq_vals = [n_rows[:, 0], n_rows[:, 1], ones] * self.tiers
         floors = d.row_floors if d.row_floors is not None else np.full((v, r), -INF)
+        tiers = [d.row_bounds, floors][: self.tiers]
         ineq_vals += [ln[:, 0], ln[:, 1], -np.ones(v), ln[:, 0], ln[:, 1], np.ones(v)]
         for _ in (0, 1):
             ineq_vals += [np.ones(v), -np.ones(int(has.sum()))]
         lower = np.concatenate(
             [
-                np.maximum(d.row_bounds.reshape(v * r), INACTIVE_BOUND),
-                np.maximum(floors.reshape(v * r), INACTIVE_BOUND),
+                *[np.maximum(b.reshape(v * r), INACTIVE_BOUND) for b in tiers],
                 np.full(v, -INF),
                 d.lane_offset - d.lateral_limit,
                 self._rate_bound(-jerk, d.u_prev[0], root),
@@ -378,7 +378,7 @@ class TreeQp:
         )
         upper = np.concatenate(
             [
-                np.full(2 * v * r, INF),
+                np.full(self.tiers * v * r, INF),
                 d.lane_offset + d.lateral_limit,
                 np.full(v, INF),
                 np.full(v, INF),
@@ -386,7 +386,7 @@ class TreeQp:
             ]
         )
         # rate rows are interleaved (a, δ) per edge in the pattern: reorder the bounds
-        k = 2 * v * r + 2 * v
+        k = self.tiers * v * r + 2 * v
         lower[k:] = np.column_stack([lower[k : k + v], lower[k + v :]]).ravel()
         upper[k:] = np.column_stack([upper[k : k + v], upper[k + v :]]).ravel()
         a_min, a_max = lim.acceleration_range
@@ -458,7 +458,7 @@ class TreeQp:
             controls=z[4 * v : 6 * v].reshape(v, 2),
             slack=z[self.isc],
             lateral_slack=z[self.isl],
-            overlap_slack=z[self.iso],
+            overlap_slack=z[self.iso] if self.overlap else np.zeros(v),
             status=status,
             seconds=seconds,
             cost=cost,

@@ -34,7 +34,7 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
         rows = np.isfinite(d.row_bounds[i])
         if rows.any():
             cons.append(d.row_normals[i][rows] @ x[i, :2] + sc[i] >= d.row_bounds[i][rows])
-        floors = np.isfinite(d.row_floors[i])
+        floors = np.isfinite(d.row_floors[i]) & qp.overlap
         if floors.any():
             cons.append(d.row_normals[i][floors] @ x[i, :2] + so[i] >= d.row_floors[i][floors])
         om = d.weight[i]
@@ -75,11 +75,11 @@ def recorded():
     return _recorded()
 
 
-@pytest.mark.parametrize("solver", ["PIQP", "OSQP"])
-def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver):
+@pytest.mark.parametrize("solver, overlap", [("PIQP", False), ("PIQP", True), ("OSQP", True)])
+def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver, overlap):
     planner, problems = recorded
     settings = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 100000} if solver == "OSQP" else {}
-    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, solver, settings)
+    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, solver, settings, overlap)
     assert any(np.isfinite(d.row_bounds).any() for d in problems)  # agents were in the rows
     for d in problems[::3]:  # one solver instance, updated in place from problem to problem
         got = qp.solve(d)
@@ -132,14 +132,17 @@ def test_the_tree_has_one_fixed_sparsity_pattern():
     steps = planner.shape.steps()
     parent = qp.parent
     assert (steps[parent[parent >= 0]] == steps[parent >= 0] - 1).all()
-    # two tiers of R collision rows a node, two lane and two rate rows; 9 variables a node
-    assert qp.ineq_pattern.shape == (2 * v * planner_cfg.max_rows + 4 * v, 9 * v)
+    # R collision rows a node, two lane and two rate rows; 8 variables a node
+    assert qp.ineq_pattern.shape == (v * planner_cfg.max_rows + 4 * v, 8 * v)
+    # the overlap tier adds R rows and a slack a node
+    two = MpcPlanner(MpcConfig(overlap_tier=True)).qp
+    assert two.ineq_pattern.shape == (2 * v * planner_cfg.max_rows + 4 * v, 9 * v)
 
 
 def test_when_the_tightened_rows_cannot_hold_the_untightened_ones_still_do(recorded):
     planner, problems = recorded
     d = problems[-1]
-    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
+    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP", overlap=True)
     forward = np.array([np.cos(d.x0[2]), np.sin(d.x0[2])])
     stop = d.x0[3] ** 2 / (2.0 * 4.0) + 2.0  # braking at 4 m/s² stops within this, metres
     normals = np.zeros_like(d.row_normals)
