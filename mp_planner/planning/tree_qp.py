@@ -33,6 +33,11 @@ tightening) with their own, costlier slack. When wide covariances make every tig
 infeasible, the solution then still keeps the boxes apart at the mean before it trades metres
 of tightening for progress: with one tier a metre of tightening and a metre of overlap cost
 the same, and the ego drove into a car ahead whose tube covered the whole road.
+
+The pattern (which entries of P and of the constraint matrix may be non-zero) never changes:
+inactive collision rows keep their entries with value 0 and bound −∞. Each step fills one
+value array per matrix in a fixed order (:class:`_Pattern`) and the solver is updated in place
+(OSQP warm-started from its last solution).
 """
 
 from __future__ import annotations
