@@ -452,8 +452,9 @@ def rollout(
 
 
 def provenance() -> dict[str, object]:
-    """What produced a table: the git commit (``dirty`` if the tree had changes) and the
-    versions that change closed-loop behaviour."""
+    """What produced a table: the git commit (``dirty`` if the tree had changes), the versions
+    that change closed-loop behaviour, and torch's CPU kernels (``torch_cpu``: AVX2, AVX512,
+    ...; they round differently, which can change a seeded episode's outcome)."""
     import subprocess
     from importlib.metadata import PackageNotFoundError, version
 
@@ -479,7 +480,15 @@ def provenance() -> dict[str, object]:
             versions[name] = version(name)
         except PackageNotFoundError:
             versions[name] = None
-    return {"commit": commit, "dirty": dirty, "python": sys.version.split()[0], **versions}
+    import torch
+
+    return {
+        "commit": commit,
+        "dirty": dirty,
+        "python": sys.version.split()[0],
+        **versions,
+        "torch_cpu": torch.backends.cpu.get_cpu_capability(),
+    }
 
 
 def _fmt_rate(s: dict, key: str) -> str:

@@ -42,6 +42,7 @@ value array per matrix in a fixed order (:class:`_Pattern`) and the solver is up
 
 from __future__ import annotations
 
+import importlib
 import time
 from dataclasses import dataclass
 
@@ -79,6 +80,25 @@ class _Pattern:
             raise ValueError(f"expected {self.count} values, got {values.shape}")
         self.matrix.data = np.bincount(self.inverse, weights=values, minlength=self.nnz)
         return self.matrix
+
+
+def portable_piqp():
+    """PIQP's portable build (``piqp.piqp_python``), whatever the CPU.
+
+    ``import piqp`` loads the package's AVX-512 or AVX2 build where the CPU has one. The builds
+    round differently, and on a hard step near the iteration cap that decides solved or not
+    (an emergency brake), so seeded closed-loop runs — the committed references, the table's
+    episodes — ended differently on an AVX2-only and an AVX-512 machine. The portable build
+    gives every x86-64 machine the same plans; its median solve time was within 1 % of the
+    AVX2 build's on 120 recorded planner QPs (2-core AMD EPYC).
+    """
+    try:
+        return importlib.import_module("piqp.piqp_python")
+    except ImportError as error:
+        raise ImportError(
+            "PIQP's portable build piqp.piqp_python is missing from the installed piqp; "
+            "the planner pins it for machine-independent plans (pyproject: piqp>=0.6,<0.8)"
+        ) from error
 
 
 @dataclass(frozen=True)
@@ -501,8 +521,7 @@ class TreeQp:
         return (result.x if solved else None), ("solved" if status == "solved" else status), cost
 
     def _solve_piqp(self, p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi):
-        import piqp
-
+        piqp = portable_piqp()
         if self._solver is None:
             self._solver = piqp.SparseSolver()
             # the planner needs centimetres, not PIQP's default 1e-8: fewer iterations, and

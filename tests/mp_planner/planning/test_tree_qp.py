@@ -9,7 +9,7 @@ import pytest
 
 import envs
 from mp_planner.planning.mpc import MpcConfig
-from mp_planner.planning.tree_qp import MIN_PLANNED_SPEED, TreeQp
+from mp_planner.planning.tree_qp import MIN_PLANNED_SPEED, TreeQp, portable_piqp
 from policies import make_policy
 
 
@@ -158,3 +158,11 @@ def test_when_the_tightened_rows_cannot_hold_the_untightened_ones_still_do(recor
     assert got.slack.max() > 0.5  # the tightened row is given up ...
     assert got.overlap_slack.max() < 1e-3  # ... the boxes stay apart at the mean
     assert (got.states[:, :2] @ forward <= stop + 1e-3).all()
+
+
+def test_piqp_runs_its_portable_build_whatever_the_cpu(recorded):
+    # the AVX2 / AVX-512 builds round differently and changed seeded closed-loop outcomes
+    planner, problems = recorded
+    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
+    assert qp.solve(problems[0]).status == "solved"
+    assert type(qp._solver) is portable_piqp().SparseSolver
