@@ -75,3 +75,45 @@ def test_a_checkpoint_of_another_kind_or_horizon_is_refused(checkpoint):
 def test_a_missing_default_checkpoint_says_how_to_train_one():
     with pytest.raises(FileNotFoundError, match=r"python -m mp_planner\.train --model regression"):
         make_predictor("regression")
+
+
+def test_with_a_radius_only_the_agents_near_the_ego_are_predicted_in_one_window(
+    dataset_dir, tmp_path, monkeypatch
+):
+    from mp_planner.predictors import learned
+
+    torch.manual_seed(0)
+    config = tiny_config(raster={"size": 128, "resolution": 1.0})  # windows of half side 56 m
+    net = PredictionNet(config, torch.randn(4, config.horizon, 2) * 5).eval()
+    checkpoint = save_checkpoint(tmp_path / "wide.pt", net)
+    scene = load_dataset(dataset_dir).scene("train", 5)  # agents 25 to 73 m from the ego
+    everyone = make_predictor("multipath", checkpoint=checkpoint).predict(scene)
+    near = make_predictor("multipath", checkpoint=checkpoint)
+    near.radius = 40.0
+    windows = []
+
+    def counting(items):
+        windows.append(len(items))
+        return collate_windows(items)
+
+    monkeypatch.setattr(learned, "collate_windows", counting)
+    pred = near.predict(scene)
+    offset = scene.current_xy - scene.current_xy[scene.ego_index]
+    inside = [a for a in range(scene.num_agents) if a != scene.ego_index]
+    inside = [a for a in inside if np.hypot(*offset[a]) <= 40.0]
+    assert inside and len(inside) < scene.num_agents - 1  # the scene has both kinds
+    assert pred.track_ids.tolist() == scene.track_ids[inside].tolist()
+    assert windows == [1]  # one ego-centred raster for all of them
+    # the same predictions as among every agent's (up to float32 sums over other batches)
+    rows = [everyone.track_ids.tolist().index(t) for t in pred.track_ids]
+    assert np.allclose(pred.means, everyone.means[rows], atol=1e-3)
+    assert np.allclose(pred.probs, everyone.probs[rows], atol=1e-5)
+
+
+def test_a_radius_must_be_a_positive_distance(checkpoint):
+    predictor = make_predictor("multipath", checkpoint=checkpoint)
+    for bad in (0.0, -5.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="radius must be a distance > 0 m or None"):
+            predictor.radius = bad
+    predictor.radius = None
+    assert predictor.radius is None
