@@ -67,10 +67,27 @@ def nearest_anchor(
     return np.argmin(d2, axis=1)
 
 
-def mean_nearest_distance(futures: np.ndarray, anchors: np.ndarray) -> float:
-    """Mean over futures of the per-step L2 distance (ADE, metres) to the nearest anchor."""
-    k_hat = nearest_anchor(futures, anchors)
-    diff = np.asarray(futures) - np.asarray(anchors)[k_hat]
+def speed_scales(speeds: np.ndarray, min_speed: float) -> np.ndarray:
+    """[M] s = max(speed, min_speed) m/s: the factor of speed-scaled anchors (see
+    :class:`~mp_planner.models.config.ModelConfig`, ``anchor_speed_scale``)."""
+    if not min_speed > 0:
+        raise ValueError(f"min_speed must be > 0 m/s, got {min_speed}")
+    return np.maximum(np.asarray(speeds, dtype=np.float64), min_speed)
+
+
+def mean_nearest_distance(
+    futures: np.ndarray, anchors: np.ndarray, scales: np.ndarray | None = None
+) -> float:
+    """Mean over futures of the per-step L2 distance (ADE, metres) to the nearest anchor;
+    with ``scales`` [M] (speed-scaled anchors) future m's anchors are scales[m] · anchors."""
+    futures = np.asarray(futures, dtype=np.float64)
+    if scales is None:
+        k_hat = nearest_anchor(futures, anchors)
+        diff = futures - np.asarray(anchors)[k_hat]
+    else:
+        s = np.asarray(scales, dtype=np.float64)[:, None, None]
+        k_hat = nearest_anchor(futures / s, anchors)  # the same argmin as in metres
+        diff = futures - s * np.asarray(anchors)[k_hat]
     return float(np.linalg.norm(diff, axis=-1).mean())
 
 
@@ -231,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m mp_planner.anchors --data DIR --k 16 --method kmeans --out anchors.pt``."""
     import argparse
 
-    from mp_planner.cli import non_negative_int, positive_int
+    from mp_planner.cli import non_negative_int, positive_float, positive_int
 
     parser = argparse.ArgumentParser(
         prog="python -m mp_planner.anchors",
@@ -248,6 +265,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--out", required=True, help="torch file for the anchors")
     parser.add_argument("--png", default=None, help="picture of the anchors over the futures")
+    parser.add_argument(
+        "--speed-scale",
+        type=positive_float,
+        default=None,
+        metavar="MIN_SPEED",
+        help="fit anchors per unit of speed (futures / max(speed, MIN_SPEED m/s)), as a model "
+        "with anchor_speed_scale uses them; the reported ADE is in metres, scaled back",
+    )
     args = parser.parse_args(argv)
 
     from mp_planner.data.loader import PredictionSamples
@@ -257,30 +282,38 @@ def main(argv: list[str] | None = None) -> int:
         dataset = load_dataset(args.data)
     except (FileNotFoundError, DatasetError) as err:
         parser.error(str(err))
-    train = PredictionSamples(dataset, "train").agent_frame_futures()
-    val = (
-        PredictionSamples(dataset, "val").agent_frame_futures() if "val" in dataset.splits else None
-    )
+    names = [name for name in ("train", "val") if name in dataset.splits]
+    splits = {name: PredictionSamples(dataset, name) for name in names}
+    futures = {name: part.agent_frame_futures() for name, part in splits.items()}
+    scales = {
+        name: speed_scales(part.current_speeds(), args.speed_scale) if args.speed_scale else None
+        for name, part in splits.items()
+    }
+    train = futures["train"]
     if len(train) == 0:
         parser.error(f"{args.data} has no complete train futures to fit anchors on")
+    fitted_on = train if scales["train"] is None else train / scales["train"][:, None, None]
     try:
-        anchors = fit(args.method, train, args.k, args.seed)
+        anchors = fit(args.method, fitted_on, args.k, args.seed)
     except ValueError as err:
         parser.error(str(err))
+    per = f", per unit of speed (>= {args.speed_scale:g} m/s)" if args.speed_scale else ""
     print(
-        f"{args.method} anchors on {len(train)} complete train futures; ADE to the nearest anchor:"
+        f"{args.method} anchors{per} on {len(train)} complete train futures; ADE to the nearest "
+        "anchor:"
     )
     print(f"{'K':>4}{'train m':>10}{'val m':>10}")
     for k in (8, 16, 32, 64):
         if args.method == "enumerated" or k > len(train):
             continue
-        a = anchors if k == args.k else fit(args.method, train, k, args.seed)
+        a = anchors if k == args.k else fit(args.method, fitted_on, k, args.seed)
+        fit_train = mean_nearest_distance(train, a, scales["train"])
         v = (
-            f"{mean_nearest_distance(val, a):>10.2f}"
-            if val is not None and len(val)
+            f"{mean_nearest_distance(futures['val'], a, scales['val']):>10.2f}"
+            if "val" in futures and len(futures["val"])
             else f"{'-':>10}"
         )
-        print(f"{k:>4}{mean_nearest_distance(train, a):>10.2f}{v}")
+        print(f"{k:>4}{fit_train:>10.2f}{v}")
     save_anchors(
         args.out,
         anchors,
@@ -290,10 +323,12 @@ def main(argv: list[str] | None = None) -> int:
         dataset=str(args.data),
         horizon=int(anchors.shape[1]),
         dt=float(dataset.meta["dt"]),
+        speed_scale=args.speed_scale,
     )
     print(f"wrote {args.out}")
     if args.png:
-        print(f"wrote {draw(train, anchors, args.png, f'{args.method}, K = {len(anchors)}')}")
+        title = f"{args.method}, K = {len(anchors)}" + (" (per m/s)" if args.speed_scale else "")
+        print(f"wrote {draw(fitted_on, anchors, args.png, title)}")
     return 0
 
 

@@ -2,7 +2,9 @@
 --out CKPT``.
 
 Offline, batches of scene windows (:mod:`mp_planner.data.windows`) are drawn from a dataset's
-train split in a seeded order (a fresh permutation per epoch). The learning rate warms up
+train split in a seeded order, each scenario in its quota of every epoch (``--quotas``, equal
+shares by default: :mod:`mp_planner.data.quotas`). ``--patience`` stops once validation has
+stopped improving and keeps the best model in ``--export``. The learning rate warms up
 linearly, then decays with a cosine to zero (as the paper). Every ``--checkpoint-every`` steps
 and at the end a checkpoint is written atomically to ``--out`` with the optimizer state, the
 step and the RNG state, so that ``--resume`` continues where it stopped and reaches the same
@@ -41,6 +43,7 @@ from mp_planner.cli import (
     positive_int,
     scenario_names,
 )
+from mp_planner.data.quotas import parse_quotas, quota_batches
 from mp_planner.models.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from mp_planner.models.config import MODEL_KINDS, ModelConfig
 from mp_planner.models.losses import ASSIGNMENTS, cvae_loss, mixture_loss
@@ -74,7 +77,7 @@ def compute_loss(
         assign_to="anchors" if module.config.uses_anchors else "predictions",
         assignment=assignment,
         learn_sigma=module.config.has_covariance,
-        anchors=module.head.anchors if module.config.uses_anchors else None,
+        anchors=out["anchors"] if module.config.uses_anchors else None,
     )
 
 
@@ -106,6 +109,11 @@ def quick_validation(net: PredictionNet, batches) -> dict[str, float]:
         "val_ade": float(np.concatenate(ade).mean()) if n else float("nan"),
         "val_min_ade_5": float(np.concatenate(min_ade).mean()) if n else float("nan"),
     }
+
+
+def best_validation(history: list[dict]) -> dict | None:
+    """The record of ``history`` with the lowest validation minADE_5 (the first of equals)."""
+    return min(history, key=lambda r: r["val_min_ade_5"], default=None)
 
 
 class StopRequest:
@@ -194,6 +202,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="leave after this step with a resumable checkpoint (jobs with a time limit); "
         "--resume continues the same schedule",
+    )
+    parser.add_argument(
+        "--quotas",
+        default="equal",
+        help="each scenario's share of the training windows: 'equal', 'data' (the train "
+        "split's own mix) or weights such as 'highway=2,merge=2,intersection=1,roundabout=1'",
+    )
+    parser.add_argument(
+        "--patience",
+        type=positive_int,
+        default=None,
+        help="stop once validation minADE_5 has not improved for this many validations; "
+        "--export then holds the best model (written at each improvement)",
     )
     parser.add_argument("--batch-size", type=positive_int, default=16, help="windows per batch")
     parser.add_argument("--lr", type=positive_float, default=1e-3)
@@ -369,6 +390,21 @@ def main(argv: list[str] | None = None) -> int:
                 config.heading_normalization,
             )
 
+    shares = None
+    if train_set is not None:
+        window_scenarios = train_set.window_scenarios
+        present = [n for i, n in enumerate(train_set.scenarios) if (window_scenarios == i).any()]
+        try:
+            quotas = parse_quotas(args.quotas, present)
+        except ValueError as err:
+            parser.error(f"--quotas: {err} (scenarios with train windows: {', '.join(present)})")
+        if quotas is not None:
+            shares = {train_set.scenarios.index(n): q for n, q in quotas.items()}
+    if resume_state is not None:
+        saved_quotas = resume_state["meta"].get("quotas", "data")  # older runs: the data's mix
+        if saved_quotas != args.quotas:
+            parser.error(f"--resume: {args.out} was trained with --quotas {saved_quotas!r}")
+
     anchors = None
     if config.uses_anchors:
         if resume_state is not None:
@@ -377,9 +413,16 @@ def main(argv: list[str] | None = None) -> int:
             from mp_planner.anchors import load_anchors
 
             try:
-                values, _ = load_anchors(args.anchors)
+                values, info = load_anchors(args.anchors)
             except (FileNotFoundError, ValueError) as err:
                 parser.error(f"--anchors: {err}")
+            per_speed = config.anchor_min_speed if config.anchor_speed_scale else None
+            if info.get("speed_scale") != per_speed:
+                parser.error(
+                    f"--anchors {args.anchors} were fitted with --speed-scale "
+                    f"{info.get('speed_scale')}, the model needs {per_speed} (its "
+                    "anchor_speed_scale and anchor_min_speed)"
+                )
             if values.shape[:2] != (config.num_modes, config.horizon):
                 parser.error(
                     f"--anchors {args.anchors} holds K, T = {values.shape[:2]}, the model needs "
@@ -387,11 +430,14 @@ def main(argv: list[str] | None = None) -> int:
                 )
             anchors = torch.from_numpy(np.asarray(values)).float()
         else:
-            from mp_planner.anchors import kmeans
+            from mp_planner.anchors import kmeans, speed_scales
 
             if train_set is None:
                 parser.error("online training of multipath needs --anchors or --data to fit them")
             futures = train_set.output_frame_futures()
+            if config.anchor_speed_scale:  # anchors per unit of speed: fit the futures / s
+                scales = speed_scales(train_set.current_speeds(), config.anchor_min_speed)
+                futures = futures / scales[:, None, None]
             if len(futures) < config.num_modes:
                 parser.error(
                     f"{len(futures)} complete train futures, fewer than K = {config.num_modes}"
@@ -464,6 +510,7 @@ def main(argv: list[str] | None = None) -> int:
             "seed": args.seed,
             "online": bool(args.online),
             "assignment": args.assignment,
+            "quotas": args.quotas,
             "validation": history_log,
             "parameters": count_parameters(net),
             "versions": {"torch": torch.__version__},
@@ -486,7 +533,17 @@ def main(argv: list[str] | None = None) -> int:
         s = start_step
         while True:
             epoch, within = divmod(s, batches_per_epoch)
-            plan = epoch_batches(len(train_set), args.batch_size, args.seed, epoch)
+            if shares is None:
+                plan = epoch_batches(len(train_set), args.batch_size, args.seed, epoch)
+            else:
+                plan = quota_batches(
+                    window_scenarios,
+                    shares,
+                    args.batch_size,
+                    batches_per_epoch * world,
+                    args.seed,
+                    epoch,
+                )
             plan = plan[rank::world][:batches_per_epoch][within:]
             loader = DataLoader(
                 train_set,
@@ -509,6 +566,7 @@ def main(argv: list[str] | None = None) -> int:
     model.train()
     samples, t0 = 0, time.perf_counter()
     stop = StopRequest(enabled=world == 1)
+    patience_out = False
     try:
         with stop:
             for batch in batches:
@@ -539,9 +597,21 @@ def main(argv: list[str] | None = None) -> int:
                         f"step {step}: val loss {record['val_loss']:.3f}, "
                         f"ADE {record['val_ade']:.2f} m, minADE_5 {record['val_min_ade_5']:.2f} m"
                     )
-                if step % args.checkpoint_every == 0:
+                    if args.patience is not None:
+                        best = best_validation(history_log)
+                        if best is record and args.export:
+                            save_checkpoint(args.export, net, training_meta())
+                        if len(history_log) - 1 - history_log.index(best) >= args.patience:
+                            kept = f"{args.export} holds" if args.export else "it was"
+                            tqdm.write(
+                                f"no better validation minADE_5 for {args.patience} "
+                                f"validations: stopping; the best model ({kept} step "
+                                f"{best['step']}'s)"
+                            )
+                            patience_out = True
+                if step % args.checkpoint_every == 0 or patience_out:
                     checkpoint()
-                if stop.requested:
+                if stop.requested or patience_out:
                     break
     except KeyboardInterrupt:  # a second Ctrl-C, or any under torchrun: mid-step, not saved
         bar.close()
@@ -564,10 +634,14 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     bar.close()
     elapsed = time.perf_counter() - t0
-    checkpoint()
-    if rank == 0 and args.export:
+    if not patience_out:
+        checkpoint()
+    if rank == 0 and args.export and args.patience is None:
         save_checkpoint(args.export, net, training_meta())
         print(f"exported {args.export} (no optimizer state)")
+    elif rank == 0 and args.export:
+        best = best_validation(history_log)
+        print(f"{args.export} holds the best validation's model (step {best['step']})")
     if rank == 0:
         print(
             f"trained {config.kind} for {step} steps: {samples * world / max(elapsed, 1e-9):.0f} "

@@ -109,6 +109,10 @@ class PredictionSamples(TorchDataset):
         default): the input of :mod:`mp_planner.anchors`."""
         return local_futures(self.scenes, self.samples, True, complete_only)
 
+    def current_speeds(self, complete_only: bool = True) -> np.ndarray:
+        """[M] the agents' speeds now (m/s), aligned with :meth:`agent_frame_futures`."""
+        return current_speeds(self.scenes, self.samples, complete_only)
+
 
 def local_futures(
     scenes: dict, samples: dict, rotate: bool = True, complete_only: bool = True
@@ -125,3 +129,9 @@ def local_futures(
     if complete_only:
         futures = futures[samples["future_valid"].all(axis=1)]
     return futures
+
+
+def current_speeds(scenes: dict, samples: dict, complete_only: bool = True) -> np.ndarray:
+    """[M] each sample's agent speed now, m/s, in the order of :func:`local_futures`."""
+    speed = scenes["agents"][samples["scene"], samples["slot"], -1, 3].astype(np.float64)
+    return speed[samples["future_valid"].all(axis=1)] if complete_only else speed

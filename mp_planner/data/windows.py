@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
-from mp_planner.data.loader import local_futures
+from mp_planner.data.loader import current_speeds, local_futures
 from mp_planner.data.storage import Dataset
 from mp_planner.geometry import to_agent_frame
 from mp_planner.raster import Rasterizer
@@ -186,6 +186,12 @@ class SceneWindows(TorchDataset):
     def num_samples(self) -> int:
         return len(self.samples["scene"])
 
+    @property
+    def window_scenarios(self) -> np.ndarray:
+        """[W] the scenario index (into ``scenarios``) of each window."""
+        scene = np.array([w[0] for w in self.windows], dtype=np.int64)
+        return self.scenes["scenario"][scene].astype(np.int64)
+
     def __len__(self) -> int:
         return len(self.windows)
 
@@ -221,3 +227,7 @@ class SceneWindows(TorchDataset):
             self.scenes, self.samples, self.heading_normalization, complete_only
         )
         return futures.astype(np.float32)
+
+    def current_speeds(self, complete_only: bool = True) -> np.ndarray:
+        """[M] the agents' speeds now (m/s), aligned with :meth:`output_frame_futures`."""
+        return current_speeds(self.scenes, self.samples, complete_only)

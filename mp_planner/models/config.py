@@ -63,6 +63,13 @@ class ModelConfig:
         heading_normalization: rotate crops and outputs to the agent's heading (off: keep the
             world axes; outputs in a world-aligned frame at the agent).
         road_context: feed the road channels (off: they are zeroed, agents only).
+        anchor_speed_scale: anchors per unit of speed (seconds of travel): agent a's anchor k
+            is s_a · a_k, s_a = max(its current speed, ``anchor_min_speed``) m/s, fitted by
+            k-means on futures divided by s (off: the paper's anchors in metres). One straight
+            anchor then fits constant speed at any speed; the hard assignment is unchanged
+            (the nearest scaled anchor is the nearest anchor in the normalized space).
+        anchor_min_speed: the floor of s, m/s (a standing agent's anchors are those of one
+            driving this fast).
     """
 
     kind: str = "multipath"
@@ -83,6 +90,8 @@ class ModelConfig:
     cvae_units: int = 32
     heading_normalization: bool = True
     road_context: bool = True
+    anchor_speed_scale: bool = False
+    anchor_min_speed: float = 2.0
 
     def __post_init__(self) -> None:
         if self.kind not in MODEL_KINDS:
@@ -97,6 +106,10 @@ class ModelConfig:
             value = getattr(self, name)
             if int(value) != value or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not self.anchor_min_speed > 0:
+            raise ValueError(f"anchor_min_speed must be > 0 m/s, got {self.anchor_min_speed}")
+        if self.anchor_speed_scale and not self.uses_anchors:
+            raise ValueError(f"{self.kind} has no anchors to scale (anchor_speed_scale)")
         if not self.crop_extent > 0:
             raise ValueError(f"crop_extent must be > 0 m, got {self.crop_extent}")
         extent = self.raster.size * self.raster.resolution

@@ -76,7 +76,8 @@ def mixture_loss(
     if assign_to == "anchors":
         if anchors is None:
             raise ValueError("assign_to='anchors' needs the anchors")
-        assigned = sequence_sq_distance(future, anchors[None], mask).argmin(-1)
+        anchors = anchors if anchors.ndim == 4 else anchors[None]  # [1 or A, K, T, 2]
+        assigned = sequence_sq_distance(future, anchors, mask).argmin(-1)
     elif assign_to == "predictions":
         assigned = sequence_sq_distance(future, mean.detach(), mask).argmin(-1)
     else:

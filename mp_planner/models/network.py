@@ -156,8 +156,10 @@ class MixtureHead(nn.Module):
     """Agent feature -> K logits and K × T × 5 (μx, μy, log σx, log σy, ρ).
 
     Means are ``anchors + offset`` (anchors: a [K, T, 2] buffer, zero for the anchor-free
-    kinds). log σ is clamped to :data:`LOG_SIGMA_RANGE` by a scaled tanh (its gradient never
-    vanishes at a hard clip) and ρ = :data:`RHO_LIMIT` · tanh(·).
+    kinds; with ``anchor_speed_scale`` each agent's are scaled by its speed, see
+    :class:`~mp_planner.models.config.ModelConfig`). log σ is clamped to
+    :data:`LOG_SIGMA_RANGE` by a scaled tanh (its gradient never vanishes at a hard clip)
+    and ρ = :data:`RHO_LIMIT` · tanh(·).
     """
 
     def __init__(self, config: ModelConfig, anchors: torch.Tensor | None = None) -> None:
@@ -170,17 +172,30 @@ class MixtureHead(nn.Module):
         if tuple(anchors.shape) != (k, t, 2):
             raise ValueError(f"anchors must be [{k}, {t}, 2], got {tuple(anchors.shape)}")
         self.register_buffer("anchors", anchors.float().clone())
+        self.speed_scale, self.min_speed = config.anchor_speed_scale, config.anchor_min_speed
         nn.init.zeros_(self.out.bias)
         self.out.weight.data.mul_(0.1)
 
-    def forward(self, feature: torch.Tensor) -> dict[str, torch.Tensor]:
+    def agent_anchors(self, speed: torch.Tensor | None) -> torch.Tensor:
+        """The anchors in metres: [1, K, T, 2], or [A, K, T, 2] scaled by ``speed`` [A] m/s."""
+        if not self.speed_scale:
+            return self.anchors[None]
+        if speed is None:
+            raise ValueError("speed-scaled anchors need the agents' speeds")
+        return self.anchors[None] * speed.clamp(min=self.min_speed)[:, None, None, None]
+
+    def forward(
+        self, feature: torch.Tensor, speed: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         raw = self.out(feature)
         logits, rest = raw[:, : self.k], raw[:, self.k :].reshape(-1, self.k, self.t, 5)
         lo, hi = LOG_SIGMA_RANGE
         mid, span = 0.5 * (hi + lo), 0.5 * (hi - lo)
+        anchors = self.agent_anchors(speed)
         return {
             "logits": logits,  # [A, K]
-            "mean": self.anchors + rest[..., :2] * POSITION_SCALE,  # [A, K, T, 2]
+            "anchors": anchors,  # [1 or A, K, T, 2] metres
+            "mean": anchors + rest[..., :2] * POSITION_SCALE,  # [A, K, T, 2]
             "log_sigma": mid + span * torch.tanh((rest[..., 2:4] - mid) / span),  # [A, K, T, 2]
             "rho": RHO_LIMIT * torch.tanh(rest[..., 4]),  # [A, K, T]
         }
@@ -258,7 +273,7 @@ class PredictionNet(nn.Module):
         feature = self.agent_features(batch)
         if isinstance(self.head, CVAEHead):
             return {"feature": feature}
-        return self.head(feature)
+        return self.head(feature, batch["speed"])
 
 
 def count_parameters(module: nn.Module) -> int:

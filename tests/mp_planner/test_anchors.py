@@ -106,3 +106,46 @@ def test_cli_fits_saves_and_draws(dataset_dir, tmp_path, capsys):
     with pytest.raises(SystemExit):
         anchors.main(["--data", str(tmp_path / "none"), "--out", str(out)])
     assert "no dataset directory at" in capsys.readouterr().err
+
+
+def test_speed_scaled_anchors_fit_constant_speed_at_every_speed():
+    # straight constant-speed futures at 5..30 m/s: one anchor per unit of speed fits them all
+    t = 0.2 * np.arange(1, 11)
+    speeds = np.linspace(5.0, 30.0, 26)
+    futures = np.stack([np.column_stack([v * t, 0 * t]) for v in speeds])
+    scales = anchors.speed_scales(speeds, 2.0)
+    one = anchors.kmeans(futures / scales[:, None, None], 1)
+    assert anchors.mean_nearest_distance(futures, one, scales) < 1e-9
+    assert anchors.mean_nearest_distance(futures, anchors.kmeans(futures, 1)) > 5.0
+    # below the floor the scale is the floor
+    assert anchors.speed_scales(np.array([0.0, 1.0, 3.0]), 2.0).tolist() == [2.0, 2.0, 3.0]
+    with pytest.raises(ValueError, match="min_speed must be > 0"):
+        anchors.speed_scales(speeds, 0.0)
+
+
+def test_cli_fits_anchors_per_unit_of_speed_and_train_checks_them(dataset_dir, tmp_path, capsys):
+    from mp_planner.train import main as train_main
+
+    out = tmp_path / "per_speed.pt"
+    argv = ["--data", str(dataset_dir), "--k", "4", "--out", str(out), "--speed-scale", "2"]
+    assert anchors.main(argv) == 0
+    assert anchors.load_anchors(str(out))[1]["speed_scale"] == 2.0
+    assert "per unit of speed (>= 2 m/s)" in capsys.readouterr().out
+    # a model in metres refuses them
+    with pytest.raises(SystemExit):
+        train_main(
+            [
+                "--data",
+                str(dataset_dir),
+                "--out",
+                str(tmp_path / "m.pt"),
+                "--num-modes",
+                "4",
+                "--anchors",
+                str(out),
+                "--steps",
+                "1",
+                "--no-progress",
+            ]
+        )
+    assert "fitted with --speed-scale 2.0, the model needs None" in capsys.readouterr().err

@@ -121,3 +121,20 @@ def test_config_round_trips_through_a_dict():
     config = tiny_config(heading_normalization=False)
     assert ModelConfig.from_dict(config.to_dict()) == config
     assert np.isclose(config.window_half_extent, 0.5 * (64 - 16))
+
+
+def test_speed_scaled_anchors_are_the_anchors_times_the_agents_speed():
+    config = ModelConfig(num_modes=2, horizon=3, hidden=4, anchor_speed_scale=True)
+    anchors = torch.arange(12.0).reshape(2, 3, 2)
+    head = MixtureHead(config, anchors)
+    speed = torch.tensor([10.0, 0.5])  # the second below anchor_min_speed (2 m/s)
+    out = head(torch.zeros(2, 4), speed)
+    assert torch.allclose(out["mean"][0], 10.0 * anchors)
+    assert torch.allclose(out["mean"][1], config.anchor_min_speed * anchors)
+    assert torch.equal(out["anchors"], out["mean"])  # zero offsets: the scaled anchors
+    with pytest.raises(ValueError, match="need the agents' speeds"):
+        head(torch.zeros(2, 4))
+    with pytest.raises(ValueError, match="regression has no anchors to scale"):
+        ModelConfig(kind="regression", num_modes=1, anchor_speed_scale=True)
+    with pytest.raises(ValueError, match="anchor_min_speed must be > 0"):
+        ModelConfig(anchor_speed_scale=True, anchor_min_speed=0.0)

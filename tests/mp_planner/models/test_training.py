@@ -222,3 +222,38 @@ def test_export_writes_the_final_weights_without_optimizer_state(dataset_dir, tm
     assert ship["meta"] == run["meta"] and ship["meta"]["steps"] == 2
     for key, value in run["state_dict"].items():
         assert torch.equal(ship["state_dict"][key], value), key
+
+
+def test_patience_stops_after_validations_without_improvement_and_exports_the_best(
+    dataset_dir, tmp_path, monkeypatch
+):
+    import mp_planner.train as train
+
+    scripted = iter([1.0, 0.8, 0.9, 0.85, 0.7, 0.6])  # best at the 2nd validation (step 6)
+    monkeypatch.setattr(
+        train,
+        "quick_validation",
+        lambda net, batches: {"val_loss": 0.0, "val_ade": 0.0, "val_min_ade_5": next(scripted)},
+    )
+    ship = tmp_path / "best.pt"
+    _train(
+        dataset_dir, tmp_path / "run.pt", "--steps", "30", "--patience", "2", "--export", str(ship)
+    )
+    run, best = load_checkpoint(tmp_path / "run.pt"), load_checkpoint(ship)
+    assert run[1]["steps"] == 12  # stopped at the 4th validation, 2 after the best
+    assert best[1]["steps"] == 6 and [r["step"] for r in best[1]["validation"]] == [3, 6]
+    assert any(not torch.equal(best[0].state_dict()[k], v) for k, v in run[0].state_dict().items())
+
+
+def test_resume_with_other_quotas_is_refused(dataset_dir, tmp_path, capsys):
+    _train(dataset_dir, tmp_path / "run.pt", "--steps", "2", "--quotas", "data")
+    with pytest.raises(SystemExit) as err:
+        _train(dataset_dir, tmp_path / "run.pt", "--steps", "4", "--resume")
+    assert err.value.code == 2
+    assert "was trained with --quotas 'data'" in capsys.readouterr().err
+
+
+def test_bad_quotas_name_the_scenarios_that_have_windows(dataset_dir, tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        _train(dataset_dir, tmp_path / "run.pt", "--steps", "2", "--quotas", "highway=1")
+    assert "scenarios with train windows: merge" in capsys.readouterr().err
