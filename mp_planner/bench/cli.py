@@ -9,7 +9,12 @@ from tqdm import tqdm
 import envs
 from mp_planner.bench.memory import rollout_memory
 from mp_planner.bench.planner import bench_solvers
-from mp_planner.bench.prediction import bench_prediction, bench_raster, bench_sampling
+from mp_planner.bench.prediction import (
+    bench_inference,
+    bench_prediction,
+    bench_raster,
+    bench_sampling,
+)
 from mp_planner.bench.sim import bench_collector, bench_env, bench_policy
 from mp_planner.bench.soak import soak
 from mp_planner.bench.training import bench_training, bench_training_scaling
@@ -150,7 +155,7 @@ def format_report(report: dict, policy: str) -> str:
         lines.append(f"raster, {n:>2} agents: {r['ms_per_scene']:.2f} ms per highway scene")
     prediction = report.get("prediction", {})
     for n, r in prediction.items():
-        if n != "scaling":
+        if n not in ("scaling", "in_range"):
             lines.append(
                 f"multipath predict, {n:>2} agents: {r['ms_per_scene']:.1f} ms per scene "
                 f"({r['ms_per_agent']:.2f} ms per agent)"
@@ -161,6 +166,17 @@ def format_report(report: dict, policy: str) -> str:
             f"  cost ≈ {s['fixed_ms']:.1f} ms + {s['marginal_ms_per_agent']:.2f} ms per agent; "
             f"log-log slope {s['log_log_slope']:.2f}"
         )
+    if "in_range" in prediction:
+        r = prediction["in_range"]
+        lines.append(
+            f"closed-loop predict, {r['agents']} agents within {r['radius_m']:g} m (one raster):"
+        )
+        for name, o in r["options"].items():
+            ratio = _fmt(o["ratio_to_fp32"], ".2f")
+            lines.append(
+                f"  {name:<24}{o['ms_per_scene']:>7.1f} ms  × {ratio} of fp32; max |Δμ| "
+                f"{o['max_mean_diff_m']:.1e} m, max |Δπ| {o['max_prob_diff']:.1e}"
+            )
     sampling = report.get("sampling")
     if sampling and "skipped" not in sampling:
         curve = ", ".join(f"{c}: {v:.2f}" for c, v in sampling["cvae_curve"].items())
@@ -275,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
         report["raster"] = bench_raster(10 if quick else 200)
     if "prediction" in sections:
         report["prediction"] = bench_prediction(args.checkpoint, 5 if quick else 100)
+        report["prediction"]["in_range"] = bench_inference(args.checkpoint, 5 if quick else 100)
     if "sampling" in sections:
         if args.data and args.cvae:
             report["sampling"] = bench_sampling(

@@ -185,3 +185,101 @@ def bench_sampling(
         "cvae_samples_needed_above": None if needed is not None else max(counts),
         "ratio_above": None if needed is not None else max(counts) / k,
     }
+
+
+def _in_range(scene, agents: int, radius: float):
+    """The ego and its ``agents`` nearest agents, their offsets from the ego scaled down
+    uniformly so that all of them lie within ``radius`` metres (a dense in-range scene for
+    timing; highway traffic is too sparse for 20 agents within a planner's 50 m)."""
+    from dataclasses import replace
+
+    offset = scene.current_xy - scene.current_xy[scene.ego_index]
+    order = np.argsort(np.hypot(offset[:, 0], offset[:, 1]), kind="stable")[: agents + 1]
+    cut = replace(
+        scene,
+        track_ids=scene.track_ids[order],
+        xy=scene.xy[order],
+        heading=scene.heading[order],
+        speed=scene.speed[order],
+        length=scene.length[order],
+        width=scene.width[order],
+        valid=scene.valid[order],
+    )
+    ego = cut.current_xy[[0]][:, None]  # the ego is its own nearest agent: row 0
+    reach = float(np.hypot(*(cut.current_xy - cut.current_xy[0]).T).max())
+    shrink = min(1.0, 0.95 * radius / max(reach, 1e-9))
+    return replace(cut, xy=ego + (cut.xy - ego) * shrink)
+
+
+INFERENCE_OPTIONS = (
+    "fp32",
+    "channels_last",
+    "folded_bn",
+    "folded_bn_channels_last",
+    "two_threads",
+    "bf16",
+)
+
+
+def bench_inference(
+    checkpoint: str | None, scenes: int, agents: int = 20, options=INFERENCE_OPTIONS
+) -> dict[str, object]:
+    """Closed-loop prediction as the MPC policy calls it: only the agents within the
+    planner's radius (``MpcConfig.agent_radius``), one ego-centred raster, one pass, on
+    dense highway scenes of the ego + ``agents`` in range (:func:`_in_range`), median ms per
+    ``predict`` for each inference option, side by side on the same scenes, with each
+    option's largest deviation from fp32 (metres of a mean, probability):
+
+    - ``fp32``: as shipped (inference mode, one torch thread);
+    - ``channels_last``: weights and inputs in NHWC memory layout;
+    - ``folded_bn``: batch norms folded into the convolutions (:func:`fold_batch_norms`);
+    - ``two_threads``: two torch threads instead of one;
+    - ``bf16``: bfloat16 autocast.
+    """
+    import contextlib
+
+    import torch
+
+    from mp_planner.models.network import fold_batch_norms
+    from mp_planner.planning.mpc import MpcConfig
+    from mp_planner.predictors import make_predictor
+
+    radius = MpcConfig().agent_radius
+    frames = [_in_range(s, agents, radius) for s in _highway_scenes(scenes, vehicles=agents + 25)]
+    base = make_predictor("multipath", checkpoint=checkpoint, calibrated=False)
+    base.radius = radius
+    reference = [base.predict(s) for s in frames]
+    out: dict[str, object] = {"agents": agents, "radius_m": radius, "options": {}}
+    for name in options:
+        predictor = make_predictor(
+            "multipath",
+            checkpoint=checkpoint,
+            calibrated=False,
+            threads=2 if name == "two_threads" else 1,
+        )
+        predictor.radius = radius
+        if "folded_bn" in name:
+            predictor.net = fold_batch_norms(predictor.net)
+        if "channels_last" in name:
+            predictor.net = predictor.net.to(memory_format=torch.channels_last)
+        autocast = (
+            torch.autocast("cpu", dtype=torch.bfloat16)
+            if name == "bf16"
+            else contextlib.nullcontext()
+        )
+        with autocast:
+            ms = _warm_median_ms(predictor.predict, frames, agents)
+            got = [predictor.predict(s) for s in frames]
+        out["options"][name] = {
+            "ms_per_scene": ms,
+            "max_mean_diff_m": max(
+                float(np.abs(g.means - r.means).max()) for g, r in zip(got, reference, strict=True)
+            ),
+            "max_prob_diff": max(
+                float(np.abs(g.probs - r.probs).max()) for g, r in zip(got, reference, strict=True)
+            ),
+        }
+    fp32 = out["options"].get("fp32", {}).get("ms_per_scene")
+    for r in out["options"].values():
+        r["ratio_to_fp32"] = None if not fp32 else r["ms_per_scene"] / fp32
+    return out

@@ -121,8 +121,22 @@ def crop_agents(
         ],
         dim=1,
     )  # [A, 2, 3]: output (u, v) in [-1, 1]² -> input normalized (x, y)
-    grid = F.affine_grid(theta, [len(pose), features.shape[1], crop_size, crop_size], False)
-    return F.grid_sample(features[window], grid, mode="bilinear", align_corners=False)
+    n, channels = crop_size, features.shape[1]
+    grid = F.affine_grid(theta, [len(pose), channels, n, n], False)  # [A, n, n, 2]
+    # each map is sampled once for all of its agents (their grids stacked along the rows):
+    # indexing features[window] copied a whole map per agent, the pass's costliest copy
+    order = torch.argsort(window, stable=True)
+    counts = torch.bincount(window, minlength=len(features)).tolist()
+    pieces, start = [], 0
+    for b, m in enumerate(counts):
+        if m:
+            stacked = grid[order[start : start + m]].reshape(1, m * n, n, 2)
+            sampled = F.grid_sample(
+                features[b : b + 1], stacked, mode="bilinear", align_corners=False
+            )  # [1, F, m·n, n]
+            pieces.append(sampled.reshape(channels, m, n, n).transpose(0, 1))
+            start += m
+    return torch.cat(pieces)[torch.argsort(order)]
 
 
 class AgentEncoder(nn.Module):
@@ -274,6 +288,28 @@ class PredictionNet(nn.Module):
         if isinstance(self.head, CVAEHead):
             return {"feature": feature}
         return self.head(feature, batch["speed"])
+
+
+def fold_batch_norms(net: nn.Module) -> nn.Module:
+    """A copy of ``net`` for inference with every batch norm folded into the convolution
+    before it (``torch.nn.utils.fusion.fuse_conv_bn_eval``): one op fewer per conv, the
+    same function up to float rounding. The copy is in eval mode; ``net`` is unchanged."""
+    import copy
+
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    folded = copy.deepcopy(net).eval()
+    for module in folded.modules():
+        if isinstance(module, BasicBlock):
+            module.conv1 = fuse_conv_bn_eval(module.conv1, module.bn1)
+            module.conv2 = fuse_conv_bn_eval(module.conv2, module.bn2)
+            module.bn1, module.bn2 = nn.Identity(), nn.Identity()
+        if isinstance(module, nn.Sequential):
+            for i in range(len(module) - 1):
+                conv, bn = module[i], module[i + 1]
+                if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                    module[i], module[i + 1] = fuse_conv_bn_eval(conv, bn), nn.Identity()
+    return folded
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -37,22 +37,22 @@ def scene_agents(scene: Scene) -> np.ndarray:
 
 
 @contextmanager
-def one_torch_thread():
-    """Runs the block on one torch thread, then restores the count.
+def torch_threads(count: int = 1):
+    """Runs the block on ``count`` torch threads, then restores the count.
 
     A convolution's sums differ in their last bits with the number of threads, and in closed
-    loop such bits can move a plan (and an episode) by a step; on one thread a seeded episode
-    is the same whether it runs in this process, in a worker, or under any ``torch`` thread
-    setting. (Rounding the outputs does not do it: among thousands of values a few always lie
-    within the bit error of a rounding boundary.)
+    loop such bits can move a plan (and an episode) by a step; on a fixed count (one, by
+    default) a seeded episode is the same whether it runs in this process, in a worker, or
+    under any ``torch`` thread setting. (Rounding the outputs does not do it: among thousands
+    of values a few always lie within the bit error of a rounding boundary.)
     """
     threads = torch.get_num_threads()
-    if threads != 1:
-        torch.set_num_threads(1)
+    if threads != count:
+        torch.set_num_threads(count)
     try:
         yield
     finally:
-        if threads != 1:
+        if threads != count:
             torch.set_num_threads(threads)
 
 
@@ -67,6 +67,8 @@ class NetworkPredictor(Predictor):
         calibrated: scale Σ by the checkpoint's fitted ``meta["sigma_scale"]`` (the scene's
             scenario, else ``"default"``; see :mod:`mp_planner.calibrate`), if it has one.
         samples: trajectories the CVAE draws per agent (default: its K); CVAE only.
+        threads: torch threads of a forward pass (fixed, so that results do not depend on
+            the process's thread setting).
 
     Attributes:
         sigma_scale: the applied scales by scenario (empty: raw Σ).
@@ -82,7 +84,11 @@ class NetworkPredictor(Predictor):
         seed: int = 0,
         calibrated: bool = True,
         samples: int | None = None,
+        threads: int = 1,
     ) -> None:
+        if int(threads) != threads or threads < 1:
+            raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
+        self.threads = int(threads)
         path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{self.kind}.pt"
         if checkpoint is None and not path.exists():
             raise FileNotFoundError(
@@ -146,7 +152,7 @@ class NetworkPredictor(Predictor):
                 order.append(members)
         batch = collate_windows(items)
         generator = torch.Generator().manual_seed(self.seed + scene.step)
-        with torch.inference_mode(), one_torch_thread():
+        with torch.inference_mode(), torch_threads(self.threads):
             out = mixture(self.net, batch, generator, self.samples)
             origin = torch.from_numpy(agents[idx[np.concatenate(order)], -1, :2])
             means, cov = to_world(

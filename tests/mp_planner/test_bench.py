@@ -84,8 +84,13 @@ def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset
     common = ["--quick", "--json", str(out), "--no-progress"]
     assert bench.main([*common, "--checkpoint", str(mp), "--only", "prediction"]) == 0
     report = json.loads(out.read_text())
+    in_range = report["prediction"].pop("in_range")
     assert set(report["prediction"]) == {"1", "5", "10", "20", "40", "scaling"}
     assert all(r["ms_per_scene"] > 0 for k, r in report["prediction"].items() if k != "scaling")
+    options = in_range["options"]
+    assert set(options) == set(bench.prediction.INFERENCE_OPTIONS) and in_range["agents"] == 20
+    assert options["fp32"]["max_mean_diff_m"] == 0 and options["fp32"]["ratio_to_fp32"] == 1
+    assert all(o["ms_per_scene"] > 0 and o["max_mean_diff_m"] < 1.0 for o in options.values())
     args = ["--data", str(dataset_dir), "--cvae", str(cvae), "--checkpoint", str(mp5)]
     assert bench.main([*common, *args, "--epoch", "--only", "sampling", "training"]) == 0
     report = json.loads(out.read_text())

@@ -138,3 +138,22 @@ def test_speed_scaled_anchors_are_the_anchors_times_the_agents_speed():
         ModelConfig(kind="regression", num_modes=1, anchor_speed_scale=True)
     with pytest.raises(ValueError, match="anchor_min_speed must be > 0"):
         ModelConfig(anchor_speed_scale=True, anchor_min_speed=0.0)
+
+
+def test_folding_batch_norms_keeps_the_function_and_leaves_the_net_alone():
+    from mp_planner.models.network import fold_batch_norms
+
+    torch.manual_seed(0)
+    config = tiny_config()
+    net = PredictionNet(config, torch.randn(4, config.horizon, 2)).eval()
+    for m in net.modules():  # non-trivial statistics, as after training
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-1, 1), m.running_var.uniform_(0.5, 2)
+            m.weight.data.uniform_(0.5, 2), m.bias.data.uniform_(-1, 1)
+    folded = fold_batch_norms(net)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    assert sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules()) > 0
+    raster = torch.rand(2, 13, 64, 64)
+    with torch.no_grad():
+        a, b = net.scene(raster), folded.scene(raster)
+    assert torch.allclose(a, b, atol=1e-5) and not torch.equal(a, b)
