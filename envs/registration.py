@@ -1,23 +1,8 @@
-"""gymnasium registration of the scenario presets (safe to call more than once)."""
+"""gymnasium registration of the scenario presets: :mod:`mp_planner.gym_ids` (``import
+mp_planner`` registers them too, without importing this package)."""
 
 from __future__ import annotations
 
-import gymnasium as gym
+from mp_planner.gym_ids import ENV_IDS, register_envs
 
-from envs.scenarios import SCENARIOS
-
-ENV_IDS: dict[str, str] = {name: f"mp_planner/{name.capitalize()}-v0" for name in SCENARIOS}
-"""Scenario name -> gymnasium id, e.g. ``"intersection" -> "mp_planner/Intersection-v0"``."""
-
-
-def register_envs() -> None:
-    """Registers every id of :data:`ENV_IDS`; ids already registered are left as they are."""
-    for name, env_id in ENV_IDS.items():
-        if env_id in gym.registry:
-            continue
-        gym.register(
-            id=env_id,
-            entry_point="envs.driving_env:DrivingEnv",
-            kwargs={"scenario": name},
-            disable_env_checker=True,
-        )
+__all__ = ["ENV_IDS", "register_envs"]
