@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterator
@@ -27,8 +28,23 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise
 
 
+def finite_or_null(data: object) -> object:
+    """``data`` with every NaN or infinite float replaced by None: standard JSON has no NaN
+    (Python writes a bare ``NaN`` that strict parsers reject); ``null`` reads back as None,
+    which ``np.array(..., dtype=float)`` turns into NaN again."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {key: finite_or_null(value) for key, value in data.items()}
+    if isinstance(data, list | tuple):
+        return [finite_or_null(value) for value in data]
+    return data
+
+
 def write_json_atomic(path: str | Path, data: object) -> Path:
-    """Writes ``data`` as JSON to a temporary file beside ``path``, then renames it over."""
+    """Writes ``data`` as standard JSON (non-finite numbers as ``null``) to a temporary file
+    beside ``path``, then renames it over."""
+    text = json.dumps(finite_or_null(data), indent=2, sort_keys=True, allow_nan=False)
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+        tmp.write_text(text + "\n")
     return Path(path)

@@ -48,7 +48,8 @@ class EpisodeResult:
         steps: policy steps driven.
         mean_speed_mps: mean ego speed.
         progress_m: metres along the route from start to end.
-        min_ttc_s: smallest constant-velocity time to collision over the steps (inf: none).
+        min_ttc_s: smallest constant-velocity time to collision over the steps (inf: none;
+            null in the JSON, which has no infinity).
         ttc_below_0_95_frac: share of steps with TTC < 0.95 s.
         min_distance_m: smallest centre-to-centre distance to another vehicle.
         jerk_rms: RMS longitudinal jerk, m/s³.
@@ -92,6 +93,18 @@ class EpisodeResult:
     failure: str = ""
     collided_with: int = -1
     collision_side: str = ""
+
+    def __post_init__(self) -> None:
+        # a record read back from its JSON (EpisodeResult(**e)): null was inf for the "no
+        # conflict / nobody near" minima and NaN (not measured) for the rest
+        for name in ("min_ttc_s", "min_distance_m"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, float("inf"))
+        for name in ("policy_ms_median", "policy_ms_p99", "plan_ms_median", "plan_ms_p99"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, float("nan"))
+        if self.predict_ms_median is None:
+            object.__setattr__(self, "predict_ms_median", float("nan"))
 
 
 def _scene_safety(scene) -> tuple[float, float]:
