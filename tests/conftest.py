@@ -1,8 +1,19 @@
-"""Shared fixtures."""
+"""Shared fixtures, and the hypothesis profile of the whole suite."""
 
 from __future__ import annotations
 
 import pytest
+from hypothesis import HealthCheck, settings
+
+# No per-example deadline: a property's first example pays lazy imports (scipy.stats) and on a
+# busy shared machine any example can take longer than hypothesis's 200 ms; the properties are
+# about values, and the suite's time is watched by --durations in CI. Derandomized, so a run
+# is repeatable; `pytest --hypothesis-profile explore` searches wider.
+settings.register_profile(
+    "mp_planner", deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.register_profile("explore", deadline=None, max_examples=1000)
+settings.load_profile("mp_planner")
 
 
 def pytest_collection_modifyitems(config, items):
