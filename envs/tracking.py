@@ -1,9 +1,11 @@
 """Persistent track ids and state histories for highway-env vehicles.
 
 highway-env vehicles carry no id, and intersection spawns and removes vehicles every step.
-A vehicle is the same Python object from step to step, so tracks are keyed by object identity;
-the table keeps a reference to every vehicle it has seen in the episode so that no identity
-(and hence no track id) is ever reused within it.
+The table writes each vehicle's track id onto the vehicle itself, as (the table's token, id):
+a deep copy or a pickle of the environment copies the vehicles with their ids and the table
+with its token (one shared object in either), so a copied environment keeps tracking the same
+vehicles under the same ids (keys by ``id(vehicle)`` changed with every copy: the ego's track
+id jumped and its history turned invalid). The token keeps another table's ids apart.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from collections import deque
 import numpy as np
 
 STATE_SIZE = 4  # x [m], y [m], heading [rad], speed [m/s]
+TRACK_ATTRIBUTE = "_mp_planner_track"  # on each vehicle: (the table's token, track id)
 
 
 class TrackTable:
@@ -31,8 +34,7 @@ class TrackTable:
     def reset(self) -> None:
         """Forgets every track (a new episode); ids restart at 0."""
         self._next_id = 0
-        self._ids: dict[int, int] = {}
-        self._seen: list[object] = []  # keeps identities alive: ids are never reused
+        self._token = object()  # a new episode: vehicles tagged in the last one are strangers
         self._states: dict[int, deque[tuple[int, np.ndarray]]] = {}
         self._step = -1
 
@@ -58,13 +60,11 @@ class TrackTable:
 
     def track_id(self, vehicle: object) -> int:
         """The vehicle's track id, assigning the next free one on first sight."""
-        key = id(vehicle)
-        tid = self._ids.get(key)
-        if tid is None:
+        token, tid = getattr(vehicle, TRACK_ATTRIBUTE, (None, None))
+        if token is not self._token:
             tid = self._next_id
             self._next_id += 1
-            self._ids[key] = tid
-            self._seen.append(vehicle)
+            setattr(vehicle, TRACK_ATTRIBUTE, (self._token, tid))
         return tid
 
     def histories(self, track_ids: list[int]) -> tuple[np.ndarray, np.ndarray]:

@@ -222,3 +222,27 @@ def test_a_non_finite_simulator_state_raises_naming_the_step_and_agent():
     env.tracks.histories = corrupted
     with pytest.raises(ValueError, match=rf"highway step 2: agent {tid} has a non-finite speed"):
         env.step(np.zeros(2))
+
+
+@pytest.mark.parametrize("scenario", envs.SCENARIOS)
+def test_a_deep_copied_or_pickled_env_steps_exactly_like_the_original(scenario):
+    import copy
+    import pickle
+
+    env = envs.make(scenario)
+    env.reset(seed=3)
+    for _ in range(3):
+        before, *_ = env.step(ZERO)
+    twins = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        action = rng.uniform(-0.3, 0.3, 2).astype(np.float32)
+        obs, _, term, trunc, _ = env.step(action)
+        for twin in twins:
+            twin_obs, _, twin_term, twin_trunc, _ = twin.step(action)
+            assert (twin_term, twin_trunc) == (term, trunc)
+            for key, value in obs.items():
+                np.testing.assert_array_equal(twin_obs[key], value, err_msg=key)
+        if term or trunc:
+            break
+    assert obs["track_ids"][0] == before["track_ids"][0]  # the ego (slot 0) keeps its track
