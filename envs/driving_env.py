@@ -198,6 +198,14 @@ class DrivingEnv(gym.Env):
     def render(self):
         if self.render_mode is None:
             raise RuntimeError("render() needs render_mode='rgb_array'")
+        if self.sim.viewer is None:
+            from highway_env.envs.common.graphics import EnvViewer
+
+            self.sim.viewer = EnvViewer(self.sim)
+        # highway-env draws nothing under SDL_VIDEODRIVER=dummy, the usual headless setting
+        # (its viewer disables itself there and rgb_array frames came back black); drawing
+        # into an off-screen surface needs no display
+        self.sim.viewer.enabled = True
         return self.sim.render()
 
     def close(self):

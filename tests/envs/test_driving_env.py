@@ -246,3 +246,24 @@ def test_a_deep_copied_or_pickled_env_steps_exactly_like_the_original(scenario):
         if term or trunc:
             break
     assert obs["track_ids"][0] == before["track_ids"][0]  # the ego (slot 0) keeps its track
+
+
+def test_render_draws_the_real_frame_under_the_dummy_video_driver():
+    import os
+
+    code = (
+        "import hashlib, envs\n"
+        "env = envs.make('merge', render_mode='rgb_array'); env.reset(seed=0)\n"
+        "frame = env.render(); print(frame.shape, int(frame.max()), "
+        "hashlib.sha256(frame.tobytes()).hexdigest())\n"
+    )
+    frames = []
+    for driver in ("dummy", None):
+        env = {k: v for k, v in os.environ.items() if k != "SDL_VIDEODRIVER"}
+        env.update({"SDL_VIDEODRIVER": driver} if driver else {})
+        run = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300
+        )
+        assert run.returncode == 0, run.stderr
+        frames.append(run.stdout.strip())
+    assert frames[0] == frames[1] and " 255 " in frames[0]  # not black: the same frame
