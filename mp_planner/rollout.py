@@ -607,7 +607,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="highway-env config overrides as a JSON object, e.g. '{\"vehicles_count\": 30}'",
     )
-    parser.add_argument("--json", default=None, help="write summaries and episodes here")
+    parser.add_argument(
+        "--json",
+        default=None,
+        help="write summaries and episodes here: a list with one group per (scenario, policy)",
+    )
     parser.add_argument(
         "--gif",
         default=None,
@@ -710,7 +714,7 @@ def main(argv: list[str] | None = None) -> int:
         if named:
             print(f"failures {g['scenario']} {g['policy']}: {named}")
     if args.json:
-        write_json_atomic(args.json, groups[0] if len(groups) == 1 else groups)
+        write_json_atomic(args.json, groups)  # always a list, one group per (scenario, policy)
         print(f"wrote {args.json}")
     if failures:
         print(f"\n{len(failures)} episode(s) FAILED (not in the table):", file=sys.stderr)

@@ -30,7 +30,9 @@ def test_rollout_cli_writes_results(tmp_path, capsys):
     out = tmp_path / "r.json"
     argv = ["--scenario", "merge", "--episodes", "2", "--json", str(out), "--no-progress"]
     assert rollout.main(argv) == 0
-    data = json.loads(out.read_text())
+    groups = json.loads(out.read_text())
+    assert isinstance(groups, list) and len(groups) == 1  # one shape, however many groups
+    data = groups[0]
     assert {"scenario", "policy", "episodes", "seed", "summary", "per_episode"} <= set(data)
     assert [e["seed"] for e in data["per_episode"]] == [10000, 10001]
     summary = data["summary"]
@@ -179,7 +181,7 @@ def test_an_episode_that_raises_is_reported_with_its_seed_and_the_others_finish(
     err = capsys.readouterr().err
     assert "merge idm seed 2: RuntimeError: injected fault" in err
     assert "fails_on_seed_2" in err  # the worker's traceback comes back
-    report = json.loads(out.read_text())
+    (report,) = json.loads(out.read_text())
     assert [e["seed"] for e in report["per_episode"]] == [0, 1, 3]
     assert [f["seed"] for f in report["failed"]] == [2] and report["summary"]["episodes"] == 3
     failures = []
@@ -201,7 +203,7 @@ def test_ctrl_c_keeps_and_writes_the_finished_episodes(workers, monkeypatch, tmp
     argv += ["--duration", "1", "--workers", str(workers), "--json", str(out), "--no-progress"]
     assert rollout.main(argv) == 130
     assert "interrupted:" in capsys.readouterr().err
-    report = json.loads(out.read_text())
+    (report,) = json.loads(out.read_text())
     seeds = [e["seed"] for e in report["per_episode"]]
     assert report["interrupted"] is True and report["failed"] == [] and 2 not in seeds
     assert seeds == ([0, 1] if workers == 1 else [0, 1, 3])
@@ -264,7 +266,7 @@ def test_every_failed_episode_has_a_failure_class_and_the_json_its_provenance(tm
         ]
     )
     assert code == 0
-    group = json.loads(out.read_text())
+    (group,) = json.loads(out.read_text())
     episode = group["per_episode"][0]
     assert episode["outcome"] == "timeout" and episode["failure"].startswith("timeout-")
     assert group["summary"]["failures"][episode["failure"]] == 1
