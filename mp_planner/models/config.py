@@ -69,7 +69,8 @@ class ModelConfig:
             anchor then fits constant speed at any speed; the hard assignment is unchanged
             (the nearest scaled anchor is the nearest anchor in the normalized space).
         anchor_min_speed: the floor of s, m/s (a standing agent's anchors are those of one
-            driving this fast).
+            driving this fast). 4 m/s: of floors 1, 2 and 4 on the README's dataset (K = 16,
+            k-means on the train split), it left the val futures nearest to an anchor.
     """
 
     kind: str = "multipath"
@@ -91,7 +92,7 @@ class ModelConfig:
     heading_normalization: bool = True
     road_context: bool = True
     anchor_speed_scale: bool = False
-    anchor_min_speed: float = 2.0
+    anchor_min_speed: float = 4.0
 
     def __post_init__(self) -> None:
         if self.kind not in MODEL_KINDS:

@@ -127,7 +127,7 @@ def test_speed_scaled_anchors_are_the_anchors_times_the_agents_speed():
     config = ModelConfig(num_modes=2, horizon=3, hidden=4, anchor_speed_scale=True)
     anchors = torch.arange(12.0).reshape(2, 3, 2)
     head = MixtureHead(config, anchors)
-    speed = torch.tensor([10.0, 0.5])  # the second below anchor_min_speed (2 m/s)
+    speed = torch.tensor([10.0, 0.5])  # the second below anchor_min_speed (4 m/s)
     out = head(torch.zeros(2, 4), speed)
     assert torch.allclose(out["mean"][0], 10.0 * anchors)
     assert torch.allclose(out["mean"][1], config.anchor_min_speed * anchors)
