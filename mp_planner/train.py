@@ -46,7 +46,8 @@ from mp_planner.cli import (
 from mp_planner.data.quotas import parse_quotas, quota_batches
 from mp_planner.models.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from mp_planner.models.config import MODEL_KINDS, ModelConfig
-from mp_planner.models.losses import ASSIGNMENTS, cvae_loss, mixture_loss
+from mp_planner.models.kinds import get_kind
+from mp_planner.models.losses import ASSIGNMENTS
 from mp_planner.models.network import PredictionNet, count_parameters
 from mp_planner.models.outputs import mixture
 
@@ -62,23 +63,9 @@ def lr_at(step: int, total: int, warmup: int, base: float) -> float:
 def compute_loss(
     net: PredictionNet, batch: dict[str, torch.Tensor], assignment: str = "hard"
 ) -> dict[str, torch.Tensor]:
-    """The loss of the model's kind on a collated batch (see :mod:`mp_planner.models.losses`)."""
+    """The loss of the model's kind on a collated batch (:mod:`mp_planner.models.kinds`)."""
     module = net.module if hasattr(net, "module") else net
-    kind = module.config.kind
-    future, mask = batch["future"], batch["future_valid"]
-    if kind == "cvae":
-        feature = net(batch)["feature"]
-        return cvae_loss(module.head, feature, future, mask)
-    out = net(batch)
-    return mixture_loss(
-        out,
-        future,
-        mask,
-        assign_to="anchors" if module.config.uses_anchors else "predictions",
-        assignment=assignment,
-        learn_sigma=module.config.has_covariance,
-        anchors=out["anchors"] if module.config.uses_anchors else None,
-    )
+    return get_kind(module.config.kind).loss(net, batch, assignment)
 
 
 @torch.no_grad()
@@ -284,7 +271,7 @@ def make_config(args, horizon: int, history: int) -> ModelConfig:
     Raises:
         ValueError: an unknown ``--config`` key or a bad value, named.
     """
-    k = args.num_modes or (1 if args.model.startswith("regression") else 16)
+    k = args.num_modes or get_kind(args.model).default_modes
     extra = dict(args.config)
     known = {f.name for f in fields(ModelConfig)}
     if set(extra) - known:

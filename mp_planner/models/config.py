@@ -1,7 +1,8 @@
 """``ModelConfig``: everything that fixes a prediction network's shape, stored in checkpoints.
 
-The model kinds (:data:`MODEL_KINDS`) share the scene CNN, the per-agent crop and the agent
-feature; they differ in the output head and the loss:
+The model kinds (:data:`MODEL_KINDS`, registered in :mod:`mp_planner.models.kinds`) share
+the scene CNN, the per-agent crop and the agent feature; they differ in the output head and
+the loss:
 
 - ``multipath`` — K anchors, K logits and K × T × (μx, μy, log σx, log σy, ρ) offsets; the
   paper's μ,Σ model (hard-assignment NLL). ``multipath-mu`` freezes Σ = I (an L2 loss).
@@ -16,17 +17,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
 
+from mp_planner.models.kinds import MODEL_KINDS, get_kind
 from mp_planner.raster import RasterConfig
 
-MODEL_KINDS = (
-    "multipath",
-    "multipath-mu",
-    "regression",
-    "regression-mu",
-    "min-of-k",
-    "min-of-k-mu",
-    "cvae",
-)
+__all__ = ["LOG_SIGMA_RANGE", "MODEL_KINDS", "RHO_LIMIT", "ModelConfig"]
 
 LOG_SIGMA_RANGE = (-3.0, 4.0)
 """Clamp of the predicted log σ (σ from 5 cm to 55 m): keeps Σ well conditioned."""
@@ -95,9 +89,8 @@ class ModelConfig:
     anchor_min_speed: float = 4.0
 
     def __post_init__(self) -> None:
-        if self.kind not in MODEL_KINDS:
-            raise ValueError(f"unknown model {self.kind!r}; choose one of {', '.join(MODEL_KINDS)}")
-        if self.kind.startswith("regression") and self.num_modes != 1:
+        kind = get_kind(self.kind)  # ValueError naming the known kinds
+        if kind.one_trajectory and self.num_modes != 1:
             raise ValueError(f"{self.kind} predicts one trajectory: num_modes must be 1")
         for name in ("num_modes", "horizon", "history", "width", "depth", "stages", "hidden"):
             value = getattr(self, name)
@@ -121,12 +114,12 @@ class ModelConfig:
 
     @property
     def uses_anchors(self) -> bool:
-        return self.kind.startswith("multipath")
+        return get_kind(self.kind).uses_anchors
 
     @property
     def has_covariance(self) -> bool:
         """Whether Σ is learned (μ models and the CVAE have none)."""
-        return self.kind in ("multipath", "regression", "min-of-k")
+        return get_kind(self.kind).has_covariance
 
     @property
     def window_half_extent(self) -> float:

@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from mp_planner.models.config import LOG_SIGMA_RANGE, RHO_LIMIT, ModelConfig
+from mp_planner.models.kinds import get_kind
 from mp_planner.raster import ROAD_CHANNELS, channel_names
 
 POSITION_SCALE = 10.0  # [m] history positions are fed to the network divided by this
@@ -243,6 +244,10 @@ class CVAEHead(nn.Module):
         """[A, z] latents -> [A, T, 2] trajectories (output frame, metres)."""
         return self.decoder(torch.cat([feature, z], dim=1)).reshape(-1, self.t, 2) * POSITION_SCALE
 
+    def forward(self, feature: torch.Tensor, speed: torch.Tensor | None = None) -> dict:
+        """The agent feature itself: the CVAE's loss and sampling work from it."""
+        return {"feature": feature}
+
     def sample(self, feature, num: int, generator: torch.Generator | None = None) -> torch.Tensor:
         """[A, num, T, 2] trajectories from the prior."""
         a = len(feature)
@@ -267,10 +272,7 @@ class PredictionNet(nn.Module):
         self.config = config
         self.scene = SceneEncoder(config)
         self.agent = AgentEncoder(config)
-        if config.kind == "cvae":
-            self.head = CVAEHead(config)
-        else:
-            self.head = MixtureHead(config, anchors)
+        self.head = get_kind(config.kind).make_head(config, anchors)
 
     def agent_features(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """[A, hidden] agent features of a collated batch (:func:`collate_windows`)."""
@@ -283,11 +285,9 @@ class PredictionNet(nn.Module):
         return self.agent(crops, batch["history"], batch["history_valid"], batch["speed"])
 
     def forward(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """Mixture outputs (see :class:`MixtureHead`), or for the CVAE ``{"feature"}``."""
-        feature = self.agent_features(batch)
-        if isinstance(self.head, CVAEHead):
-            return {"feature": feature}
-        return self.head(feature, batch["speed"])
+        """The head's outputs: mixture outputs (:class:`MixtureHead`) or, for the CVAE,
+        ``{"feature"}``."""
+        return self.head(self.agent_features(batch), batch["speed"])
 
 
 def fold_batch_norms(net: nn.Module) -> nn.Module:

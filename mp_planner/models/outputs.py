@@ -9,9 +9,12 @@ its prior, equally weighted.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 
-from mp_planner.models.network import CVAEHead, PredictionNet
+if TYPE_CHECKING:
+    from mp_planner.models.network import PredictionNet
 
 
 def covariance_from(log_sigma: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:
@@ -30,27 +33,15 @@ def mixture(
     generator: torch.Generator | None = None,
     samples: int | None = None,
 ) -> dict[str, torch.Tensor]:
-    """The mixture of every agent of a collated batch, output frame (see the module doc).
+    """The mixture of every agent of a collated batch, output frame (see the module doc), as
+    the net's kind makes it (:mod:`mp_planner.models.kinds`).
 
     ``samples``: how many trajectories the CVAE draws (default: its config's K); only the
     CVAE takes it.
     """
-    cfg = net.config
-    out = net(batch)
-    if isinstance(net.head, CVAEHead):
-        k = samples or cfg.num_modes
-        means = net.head.sample(out["feature"], k, generator)
-        a = len(means)
-        probs = torch.full((a, k), 1.0 / k)
-        return {"probs": probs, "means": means, "covariances": torch.zeros(*means.shape, 2)}
-    if samples is not None:
-        raise ValueError(f"samples={samples}: only the CVAE draws samples, not {cfg.kind}")
-    probs = torch.softmax(out["logits"], dim=-1)
-    if cfg.has_covariance:
-        cov = covariance_from(out["log_sigma"], out["rho"])
-    else:
-        cov = torch.zeros(*out["mean"].shape, 2)
-    return {"probs": probs, "means": out["mean"], "covariances": cov}
+    from mp_planner.models.kinds import get_kind
+
+    return get_kind(net.config.kind).mixture(net, batch, generator, samples)
 
 
 def to_world(

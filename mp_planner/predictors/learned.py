@@ -17,7 +17,7 @@ import torch
 
 from mp_planner.data.windows import collate_windows, cover_windows, window_item
 from mp_planner.models.checkpoint import load_checkpoint
-from mp_planner.models.config import MODEL_KINDS
+from mp_planner.models.kinds import MODEL_KINDS, get_kind
 from mp_planner.models.outputs import mixture, to_world
 from mp_planner.prediction import Prediction
 from mp_planner.predictors.base import PREDICTORS, Predictor
@@ -100,7 +100,9 @@ class NetworkPredictor(Predictor):
             expect["horizon"] = int(horizon)
         self.net, self.meta = load_checkpoint(path, expect)
         self.config = self.net.config
-        if samples is not None and (self.config.kind != "cvae" or int(samples) < 1):
+        if samples is not None and (
+            not get_kind(self.config.kind).draws_samples or int(samples) < 1
+        ):
             raise ValueError(
                 f"samples={samples!r}: only a cvae checkpoint draws samples (>= 1); "
                 f"{path} holds {self.config.kind}"
