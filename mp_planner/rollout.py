@@ -133,8 +133,8 @@ def run_episode(
     speeds.append(float(obs["ego"][3]))
     headings.append(float(obs["ego"][2]))
     trails: dict[int, list[np.ndarray]] = {}
-    planner = getattr(policy, "planner", None)
     plans: list = []  # the plan of each step (None for policies without one)
+    plan_ms, predict_ms = [], []
     realized: list[dict[int, tuple[np.ndarray, float]]] = []  # agents after each step
     while True:
         if frames is not None:
@@ -146,16 +146,18 @@ def run_episode(
         t0 = time.perf_counter()
         action = policy.act(obs)
         act_ms.append(1e3 * (time.perf_counter() - t0))
-        plan = getattr(policy, "last_plan", None)
+        step = policy.telemetry()
+        plan = step.plan
+        plan_ms += [step.plan_ms] if np.isfinite(step.plan_ms) else []
+        predict_ms += [step.predict_ms] if np.isfinite(step.predict_ms) else []
         fallbacks += plan is not None and plan.variant == "emergency"
         slacked += plan is not None and plan.variant == "soft"
         plans.append(plan)
         if frames is not None:
-            prediction = getattr(policy, "last_prediction", None)
             frames.append(
                 draw_frame(
                     info["scene"],
-                    prediction,
+                    step.prediction,
                     plan,
                     trails,
                     title=f"{env.scenario} / {policy.name}  seed {seed}  "
@@ -166,7 +168,7 @@ def run_episode(
         speeds.append(float(obs["ego"][3]))
         headings.append(float(obs["ego"][2]))
         scene = info["scene"]
-        if planner is not None:  # realized traffic, only needed to check the plans
+        if policy.plans:  # realized traffic, only needed to check the plans
             realized.append(
                 {
                     int(tid): (scene.current_xy[a].copy(), float(scene.heading[a, -1]))
@@ -182,14 +184,13 @@ def run_episode(
     steps = len(act_ms)
     chance_violated = chance_total = 0.0
     for k, plan in enumerate(plans):
-        if plan is not None and planner is not None:
+        if plan is not None:
             v, t = chance_violations(plan, realized[k:])
             chance_violated += v
             chance_total += t
     ride = comfort(np.asarray(speeds), np.asarray(headings), env.dt) if steps >= 2 else None
     failure = classify(info["outcome"], scene, np.asarray(speeds[1:]), np.asarray(blocked))
-    plan_ms = getattr(policy, "plan_ms", None) or [float("nan")]
-    predict_ms = getattr(policy, "predict_ms", None) or [float("nan")]
+    plan_ms, predict_ms = plan_ms or [float("nan")], predict_ms or [float("nan")]
     return EpisodeResult(
         scenario=env.scenario,
         policy=policy.name,

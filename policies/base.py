@@ -3,15 +3,36 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import ClassVar
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 from mp_planner.registry import Registry
 from mp_planner.types import RoadMap
 
+if TYPE_CHECKING:
+    from mp_planner.planning.mpc import Plan
+    from mp_planner.prediction import Prediction
+
 Observation = dict[str, np.ndarray]
 """A :class:`envs.DrivingEnv` observation (see its module docstring for keys and shapes)."""
+
+
+@dataclass(frozen=True)
+class StepTelemetry:
+    """What a policy's latest step leaves for metrics, benchmarks and pictures.
+
+    Attributes:
+        plan: the planner's :class:`~mp_planner.planning.mpc.Plan` (None: no planner).
+        prediction: the other agents' prediction it planned around (None: none).
+        predict_ms, plan_ms: wall time of the step's prediction and planning (NaN: none).
+    """
+
+    plan: Plan | None = None
+    prediction: Prediction | None = None
+    predict_ms: float = float("nan")
+    plan_ms: float = float("nan")
 
 
 class Policy(ABC):
@@ -27,6 +48,9 @@ class Policy(ABC):
     """Whether the policy drives with a trained network given as ``NAME@CHECKPOINT``."""
     ego_driver: ClassVar[str] = "policy"
     """The :data:`envs.EGO_DRIVERS` mode the environment must run in for this policy."""
+    plans: ClassVar[bool] = False
+    """Whether its steps carry a Plan (whose chance constraints a rollout checks against the
+    traffic that followed)."""
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:  # noqa: B027
         """Starts an episode; ``road_map`` is the scenario's static road."""
@@ -41,6 +65,10 @@ class Policy(ABC):
     @abstractmethod
     def act(self, observation: Observation) -> np.ndarray:
         """The action [2] for ``observation``."""
+
+    def telemetry(self) -> StepTelemetry:
+        """What the latest :meth:`act` left (empty for policies without a planner)."""
+        return StepTelemetry()
 
 
 POLICIES: Registry[Policy] = Registry("policy")

@@ -28,7 +28,7 @@ from mp_planner.planning.mpc import SINGLE, MpcConfig, MpcPlanner, Plan
 from mp_planner.prediction import Prediction
 from mp_planner.predictors import Predictor, make_predictor
 from mp_planner.types import RoadMap
-from policies.base import Observation, Policy, register_policy
+from policies.base import Observation, Policy, StepTelemetry, register_policy
 
 
 class MpcPolicy(Policy):
@@ -43,6 +43,7 @@ class MpcPolicy(Policy):
         predict_ms, plan_ms: wall time of each step's prediction and planning.
     """
 
+    plans: ClassVar[bool] = True
     predictor_name: ClassVar[str | None] = None
     map_only: ClassVar[bool] = False
     """Plan around each agent's most likely mode only, as certain (the MAP ablation)."""
@@ -95,6 +96,13 @@ class MpcPolicy(Policy):
         self.plan_ms.append(1e3 * (end - mid))
         self.last_plan, self.last_prediction = plan, prediction
         return plan.action(self.planner.model)
+
+    def telemetry(self) -> StepTelemetry:
+        if self.last_plan is None:
+            return StepTelemetry()
+        return StepTelemetry(
+            self.last_plan, self.last_prediction, self.predict_ms[-1], self.plan_ms[-1]
+        )
 
 
 @register_policy("mpc-none")

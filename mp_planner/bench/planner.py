@@ -51,8 +51,9 @@ def bench_solvers(
     while taken < steps:
         previous, u_applied = policy.planner.previous, policy.planner.u_applied.copy()
         action = policy.act(obs)
-        plan, prediction = policy.last_plan, policy.last_prediction
-        plan_ms[main_solver].append(policy.plan_ms[-1])
+        step = policy.telemetry()
+        plan, prediction = step.plan, step.prediction
+        plan_ms[main_solver].append(step.plan_ms)
         solve_ms[main_solver].append(plan.solve_ms)
         failed[main_solver] += plan.fallback
         agents.append(plan.telemetry.agents)

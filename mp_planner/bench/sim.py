@@ -100,12 +100,12 @@ def bench_policy(scenario: str, policy_name: str, steps: int) -> dict[str, float
         end = time.perf_counter()
         act_s.append(mid - start)
         sim_s.append(end - mid)
-        plan = getattr(policy, "last_plan", None)
-        if plan is not None:
-            solve_ms.append(plan.solve_ms)
+        step = policy.telemetry()
+        if step.plan is not None:
+            solve_ms.append(step.plan.solve_ms)
         for part, values in parts.items():
-            if getattr(policy, part, None):
-                values.append(getattr(policy, part)[-1])
+            if np.isfinite(getattr(step, part)):
+                values.append(getattr(step, part))
         obs, _, term, trunc, _ = env.step(action)
         if term or trunc:
             seed += 1
