@@ -12,7 +12,7 @@ Speeds are m/s, times are seconds, the policy step ``dt`` is 0.2 s (5 Hz).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -251,6 +251,31 @@ class Scene(ArrayRecord):
     route: Route | None
     road_map: RoadMap = field(repr=False)
     ego_index: int = 0
+
+    def with_agents(self, index) -> Scene:
+        """The scene with only the agents ``index`` [k] (indices on axis A, kept in that
+        order); the ego must be among them, once.
+
+        Raises:
+            ValueError: the ego is missing or repeated.
+        """
+        index = np.asarray(index, dtype=np.int64)
+        at = np.flatnonzero(index == self.ego_index)
+        if len(at) != 1:
+            raise ValueError(
+                f"the ego (agent {self.ego_index}) must be kept exactly once, got {index.tolist()}"
+            )
+        return replace(
+            self,
+            track_ids=self.track_ids[index],
+            xy=self.xy[index],
+            heading=self.heading[index],
+            speed=self.speed[index],
+            length=self.length[index],
+            width=self.width[index],
+            valid=self.valid[index],
+            ego_index=int(at[0]),
+        )
 
     @property
     def time(self) -> float:

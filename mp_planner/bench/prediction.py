@@ -53,19 +53,7 @@ def _highway_scenes(count: int, seed: int = 0, vehicles: int = 20) -> list:
 
 def _first_agents(scene, n: int):
     """The scene with only its first ``n`` agents (the ego first)."""
-    from dataclasses import replace
-
-    keep = slice(0, n)
-    return replace(
-        scene,
-        track_ids=scene.track_ids[keep],
-        xy=scene.xy[keep],
-        heading=scene.heading[keep],
-        speed=scene.speed[keep],
-        length=scene.length[keep],
-        width=scene.width[keep],
-        valid=scene.valid[keep],
-    )
+    return scene.with_agents(np.arange(min(n, scene.num_agents)))
 
 
 def bench_prediction(
@@ -195,17 +183,8 @@ def _in_range(scene, agents: int, radius: float):
 
     offset = scene.current_xy - scene.current_xy[scene.ego_index]
     order = np.argsort(np.hypot(offset[:, 0], offset[:, 1]), kind="stable")[: agents + 1]
-    cut = replace(
-        scene,
-        track_ids=scene.track_ids[order],
-        xy=scene.xy[order],
-        heading=scene.heading[order],
-        speed=scene.speed[order],
-        length=scene.length[order],
-        width=scene.width[order],
-        valid=scene.valid[order],
-    )
-    ego = cut.current_xy[[0]][:, None]  # the ego is its own nearest agent: row 0
+    cut = scene.with_agents(order)  # the ego is its own nearest agent: row 0
+    ego = cut.current_xy[[0]][:, None]
     reach = float(np.hypot(*(cut.current_xy - cut.current_xy[0]).T).max())
     shrink = min(1.0, 0.95 * radius / max(reach, 1e-9))
     return replace(cut, xy=ego + (cut.xy - ego) * shrink)
