@@ -310,230 +310,259 @@ def _distributed() -> tuple[int, int]:
     return 0, 1
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not args.online and not args.data:
-        parser.error("offline training needs --data DIR (or pass --online)")
-    rank, world = _distributed()
-    torch.manual_seed(args.seed)
-    np.random.seed(args.seed)
-
-    from mp_planner.data.storage import DatasetError, load_dataset
-    from mp_planner.data.windows import SceneWindows, collate_windows
-
-    dataset = None
-    if args.data:
-        try:
-            dataset = load_dataset(args.data)
-        except (FileNotFoundError, DatasetError) as err:
-            parser.error(str(err))
-    horizon = dataset.meta["horizon"] if dataset else 30
-    history = dataset.meta["history"] if dataset else 5
-
-    resume_state = None
-    if args.resume:
-        if not Path(args.out).exists():
-            parser.error(f"--resume: no checkpoint at {args.out}")
-        try:
-            payload = read_checkpoint(args.out)
-        except CheckpointError as err:
-            parser.error(f"--resume: {err}")
-        config = payload["config"]
-        if config.kind != args.model:
-            parser.error(f"--resume: {args.out} holds a {config.kind} model, not {args.model}")
-        if args.num_modes is not None and args.num_modes != config.num_modes:
-            parser.error(
-                f"--resume: {args.out} has K = {config.num_modes} modes, not --num-modes "
-                f"{args.num_modes}"
-            )
-        saved = config.to_dict()
-        for key, value in args.config.items():  # a resumed model keeps its own config
-            have = saved.get(key)
-            if isinstance(value, dict) and isinstance(have, dict):  # e.g. some raster fields
-                have = {k: have.get(k) for k in value}
-            if key in saved and have != value:
-                parser.error(f"--resume: {args.out} has {key} = {have!r}, not {value!r}")
-        resume_state = payload
-    else:
-        try:
-            config = make_config(args, horizon, history)
-        except ValueError as err:
-            parser.error(str(err))
-    if dataset and config.horizon != horizon:
-        parser.error(f"model horizon {config.horizon} differs from the data's T = {horizon}")
-
-    train_set = val_set = None
-    if dataset:
-        train_set = SceneWindows(
-            dataset, "train", config.raster, config.window_half_extent, config.heading_normalization
+def _resumed(args, parser) -> dict | None:
+    """The checkpoint ``--resume`` continues, checked against the command line (None without
+    ``--resume``)."""
+    if not args.resume:
+        return None
+    if not Path(args.out).exists():
+        parser.error(f"--resume: no checkpoint at {args.out}")
+    try:
+        payload = read_checkpoint(args.out)
+    except CheckpointError as err:
+        parser.error(f"--resume: {err}")
+    config = payload["config"]
+    if config.kind != args.model:
+        parser.error(f"--resume: {args.out} holds a {config.kind} model, not {args.model}")
+    if args.num_modes is not None and args.num_modes != config.num_modes:
+        parser.error(
+            f"--resume: {args.out} has K = {config.num_modes} modes, not --num-modes "
+            f"{args.num_modes}"
         )
-        if "val" in dataset.splits and len(dataset.split("val").samples):
-            val_set = SceneWindows(
-                dataset,
-                "val",
-                config.raster,
-                config.window_half_extent,
-                config.heading_normalization,
-            )
+    saved = config.to_dict()
+    for key, value in args.config.items():  # a resumed model keeps its own config
+        have = saved.get(key)
+        if isinstance(value, dict) and isinstance(have, dict):  # e.g. some raster fields
+            have = {k: have.get(k) for k in value}
+        if key in saved and have != value:
+            parser.error(f"--resume: {args.out} has {key} = {have!r}, not {value!r}")
+    saved_quotas = payload["meta"].get("quotas", "data")  # older runs: the data's mix
+    if saved_quotas != args.quotas:
+        parser.error(f"--resume: {args.out} was trained with --quotas {saved_quotas!r}")
+    if payload.get("training_state") is None:
+        parser.error(f"--resume: {args.out} holds no training state (a final export?)")
+    return payload
 
-    shares = None
-    if train_set is not None:
-        window_scenarios = train_set.window_scenarios
-        present = [n for i, n in enumerate(train_set.scenarios) if (window_scenarios == i).any()]
+
+def _quota_shares(args, parser, train_set) -> dict[int, float] | None:
+    """Scenario index -> share of each epoch's windows (None: the data's own mix)."""
+    window_scenarios = train_set.window_scenarios
+    present = [n for i, n in enumerate(train_set.scenarios) if (window_scenarios == i).any()]
+    try:
+        quotas = parse_quotas(args.quotas, present)
+    except ValueError as err:
+        parser.error(f"--quotas: {err} (scenarios with train windows: {', '.join(present)})")
+    if quotas is None:
+        return None
+    return {train_set.scenarios.index(n): q for n, q in quotas.items()}
+
+
+def _initial_anchors(args, parser, config, train_set, resumed) -> torch.Tensor | None:
+    """The anchors [K, T, 2] the model starts with: the resumed ones, ``--anchors``, or
+    k-means on the train split (per unit of speed for speed-scaled anchors)."""
+    if not config.uses_anchors:
+        return None
+    if resumed is not None:
+        return resumed["state_dict"]["head.anchors"]
+    if args.anchors:
+        from mp_planner.anchors import load_anchors
+
         try:
-            quotas = parse_quotas(args.quotas, present)
-        except ValueError as err:
-            parser.error(f"--quotas: {err} (scenarios with train windows: {', '.join(present)})")
-        if quotas is not None:
-            shares = {train_set.scenarios.index(n): q for n, q in quotas.items()}
-    if resume_state is not None:
-        saved_quotas = resume_state["meta"].get("quotas", "data")  # older runs: the data's mix
-        if saved_quotas != args.quotas:
-            parser.error(f"--resume: {args.out} was trained with --quotas {saved_quotas!r}")
+            values, info = load_anchors(args.anchors)
+        except (FileNotFoundError, ValueError) as err:
+            parser.error(f"--anchors: {err}")
+        per_speed = config.anchor_min_speed if config.anchor_speed_scale else None
+        if info.get("speed_scale") != per_speed:
+            parser.error(
+                f"--anchors {args.anchors} were fitted with --speed-scale "
+                f"{info.get('speed_scale')}, the model needs {per_speed} (its "
+                "anchor_speed_scale and anchor_min_speed)"
+            )
+        if values.shape[:2] != (config.num_modes, config.horizon):
+            parser.error(
+                f"--anchors {args.anchors} holds K, T = {values.shape[:2]}, the model needs "
+                f"{(config.num_modes, config.horizon)} (--num-modes, the data's horizon)"
+            )
+        return torch.from_numpy(np.asarray(values)).float()
+    from mp_planner.anchors import kmeans, speed_scales
 
-    anchors = None
-    if config.uses_anchors:
-        if resume_state is not None:
-            anchors = resume_state["state_dict"]["head.anchors"]
-        elif args.anchors:
-            from mp_planner.anchors import load_anchors
+    if train_set is None:
+        parser.error("online training of multipath needs --anchors or --data to fit them")
+    futures = train_set.output_frame_futures()
+    if config.anchor_speed_scale:  # anchors per unit of speed: fit the futures / s
+        scales = speed_scales(train_set.current_speeds(), config.anchor_min_speed)
+        futures = futures / scales[:, None, None]
+    if len(futures) < config.num_modes:
+        parser.error(f"{len(futures)} complete train futures, fewer than K = {config.num_modes}")
+    return torch.from_numpy(kmeans(futures, config.num_modes, seed=args.seed)).float()
 
+
+class Trainer:
+    """One training run: :meth:`setup` (data, model, optimizer, the resumed state), then
+    :meth:`run` — :meth:`step` per batch, :meth:`validate` and :meth:`checkpoint` on their
+    schedules. Exits with argparse's message (code 2) on a bad command line or data."""
+
+    def __init__(self, args, parser) -> None:
+        self.args, self.parser = args, parser
+
+    def setup(self) -> Trainer:
+        args, parser = self.args, self.parser
+        if not args.online and not args.data:
+            parser.error("offline training needs --data DIR (or pass --online)")
+        self.rank, self.world = _distributed()
+        torch.manual_seed(args.seed)
+        np.random.seed(args.seed)
+
+        from mp_planner.data.storage import DatasetError, load_dataset
+        from mp_planner.data.windows import SceneWindows, collate_windows
+
+        self.dataset = None
+        if args.data:
             try:
-                values, info = load_anchors(args.anchors)
-            except (FileNotFoundError, ValueError) as err:
-                parser.error(f"--anchors: {err}")
-            per_speed = config.anchor_min_speed if config.anchor_speed_scale else None
-            if info.get("speed_scale") != per_speed:
-                parser.error(
-                    f"--anchors {args.anchors} were fitted with --speed-scale "
-                    f"{info.get('speed_scale')}, the model needs {per_speed} (its "
-                    "anchor_speed_scale and anchor_min_speed)"
-                )
-            if values.shape[:2] != (config.num_modes, config.horizon):
-                parser.error(
-                    f"--anchors {args.anchors} holds K, T = {values.shape[:2]}, the model needs "
-                    f"{(config.num_modes, config.horizon)} (--num-modes, the data's horizon)"
-                )
-            anchors = torch.from_numpy(np.asarray(values)).float()
+                self.dataset = load_dataset(args.data)
+            except (FileNotFoundError, DatasetError) as err:
+                parser.error(str(err))
+        horizon = self.dataset.meta["horizon"] if self.dataset else 30
+        history = self.dataset.meta["history"] if self.dataset else 5
+        resumed = _resumed(args, parser)
+        if resumed is not None:
+            config = resumed["config"]
         else:
-            from mp_planner.anchors import kmeans, speed_scales
+            try:
+                config = make_config(args, horizon, history)
+            except ValueError as err:
+                parser.error(str(err))
+        if self.dataset and config.horizon != horizon:
+            parser.error(f"model horizon {config.horizon} differs from the data's T = {horizon}")
+        self.config = config
 
-            if train_set is None:
-                parser.error("online training of multipath needs --anchors or --data to fit them")
-            futures = train_set.output_frame_futures()
-            if config.anchor_speed_scale:  # anchors per unit of speed: fit the futures / s
-                scales = speed_scales(train_set.current_speeds(), config.anchor_min_speed)
-                futures = futures / scales[:, None, None]
-            if len(futures) < config.num_modes:
-                parser.error(
-                    f"{len(futures)} complete train futures, fewer than K = {config.num_modes}"
-                )
-            anchors = torch.from_numpy(kmeans(futures, config.num_modes, seed=args.seed)).float()
-    net = PredictionNet(config, anchors)
-    if resume_state is not None:
-        net.load_state_dict(resume_state["state_dict"])
-    model = net
-    if world > 1:
-        model = torch.nn.parallel.DistributedDataParallel(net)
-    optimizer = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+        self.train_set = val_set = None
+        if self.dataset:
+            windows = (config.raster, config.window_half_extent, config.heading_normalization)
+            self.train_set = SceneWindows(self.dataset, "train", *windows)
+            if "val" in self.dataset.splits and len(self.dataset.split("val").samples):
+                val_set = SceneWindows(self.dataset, "val", *windows)
+        self.shares = _quota_shares(args, parser, self.train_set) if self.train_set else None
 
-    source = None
-    if args.online:
-        from mp_planner.online import OnlineWindows
-
-        source = OnlineWindows(
-            scenarios=args.scenarios,
-            frames=args.frames,
-            workers=args.workers,
-            config=config,
-            capacity=args.buffer,
-            seed=args.seed,
-            progress=not args.no_progress and rank == 0,
+        anchors = _initial_anchors(args, parser, config, self.train_set, resumed)
+        self.net = PredictionNet(config, anchors)
+        if resumed is not None:
+            self.net.load_state_dict(resumed["state_dict"])
+        self.model = self.net
+        if self.world > 1:
+            self.model = torch.nn.parallel.DistributedDataParallel(self.net)
+        self.optimizer = torch.optim.AdamW(
+            self.net.parameters(), lr=args.lr, weight_decay=args.weight_decay
         )
-        total = args.steps or 1000
-        batches_per_epoch = total
-    else:
-        if train_set is None or len(train_set) < args.batch_size * world:
-            parser.error(
-                f"the train split has {len(train_set)} windows, fewer than one batch per process"
+
+        self.source = None
+        if args.online:
+            from mp_planner.online import OnlineWindows
+
+            self.source = OnlineWindows(
+                scenarios=args.scenarios,
+                frames=args.frames,
+                workers=args.workers,
+                config=config,
+                capacity=args.buffer,
+                seed=args.seed,
+                progress=not args.no_progress and self.rank == 0,
             )
-        batches_per_epoch = len(train_set) // (args.batch_size * world)
-        total = args.steps or args.epochs * batches_per_epoch
+            self.total = args.steps or 1000
+            self.batches_per_epoch = self.total
+        else:
+            if self.train_set is None or len(self.train_set) < args.batch_size * self.world:
+                parser.error(
+                    f"the train split has {len(self.train_set)} windows, fewer than one batch "
+                    "per process"
+                )
+            self.batches_per_epoch = len(self.train_set) // (args.batch_size * self.world)
+            self.total = args.steps or args.epochs * self.batches_per_epoch
 
-    step, history_log = 0, []
-    if resume_state is not None:
-        state = resume_state.get("training_state")
-        if state is None:
-            parser.error(f"--resume: {args.out} holds no training state (a final export?)")
-        optimizer.load_state_dict(state["optimizer"])
-        step = int(state["step"])
-        total = int(state["total"])
-        torch.set_rng_state(state["torch_rng"])
-        history_log = list(resume_state["meta"].get("validation", []))
+        self.step_count, self.history = 0, []
+        if resumed is not None:
+            state = resumed["training_state"]
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.step_count = int(state["step"])
+            self.total = int(state["total"])
+            torch.set_rng_state(state["torch_rng"])
+            self.history = list(resumed["meta"].get("validation", []))
 
-    val_batches = []
-    if val_set is not None:
-        idx = np.linspace(0, len(val_set) - 1, min(args.val_windows, len(val_set))).astype(int)
-        val_batches = [
-            collate_windows([val_set[i] for i in chunk])
-            for chunk in np.array_split(idx, max(1, len(idx) // args.batch_size))
-        ]
+        self.val_batches = []
+        if val_set is not None:
+            n = min(args.val_windows, len(val_set))
+            idx = np.linspace(0, len(val_set) - 1, n).astype(int)
+            self.val_batches = [
+                collate_windows([val_set[i] for i in chunk])
+                for chunk in np.array_split(idx, max(1, len(idx) // args.batch_size))
+            ]
+        return self
 
-    def training_meta() -> dict:
+    def meta(self) -> dict:
+        """What a checkpoint records of the run."""
+        args, dataset = self.args, self.dataset
         return {
-            "model": config.kind,
+            "model": self.config.kind,
             "data": str(args.data) if args.data else None,
             "data_meta": {
                 k: dataset.meta[k]
                 for k in ("counts", "seed", "episodes")
                 if dataset and k in dataset.meta
             },
-            "steps": step,
-            "total_steps": total,
+            "steps": self.step_count,
+            "total_steps": self.total,
             "batch_size": args.batch_size,
-            "world_size": world,
+            "world_size": self.world,
             "lr": args.lr,
             "seed": args.seed,
             "online": bool(args.online),
             "assignment": args.assignment,
             "quotas": args.quotas,
-            "validation": history_log,
-            "parameters": count_parameters(net),
+            "validation": self.history,
+            "parameters": count_parameters(self.net),
             "versions": {"torch": torch.__version__},
         }
 
-    def checkpoint() -> None:
-        if rank != 0:
+    def checkpoint(self) -> None:
+        """Weights, optimizer, step and RNG of this step to ``--out`` (rank 0 only)."""
+        if self.rank != 0:
             return
         training_state = {
-            "optimizer": optimizer.state_dict(),
-            "step": step,
-            "total": total,
+            "optimizer": self.optimizer.state_dict(),
+            "step": self.step_count,
+            "total": self.total,
             "torch_rng": torch.get_rng_state(),
         }
-        save_checkpoint(args.out, net, training_meta(), training_state)
+        save_checkpoint(self.args.out, self.net, self.meta(), training_state)
 
-    from torch.utils.data import DataLoader
+    def batches(self):
+        """Training batches from the current step on: the online buffer's, or each epoch's
+        seeded plan (quotas or one permutation), this rank's share."""
+        if self.source is not None:
+            yield from self.source.batches(self.args.batch_size, self.args.min_buffer)
+            return
+        from torch.utils.data import DataLoader
 
-    def offline_batches(start_step: int):
-        s = start_step
+        from mp_planner.data.windows import collate_windows
+
+        args, per_epoch = self.args, self.batches_per_epoch
+        s = self.step_count
         while True:
-            epoch, within = divmod(s, batches_per_epoch)
-            if shares is None:
-                plan = epoch_batches(len(train_set), args.batch_size, args.seed, epoch)
+            epoch, within = divmod(s, per_epoch)
+            if self.shares is None:
+                plan = epoch_batches(len(self.train_set), args.batch_size, args.seed, epoch)
             else:
                 plan = quota_batches(
-                    window_scenarios,
-                    shares,
+                    self.train_set.window_scenarios,
+                    self.shares,
                     args.batch_size,
-                    batches_per_epoch * world,
+                    per_epoch * self.world,
                     args.seed,
                     epoch,
                 )
-            plan = plan[rank::world][:batches_per_epoch][within:]
+            plan = plan[self.rank :: self.world][:per_epoch][within:]
             loader = DataLoader(
-                train_set,
+                self.train_set,
                 batch_sampler=plan,
                 collate_fn=collate_windows,
                 num_workers=args.loader_workers,
@@ -541,104 +570,126 @@ def main(argv: list[str] | None = None) -> int:
                 worker_init_fn=_ignore_sigint if args.loader_workers else None,
             )
             yield from loader
-            s = (epoch + 1) * batches_per_epoch
+            s = (epoch + 1) * per_epoch
 
-    batches = source.batches(args.batch_size, args.min_buffer) if source else offline_batches(step)
-    bar = tqdm(
-        total=total,
-        initial=step,
-        desc=f"train {config.kind}",
-        disable=args.no_progress or rank != 0,
-    )
-    model.train()
-    samples, t0 = 0, time.perf_counter()
-    stop = StopRequest(enabled=world == 1)
-    patience_out = False
-    try:
-        with stop:
-            for batch in batches:
-                if (
-                    stop.requested
-                    or step >= total
-                    or (args.stop_at is not None and step >= args.stop_at)
-                ):
-                    break
-                for group in optimizer.param_groups:
-                    group["lr"] = lr_at(step, total, args.warmup, args.lr)
-                parts = compute_loss(model, batch, args.assignment)
-                optimizer.zero_grad(set_to_none=True)
-                parts["loss"].backward()
-                torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-                optimizer.step()
-                step += 1
-                samples += len(batch["future"])
-                rate = samples * world / (time.perf_counter() - t0)
-                bar.set_postfix(
-                    loss=f"{float(parts['loss'].detach()):.3f}", samples_s=f"{rate:.0f}"
-                )
-                bar.update()
-                if val_batches and rank == 0 and (step % args.val_every == 0 or step == total):
-                    record = {"step": step, **quick_validation(net, val_batches)}
-                    history_log.append(record)
-                    tqdm.write(
-                        f"step {step}: val loss {record['val_loss']:.3f}, "
-                        f"ADE {record['val_ade']:.2f} m, minADE_5 {record['val_min_ade_5']:.2f} m"
-                    )
-                    if args.patience is not None:
-                        best = best_validation(history_log)
-                        if best is record and args.export:
-                            save_checkpoint(args.export, net, training_meta())
-                        if len(history_log) - 1 - history_log.index(best) >= args.patience:
-                            kept = f"{args.export} holds" if args.export else "it was"
-                            tqdm.write(
-                                f"no better validation minADE_5 for {args.patience} "
-                                f"validations: stopping; the best model ({kept} step "
-                                f"{best['step']}'s)"
-                            )
-                            patience_out = True
-                if step % args.checkpoint_every == 0 or patience_out:
-                    checkpoint()
-                if stop.requested or patience_out:
-                    break
-    except KeyboardInterrupt:  # a second Ctrl-C, or any under torchrun: mid-step, not saved
-        bar.close()
-        print(
-            f"interrupted during step {step + 1}: no checkpoint written (it would mix two "
-            f"steps); the last periodic one in {args.out} continues with --resume",
-            file=sys.stderr,
-        )
-        return 130
-    finally:
-        if source is not None:
-            source.close()
-    if stop.requested and step < total:
-        checkpoint()
-        bar.close()
-        print(
-            f"interrupted at step {step}: checkpoint written to {args.out}; continue with --resume",
-            file=sys.stderr,
-        )
-        return 130
-    bar.close()
-    elapsed = time.perf_counter() - t0
-    if not patience_out:
-        checkpoint()
-    if rank == 0 and args.export and args.patience is None:
-        save_checkpoint(args.export, net, training_meta())
-        print(f"exported {args.export} (no optimizer state)")
-    elif rank == 0 and args.export:
-        best = best_validation(history_log)
-        print(f"{args.export} holds the best validation's model (step {best['step']})")
-    if rank == 0:
-        print(
-            f"trained {config.kind} for {step} steps: {samples * world / max(elapsed, 1e-9):.0f} "
-            f"agent samples/s over {world} process(es); wrote {args.out}"
-        )
-    if world > 1:
-        import torch.distributed as dist
+    def step(self, batch: dict[str, torch.Tensor]) -> float:
+        """One optimizer step on ``batch`` at the schedule's learning rate; the loss."""
+        args = self.args
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr_at(self.step_count, self.total, args.warmup, args.lr)
+        parts = compute_loss(self.model, batch, args.assignment)
+        self.optimizer.zero_grad(set_to_none=True)
+        parts["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(self.net.parameters(), 10.0)
+        self.optimizer.step()
+        self.step_count += 1
+        return float(parts["loss"].detach())
 
-        dist.destroy_process_group()
-    return 0
+    def validate(self) -> bool:
+        """Validates now (rank 0), exports an improvement under ``--patience``; whether
+        patience has run out."""
+        args = self.args
+        record = {"step": self.step_count, **quick_validation(self.net, self.val_batches)}
+        self.history.append(record)
+        tqdm.write(
+            f"step {self.step_count}: val loss {record['val_loss']:.3f}, "
+            f"ADE {record['val_ade']:.2f} m, minADE_5 {record['val_min_ade_5']:.2f} m"
+        )
+        if args.patience is None:
+            return False
+        best = best_validation(self.history)
+        if best is record and args.export:
+            save_checkpoint(args.export, self.net, self.meta())
+        if len(self.history) - 1 - self.history.index(best) < args.patience:
+            return False
+        kept = f"{args.export} holds" if args.export else "it was"
+        tqdm.write(
+            f"no better validation minADE_5 for {args.patience} validations: stopping; the "
+            f"best model ({kept} step {best['step']}'s)"
+        )
+        return True
+
+    def run(self) -> int:
+        """Trains to ``total`` (or ``--stop-at``, Ctrl-C, patience); the exit code."""
+        args, rank, world = self.args, self.rank, self.world
+        bar = tqdm(
+            total=self.total,
+            initial=self.step_count,
+            desc=f"train {self.config.kind}",
+            disable=args.no_progress or rank != 0,
+        )
+        self.model.train()
+        samples, t0 = 0, time.perf_counter()
+        stop = StopRequest(enabled=world == 1)
+        patience_out = False
+        try:
+            with stop:
+                for batch in self.batches():
+                    if (
+                        stop.requested
+                        or self.step_count >= self.total
+                        or (args.stop_at is not None and self.step_count >= args.stop_at)
+                    ):
+                        break
+                    loss = self.step(batch)
+                    samples += len(batch["future"])
+                    rate = samples * world / (time.perf_counter() - t0)
+                    bar.set_postfix(loss=f"{loss:.3f}", samples_s=f"{rate:.0f}")
+                    bar.update()
+                    due = self.step_count % args.val_every == 0 or self.step_count == self.total
+                    if self.val_batches and rank == 0 and due:
+                        patience_out = self.validate()
+                    if self.step_count % args.checkpoint_every == 0 or patience_out:
+                        self.checkpoint()
+                    if stop.requested or patience_out:
+                        break
+        except KeyboardInterrupt:  # a second Ctrl-C, or any under torchrun: mid-step, not saved
+            bar.close()
+            print(
+                f"interrupted during step {self.step_count + 1}: no checkpoint written (it "
+                f"would mix two steps); the last periodic one in {args.out} continues with "
+                "--resume",
+                file=sys.stderr,
+            )
+            return 130
+        finally:
+            if self.source is not None:
+                self.source.close()
+        if stop.requested and self.step_count < self.total:
+            self.checkpoint()
+            bar.close()
+            print(
+                f"interrupted at step {self.step_count}: checkpoint written to {args.out}; "
+                "continue with --resume",
+                file=sys.stderr,
+            )
+            return 130
+        bar.close()
+        elapsed = time.perf_counter() - t0
+        if not patience_out:
+            self.checkpoint()
+        if rank == 0 and args.export and args.patience is None:
+            save_checkpoint(args.export, self.net, self.meta())
+            print(f"exported {args.export} (no optimizer state)")
+        elif rank == 0 and args.export:
+            best = best_validation(self.history)
+            print(f"{args.export} holds the best validation's model (step {best['step']})")
+        if rank == 0:
+            print(
+                f"trained {self.config.kind} for {self.step_count} steps: "
+                f"{samples * world / max(elapsed, 1e-9):.0f} agent samples/s over {world} "
+                f"process(es); wrote {args.out}"
+            )
+        if world > 1:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
+        return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    return Trainer(parser.parse_args(argv), parser).setup().run()
 
 
 if __name__ == "__main__":
