@@ -291,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
         report["raster"] = bench_raster(10 if quick else 200)
     if "prediction" in sections:
         report["prediction"] = bench_prediction(args.checkpoint, 5 if quick else 100)
-        report["prediction"]["in_range"] = bench_inference(args.checkpoint, 5 if quick else 100)
+        report["prediction"]["in_range"] = bench_inference(args.checkpoint, 2 if quick else 100)
     if "sampling" in sections:
         if args.data and args.cvae:
             report["sampling"] = bench_sampling(

@@ -225,10 +225,7 @@ def bench_inference(
 
     radius = MpcConfig().agent_radius
     frames = [_in_range(s, agents, radius) for s in _highway_scenes(scenes, vehicles=agents + 25)]
-    base = make_predictor("multipath", checkpoint=checkpoint, calibrated=False)
-    base.radius = radius
-    reference = [base.predict(s) for s in frames]
-    out: dict[str, object] = {"agents": agents, "radius_m": radius, "options": {}}
+    predictors = {}
     for name in options:
         predictor = make_predictor(
             "multipath",
@@ -241,22 +238,42 @@ def bench_inference(
             predictor.net = fold_batch_norms(predictor.net)
         if "channels_last" in name:
             predictor.net = predictor.net.to(memory_format=torch.channels_last)
+        predictors[name] = predictor
+
+    def run(name, scene):
         autocast = (
             torch.autocast("cpu", dtype=torch.bfloat16)
             if name == "bf16"
             else contextlib.nullcontext()
         )
         with autocast:
-            ms = _warm_median_ms(predictor.predict, frames, agents)
-            got = [predictor.predict(s) for s in frames]
+            return predictors[name].predict(scene)
+
+    # the options take turns on every scene (warm call, then the timed one), so that a
+    # change in the machine's load reaches all of them alike
+    times = {name: [] for name in options}
+    deviation = {name: [0.0, 0.0] for name in options}
+    base = make_predictor("multipath", checkpoint=checkpoint, calibrated=False)
+    base.radius = radius
+    for scene in frames:
+        reference = base.predict(scene)
+        for name in options:
+            run(name, scene)
+            start = time.perf_counter()
+            got = run(name, scene)
+            times[name].append(time.perf_counter() - start)
+            deviation[name][0] = max(
+                deviation[name][0], float(np.abs(got.means - reference.means).max())
+            )
+            deviation[name][1] = max(
+                deviation[name][1], float(np.abs(got.probs - reference.probs).max())
+            )
+    out: dict[str, object] = {"agents": agents, "radius_m": radius, "options": {}}
+    for name in options:
         out["options"][name] = {
-            "ms_per_scene": ms,
-            "max_mean_diff_m": max(
-                float(np.abs(g.means - r.means).max()) for g, r in zip(got, reference, strict=True)
-            ),
-            "max_prob_diff": max(
-                float(np.abs(g.probs - r.probs).max()) for g, r in zip(got, reference, strict=True)
-            ),
+            "ms_per_scene": 1e3 * statistics.median(times[name]),
+            "max_mean_diff_m": deviation[name][0],
+            "max_prob_diff": deviation[name][1],
         }
     fp32 = out["options"].get("fp32", {}).get("ms_per_scene")
     for r in out["options"].values():
