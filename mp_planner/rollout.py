@@ -100,11 +100,10 @@ class EpisodeResult:
         for name in ("min_ttc_s", "min_distance_m"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, float("inf"))
-        for name in ("policy_ms_median", "policy_ms_p99", "plan_ms_median", "plan_ms_p99"):
+        timings = ("policy_ms_median", "policy_ms_p99", "plan_ms_median", "plan_ms_p99")
+        for name in (*timings, "predict_ms_median"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, float("nan"))
-        if self.predict_ms_median is None:
-            object.__setattr__(self, "predict_ms_median", float("nan"))
 
 
 def _scene_safety(scene) -> tuple[float, float]:

@@ -443,6 +443,8 @@ class Trainer:
             if "val" in self.dataset.splits and len(self.dataset.split("val").samples):
                 val_set = SceneWindows(self.dataset, "val", *windows)
         self.shares = _quota_shares(args, parser, self.train_set) if self.train_set else None
+        # each window's scenario, for the quota plan of every epoch (computed once)
+        self.window_scenarios = self.train_set.window_scenarios if self.train_set else None
 
         anchors = _initial_anchors(args, parser, config, self.train_set, resumed)
         self.net = PredictionNet(config, anchors)
@@ -553,7 +555,7 @@ class Trainer:
                 plan = epoch_batches(len(self.train_set), args.batch_size, args.seed, epoch)
             else:
                 plan = quota_batches(
-                    self.train_set.window_scenarios,
+                    self.window_scenarios,
                     self.shares,
                     args.batch_size,
                     per_epoch * self.world,
