@@ -32,19 +32,47 @@ from gymnasium import spaces
 from highway_env.vehicle.behavior import IDMVehicle
 
 from envs.road_map import build_route, road_map_for
-from envs.scenarios import DT, get_spec, sim_config, traffic_profile
+from envs.scenarios import get_spec, sim_config, traffic_profile
 from envs.success import goal_reached, success_at_time_limit
 from envs.tracking import TrackTable
 from mp_planner.types import (
     AGENT_FEATURES,
     NO_YIELD_LINE,
+    POSITION,
     ROUTE_FEATURES,
+    Dynamics,
+    Feature,
     RoadMap,
     Route,
     Scene,
 )
 
 EGO_DRIVERS = ("policy", "highway-env-idm")
+
+
+def dynamics_of(sim) -> Dynamics:
+    """The timing and action scale a highway-env env runs with, read from its configuration
+    and its ContinuousAction (so that a config override reaches every consumer)."""
+    policy_hz, sim_hz = sim.config["policy_frequency"], sim.config["simulation_frequency"]
+    if sim_hz % policy_hz:
+        raise ValueError(
+            f"simulation_frequency {sim_hz} must be a multiple of policy_frequency {policy_hz}"
+        )
+    action = sim.action_type
+    acc = getattr(action, "acceleration_range", None)
+    steer = getattr(action, "steering_range", None)
+    if acc is None or steer is None:
+        raise ValueError(f"the ego needs a ContinuousAction, got {type(action).__name__}")
+    if -acc[0] != acc[1] or -steer[0] != steer[1]:
+        raise ValueError(f"action ranges must be symmetric, got {acc} and {steer}")
+    return Dynamics(
+        dt=1.0 / policy_hz,
+        substeps=sim_hz // policy_hz,
+        max_acceleration=float(acc[1]),
+        max_steering=float(steer[1]),
+    )
+
+
 """``policy``: the action drives the ego. ``highway-env-idm``: the ego is swapped for
 highway-env's own IDMVehicle at reset and ignores actions (a reference baseline)."""
 
@@ -97,17 +125,18 @@ class DrivingEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.duration = float(duration if duration is not None else self.spec_.duration)
-        self.max_steps = round(self.duration / DT)
         self.history = int(history)
         self.max_agents = int(max_agents)
         self.route_points = int(route_points)
         self.route_spacing = float(route_spacing)
         self.ego_driver = ego_driver
         self.render_mode = render_mode
-        self.dt = DT
         self._config = sim_config(self.spec_, config)
         with traffic_profile(self.spec_.traffic):
             self.sim = self.spec_.sim_class(config=self._config, render_mode=render_mode)
+        self.dynamics = dynamics_of(self.sim)
+        self.dt = self.dynamics.dt
+        self.max_steps = round(self.duration / self.dt)
         self.tracks = TrackTable(self.history)
         self.road_map: RoadMap | None = None
         self.route: Route | None = None
@@ -142,7 +171,11 @@ class DrivingEnv(gym.Env):
         if self.ego_driver == "highway-env-idm":
             self._swap_in_idm_ego()
         self.road_map = road_map_for(
-            self.sim.road.network, self.scenario, self._config, self.spec_.allow_lane_changes
+            self.sim.road.network,
+            self.scenario,
+            self._config,
+            self.spec_.allow_lane_changes,
+            self.dynamics,
         )
         self._destination = self._pick_destination()
         self.route = self._build_route()
@@ -256,9 +289,9 @@ class DrivingEnv(gym.Env):
             step=self._step,
             dt=self.dt,
             track_ids=np.asarray(ids, dtype=np.int64),
-            xy=states[..., :2],
-            heading=states[..., 2],
-            speed=states[..., 3],
+            xy=states[..., POSITION],
+            heading=states[..., Feature.HEADING],
+            speed=states[..., Feature.SPEED],
             length=np.array([v.LENGTH for v in ordered], dtype=float),
             width=np.array([v.WIDTH for v in ordered], dtype=float),
             valid=valid,
@@ -272,19 +305,7 @@ class DrivingEnv(gym.Env):
         dist = np.linalg.norm(scene.current_xy - scene.current_xy[0], axis=-1)
         nearest = np.argsort(dist[1:], kind="stable")[: n - 1] + 1
         slots = np.concatenate([[0], np.sort(nearest)])  # others ordered by track id
-        features = (
-            np.concatenate(
-                [
-                    scene.xy,
-                    scene.heading[..., None],
-                    scene.speed[..., None],
-                    np.broadcast_to(scene.length[:, None, None], (*scene.valid.shape, 1)),
-                    np.broadcast_to(scene.width[:, None, None], (*scene.valid.shape, 1)),
-                ],
-                axis=-1,
-            )
-            * scene.valid[..., None]
-        )
+        features = scene.agent_features() * scene.valid[..., None]
         agents = np.zeros((n, t1, len(AGENT_FEATURES)), dtype=np.float32)
         agents_valid = np.zeros((n, t1), dtype=np.int8)
         track_ids = np.full(n, -1, dtype=np.int64)

@@ -49,7 +49,8 @@ class OraclePredictor(Predictor):
         if self.ego_controls is not None:
             # the plan starts at the step being taken now; the copy starts after it
             planned = self.ego_controls[1 : 1 + self.horizon]
-            actions[: len(planned)] = planned / np.array([5.0, np.pi / 4])
+            d = self.env.dynamics
+            actions[: len(planned)] = planned / np.array([d.max_acceleration, d.max_steering])
             if len(planned):
                 actions[len(planned) :] = actions[len(planned) - 1]
         return np.clip(actions, -1.0, 1.0)

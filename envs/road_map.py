@@ -10,7 +10,7 @@ from highway_env.road.lane import StraightLane
 from highway_env.road.road import RoadNetwork
 
 from mp_planner.geometry import distinct_vertex_mask
-from mp_planner.types import Lane, LaneKey, RoadMap, Route
+from mp_planner.types import Dynamics, Lane, LaneKey, RoadMap, Route
 
 CURVED_SPACING = 1.0  # [m] polyline spacing on curved lanes
 STRAIGHT_SPACING = 25.0  # [m] on straight lanes (exact at any spacing; keeps highway small)
@@ -36,31 +36,42 @@ def _sample_lane(lane, key: LaneKey) -> Lane:
     )
 
 
-def extract_road_map(network: RoadNetwork, scenario: str, allow_lane_changes: bool) -> RoadMap:
-    """Samples every lane of ``network`` into a :class:`RoadMap`."""
+def extract_road_map(
+    network: RoadNetwork, scenario: str, allow_lane_changes: bool, dynamics: Dynamics | None = None
+) -> RoadMap:
+    """Samples every lane of ``network`` into a :class:`RoadMap` (with the env's ``dynamics``)."""
     lanes = []
     for start, ends in network.graph.items():
         for end, lane_list in ends.items():
             for lane_id, lane in enumerate(lane_list):
                 lanes.append(_sample_lane(lane, (start, end, lane_id)))
-    return RoadMap(scenario=scenario, lanes=tuple(lanes), allow_lane_changes=allow_lane_changes)
+    return RoadMap(
+        scenario=scenario,
+        lanes=tuple(lanes),
+        allow_lane_changes=allow_lane_changes,
+        dynamics=dynamics,
+    )
 
 
 _CACHE: dict[tuple[str, str], RoadMap] = {}
 
 
 def road_map_for(
-    network: RoadNetwork, scenario: str, config: dict, allow_lane_changes: bool
+    network: RoadNetwork,
+    scenario: str,
+    config: dict,
+    allow_lane_changes: bool,
+    dynamics: Dynamics | None = None,
 ) -> RoadMap:
     """The scenario's road map, extracted once per (scenario, config) and cached.
 
     Every scenario builds the same road at every reset for a given config (the road depends
     on the config only, not on the seed), so the cache is keyed by the config.
     """
-    key = (scenario, json.dumps(config, sort_keys=True, default=str))
+    key = (scenario, json.dumps(config, sort_keys=True, default=str), dynamics)
     road_map = _CACHE.get(key)
     if road_map is None:
-        road_map = extract_road_map(network, scenario, allow_lane_changes)
+        road_map = extract_road_map(network, scenario, allow_lane_changes, dynamics)
         _CACHE[key] = road_map
     return road_map
 

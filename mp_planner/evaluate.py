@@ -32,6 +32,7 @@ from mp_planner.metrics.prediction import (
     summarize,
 )
 from mp_planner.predictors.base import Predictor
+from mp_planner.types import POSITION, Feature
 
 TABLE_KEYS = ("ll", "ade", "fde", "min_ade_5", "min_fde_5", "miss_5", "in_1sigma", "in_2sigma")
 
@@ -95,7 +96,11 @@ def evaluate_predictor(
         future, mask = futures[group], masks[group]
         m = sample_metrics(pred.probs[rows], pred.means[rows], pred.covariances[rows], future, mask)
         now = agents[index, slot_of[group], -1]
-        local = to_agent_frame(future, now[:, :2].astype(np.float64), now[:, 2].astype(np.float64))
+        local = to_agent_frame(
+            future,
+            now[:, POSITION].astype(np.float64),
+            now[:, Feature.HEADING].astype(np.float64),
+        )
         m["category"] = categories(local, mask)
         m["scenario"] = np.full(len(group), scenario_of[index])
         m["sample"] = group
@@ -196,7 +201,7 @@ def format_category_table(results: dict[str, dict], key: str = "min_ade_5") -> s
     return "\n".join(lines)
 
 
-def plot_step_error(results: dict[str, dict], path: Path) -> Path:
+def plot_step_error(results: dict[str, dict], path: Path, dt: float) -> Path:
     from mp_planner.viz import new_figure, save_figure
 
     scenarios = list(next(iter(results.values()))["step_error"])
@@ -205,7 +210,7 @@ def plot_step_error(results: dict[str, dict], path: Path) -> Path:
     for ax, sc in zip(axes[0], scenarios, strict=True):
         for name, res in results.items():
             err = res["step_error"][sc]
-            ax.plot(0.2 * np.arange(1, len(err) + 1), err, label=name)
+            ax.plot(dt * np.arange(1, len(err) + 1), err, label=name)
         ax.set_title(sc)
         ax.set_xlabel("look-ahead (s)")
         ax.set_ylabel("error of the most likely mode (m)")
@@ -326,7 +331,8 @@ def main(argv: list[str] | None = None) -> int:
             tmp.write_text(markdown_table(results, scenarios, args.metrics) + "\n")
         print(f"wrote {args.markdown}")
     if args.png_dir:
-        print(f"wrote {plot_step_error(results, Path(args.png_dir) / 'step_error.png')}")
+        png = Path(args.png_dir) / "step_error.png"
+        print(f"wrote {plot_step_error(results, png, float(dataset.meta['dt']))}")
     return 0
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from mp_planner.geometry import distinct_vertex_mask
-from mp_planner.types import NO_YIELD_LINE, RoadMap, Route, Scene
+from mp_planner.types import NO_YIELD_LINE, POSITION, Feature, RoadMap, Route, Scene
 
 Observation = dict[str, np.ndarray]
 
@@ -37,13 +37,18 @@ def route_from_observation(obs: Observation) -> Route:
 
 
 def scene_from_observation(
-    obs: Observation, road_map: RoadMap, dt: float = 0.2, step: int = 0
+    obs: Observation, road_map: RoadMap, dt: float | None = None, step: int = 0
 ) -> Scene:
-    """A Scene of the observed agents (slot 0, the ego, first).
+    """A Scene of the observed agents (slot 0, the ego, first); ``dt`` defaults to the road
+    map's :class:`~mp_planner.types.Dynamics`.
 
     Raises:
         ValueError: a non-finite value (naming the step and agent), or a broken invariant.
     """
+    if dt is None:
+        if road_map.dynamics is None:
+            raise ValueError(f"the {road_map.scenario!r} road map has no dynamics: pass dt")
+        dt = road_map.dynamics.dt
     used = obs["track_ids"] >= 0
     agents = obs["agents"][used].astype(float)
     valid = obs["agents_valid"][used].astype(bool)
@@ -52,11 +57,11 @@ def scene_from_observation(
         step=step,
         dt=dt,
         track_ids=obs["track_ids"][used].astype(np.int64),
-        xy=agents[..., :2],
-        heading=agents[..., 2],
-        speed=agents[..., 3],
-        length=agents[:, -1, 4],
-        width=agents[:, -1, 5],
+        xy=agents[..., POSITION],
+        heading=agents[..., Feature.HEADING],
+        speed=agents[..., Feature.SPEED],
+        length=agents[:, -1, Feature.LENGTH],
+        width=agents[:, -1, Feature.WIDTH],
         valid=valid,
         route=route_from_observation(obs),
         road_map=road_map,

@@ -7,12 +7,16 @@ these records agree. Plots invert the y axis to look like highway-env's screen. 
 offset ``d`` of a path is positive on the +y side of the path direction, which is the driver's
 *right* as shown on screen.
 
-Speeds are m/s, times are seconds, the policy step ``dt`` is 0.2 s (5 Hz).
+Speeds are m/s, times are seconds. The simulator's timing and action scale reach the core
+through :class:`Dynamics` (on the :class:`RoadMap` an env builds, so on every :class:`Scene`),
+and the columns of its agent features through :class:`Feature`; nothing in the core restates
+them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
+from enum import IntEnum
 from functools import cached_property
 
 import numpy as np
@@ -44,8 +48,61 @@ class ArrayRecord:
 LaneKey = tuple[str, str, int]
 """highway-env lane index: (from node, to node, lane id)."""
 
-AGENT_FEATURES: tuple[str, ...] = ("x", "y", "heading", "speed", "length", "width")
+
+class Feature(IntEnum):
+    """Column of each per-agent, per-step feature in the observation's ``agents`` and ``ego``
+    arrays and in datasets: ``agents[..., Feature.SPEED]``."""
+
+    X = 0  # metres
+    Y = 1  # metres
+    HEADING = 2  # radians
+    SPEED = 3  # m/s
+    LENGTH = 4  # metres
+    WIDTH = 5  # metres
+
+
+POSITION = slice(Feature.X, Feature.Y + 1)
+"""The (x, y) columns: ``agents[..., POSITION]`` is [..., 2]."""
+
+AGENT_FEATURES: tuple[str, ...] = tuple(f.name.lower() for f in Feature)
 """Per-agent, per-step features of the observation's ``agents`` array, in this order."""
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """The simulator's timing and action scale: the contract between an env and whatever
+    plans or predicts over it (the env fills it from its simulator's configuration).
+
+    Attributes:
+        dt: policy step, seconds (an action is held this long).
+        substeps: simulation steps per policy step (the simulator integrates and tests for
+            crashes at each).
+        max_acceleration: m/s² of a normalized action of +1 (ContinuousAction's range).
+        max_steering: radians of a normalized steering action of +1.
+    """
+
+    dt: float
+    substeps: int
+    max_acceleration: float
+    max_steering: float
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "max_acceleration", "max_steering"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"Dynamics.{name} must be > 0, got {getattr(self, name)}")
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            raise ValueError(f"Dynamics.substeps must be an integer >= 1, got {self.substeps}")
+
+    @property
+    def substep(self) -> float:
+        """Simulation step, seconds."""
+        return self.dt / self.substeps
+
+    def normalized(self, acceleration: float, steering: float) -> np.ndarray:
+        """The ContinuousAction [-1, 1]² of an (m/s², rad) command, clipped."""
+        action = [acceleration / self.max_acceleration, steering / self.max_steering]
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
 
 ROUTE_FEATURES: tuple[str, ...] = ("x", "y", "reference_speed")
 """Per-point features of the observation's ``route`` array, in this order."""
@@ -93,11 +150,14 @@ class RoadMap(ArrayRecord):
         scenario: scenario name, e.g. ``"intersection"``.
         lanes: all lanes of the road network.
         allow_lane_changes: whether ego policies may change lanes in this scenario.
+        dynamics: the simulator's timing and action scale (None: a road map read from a
+            dataset, which has no simulator behind it).
     """
 
     scenario: str
     lanes: tuple[Lane, ...]
     allow_lane_changes: bool = False
+    dynamics: Dynamics | None = None
 
     @cached_property
     def _by_key(self) -> dict[LaneKey, Lane]:
@@ -251,6 +311,22 @@ class Scene(ArrayRecord):
     route: Route | None
     road_map: RoadMap = field(repr=False)
     ego_index: int = 0
+
+    def agent_features(self) -> np.ndarray:
+        """[A, H+1, 6] every agent's :class:`Feature` columns at every step, float64 (the
+        invalid steps hold whatever the fields hold there)."""
+        features = np.zeros((*self.valid.shape, len(Feature)))
+        features[..., POSITION] = self.xy
+        features[..., Feature.HEADING] = self.heading
+        features[..., Feature.SPEED] = self.speed
+        features[..., Feature.LENGTH] = self.length[:, None]
+        features[..., Feature.WIDTH] = self.width[:, None]
+        return features
+
+    @property
+    def dynamics(self) -> Dynamics | None:
+        """The simulator's timing and action scale, from the road map (None: no simulator)."""
+        return self.road_map.dynamics
 
     def with_agents(self, index) -> Scene:
         """The scene with only the agents ``index`` [k] (indices on axis A, kept in that

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from mp_planner.registry import Registry
-from mp_planner.types import RoadMap
+from mp_planner.types import Dynamics, RoadMap
 
 if TYPE_CHECKING:
     from mp_planner.planning.mpc import Plan
@@ -40,7 +40,9 @@ class Policy(ABC):
     action.
 
     An action is ``[acceleration, steering]`` in [-1, 1], which highway-env's
-    ``ContinuousAction`` maps to ±5 m/s² and ±π/4 rad, held for one policy step (0.2 s).
+    ``ContinuousAction`` maps to ± ``max_acceleration`` and ± ``max_steering``, held for one
+    policy step: the road map's :class:`~mp_planner.types.Dynamics` (±5 m/s², ±π/4 rad and
+    0.2 s in the presets).
     """
 
     name: ClassVar[str] = ""
@@ -114,3 +116,13 @@ def make_policy(spec: str) -> Policy:
     )
     policy.name = spec
     return policy
+
+
+def dynamics_of(road_map: RoadMap, policy: str) -> Dynamics:
+    """The road map's simulator dynamics; a clear error for a map without (from a dataset)."""
+    if road_map.dynamics is None:
+        raise ValueError(
+            f"{policy} needs the simulator's dynamics on the road map; the {road_map.scenario!r} "
+            "map has none (maps read from a dataset have no simulator behind them)"
+        )
+    return road_map.dynamics

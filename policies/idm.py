@@ -31,12 +31,9 @@ from mp_planner.geometry import (
 )
 from mp_planner.observation import route_from_observation
 from mp_planner.planning.tracking import pure_pursuit_steering
-from mp_planner.types import NO_YIELD_LINE, Lane, RoadMap
-from policies.base import Observation, Policy, register_policy
+from mp_planner.types import NO_YIELD_LINE, POSITION, Dynamics, Feature, Lane, RoadMap
+from policies.base import Observation, Policy, dynamics_of, register_policy
 
-ACC_LIMIT = 5.0  # [m/s2] ContinuousAction's acceleration range
-STEER_LIMIT = np.pi / 4  # [rad] ContinuousAction's steering range
-DT = 0.2  # [s] policy step
 CROSSING_ALIGNMENT = 0.7  # cos of the heading difference below which a car crosses the path
 
 
@@ -98,16 +95,18 @@ class IdmPolicy(Policy):
     def __init__(self, params: IdmParams | None = None) -> None:
         self.p = params or IdmParams()
         self.road_map: RoadMap | None = None
+        self.dynamics: Dynamics | None = None
         self.target_lane: Lane | None = None
         self._since_change = 0.0
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:
+        self.dynamics = dynamics_of(road_map, "idm")
         self.road_map = road_map
         self._since_change = self.p.lane_change_delay
         self.target_lane = None
         if road_map.allow_lane_changes:
             ego = observation["ego"]
-            self.target_lane = road_map.closest_lane(ego[:2], float(ego[2]))
+            self.target_lane = road_map.closest_lane(ego[POSITION], float(ego[Feature.HEADING]))
 
     # -- helpers ---------------------------------------------------------------------------
 
@@ -118,8 +117,12 @@ class IdmPolicy(Policy):
         """Current (xy [M, 2], heading [M], speed [M], length [M]) of the other valid agents."""
         valid = observation["agents_valid"][1:, -1].astype(bool)
         cur = observation["agents"][1:, -1][valid].astype(float)
-        length = cur[:, 4]
-        return cur[:, :2], cur[:, 2], cur[:, 3], length
+        return (
+            cur[:, POSITION],
+            cur[:, Feature.HEADING],
+            cur[:, Feature.SPEED],
+            cur[:, Feature.LENGTH],
+        )
 
     def _leader(
         self,
@@ -140,9 +143,9 @@ class IdmPolicy(Policy):
         """
         p = self.p
         xy, heading, speed, length = others
-        s_e, _, _ = project_to_polyline(path, ego[:2])
+        s_e, _, _ = project_to_polyline(path, ego[POSITION])
         s_e = float(s_e)
-        half_ego = float(ego[4]) / 2
+        half_ego = float(ego[Feature.LENGTH]) / 2
         best_gap, best_speed = None, 0.0
         if len(xy) == 0:
             return best_gap, best_speed
@@ -166,7 +169,8 @@ class IdmPolicy(Policy):
             consider(gap, max(speed[i] * alignment, 0.0))
         if not with_crossing or (has_line and not before_line):
             return best_gap, best_speed
-        taus = np.arange(1, round(p.crossing_horizon / DT) + 1) * DT
+        dt = self.dynamics.dt
+        taus = np.arange(1, round(p.crossing_horizon / dt) + 1) * dt
         for i in np.flatnonzero(~ahead & (np.abs(d) >= p.corridor_half_width)):
             vel = speed[i] * np.array([np.cos(heading[i]), np.sin(heading[i])])
             future = xy[i][None] + taus[:, None] * vel[None]
@@ -179,10 +183,10 @@ class IdmPolicy(Policy):
             s_c, t_in = float(fs[k_in]), float(taus[k_in])
             t_out = float(taus[k_in + leaving[0]]) if len(leaving) else np.inf
             reach = s_c - s_e - half_ego - length[i] / 2 - p.corridor_half_width
-            ego_in = _travel_time(reach, float(ego[3]), p.comfort_acc)
+            ego_in = _travel_time(reach, float(ego[Feature.SPEED]), p.comfort_acc)
             ego_out = _travel_time(
                 s_c - s_e + half_ego + length[i] / 2 + p.crossing_clearance,
-                float(ego[3]),
+                float(ego[Feature.SPEED]),
                 p.comfort_acc,
             )
             if ego_out < t_in - p.crossing_margin or t_out < ego_in - p.crossing_margin:
@@ -192,7 +196,7 @@ class IdmPolicy(Policy):
         return best_gap, best_speed
 
     def _target_speed(self, path: np.ndarray, ego: np.ndarray, reference: float) -> float:
-        s_e, _, _ = project_to_polyline(path, ego[:2])
+        s_e, _, _ = project_to_polyline(path, ego[POSITION])
         k_max = float(curvature_at(path, float(s_e) + np.arange(0.0, 30.0, 5.0)).max())
         if k_max < 1e-4:
             return reference
@@ -201,10 +205,10 @@ class IdmPolicy(Policy):
     def _steering(self, path: np.ndarray, ego: np.ndarray) -> float:
         return pure_pursuit_steering(
             path,
-            ego[:2],
-            float(ego[2]),
-            float(ego[3]),
-            length=float(ego[4]),
+            ego[POSITION],
+            float(ego[Feature.HEADING]),
+            float(ego[Feature.SPEED]),
+            length=float(ego[Feature.LENGTH]),
             lookahead_time=self.p.lookahead_time,
             min_lookahead=self.p.min_lookahead,
         )
@@ -215,7 +219,7 @@ class IdmPolicy(Policy):
     def _mobil(self, ego: np.ndarray, others, current_acc: float, reference: float) -> None:
         p = self.p
         current = self.target_lane
-        _s_cur, d_cur, _ = project_to_polyline(current.centerline, ego[:2])
+        _s_cur, d_cur, _ = project_to_polyline(current.centerline, ego[POSITION])
         if self._since_change < p.lane_change_delay or abs(float(d_cur)) > 0.5:
             return
         xy, _heading, speed, length = others
@@ -225,19 +229,21 @@ class IdmPolicy(Policy):
                 continue
             path = self._lane_path(lane)
             gap, lead_speed = self._leader(path, ego, others, with_crossing=False)
-            new_acc = idm_acceleration(p, float(ego[3]), reference, gap, lead_speed)
+            new_acc = idm_acceleration(p, float(ego[Feature.SPEED]), reference, gap, lead_speed)
             # the new follower: nearest car behind the ego in the candidate lane
             if len(xy):
                 s, d, _ = project_to_polyline(path, xy)
-                s_e, _, _ = project_to_polyline(path, ego[:2])
+                s_e, _, _ = project_to_polyline(path, ego[POSITION])
                 behind = (s <= s_e) & (np.abs(d) < p.corridor_half_width)
                 if behind.any():
                     j = np.flatnonzero(behind)[np.argmax(s[behind])]
-                    f_gap = float(s_e - s[j] - (length[j] + ego[4]) / 2)
+                    f_gap = float(s_e - s[j] - (length[j] + ego[Feature.LENGTH]) / 2)
                     if f_gap <= 0.0:
                         continue
                     f_speed = float(speed[j])
-                    f_acc = idm_acceleration(p, f_speed, max(f_speed, 1.0), f_gap, float(ego[3]))
+                    f_acc = idm_acceleration(
+                        p, f_speed, max(f_speed, 1.0), f_gap, float(ego[Feature.SPEED])
+                    )
                     if f_acc < -p.max_imposed_brake:
                         continue
             if gap is not None and gap <= 0.0:
@@ -257,17 +263,17 @@ class IdmPolicy(Policy):
         ego = observation["ego"].astype(float)
         others = self._others(observation)
         reference = float(observation["route"][0, 2])
-        self._since_change += DT
+        self._since_change += self.dynamics.dt
         if self.target_lane is not None:
             lane_now = self.road_map.closest_lane(
-                ego[:2],
-                float(ego[2]),
+                ego[POSITION],
+                float(ego[Feature.HEADING]),
                 [self.target_lane, *self.road_map.next_lanes(self.target_lane.key)],
             )
             self.target_lane = lane_now
             path = self._lane_path(self.target_lane)
             gap, lead = self._leader(path, ego, others, with_crossing=False)
-            acc = idm_acceleration(self.p, float(ego[3]), reference, gap, lead)
+            acc = idm_acceleration(self.p, float(ego[Feature.SPEED]), reference, gap, lead)
             self._mobil(ego, others, acc, reference)
             path = self._lane_path(self.target_lane)
         else:
@@ -280,16 +286,13 @@ class IdmPolicy(Policy):
             with_crossing=not self.road_map.allow_lane_changes,
             yield_distance=float(observation["yield_distance"][0]),
         )
-        acc = idm_acceleration(self.p, float(ego[3]), target, gap, lead)
+        acc = idm_acceleration(self.p, float(ego[Feature.SPEED]), target, gap, lead)
         # when changing lanes, also keep behind the leader of the lane being left
         if self.target_lane is not None:
-            old = self.road_map.closest_lane(ego[:2], float(ego[2]))
+            old = self.road_map.closest_lane(ego[POSITION], float(ego[Feature.HEADING]))
             if old.key != self.target_lane.key:
                 g2, l2 = self._leader(self._lane_path(old), ego, others, with_crossing=False)
-                acc = min(acc, idm_acceleration(self.p, float(ego[3]), target, g2, l2))
-        acc = max(acc, -float(ego[3]) / DT)  # never brake into reverse
+                acc = min(acc, idm_acceleration(self.p, float(ego[Feature.SPEED]), target, g2, l2))
+        acc = max(acc, -float(ego[Feature.SPEED]) / self.dynamics.dt)  # never brake into reverse
         steer = self._steering(path, ego)
-        return np.array(
-            [np.clip(acc / ACC_LIMIT, -1, 1), np.clip(steer / STEER_LIMIT, -1, 1)],
-            dtype=np.float32,
-        )
+        return self.dynamics.normalized(acc, steer)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from policies.base import Observation, Policy, register_policy
+from mp_planner.types import Feature, RoadMap
+from policies.base import Observation, Policy, dynamics_of, register_policy
 
 
 @register_policy("highway-env-idm")
@@ -25,6 +26,10 @@ class HighwayEnvIdmPolicy(Policy):
 class StandStillPolicy(Policy):
     """Brakes to a stop and stays there (never reverses): the trivially safe lower bound."""
 
+    def reset(self, observation: Observation, road_map: RoadMap) -> None:
+        self.dynamics = dynamics_of(road_map, "stand-still")
+
     def act(self, observation: Observation) -> np.ndarray:
-        speed = float(observation["ego"][3])
-        return np.array([max(-1.0, -speed / (0.2 * 5.0)), 0.0], dtype=np.float32)
+        speed = float(observation["ego"][Feature.SPEED])
+        d = self.dynamics
+        return np.array([max(-1.0, -speed / (d.dt * d.max_acceleration)), 0.0], dtype=np.float32)

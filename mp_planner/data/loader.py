@@ -25,6 +25,7 @@ from mp_planner.anchors import nearest_anchor
 from mp_planner.data.storage import Dataset
 from mp_planner.geometry import to_agent_frame
 from mp_planner.raster import RasterConfig, Rasterizer
+from mp_planner.types import POSITION, Feature
 
 CENTRES = ("agent", "ego")
 
@@ -74,12 +75,13 @@ class PredictionSamples(TorchDataset):
         valid = self.scenes["agents_valid"][scene]
         scenario = int(self.scenes["scenario"][scene])
         rasterizer = self.rasterizers[self.scenarios[scenario]]
-        origin, heading = agents[slot, -1, :2].astype(float), float(agents[slot, -1, 2])
+        origin = agents[slot, -1, POSITION].astype(float)
+        heading = float(agents[slot, -1, Feature.HEADING])
         centre = origin if self.centre == "agent" else agents[0, -1, :2].astype(float)
-        length = np.where(valid.any(axis=1), agents[:, :, 4].max(axis=1), 0.0)
-        width = np.where(valid.any(axis=1), agents[:, :, 5].max(axis=1), 0.0)
+        length = np.where(valid.any(axis=1), agents[:, :, Feature.LENGTH].max(axis=1), 0.0)
+        width = np.where(valid.any(axis=1), agents[:, :, Feature.WIDTH].max(axis=1), 0.0)
         raster = rasterizer.render_arrays(
-            agents[:, :, :2], agents[:, :, 2], length, width, valid, centre
+            agents[:, :, POSITION], agents[:, :, Feature.HEADING], length, width, valid, centre
         )
         row0, col0 = rasterizer.window(centre)
         res = self.config.resolution
@@ -133,5 +135,6 @@ def local_futures(
 
 def current_speeds(scenes: dict, samples: dict, complete_only: bool = True) -> np.ndarray:
     """[M] each sample's agent speed now, m/s, in the order of :func:`local_futures`."""
-    speed = scenes["agents"][samples["scene"], samples["slot"], -1, 3].astype(np.float64)
+    agents = scenes["agents"][samples["scene"], samples["slot"], -1]
+    speed = agents[..., Feature.SPEED].astype(np.float64)
     return speed[samples["future_valid"].all(axis=1)] if complete_only else speed

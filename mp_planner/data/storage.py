@@ -37,7 +37,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyMemmapStorage
 
 from mp_planner.data.samples import LabelledEpisode
-from mp_planner.types import Lane, RoadMap, Scene
+from mp_planner.types import POSITION, Feature, Lane, RoadMap, Scene
 
 SPLITS = ("train", "val", "test")
 FORMAT_VERSION = 1
@@ -291,11 +291,11 @@ class Dataset:
             step=int(scenes["step"][index]),
             dt=float(self.meta["dt"]),
             track_ids=ids[used].astype(np.int64),
-            xy=agents[..., :2],
-            heading=agents[..., 2],
-            speed=agents[..., 3],
-            length=agents[:, -1, 4],
-            width=agents[:, -1, 5],
+            xy=agents[..., POSITION],
+            heading=agents[..., Feature.HEADING],
+            speed=agents[..., Feature.SPEED],
+            length=agents[:, -1, Feature.LENGTH],
+            width=agents[:, -1, Feature.WIDTH],
             valid=scenes["agents_valid"][index].numpy()[used].astype(bool),
             route=None,
             road_map=self.road_maps[name],
@@ -363,7 +363,7 @@ def _check_split(where: Path, split: SplitData, counts: dict, meta: dict) -> Non
     """Raises DatasetError where ``split`` does not hold what ``meta.json`` says."""
     h1, t = meta["history"] + 1, meta["horizon"]
     expected = {
-        ("scenes", "agents"): (counts["scenes"], meta["max_agents"], h1, 6),
+        ("scenes", "agents"): (counts["scenes"], meta["max_agents"], h1, len(Feature)),
         ("samples", "future"): (counts["samples"], t, 2),
     }
     for (part, key), shape in expected.items():

@@ -34,6 +34,7 @@ from mp_planner.data.loader import current_speeds, local_futures
 from mp_planner.data.storage import Dataset
 from mp_planner.geometry import to_agent_frame
 from mp_planner.raster import Rasterizer
+from mp_planner.types import POSITION, Feature
 
 AGENT_KEYS = ("pose", "history", "history_valid", "speed")
 
@@ -73,16 +74,20 @@ def window_item(
         slots: [P] the agents (indices on N) to predict in this window; valid now.
         centre: [2] world point the raster is centred on, metres.
     """
-    length = np.where(valid.any(axis=1), agents[:, :, 4].max(axis=1), 0.0)
-    width = np.where(valid.any(axis=1), agents[:, :, 5].max(axis=1), 0.0)
+    length = np.where(valid.any(axis=1), agents[:, :, Feature.LENGTH].max(axis=1), 0.0)
+    width = np.where(valid.any(axis=1), agents[:, :, Feature.WIDTH].max(axis=1), 0.0)
     raster = rasterizer.render_arrays(
-        agents[:, :, :2], agents[:, :, 2], length, width, valid, centre
+        agents[:, :, POSITION], agents[:, :, Feature.HEADING], length, width, valid, centre
     )
     row0, col0 = rasterizer.window(np.asarray(centre, dtype=float))
     cfg = rasterizer.config
     raster_centre = (np.array([col0, row0], dtype=float) + cfg.size / 2) * cfg.resolution
     now = agents[slots, -1]  # [P, 6]
-    heading = now[:, 2].astype(np.float64) if heading_normalization else np.zeros(len(slots))
+    heading = (
+        now[:, Feature.HEADING].astype(np.float64)
+        if heading_normalization
+        else np.zeros(len(slots))
+    )
     origin = now[:, :2].astype(np.float64)
     history = to_agent_frame(agents[slots, :, :2].astype(np.float64), origin, heading)
     history_valid = valid[slots]
@@ -91,7 +96,7 @@ def window_item(
         "pose": np.column_stack([origin - raster_centre, heading]).astype(np.float32),
         "history": np.where(history_valid[..., None], history, 0.0).astype(np.float32),
         "history_valid": history_valid.copy(),
-        "speed": now[:, 3].astype(np.float32),
+        "speed": now[:, Feature.SPEED].astype(np.float32),
     }
 
 

@@ -12,15 +12,14 @@ headings) at the nominal trajectory, so ``nᵀ p ≥ nᵀ c + h_e(n) + h_o(n) + 
 the ego position p; it is tight exactly when the boxes touch (for the axis chosen there).
 
 The margin covers highway-env's crash test, which fires when the boxes would overlap within
-one 1/15 s simulation substep: closing speed *along the row's normal* × 1/15 s, not the whole
-relative speed (two cars passing side by side close nothing along the lateral normal).
+one simulation substep h (1/15 s in the presets): closing speed *along the row's normal* × h,
+not the whole relative speed (two cars passing side by side close nothing along the lateral
+normal).
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-SUBSTEP = 1.0 / 15.0  # [s] highway-env's simulation step, over which its crash test looks ahead
 
 
 def axes(heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -90,11 +89,14 @@ def separating_rows(
     )
 
 
-def substep_margin(normal: np.ndarray, ego_velocity: np.ndarray, agent_velocity: np.ndarray):
+def substep_margin(
+    normal: np.ndarray, ego_velocity: np.ndarray, agent_velocity: np.ndarray, substep: float
+):
     """Closing speed along ``normal`` × one simulation substep, metres (0 when opening).
 
     Args:
         normal: [..., 2] from agent to ego; velocities [..., 2] m/s.
+        substep: the simulation step h over which the crash test looks ahead, seconds.
     """
     rate = np.sum(normal * (np.asarray(ego_velocity) - np.asarray(agent_velocity)), axis=-1)
-    return SUBSTEP * np.maximum(-rate, 0.0)
+    return substep * np.maximum(-rate, 0.0)

@@ -37,7 +37,7 @@ from mp_planner.planning.contingency import (
     build_tree,
     mode_geometry,
 )
-from mp_planner.planning.footprint import SUBSTEP, separating_rows, substep_margin
+from mp_planner.planning.footprint import separating_rows, substep_margin
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.planning.tree_qp import TreeData, TreeLimits, TreeQp, TreeShape, TreeWeights
 from mp_planner.planning.vehicle_model import BicycleModel
@@ -254,12 +254,19 @@ class MpcPlanner:
 
     Args:
         config: :class:`MpcConfig`.
-        model: the vehicle model (highway-env's bicycle at 5 Hz by default).
+        model: the vehicle model until a scene says otherwise (highway-env's bicycle at the
+            presets' 5 Hz by default): a scene whose :class:`~mp_planner.types.Dynamics` or
+            ego length differ makes the planner rebuild its model and QP for them.
     """
 
     def __init__(self, config: MpcConfig | None = None, model: BicycleModel | None = None):
-        self.config = cfg = config or MpcConfig()
-        self.model = model or BicycleModel()
+        self.config = config or MpcConfig()
+        self._build(model or BicycleModel())
+
+    def _build(self, model: BicycleModel) -> None:
+        """The QP and tree bookkeeping for ``model`` (its dt enters the rate limits)."""
+        cfg = self.config
+        self.model = model
         commit = min(cfg.commit_steps, cfg.horizon)
         self.shape = TreeShape(cfg.horizon, commit, cfg.branches, cfg.max_rows)
         self.qp = TreeQp(
@@ -356,6 +363,10 @@ class MpcPlanner:
             return None
         if prediction.horizon < n:
             raise ValueError(f"prediction horizon {prediction.horizon} < planning horizon {n}")
+        if not np.isclose(prediction.dt, self.model.dt):
+            raise ValueError(
+                f"prediction step {prediction.dt} s differs from the planner's {self.model.dt} s"
+            )
         means = prediction.means[:, :, :n] - x0[:2]
         near = np.linalg.norm(means[:, :, 0], axis=-1).min(axis=1) <= cfg.agent_radius
         # followers: behind the ego and driving its way; it cannot avoid them by planning
@@ -449,7 +460,9 @@ class MpcPlanner:
             normal[idx], reach[idx] = n_b[use], reach_b[use]
         speed = node_state[node, 3:4]
         ego_vel = speed * np.column_stack([np.cos(psi_e), np.sin(psi_e)])
-        margin = cfg.base_margin + substep_margin(normal, ego_vel, agents.velocity[agent, mode, t])
+        margin = cfg.base_margin + substep_margin(
+            normal, ego_vel, agents.velocity[agent, mode, t], self.model.h
+        )
         risk = np.minimum(tree.risks[agent, mode], 0.5)
         tight = tightening(risk, normal, agents.cov[agent, mode, t])
         bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight
@@ -510,8 +523,10 @@ class MpcPlanner:
 
     def plan(self, scene: Scene, prediction: Prediction | None) -> Plan:
         """Plans from the scene's ego state, avoiding ``prediction`` (None: no agents)."""
-        cfg, model = self.config, self.model
         ego = scene.ego_index
+        if scene.dynamics is not None and not self.model.matches(scene.dynamics, scene.length[ego]):
+            self._build(BicycleModel.from_dynamics(scene.dynamics, scene.length[ego]))
+        cfg, model = self.config, self.model
         x0 = np.array([*scene.current_xy[ego], scene.heading[ego, -1], scene.speed[ego, -1]])
         ego_half = (float(scene.length[ego]) / 2.0, float(scene.width[ego]) / 2.0)
         route = scene.route
@@ -645,7 +660,7 @@ class MpcPlanner:
         agent_radius = np.hypot(agents.half[:, 0], agents.half[:, 1])
         speed_o = np.linalg.norm(agents.velocity, axis=-1)
         v_max = float(x0[3]) + cfg.acceleration_range[1] * model.dt * n
-        margin_bound = cfg.base_margin + SUBSTEP * (v_max + speed_o)
+        margin_bound = cfg.base_margin + model.h * (v_max + speed_o)
         geometry = mode_geometry(
             agents.means,
             agents.cov,

@@ -1,11 +1,12 @@
 """The kinematic bicycle that highway-env integrates, at the policy step, and its linearization.
 
 State x = (x [m], y [m], ψ [rad], v [m/s]); input u = (a [m/s²], δ [rad]). highway-env's
-``Vehicle.step`` integrates, with explicit Euler at the simulation step h = 1/15 s,
+``Vehicle.step`` integrates, with explicit Euler at the simulation step h (1/15 s in the
+presets),
 
     β = atan(½ tan δ),  ẋ = v cos(ψ + β),  ẏ = v sin(ψ + β),  ψ̇ = v sin β / (L/2),  v̇ = a,
 
-and holds u for the whole policy step (``substeps`` = 3 simulation steps). The model repeats
+and holds u for the whole policy step (``substeps`` simulation steps). The model repeats
 exactly that, so with the same inputs it reproduces the simulator (up to highway-env's speed
 clip at ±40 m/s, which a planner never reaches).
 """
@@ -15,6 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from mp_planner.types import Dynamics
 
 STATE_DIM = 4
 INPUT_DIM = 2
@@ -27,9 +30,12 @@ class BicycleModel:
     Attributes:
         length: vehicle length L, metres (highway-env uses it as the wheelbase).
         dt: policy step, seconds.
-        substeps: Euler steps per policy step (highway-env: 15 Hz / 5 Hz = 3).
+        substeps: Euler steps per policy step.
         max_acceleration: |a| bound, m/s² (ContinuousAction's range).
         max_steering: |δ| bound, rad (ContinuousAction's range).
+
+    The defaults are the presets' (:mod:`envs.scenarios`); a planner takes the values of the
+    env it drives from the scene (:meth:`from_dynamics`).
     """
 
     length: float = 5.0
@@ -37,6 +43,21 @@ class BicycleModel:
     substeps: int = 3
     max_acceleration: float = 5.0
     max_steering: float = np.pi / 4
+
+    @classmethod
+    def from_dynamics(cls, dynamics: Dynamics, length: float = 5.0) -> BicycleModel:
+        """The model of a simulator with ``dynamics`` for a vehicle ``length`` metres long."""
+        return cls(
+            length=float(length),
+            dt=dynamics.dt,
+            substeps=dynamics.substeps,
+            max_acceleration=dynamics.max_acceleration,
+            max_steering=dynamics.max_steering,
+        )
+
+    def matches(self, dynamics: Dynamics, length: float) -> bool:
+        """Whether this model is the one :meth:`from_dynamics` would build."""
+        return self == BicycleModel.from_dynamics(dynamics, length)
 
     @property
     def h(self) -> float:

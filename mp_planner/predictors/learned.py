@@ -28,12 +28,8 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
 
 
 def scene_agents(scene: Scene) -> np.ndarray:
-    """[A, H+1, 6] agent features (:data:`~mp_planner.types.AGENT_FEATURES`) of a scene."""
-    a, h1 = scene.valid.shape
-    size = np.broadcast_to(np.stack([scene.length, scene.width], -1)[:, None], (a, h1, 2))
-    return np.concatenate(
-        [scene.xy, scene.heading[..., None], scene.speed[..., None], size], axis=-1
-    ).astype(np.float32)
+    """[A, H+1, 6] float32 agent features (:class:`~mp_planner.types.Feature`) of a scene."""
+    return scene.agent_features().astype(np.float32)
 
 
 @contextmanager

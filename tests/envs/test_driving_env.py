@@ -11,6 +11,7 @@ from highway_env.vehicle.behavior import IDMVehicle
 
 import envs
 from envs.scenarios import IDM_DEFAULTS
+from mp_planner.types import POSITION, Dynamics, Feature
 
 ZERO = np.zeros(2, dtype=np.float32)
 
@@ -120,6 +121,22 @@ def test_config_override_reaches_highway_env():
     env = envs.make("highway", config={"vehicles_count": 5})
     _, info = env.reset(seed=0)
     assert info["scene"].num_agents == 6  # the ego and 5 others
+
+
+def test_the_env_states_its_timing_and_action_scale_and_every_scene_carries_them():
+    env = envs.make("highway", config={"policy_frequency": 10, "simulation_frequency": 30})
+    preset_action = {"max_acceleration": 5.0, "max_steering": np.pi / 4}
+    assert env.dynamics == Dynamics(dt=0.1, substeps=3, **preset_action)
+    assert env.max_steps == 400  # 40 s at 10 Hz
+    obs, info = env.reset(seed=0)
+    scene = info["scene"]
+    assert scene.dynamics == env.dynamics and scene.dt == 0.1
+    assert env.road_map.dynamics == env.dynamics
+    # the observation's columns are the Feature names
+    np.testing.assert_allclose(obs["ego"][Feature.SPEED], scene.speed[0, -1], rtol=1e-6)
+    np.testing.assert_allclose(obs["ego"][POSITION], scene.current_xy[0], rtol=1e-6)
+    with pytest.raises(ValueError, match="simulation_frequency 20 must be a multiple"):
+        envs.make("merge", config={"policy_frequency": 3, "simulation_frequency": 20})
 
 
 def test_bad_arguments_are_rejected():

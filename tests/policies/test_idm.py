@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -76,3 +78,12 @@ def test_stand_still_stops_without_reversing():
         if term or trunc:
             break
     assert min(speeds) >= -1e-9 and speeds[-1] == pytest.approx(0.0, abs=1e-6)  # float round-off
+
+
+@pytest.mark.parametrize("name", ["idm", "stand-still"])
+def test_a_road_map_without_the_simulators_dynamics_is_refused_by_name(name):
+    env = envs.make("merge")
+    obs, _ = env.reset(seed=0)
+    bare = replace(env.road_map, dynamics=None)  # as a map read from a dataset
+    with pytest.raises(ValueError, match=rf"{name} needs the simulator's dynamics.*'merge'"):
+        make_policy(name).reset(obs, bare)

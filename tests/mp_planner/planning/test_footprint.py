@@ -5,7 +5,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mp_planner.planning.footprint import SUBSTEP, separating_rows, substep_margin, support
+from mp_planner.planning.footprint import separating_rows, substep_margin, support
+
+SUBSTEP = 1.0 / 15.0  # [s] the presets' simulation step
 
 EGO = (2.5, 1.0)  # half length, half width of a 5 x 2 m car
 
@@ -60,11 +62,11 @@ def test_two_cars_in_adjacent_lanes_four_metres_apart_do_not_conflict():
 def test_substep_margin_counts_only_the_closing_speed_along_the_normal():
     normal = np.array([0.0, 1.0])  # the agent is beside the ego (ego on +y side)
     # passing side by side in opposite directions at 10 m/s each: nothing closes laterally
-    assert substep_margin(normal, np.array([10.0, 0.0]), np.array([-10.0, 0.0])) == 0.0
+    assert substep_margin(normal, np.array([10.0, 0.0]), np.array([-10.0, 0.0]), SUBSTEP) == 0.0
     # drifting towards each other at 3 m/s laterally
-    got = substep_margin(normal, np.array([10.0, -1.0]), np.array([-10.0, 2.0]))
+    got = substep_margin(normal, np.array([10.0, -1.0]), np.array([-10.0, 2.0]), SUBSTEP)
     assert got == pytest.approx(3.0 * SUBSTEP)
-    assert substep_margin(normal, np.array([0.0, 2.0]), np.zeros(2)) == 0.0  # opening
+    assert substep_margin(normal, np.array([0.0, 2.0]), np.zeros(2), SUBSTEP) == 0.0  # opening
 
 
 boxes = st.tuples(

@@ -8,6 +8,7 @@ import pytest
 from mp_planner.planning.footprint import separating_rows
 from mp_planner.planning.mpc import SINGLE, MpcConfig, MpcPlanner
 from mp_planner.prediction import Prediction
+from mp_planner.types import Dynamics
 from tests.mp_planner.planning.synthetic import static_agent as _static_agent
 from tests.mp_planner.planning.synthetic import straight_scene as _scene
 
@@ -234,3 +235,20 @@ def test_past_the_point_of_no_return_the_gate_lets_the_ego_go_on():
     assert s_hold == pytest.approx(10.0 - 2.5 - planner.config.yield_clearance)
     # the row −xᵀ·p ≥ bound holds exactly up to the hold point
     assert normal @ np.array([s_hold, 0.0]) == pytest.approx(bound)
+
+
+def test_the_planner_takes_the_timing_and_action_scale_of_the_scene():
+    fast = Dynamics(dt=0.1, substeps=2, max_acceleration=4.0, max_steering=0.5)
+    scene = _scene(speed=10.0)
+    scene = replace(scene, dt=0.1, road_map=replace(scene.road_map, dynamics=fast))
+    planner = MpcPlanner()
+    assert planner.model.dt == 0.2
+    plan = planner.plan(scene, None)
+    assert (planner.model.dt, planner.model.substeps) == (0.1, 2)
+    assert planner.model.max_acceleration == 4.0 and planner.model.max_steering == 0.5
+    # 15 steps of 0.1 s at about 10 m/s: 1.5 s of road, not 3 s
+    assert 14.0 < plan.states[-1, 0] < 18.0
+    np.testing.assert_allclose(plan.action(planner.model)[0], plan.controls[0, 0] / 4.0)
+    # a prediction at another step than the scene's is refused, naming both
+    with pytest.raises(ValueError, match=r"prediction step 0.2 s differs from the planner's 0.1"):
+        planner.plan(scene, _static_agent(30.0))
