@@ -142,9 +142,9 @@ FAULT = """
 import os
 
 if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
-    import mp_planner.rollout as rollout
+    from mp_planner.rollout import episode
 
-    real = rollout.run_episode
+    real = episode.run_episode
 
     def fails_on_seed_2(env, policy, seed, frames=None):
         if seed == int(os.environ["MP_PLANNER_TEST_FAIL_SEED"]):
@@ -153,7 +153,7 @@ if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
             )("injected fault")
         return real(env, policy, seed, frames)
 
-    rollout.run_episode = fails_on_seed_2
+    episode.run_episode = fails_on_seed_2
 """
 
 
@@ -164,7 +164,8 @@ def _plant_fault(monkeypatch, tmp_path, fault: str = "error") -> None:
     monkeypatch.setenv("PYTHONPATH", f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     monkeypatch.setenv("MP_PLANNER_TEST_FAIL_SEED", "2")
     monkeypatch.setenv("MP_PLANNER_TEST_FAULT", fault)
-    monkeypatch.setattr(rollout, "run_episode", rollout.run_episode)  # restored afterwards
+    # restored afterwards
+    monkeypatch.setattr(rollout.episode, "run_episode", rollout.episode.run_episode)
     exec(FAULT, {})  # the same fault in this process, for the serial path
 
 

@@ -1,0 +1,201 @@
+"""Closed-loop driving: ``python -m mp_planner.rollout``.
+
+Drives ego policies through the scenario presets for seeded episodes (episode i uses seed
+``--seed + i``, so runs repeat) and prints per-scenario safety, progress and comfort with 95 %
+confidence intervals; ``--json`` keeps every episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import envs
+from mp_planner.cli import (
+    json_object,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    scenario_names,
+)
+from mp_planner.io import write_json_atomic
+from mp_planner.rollout.runner import EpisodeFailure, RolloutInterrupted, episode_task, rollout
+from mp_planner.rollout.summary import format_table, groups_of
+from policies import POLICIES, make_policy, parse_policy_spec
+
+
+def _policies(text: str) -> list[str]:
+    """Comma-separated ``NAME`` or ``NAME@CHECKPOINT`` specs, each checked."""
+    specs = [t.strip() for t in text.split(",")]
+    for spec in specs:
+        try:
+            _, checkpoint = parse_policy_spec(spec)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+        if checkpoint is not None and not Path(checkpoint).is_file():
+            raise argparse.ArgumentTypeError(f"no checkpoint file {checkpoint!r} (in {spec!r})")
+    return specs
+
+
+def checkpoint_policy(path: str) -> str:
+    """The policy spec ``mpc-<kind>@PATH`` that drives with the checkpoint at ``path``."""
+    from mp_planner.models.checkpoint import checkpoint_kind
+
+    return f"mpc-{checkpoint_kind(path)}@{path}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    scenario_help = "; ".join(f"{n}: {s.summary}" for n, s in envs.SCENARIO_SPECS.items())
+    parser = argparse.ArgumentParser(
+        prog="python -m mp_planner.rollout",
+        description=__doc__.split("\n\n")[1],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog="Exit status: 0 every episode finished; 1 some raised (each is reported with its "
+        "seed as it happens, the others run on; --json lists them under 'failed'); 2 bad "
+        "input; 130 Ctrl-C (the episodes not started are cancelled, those under way dropped, "
+        "the finished ones still printed and written).",
+    )
+    parser.add_argument(
+        "--scenario",
+        type=scenario_names,
+        default="intersection",
+        help=f"comma-separated scenario names or 'all' ({scenario_help})",
+    )
+    parser.add_argument(
+        "--policy",
+        type=_policies,
+        default="mpc-multipath",
+        help="ego policy (see --list-policies); network policies take NAME@CHECKPOINT",
+    )
+    parser.add_argument(
+        "--compare",
+        type=_policies,
+        default=None,
+        help="comma-separated policies to run on the same seeds (overrides --policy)",
+    )
+    parser.add_argument(
+        "--checkpoint",
+        nargs="+",
+        default=[],
+        metavar="PATH",
+        help="also drive the MPC with each of these prediction checkpoints (policy "
+        "mpc-<kind>@PATH, kind read from the checkpoint)",
+    )
+    parser.add_argument("--list-policies", action="store_true", help="list policies and exit")
+    parser.add_argument("--episodes", type=positive_int, default=10, help="episodes per scenario")
+    parser.add_argument(
+        "--seed", type=non_negative_int, default=10000, help="seed of the first episode"
+    )
+    parser.add_argument("--workers", type=positive_int, default=1, help="processes")
+    parser.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        help="episode length in seconds (default: each scenario's own)",
+    )
+    parser.add_argument(
+        "--env-config",
+        type=json_object,
+        default=None,
+        help="highway-env config overrides as a JSON object, e.g. '{\"vehicles_count\": 30}'",
+    )
+    parser.add_argument(
+        "--json",
+        default=None,
+        help="write summaries and episodes here: a list with one group per (scenario, policy)",
+    )
+    parser.add_argument(
+        "--gif",
+        default=None,
+        help="draw the first episode (first scenario and policy) as a GIF: vehicles, "
+        "predicted modes with 1σ/2σ ellipses, the ego's plan, realized paths",
+    )
+    parser.add_argument(
+        "--gif-every",
+        type=positive_int,
+        default=1,
+        help="keep every n-th step in the GIF (smaller file, same playback speed)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.list_policies:
+        for name in POLICIES:
+            doc = (POLICIES[name].__doc__ or "").strip().splitlines()
+            at = "[@CKPT]" if POLICIES[name].takes_checkpoint else ""
+            print(f"{name + at:<26}{doc[0] if doc else ''}")
+        return 0
+    scenarios = args.scenario  # argparse runs `type` on string defaults too: always a list
+    policies = list(args.compare or args.policy)
+    for path in args.checkpoint:
+        try:
+            policies.append(checkpoint_policy(path))
+        except (FileNotFoundError, ValueError) as err:  # CheckpointError is a ValueError
+            parser.error(f"--checkpoint {path}: {err}")
+    for spec in policies:  # a missing default checkpoint fails here, before any episode
+        try:
+            make_policy(spec)
+        except (FileNotFoundError, ValueError) as err:
+            parser.error(f"policy {spec}: {err}")
+    env_kwargs: dict = {}
+    if args.duration is not None:
+        env_kwargs["duration"] = args.duration
+    if args.env_config:
+        env_kwargs["config"] = args.env_config
+    for name in scenarios:  # bad config keys fail here, before any episode runs
+        try:
+            envs.make(name, **env_kwargs).close()
+        except ValueError as err:
+            parser.error(str(err))
+    if args.gif:
+        from mp_planner.viz import save_gif
+
+        frames: list[np.ndarray] = []
+        episode_task(scenarios[0], policies[0], args.seed, env_kwargs, frames)
+        path = save_gif(frames, args.gif, fps=1.0 / envs.DT, every=args.gif_every)
+        print(f"wrote {path} ({len(frames)} steps, every {args.gif_every} kept)")
+    failures: list[EpisodeFailure] = []
+    interrupted = False
+    try:
+        results = rollout(
+            scenarios,
+            policies,
+            args.episodes,
+            args.seed,
+            env_kwargs,
+            workers=args.workers,
+            progress=not args.no_progress,
+            failures=failures,
+        )
+    except RolloutInterrupted as stop:
+        interrupted, results, failures = True, stop.results, stop.failures
+        total = len(scenarios) * len(policies) * args.episodes
+        print(
+            f"interrupted: {len(results) + len(failures)} of {total} episodes finished; "
+            "their results follow",
+            file=sys.stderr,
+        )
+    groups = groups_of(scenarios, policies, args.seed, results, failures, interrupted)
+    print(f"seeds {args.seed}..{args.seed + args.episodes - 1}; rates with 95 % intervals")
+    print(format_table([g for g in groups if g["summary"] is not None]))
+    for g in groups:
+        counts = (g["summary"] or {}).get("failures", {})
+        named = ", ".join(f"{c} {n}" for c, n in counts.items() if n)
+        if named:
+            print(f"failures {g['scenario']} {g['policy']}: {named}")
+    if args.json:
+        write_json_atomic(args.json, groups)  # always a list, one group per (scenario, policy)
+        print(f"wrote {args.json}")
+    if failures:
+        print(f"\n{len(failures)} episode(s) FAILED (not in the table):", file=sys.stderr)
+        for f in failures:
+            print(f"  {f.scenario} {f.policy} seed {f.seed}: {f.error}", file=sys.stderr)
+        print(f"traceback of the first:\n{failures[0].traceback}", file=sys.stderr)
+    return 130 if interrupted else 1 if failures else 0
