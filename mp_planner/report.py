@@ -4,7 +4,9 @@ drift from them: ``python -m mp_planner.report`` rewrites each generated block o
 ``--check`` writes nothing and exits 1 naming every stale block (a test runs it).
 
 Blocks: ``closed-loop`` — collision % / success % per policy and scenario of
-``docs/closed_loop.json`` (100 seeded episodes each).
+``docs/closed_loop.json`` (100 seeded episodes each); ``prediction`` — minADE_5 / ADE per
+method and scenario of ``docs/eval_all.json`` (the test split); ``bench`` — the planner's and
+the predictor's times of ``docs/bench.json``.
 """
 
 from __future__ import annotations
@@ -46,7 +48,77 @@ def closed_loop_block(root: Path = ROOT) -> str:
     return "\n".join(lines)
 
 
-BLOCKS = {"closed-loop": closed_loop_block}
+PREDICTION_METHODS = (
+    "multipath",
+    "min-of-k",
+    "min-of-k-mu",
+    "cvae",
+    "regression",
+    "regression-mu",
+    "linear",
+    "cv",
+)
+"""The prediction table's rows, in order (methods the JSON lacks are left out)."""
+
+
+def prediction_block(root: Path = ROOT) -> str:
+    """The markdown table of ``docs/eval_all.json``: minADE_5 / ADE (metres) per scenario,
+    ADE alone for single-trajectory methods."""
+    methods = json.loads((root / "docs" / "eval_all.json").read_text())["methods"]
+    scenarios = [s for s in SCENARIO_NAMES if any(s in m["per_scenario"] for m in methods.values())]
+    lines = [
+        "| minADE_5 / ADE, m | " + " | ".join(scenarios) + " |",
+        "|---" * (len(scenarios) + 1) + "|",
+    ]
+    for name in PREDICTION_METHODS:
+        if name not in methods:
+            continue
+        cells = []
+        for scenario in scenarios:
+            r = methods[name]["per_scenario"].get(scenario)
+            if r is None:
+                cells.append("-")
+            elif r.get("min_ade_5") is None:
+                cells.append(f"{r['ade']:.2f}")
+            else:
+                cells.append(f"{r['min_ade_5']:.2f} / {r['ade']:.2f}")
+        lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def bench_block(root: Path = ROOT) -> str:
+    """Two markdown tables of ``docs/bench.json``: the default planner's plan and solve times
+    per scenario, and one predict call's time per agent count."""
+    bench = json.loads((root / "docs" / "bench.json").read_text())
+    planner = bench["planner"]
+    scenarios = [s for s in SCENARIO_NAMES if s in planner]
+    lines = [
+        "| planner (PIQP), ms | " + " | ".join(scenarios) + " |",
+        "|---" * (len(scenarios) + 1) + "|",
+        "| plan median / p99 | "
+        + " | ".join(
+            f"{planner[s]['PIQP']['plan_ms_median']:.1f} / {planner[s]['PIQP']['plan_ms_p99']:.0f}"
+            for s in scenarios
+        )
+        + " |",
+        "| solve median | "
+        + " | ".join(f"{planner[s]['PIQP']['solve_ms_median']:.2f}" for s in scenarios)
+        + " |",
+        "",
+    ]
+    prediction = bench["prediction"]
+    counts = sorted((k for k in prediction if k.isdigit()), key=int)
+    lines += [
+        "| MultiPath predict, agents | " + " | ".join(counts) + " |",
+        "|---" * (len(counts) + 1) + "|",
+        "| ms a scene | "
+        + " | ".join(f"{prediction[c]['ms_per_scene']:.1f}" for c in counts)
+        + " |",
+    ]
+    return "\n".join(lines)
+
+
+BLOCKS = {"closed-loop": closed_loop_block, "prediction": prediction_block, "bench": bench_block}
 
 _BLOCK = re.compile(
     r"(?P<head><!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(?P<end><!-- end generated -->)",

@@ -40,3 +40,28 @@ def test_a_stale_or_unknown_block_is_found(tmp_path, capsys):
     readme.write_text("<!-- generated: nonsense -->\n<!-- end generated -->\n")
     with pytest.raises(ValueError, match="unknown generated block 'nonsense'"):
         report.main(["--readme", str(readme), "--check"])
+
+
+def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
+    (tmp_path / "docs").mkdir()
+    methods = {
+        "multipath": {"per_scenario": {"merge": {"min_ade_5": 0.5, "ade": 1.25}}},
+        "linear": {"per_scenario": {"merge": {"min_ade_5": None, "ade": 2.0}}},
+    }
+    (tmp_path / "docs" / "eval_all.json").write_text(json.dumps({"methods": methods}))
+    assert report.prediction_block(tmp_path).splitlines() == [
+        "| minADE_5 / ADE, m | merge |",
+        "|---|---|",
+        "| `multipath` | 0.50 / 1.25 |",
+        "| `linear` | 2.00 |",
+    ]
+    piqp = {"plan_ms_median": 5.25, "plan_ms_p99": 9.6, "solve_ms_median": 2.5}
+    bench = {
+        "planner": {"merge": {"PIQP": piqp, "OSQP": {}}},
+        "prediction": {"10": {"ms_per_scene": 16.5}, "5": {"ms_per_scene": 12.25}, "scaling": {}},
+    }
+    (tmp_path / "docs" / "bench.json").write_text(json.dumps(bench))
+    lines = report.bench_block(tmp_path).splitlines()
+    assert "| plan median / p99 | 5.2 / 10 |" in lines and "| solve median | 2.50 |" in lines
+    assert "| MultiPath predict, agents | 5 | 10 |" in lines  # ordered by count, not as text
+    assert "| ms a scene | 12.2 | 16.5 |" in lines
