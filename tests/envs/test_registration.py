@@ -36,10 +36,14 @@ def test_every_id_makes_an_env_in_a_fresh_interpreter(first):
     assert sorted(out.split("\n")[:-1]) == sorted(f"DrivingEnv {n}" for n in SCENARIO_NAMES)
 
 
-def test_importing_envs_leaves_torch_torchrl_and_multiprocessing_alone():
+def test_importing_envs_leaves_highway_env_torch_torchrl_and_multiprocessing_alone():
+    heavy = ("highway_env", "torch", "torchrl", "tensordict")
     out = _fresh(
         "import sys, multiprocessing\nimport envs\n"
-        "print(sorted(m for m in ('torch', 'torchrl', 'tensordict') if m in sys.modules))\n"
+        f"print(sorted(m for m in {heavy!r} if m in sys.modules))\n"
         "print(multiprocessing.get_start_method(allow_none=True))\n"
+        "envs.make('merge')\n"  # the first env imports the simulator
+        "same = envs.SCENARIOS == tuple(envs.SCENARIO_SPECS)\n"
+        "print('highway_env' in sys.modules, envs.DT, same)\n"
     )
-    assert out.split("\n")[:2] == ["[]", "None"]
+    assert out.split("\n")[:3] == ["[]", "None", "True 0.2 True"]
