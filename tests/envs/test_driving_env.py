@@ -2,12 +2,14 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 from highway_env.vehicle.behavior import IDMVehicle
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs
 from envs.scenarios import IDM_DEFAULTS
@@ -21,6 +23,34 @@ def test_gymnasium_check_env(scenario):
     env = gym.make(envs.ENV_IDS[scenario])
     check_env(env.unwrapped, skip_render_check=True)
     env.close()
+
+
+# stable-baselines3's checker takes the [N, H+1, 6] agents array for an image and the 2-D
+# arrays for unflattened vectors: advice for its CNN / MLP policies, not API errors (an SB3
+# user wraps the env in gymnasium's FlattenObservation, which it accepts without a word)
+SB3_POLICY_ADVICE = (
+    "observation agents is an image but its `dtype`",
+    "observation space agents is an image but the upper and lower bounds",
+    "Treating image space as channels-last",
+    "minimal resolution for an image",
+    "observation agents_valid has an unconventional shape",
+    "observation route has an unconventional shape",
+)
+
+
+@pytest.mark.parametrize("scenario", envs.SCENARIOS)
+def test_stable_baselines3_check_env(scenario):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(envs.make(scenario), warn=True)
+    unexplained = [
+        str(w.message) for w in caught if not any(a in str(w.message) for a in SB3_POLICY_ADVICE)
+    ]
+    assert unexplained == []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(gym.wrappers.FlattenObservation(envs.make(scenario)), warn=True)
+    assert [str(w.message) for w in caught] == []
 
 
 def test_registration_is_idempotent():
