@@ -8,12 +8,9 @@ from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
-import numpy as np
 from tqdm import tqdm
 
 import envs
-from mp_planner.metrics.failures import FAILURE_CLASSES
-from mp_planner.metrics.summary import mean_interval, wilson_interval
 from mp_planner.rollout import episode
 from mp_planner.rollout.episode import EpisodeResult
 from policies import make_policy
@@ -52,46 +49,6 @@ class RolloutInterrupted(KeyboardInterrupt):
     def __init__(self, results: list[EpisodeResult], failures: list[EpisodeFailure]) -> None:
         super().__init__(f"interrupted after {len(results) + len(failures)} finished episode(s)")
         self.results, self.failures = results, failures
-
-
-def summarize(results: list[EpisodeResult]) -> dict[str, object]:
-    """Rates with Wilson 95 % intervals, and means / medians of the per-episode figures."""
-    n = len(results)
-    out: dict[str, object] = {"episodes": n}
-    for outcome, key in (
-        ("collision", "collision_rate"),
-        ("off_road", "offroad_rate"),
-        ("success", "success_rate"),
-        ("timeout", "timeout_rate"),
-    ):
-        k = sum(r.outcome == outcome for r in results)
-        out[key] = k / n
-        out[f"{key}_ci95"] = wilson_interval(k, n)
-
-    def column(name: str) -> np.ndarray:
-        return np.array([getattr(r, name) for r in results], dtype=float)
-
-    for name in (
-        "mean_speed_mps",
-        "progress_m",
-        "ttc_below_0_95_frac",
-        "jerk_rms",
-        "comfort_violation_frac",
-        "fallback_rate",
-        "slack_rate",
-    ):
-        mean, lo, hi = mean_interval(column(name))
-        out[name], out[f"{name}_ci95"] = mean, (lo, hi)
-    out["failures"] = {c: sum(r.failure == c for r in results) for c in FAILURE_CLASSES}
-    total = column("chance_total").sum()
-    out["chance_violation_rate"] = float(column("chance_violated").sum() / total) if total else None
-    out["min_ttc_s"] = float(np.median(column("min_ttc_s")))  # median of per-episode minima
-    out["min_distance_m"] = float(np.median(column("min_distance_m")))
-    for name in ("plan_ms_median", "predict_ms_median", "policy_ms_median"):
-        out[name] = float(np.nanmedian(column(name))) if np.isfinite(column(name)).any() else None
-    for name in ("plan_ms_p99", "policy_ms_p99"):
-        out[name] = float(np.nanmax(column(name))) if np.isfinite(column(name)).any() else None
-    return out
 
 
 def _policy_and_env(scenario: str, policy_name: str, env_kwargs: dict):
