@@ -508,7 +508,7 @@ class Trainer:
             "data": str(args.data) if args.data else None,
             "data_meta": {
                 k: dataset.meta[k]
-                for k in ("counts", "seed", "episodes")
+                for k in ("counts", "seed", "episodes", "dt")
                 if dataset and k in dataset.meta
             },
             "steps": self.step_count,

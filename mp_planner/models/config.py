@@ -40,7 +40,7 @@ class ModelConfig:
         kind: one of :data:`MODEL_KINDS`.
         num_modes: K — anchors (multipath), trajectories (min-of-k) or samples (cvae); 1 for
             regression.
-        horizon: T, future steps (dt = 0.2 s).
+        horizon: T, future steps (of the training data's dt; 0.2 s in the presets).
         history: H, past steps besides the current one.
         raster: input raster (the model's default sees 128 m × 128 m at 1 m/px).
         width: channels of the first ResNet stage (the depth multiplier: stage i has

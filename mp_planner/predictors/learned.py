@@ -107,6 +107,8 @@ class NetworkPredictor(Predictor):
         super().__init__(self.config.horizon, include_ego)
         self.checkpoint = path
         self.seed = seed
+        # the step the network was trained at (older checkpoints did not record it)
+        self.dt: float | None = self.meta.get("data_meta", {}).get("dt")
         self.sigma_scale: dict[str, float] = (
             dict(self.meta.get("sigma_scale", {})) if calibrated else {}
         )
@@ -119,6 +121,11 @@ class NetworkPredictor(Predictor):
         return self._rasterizers[road]
 
     def predict(self, scene: Scene) -> Prediction:
+        if self.dt is not None and not np.isclose(scene.dt, self.dt):
+            raise ValueError(
+                f"{self.checkpoint} predicts steps of {self.dt} s (its training data's); the "
+                f"scene steps {scene.dt} s"
+            )
         idx = np.array(self.agent_indices(scene), dtype=int)
         idx = idx[scene.valid[idx, -1]] if len(idx) else idx
         t, k = self.horizon, self.samples or self.config.num_modes

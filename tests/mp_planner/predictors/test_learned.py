@@ -63,6 +63,24 @@ def test_the_ego_is_left_out_unless_asked(dataset_dir, checkpoint):
     assert len(pred.track_ids) == scene.num_agents - 1
 
 
+def test_a_scene_at_another_step_than_the_training_datas_is_refused(dataset_dir, tmp_path):
+    from dataclasses import replace
+
+    torch.manual_seed(0)
+    config = tiny_config()
+    net = PredictionNet(config, torch.randn(4, config.horizon, 2) * 5).eval()
+    path = save_checkpoint(tmp_path / "dt.pt", net, {"data_meta": {"dt": 0.2}})
+    scene = load_dataset(dataset_dir).scene("train", 5)
+    predictor = make_predictor("multipath", checkpoint=path)
+    assert predictor.predict(scene).dt == 0.2
+    with pytest.raises(ValueError, match=r"predicts steps of 0.2 s .* the scene steps 0.1 s"):
+        predictor.predict(replace(scene, dt=0.1))
+
+
+def test_the_shipped_checkpoint_records_its_step():
+    assert make_predictor("multipath").dt == 0.2
+
+
 def test_a_checkpoint_of_another_kind_or_horizon_is_refused(checkpoint):
     from mp_planner.models.checkpoint import CheckpointError
 
