@@ -286,9 +286,11 @@ class MpcPlanner:
         self.reset()
 
     def reset(self) -> None:
-        """Forgets the previous plan (a new episode)."""
+        """Forgets the previous plan and the solver's state (a new episode: it plans exactly
+        as a new planner would)."""
         self.previous: Plan | None = None
         self.u_applied = np.zeros(2)
+        self.qp.reset()
 
     # -- nominals and reference --------------------------------------------------------------
 

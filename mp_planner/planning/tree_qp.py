@@ -261,6 +261,12 @@ class TreeQp:
         self.iso = 8 * v + np.arange(v if overlap else 0)  # overlap slack of node v
         self._build_cost_pattern()
         self._build_constraint_pattern(v, r)
+        self.reset()
+
+    def reset(self) -> None:
+        """Drops the solvers' state (PIQP's set-up problem, OSQP's warm start): the next solve
+        starts from scratch, as in a new process. Their last bits depend on that state, and a
+        closed-loop episode on its last bits."""
         self._solver = None  # PIQP's instance
         self._osqp = None  # OSQP's: the solver, or PIQP's second chance
         self.last: TreeSolution | None = None

@@ -252,3 +252,35 @@ def test_the_planner_takes_the_timing_and_action_scale_of_the_scene():
     # a prediction at another step than the scene's is refused, naming both
     with pytest.raises(ValueError, match=r"prediction step 0.2 s differs from the planner's 0.1"):
         planner.plan(scene, _static_agent(30.0))
+
+
+def _advanced(scene, plan):
+    """The scene one step on: the ego where the plan's first step takes it."""
+    x, y, psi, v = plan.states[1]
+    return replace(
+        scene,
+        xy=np.broadcast_to([x, y], scene.xy.shape).copy(),
+        heading=np.full_like(scene.heading, psi),
+        speed=np.full_like(scene.speed, v),
+    )
+
+
+def test_a_reset_planner_plans_a_new_episode_exactly_as_a_fresh_one():
+    """The QP solvers keep state between solves (PIQP's in-place update, OSQP's warm start):
+    a reset must drop it, or an episode depends on the one before it in the same process."""
+
+    def episode(planner, crossing_sigma):
+        planner.reset()
+        scene, plans = _scene(speed=8.0), []
+        for _ in range(4):
+            plan = planner.plan(scene, _uncertain_crossing(crossing_sigma))
+            plans.append(plan.states)
+            scene = _advanced(scene, plan)
+        return np.stack(plans)
+
+    for solver in ("PIQP", "OSQP"):
+        used = MpcPlanner(MpcConfig(solver=solver))
+        episode(used, 3.0)  # an earlier episode in the same planner
+        np.testing.assert_array_equal(
+            episode(used, 1.0), episode(MpcPlanner(MpcConfig(solver=solver)), 1.0)
+        )
