@@ -9,6 +9,7 @@ from mp_planner import bench
 from mp_planner.bench.prediction import _min_ade_curve, samples_to_match
 
 
+@pytest.mark.slow  # 83 s on the quiet machine: with it the default suite passed 10 minutes
 def test_bench_quick_writes_every_figure(tmp_path):
     out = tmp_path / "bench.json"
     sections = ["env", "policy", "raster", "planner", "collector", "memory", "soak"]

@@ -69,6 +69,7 @@ def test_mode_use_and_min_ade_closed_form():
     assert toy.min_ade(means, probs, futures, 2) == pytest.approx(0.7 * 1.0)
 
 
+@pytest.mark.slow  # 78 s on the quiet machine: with it the default suite passed 10 minutes
 def test_quick_run_writes_the_results_and_the_figure(tmp_path):
     out, png = tmp_path / "toy.json", tmp_path / "toy.png"
     assert toy.main(["--quick", "--json", str(out), "--png", str(png), "--no-progress"]) == 0
