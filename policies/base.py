@@ -118,7 +118,7 @@ def make_policy(spec: str) -> Policy:
     return policy
 
 
-def dynamics_of(road_map: RoadMap, policy: str) -> Dynamics:
+def required_dynamics(road_map: RoadMap, policy: str) -> Dynamics:
     """The road map's simulator dynamics; a clear error for a map without (from a dataset)."""
     if road_map.dynamics is None:
         raise ValueError(

@@ -32,7 +32,7 @@ from mp_planner.geometry import (
 from mp_planner.observation import route_from_observation
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.types import NO_YIELD_LINE, POSITION, Dynamics, Feature, Lane, RoadMap
-from policies.base import Observation, Policy, dynamics_of, register_policy
+from policies.base import Observation, Policy, register_policy, required_dynamics
 
 CROSSING_ALIGNMENT = 0.7  # cos of the heading difference below which a car crosses the path
 
@@ -100,7 +100,7 @@ class IdmPolicy(Policy):
         self._since_change = 0.0
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:
-        self.dynamics = dynamics_of(road_map, "idm")
+        self.dynamics = required_dynamics(road_map, "idm")
         self.road_map = road_map
         self._since_change = self.p.lane_change_delay
         self.target_lane = None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from mp_planner.types import Feature, RoadMap
-from policies.base import Observation, Policy, dynamics_of, register_policy
+from policies.base import Observation, Policy, register_policy, required_dynamics
 
 
 @register_policy("highway-env-idm")
@@ -27,7 +27,7 @@ class StandStillPolicy(Policy):
     """Brakes to a stop and stays there (never reverses): the trivially safe lower bound."""
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:
-        self.dynamics = dynamics_of(road_map, "stand-still")
+        self.dynamics = required_dynamics(road_map, "stand-still")
 
     def act(self, observation: Observation) -> np.ndarray:
         speed = float(observation["ego"][Feature.SPEED])
