@@ -5,7 +5,11 @@ predicts the ``--split`` (default ``val``) of a dataset with the raw network and
 scenario, the scale s of every Σ that puts 86.5 % of the ground-truth waypoints inside the
 most likely mode's 2σ ellipse (the nominal share of a 2-D Gaussian): with d² the squared
 Mahalanobis distances, s = quantile(d², 0.865) / 4, since scaling Σ by s divides every d² by s.
-Other roads take the geometric mean of the scenarios' scales (``"default"``). ``OUT`` is the
+Other roads take the geometric mean of the scenarios' scales (``"default"``). With ``--given
+nearest`` the distances are taken under the mode nearest to the ground truth instead: the
+spread given the mode that happened, which is what the planner assumes of every mode's Σ (the
+most likely mode's distances also count each wrong choice of mode as spread, and widen every
+mode's Σ for it). ``OUT`` is the
 checkpoint with ``meta["sigma_scale"]``; its predictor applies the scale of the scene's
 scenario (``make_predictor(kind, calibrated=False)`` gives the raw Σ).
 
@@ -110,6 +114,10 @@ def fit_sigma_scale(
     return scales
 
 
+GIVEN = ("likeliest", "nearest")
+"""Which mode's Mahalanobis distances the network Σ scale is fitted to."""
+
+
 def calibrate_checkpoint(
     checkpoint: str,
     data: str,
@@ -117,8 +125,13 @@ def calibrate_checkpoint(
     split: str = "val",
     max_scenes: int | None = None,
     progress: bool = True,
+    given: str = "likeliest",
 ) -> dict:
     """Fits :func:`fit_sigma_scale` for ``checkpoint`` on ``split`` of ``data``; writes ``out``.
+
+    Args:
+        given: ``"likeliest"`` (the most likely mode's distances) or ``"nearest"`` (the
+            nearest mode's; see the module docstring).
 
     Returns:
         ``{"sigma_scale": {...}, "in_2sigma_raw": {...}}`` (per scenario, on ``split``).
@@ -128,6 +141,8 @@ def calibrate_checkpoint(
     from mp_planner.models.checkpoint import checkpoint_kind, save_checkpoint
     from mp_planner.predictors import PREDICTORS
 
+    if given not in GIVEN:
+        raise ValueError(f"given must be one of {GIVEN}, got {given!r}")
     kind = checkpoint_kind(checkpoint)
     dataset = load_dataset(data)
     predictor = PREDICTORS[kind](
@@ -142,16 +157,22 @@ def calibrate_checkpoint(
     per_sample = evaluate_predictor(
         predictor, dataset, split, max_scenes, progress, desc=f"{kind} on {split}"
     )
-    scales = fit_sigma_scale(per_sample["mahalanobis_sq"], per_sample["scenario"], names)
+    suffix = "_nearest" if given == "nearest" else ""
+    scales = fit_sigma_scale(per_sample["mahalanobis_sq" + suffix], per_sample["scenario"], names)
     raw = {
-        name: float(np.mean(per_sample["in_2sigma"][per_sample["scenario"] == i]))
+        name: float(np.mean(per_sample["in_2sigma" + suffix][per_sample["scenario"] == i]))
         for i, name in enumerate(names)
         if name in scales
     }
     meta = {
         **predictor.meta,
         "sigma_scale": scales,
-        "sigma_scale_fit": {"data": str(data), "split": split, "in_2sigma_raw": raw},
+        "sigma_scale_fit": {
+            "data": str(data),
+            "split": split,
+            "given": given,
+            "in_2sigma_raw": raw,
+        },
     }
     save_checkpoint(out, predictor.net, meta)
     return {"sigma_scale": scales, "in_2sigma_raw": raw}
@@ -175,6 +196,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="per scenario, fit on the first N scenes",
     )
+    parser.add_argument(
+        "--given",
+        choices=GIVEN,
+        default="likeliest",
+        help="fit to the distances under the most likely mode (default) or the nearest one",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.add_argument("--episodes", type=positive_int, default=10, help="episodes per scenario")
     parser.add_argument(
@@ -194,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.split,
                 args.max_scenes,
                 not args.no_progress,
+                args.given,
             )
         except (FileNotFoundError, ValueError) as err:  # CheckpointError is a ValueError
             parser.error(str(err))

@@ -19,7 +19,11 @@ Per sample (:func:`sample_metrics`):
   most likely mode's 1σ / 2σ ellipse (nominal 39.3 % / 86.5 % for a calibrated Gaussian);
 - ``step_error`` [T] — the most likely mode's error per step (NaN where masked);
 - ``mahalanobis_sq`` [T] — the ground truth's squared Mahalanobis distance under the most
-  likely mode per step (NaN where masked or without Σ), what the Σ calibration fits.
+  likely mode per step (NaN where masked or without Σ), what the Σ calibration fits by default;
+- ``in_2sigma_nearest`` / ``mahalanobis_sq_nearest`` [T] — the same under the mode nearest to
+  the ground truth (least ADE over all K): the spread *given* the mode that happened, which is
+  what a planner that constrains every mode with its own Σ relies on (the most likely mode's
+  distances also count every wrong mode choice as spread).
 """
 
 from __future__ import annotations
@@ -103,22 +107,35 @@ def sample_metrics(probs, means, covariances, future, mask) -> dict[str, np.ndar
     det = covariances[..., 0, 0] * covariances[..., 1, 1] - covariances[..., 0, 1] ** 2
     if (det > 0).all():
         out["ll"] = mixture_log_prob(probs, means, covariances, future, mask) / (2.0 * n)
-        best = covariances[rows[:, 0], order[:, 0]]  # [M, T, 2, 2]
-        diff = future - ranked[:, 0]
-        d_best = det[rows[:, 0], order[:, 0]]
-        q = (
-            best[..., 1, 1] * diff[..., 0] ** 2
-            - 2 * best[..., 0, 1] * diff[..., 0] * diff[..., 1]
-            + best[..., 0, 0] * diff[..., 1] ** 2
-        ) / d_best  # squared Mahalanobis distance [M, T]
+        likeliest = order[:, 0]
+        nearest = order[np.arange(m), ade_k.argmin(1)]
+        q = _mahalanobis_sq(
+            covariances[np.arange(m), likeliest], future - means[np.arange(m), likeliest]
+        )
+        q_near = _mahalanobis_sq(
+            covariances[np.arange(m), nearest], future - means[np.arange(m), nearest]
+        )
         out["in_1sigma"] = ((q <= 1.0) & mask).sum(1) / n
         out["in_2sigma"] = ((q <= 4.0) & mask).sum(1) / n
+        out["in_2sigma_nearest"] = ((q_near <= 4.0) & mask).sum(1) / n
         out["mahalanobis_sq"] = np.where(mask, q, np.nan)
+        out["mahalanobis_sq_nearest"] = np.where(mask, q_near, np.nan)
     else:
-        for key in ("ll", "in_1sigma", "in_2sigma"):
+        for key in ("ll", "in_1sigma", "in_2sigma", "in_2sigma_nearest"):
             out[key] = np.full(m, np.nan)
         out["mahalanobis_sq"] = np.full(mask.shape, np.nan)
+        out["mahalanobis_sq_nearest"] = np.full(mask.shape, np.nan)
     return out
+
+
+def _mahalanobis_sq(cov: np.ndarray, diff: np.ndarray) -> np.ndarray:
+    """diffᵀ Σ⁻¹ diff [M, T] for Σ [M, T, 2, 2] and diff [M, T, 2] (closed-form 2 × 2 inverse)."""
+    det = cov[..., 0, 0] * cov[..., 1, 1] - cov[..., 0, 1] * cov[..., 1, 0]
+    return (
+        cov[..., 1, 1] * diff[..., 0] ** 2
+        - 2 * cov[..., 0, 1] * diff[..., 0] * diff[..., 1]
+        + cov[..., 0, 0] * diff[..., 1] ** 2
+    ) / det
 
 
 SCALAR_KEYS = (
@@ -131,6 +148,7 @@ SCALAR_KEYS = (
     "miss_5",
     "in_1sigma",
     "in_2sigma",
+    "in_2sigma_nearest",
 )
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from mp_planner.calibrate import fit_sigma_scale, main
+from mp_planner.calibrate import calibrate_checkpoint, fit_sigma_scale, main
 from mp_planner.data.storage import load_dataset
 from mp_planner.evaluate import evaluate_predictor
 from mp_planner.models.checkpoint import read_checkpoint, save_checkpoint
@@ -56,6 +56,27 @@ def test_the_fitted_scale_reproduces_the_nominal_coverage(dataset_dir, tmp_path,
     assert uncalibrated.sigma_scale == {}
     assert main([*argv, "--out", str(tmp_path / "again.pt")]) == 0
     assert read_checkpoint(tmp_path / "again.pt")["meta"]["sigma_scale"] == scale
+
+
+def test_the_nearest_mode_fit_reproduces_the_nominal_coverage_of_the_nearest_mode(
+    dataset_dir, tmp_path
+):
+    torch.manual_seed(0)
+    config = tiny_config()
+    raw = save_checkpoint(
+        tmp_path / "raw.pt", PredictionNet(config, torch.randn(4, config.horizon, 2) * 5).eval()
+    )
+    out = tmp_path / "nearest.pt"
+    calibrate_checkpoint(str(raw), str(dataset_dir), str(out), progress=False, given="nearest")
+    assert read_checkpoint(out)["meta"]["sigma_scale_fit"]["given"] == "nearest"
+    calibrated = make_predictor("multipath", checkpoint=out, include_ego=True)
+    dataset = load_dataset(dataset_dir)
+    per_sample = evaluate_predictor(calibrated, dataset, "val", progress=False)
+    d2 = per_sample["mahalanobis_sq_nearest"]
+    d2 = d2[np.isfinite(d2)]
+    assert np.mean(d2 <= 4.0) == pytest.approx(1 - np.exp(-2.0), abs=2.0 / np.sqrt(len(d2)))
+    with pytest.raises(ValueError, match="given must be one of"):
+        calibrate_checkpoint(str(raw), str(dataset_dir), str(tmp_path / "x.pt"), given="best")
 
 
 def test_a_model_without_covariance_is_refused(dataset_dir, tmp_path, capsys):

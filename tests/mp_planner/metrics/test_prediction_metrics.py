@@ -66,6 +66,18 @@ def test_calibration_of_a_correct_gaussian_is_nominal():
     assert np.mean(out["in_2sigma"]) == pytest.approx(NOMINAL_COVERAGE["in_2sigma"], abs=0.02)
 
 
+def test_the_nearest_modes_distance_ignores_a_wrong_choice_of_mode():
+    # the truth follows the unlikely mode exactly (inside its ellipse) and is 10 m from the
+    # likely one: under the likeliest mode it is an outlier, under the nearest one it is not
+    future = _straight(1, 3)
+    means = np.stack([future + np.array([0.0, 10.0]), future + np.array([0.0, 1.0])], axis=1)
+    cov = np.broadcast_to(np.diag([1.0, 4.0]), (1, 2, 3, 2, 2))
+    out = sample_metrics(np.array([[0.8, 0.2]]), means, cov, future, np.ones((1, 3), bool))
+    assert np.allclose(out["mahalanobis_sq"], 100.0 / 4.0)
+    assert np.allclose(out["mahalanobis_sq_nearest"], 1.0 / 4.0)
+    assert out["in_2sigma"][0] == 0.0 and out["in_2sigma_nearest"][0] == 1.0
+
+
 def test_masked_steps_are_ignored_and_fde_is_the_last_valid_step():
     future = _straight(1, 3)
     means = future[:, None].copy()
