@@ -68,12 +68,7 @@ def mixture_log_prob(probs, means, covariances, future, mask) -> np.ndarray:
     """log p(future) [M] of the whole mixture over the valid steps, nats."""
     cov = covariances
     det = cov[..., 0, 0] * cov[..., 1, 1] - cov[..., 0, 1] * cov[..., 1, 0]  # [M, K, T]
-    diff = future[:, None] - means
-    q = (
-        cov[..., 1, 1] * diff[..., 0] ** 2
-        - 2 * cov[..., 0, 1] * diff[..., 0] * diff[..., 1]
-        + cov[..., 0, 0] * diff[..., 1] ** 2
-    ) / det
+    q = _mahalanobis_sq(cov, future[:, None] - means)
     step_ll = -0.5 * (q + np.log(det) + 2 * LOG_2PI)
     per_mode = np.where(mask[:, None], step_ll, 0.0).sum(-1)
     with np.errstate(divide="ignore"):
@@ -107,14 +102,10 @@ def sample_metrics(probs, means, covariances, future, mask) -> dict[str, np.ndar
     det = covariances[..., 0, 0] * covariances[..., 1, 1] - covariances[..., 0, 1] ** 2
     if (det > 0).all():
         out["ll"] = mixture_log_prob(probs, means, covariances, future, mask) / (2.0 * n)
-        likeliest = order[:, 0]
-        nearest = order[np.arange(m), ade_k.argmin(1)]
-        q = _mahalanobis_sq(
-            covariances[np.arange(m), likeliest], future - means[np.arange(m), likeliest]
-        )
-        q_near = _mahalanobis_sq(
-            covariances[np.arange(m), nearest], future - means[np.arange(m), nearest]
-        )
+        sample = rows[:, 0]
+        likeliest, nearest = order[:, 0], order[sample, ade_k.argmin(1)]
+        q = _mahalanobis_sq(covariances[sample, likeliest], future - means[sample, likeliest])
+        q_near = _mahalanobis_sq(covariances[sample, nearest], future - means[sample, nearest])
         out["in_1sigma"] = ((q <= 1.0) & mask).sum(1) / n
         out["in_2sigma"] = ((q <= 4.0) & mask).sum(1) / n
         out["in_2sigma_nearest"] = ((q_near <= 4.0) & mask).sum(1) / n
@@ -129,7 +120,7 @@ def sample_metrics(probs, means, covariances, future, mask) -> dict[str, np.ndar
 
 
 def _mahalanobis_sq(cov: np.ndarray, diff: np.ndarray) -> np.ndarray:
-    """diffᵀ Σ⁻¹ diff [M, T] for Σ [M, T, 2, 2] and diff [M, T, 2] (closed-form 2 × 2 inverse)."""
+    """diffᵀ Σ⁻¹ diff [...] for Σ [..., 2, 2] and diff [..., 2] (closed-form 2 × 2 inverse)."""
     det = cov[..., 0, 0] * cov[..., 1, 1] - cov[..., 0, 1] * cov[..., 1, 0]
     return (
         cov[..., 1, 1] * diff[..., 0] ** 2
