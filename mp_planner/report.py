@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 from pathlib import Path
@@ -118,7 +119,58 @@ def bench_block(root: Path = ROOT) -> str:
     return "\n".join(lines)
 
 
-BLOCKS = {"closed-loop": closed_loop_block, "prediction": prediction_block, "bench": bench_block}
+def _results(root: Path) -> dict:
+    return json.loads((root / "docs" / "results.json").read_text())
+
+
+def results_blocks() -> dict:
+    """The blocks of ``docs/results.md``, each from ``docs/results.json`` (the study)."""
+    from mp_planner import study
+
+    return {
+        "results-closed-loop": lambda root: study.closed_loop_markdown(_results(root)["groups"]),
+        "results-failures": lambda root: study.failures_markdown(_results(root)["groups"]),
+        "results-join": lambda root: study.join_markdown(_results(root)["join"]),
+        "results-correlation": lambda root: study.correlation_markdown(
+            _results(root)["correlations"]
+        ),
+    }
+
+
+BLOCKS = {
+    "closed-loop": closed_loop_block,
+    "prediction": prediction_block,
+    "bench": bench_block,
+    **results_blocks(),
+}
+DOCUMENTS = ("README.md", "docs/results.md")
+"""The files with generated blocks (those that exist)."""
+
+
+def write_study(store: Path, evaluation: Path, root: Path = ROOT) -> Path:
+    """Summarizes the results store ``store`` against the open-loop ``evaluation`` JSON into
+    ``docs/results.json`` with its two figures (``docs/results_tradeoff.png``,
+    ``docs/results_correlation.png``); returns the JSON's path."""
+    from mp_planner import study
+    from mp_planner.io import atomic_path, write_json_atomic
+    from mp_planner.rollout.store import ResultStore
+
+    results = ResultStore(store)
+    if not len(results):
+        raise ValueError(f"results store {store} holds no episodes")
+    methods = json.loads(evaluation.read_text())["methods"]
+    summary = study.study(results.records(), methods)
+    summary["evaluation"] = os.path.relpath(evaluation.resolve(), root.resolve())
+    docs = root / "docs"
+    for name, plot, data in (
+        ("results_tradeoff.png", study.plot_tradeoff, summary["groups"]),
+        ("results_correlation.png", study.plot_correlations, summary["correlations"]),
+    ):
+        with atomic_path(docs / name) as tmp:
+            plot(data, tmp.with_suffix(".png"))
+            tmp.with_suffix(".png").replace(tmp)
+    return write_json_atomic(docs / "results.json", summary)
+
 
 _BLOCK = re.compile(
     r"(?P<head><!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(?P<end><!-- end generated -->)",
@@ -149,25 +201,52 @@ def render(text: str, root: Path = ROOT) -> tuple[str, list[str]]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m mp_planner.report",
-        description="Rewrite the README's generated summary tables from docs/*.json "
-        "(--check: only say which are stale, exit 1 if any).",
+        description="Rewrite the generated tables of README.md and docs/results.md from "
+        "docs/*.json (--check: only say which are stale, exit 1 if any). With --results DIR, "
+        "first summarize that results store (python -m mp_planner.rollout --results DIR) "
+        "against the open-loop evaluation into docs/results.json and its figures.",
     )
-    parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    parser.add_argument("--root", type=Path, default=ROOT, help="the project's root")
+    parser.add_argument("--results", type=Path, default=None, metavar="DIR", help="results store")
+    parser.add_argument(
+        "--eval",
+        type=Path,
+        default=None,
+        help="open-loop evaluation JSON of the predictors (default: ROOT/docs/eval_all.json)",
+    )
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args(argv)
-    text = args.readme.read_text()
-    new, changed = render(text, args.readme.resolve().parent)
-    if args.check:
-        for name in changed:
-            print(f"{args.readme}: block {name!r} is stale; run python -m mp_planner.report")
-        return 1 if changed else 0
-    if changed:
-        from mp_planner.io import atomic_path
+    root = args.root
+    if args.results is not None:
+        if args.check:
+            parser.error("--check reads the committed JSON; it takes no --results")
+        evaluation = args.eval or root / "docs" / "eval_all.json"
+        if not args.results.is_dir():
+            parser.error(f"--results {args.results}: no such results store")
+        if not evaluation.is_file():
+            parser.error(f"--eval {evaluation}: no such file")
+        try:
+            print(f"wrote {write_study(args.results, evaluation, root)}")
+        except ValueError as err:
+            parser.error(str(err))
+    stale = 0
+    for name in DOCUMENTS:
+        path = root / name
+        if not path.is_file():
+            continue
+        new, changed = render(path.read_text(), root)
+        if args.check:
+            for block in changed:
+                print(f"{path}: block {block!r} is stale; run python -m mp_planner.report")
+            stale += len(changed)
+            continue
+        if changed:
+            from mp_planner.io import atomic_path
 
-        with atomic_path(args.readme) as tmp:
-            tmp.write_text(new)
-    print(f"{args.readme}: {', '.join(changed) or 'nothing'} rewritten")
-    return 0
+            with atomic_path(path) as tmp:
+                tmp.write_text(new)
+        print(f"{path}: {', '.join(changed) or 'nothing'} rewritten")
+    return 1 if stale else 0
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -53,6 +54,12 @@ class Policy(ABC):
     plans: ClassVar[bool] = False
     """Whether its steps carry a Plan (whose chance constraints a rollout checks against the
     traffic that followed)."""
+
+    @classmethod
+    def checkpoint_file(cls, checkpoint: str | None) -> Path | None:
+        """The file the policy loads its network from, given ``NAME@CHECKPOINT``'s checkpoint
+        (None: the default one); None for a policy without a network."""
+        return None
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:  # noqa: B027
         """Starts an episode; ``road_map`` is the scenario's static road."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -27,6 +28,7 @@ from mp_planner.observation import scene_from_observation
 from mp_planner.planning.mpc import SINGLE, MpcConfig, MpcPlanner, Plan
 from mp_planner.prediction import Prediction
 from mp_planner.predictors import Predictor, make_predictor
+from mp_planner.predictors.learned import CHECKPOINT_DIR
 from mp_planner.types import RoadMap
 from policies.base import Observation, Policy, StepTelemetry, register_policy
 
@@ -144,6 +146,12 @@ class MpcNetworkPolicy(MpcPolicy):
         # chance violations), while the raw Σ keeps chance_violation_rate below ε.
         predictor = make_predictor(self.model_kind, checkpoint=checkpoint, calibrated=False)
         super().__init__(predictor, config)
+
+    @classmethod
+    def checkpoint_file(cls, checkpoint: str | None) -> Path:
+        if checkpoint is not None:
+            return Path(checkpoint)
+        return CHECKPOINT_DIR / f"{cls.model_kind}.pt"
 
 
 def _register_network_policy(kind: str, map_only: bool = False, single: bool = False) -> None:

@@ -67,3 +67,34 @@ def tiny_config(**overrides):
     values = {**TINY_MODEL, "horizon": SMALL_DATASET_HORIZON, "num_modes": 4, **overrides}
     values["raster"] = RasterConfig(**values["raster"])
     return ModelConfig(**values)
+
+
+@pytest.fixture
+def ray_cluster():
+    """A local 2-CPU Ray head node, started and stopped by the test."""
+    import os
+    import shutil
+    import socket
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    ray_bin = shutil.which("ray") or str(Path(sys.executable).parent / "ray")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    start = [ray_bin, "start", "--head", "--num-cpus", "2", "--port", str(port)]
+    start += ["--include-dashboard", "false", "--disable-usage-stats"]
+    # Ray runs its workers at nice 15 by default: behind any busy process (another test, a
+    # training job) they starve, which made this test take 5-7 minutes instead of ~30 s
+    env = {**os.environ, "RAY_worker_niceness": "0"}
+    started = subprocess.run(start, capture_output=True, text=True, timeout=120, env=env)
+    if started.returncode != 0:
+        pytest.fail(f"`ray start` failed:\n{started.stdout[-2000:]}\n{started.stderr[-2000:]}")
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        import ray
+
+        ray.shutdown()
+        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120)

@@ -18,6 +18,8 @@ Every speed and scale claim of the product, measured in one run on the machine a
   place) on the same problems, with failed solves and their agreement;
 - ``collector`` (:mod:`.sim`): TorchRL ``Collector`` frames/s with 1 worker against
   ``MultiSyncCollector`` with 2;
+- ``rollouts`` (:mod:`.rollouts`): episodes per second of the same seeded episodes in one
+  process, on 2 local workers and as Ray tasks on a local 2-CPU head;
 - ``training`` (:mod:`.training`): training steps in process, and with ``--data`` one
   process against ``torchrun`` with two;
 - ``memory`` (:mod:`.memory`): peak resident memory of a 100-episode rollout and (with

@@ -15,6 +15,7 @@ from mp_planner.bench.prediction import (
     bench_raster,
     bench_sampling,
 )
+from mp_planner.bench.rollouts import bench_rollouts
 from mp_planner.bench.sim import bench_collector, bench_env, bench_policy
 from mp_planner.bench.soak import soak
 from mp_planner.bench.training import bench_training, bench_training_scaling
@@ -29,6 +30,7 @@ SECTIONS = (
     "sampling",
     "planner",
     "collector",
+    "rollouts",
     "training",
     "memory",
     "soak",
@@ -84,6 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_float,
         default=None,
         help="seconds per episode of that rollout (default: the scenario's 20 s)",
+    )
+    parser.add_argument(
+        "--rollout-episodes",
+        type=positive_int,
+        default=20,
+        help="episodes of the rollouts section (intersection, --policy, each way; the "
+        "workers' start-up counts, as in a user's run)",
     )
     parser.add_argument(
         "--soak-episodes",
@@ -225,6 +234,16 @@ def format_report(report: dict, policy: str) -> str:
             f"MultiSync 2 workers {r['multisync_2_workers_frames_per_s']:.0f} frames/s, "
             f"ratio {r['ratio']:.2f}"
         )
+    rollouts = report.get("rollouts")
+    if rollouts:
+        lines.append(
+            f"\nrollouts, {rollouts['episodes']} {rollouts['policy']} {rollouts['scenario']} "
+            f"episodes: in process {rollouts['serial']['episodes_per_s']:.3f}/s, 2 workers "
+            f"{rollouts['local_2_workers']['episodes_per_s']:.3f}/s (× "
+            f"{rollouts['ratio_2_workers']:.2f}), Ray on 2 CPUs "
+            f"{rollouts['ray_2_cpus']['episodes_per_s']:.3f}/s (× {rollouts['ray_over_local']:.2f}"
+            f" of local); same outcomes: {rollouts['same_outcomes']}"
+        )
     training = report.get("training", {})
     if "in_process" in training:
         r = training["in_process"]
@@ -306,6 +325,9 @@ def main(argv: list[str] | None = None) -> int:
         report["collector"][args.collector_scenario] = bench_collector(
             args.collector_scenario, 100 if quick else 2000
         )
+    if "rollouts" in sections:
+        episodes, duration = (4, 4.0) if quick else (args.rollout_episodes, None)
+        report["rollouts"] = bench_rollouts("intersection", args.policy, episodes, duration)
     if "training" in sections:
         report["training"]["in_process"] = bench_training(args.checkpoint, 3 if quick else 30)
     if "training" in sections:

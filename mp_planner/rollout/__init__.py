@@ -1,7 +1,8 @@
 """Closed-loop driving: ``python -m mp_planner.rollout``.
 
-One episode (:mod:`.episode`), many on a pool (:mod:`.runner`), what they amount to
-(:mod:`.summary`) and the command line (:mod:`.cli`).
+One episode (:mod:`.episode`), many on a pool or Ray (:mod:`.runner`), the store that keeps
+them (:mod:`.store`), what they amount to (:mod:`.summary`) and the command line
+(:mod:`.cli`).
 """
 
 from mp_planner.rollout.cli import build_parser, checkpoint_policy, main
@@ -13,13 +14,16 @@ from mp_planner.rollout.runner import (
     rollout,
     serial_episodes,
 )
+from mp_planner.rollout.store import EpisodeKey, ResultStore
 from mp_planner.rollout.summary import format_table, groups_of, provenance, summarize
 
 __all__ = [
     "OUTCOMES",
     "TTC_THRESHOLD",
     "EpisodeFailure",
+    "EpisodeKey",
     "EpisodeResult",
+    "ResultStore",
     "RolloutError",
     "RolloutInterrupted",
     "build_parser",

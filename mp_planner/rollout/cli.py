@@ -2,7 +2,8 @@
 
 Drives ego policies through the scenario presets for seeded episodes (episode i uses seed
 ``--seed + i``, so runs repeat) and prints per-scenario safety, progress and comfort with 95 %
-confidence intervals; ``--json`` keeps every episode.
+confidence intervals; ``--json`` keeps every episode, ``--results DIR`` stores each one as it
+finishes and a rerun runs only the missing ones.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from mp_planner.cli import (
 )
 from mp_planner.io import write_json_atomic
 from mp_planner.rollout.runner import EpisodeFailure, RolloutInterrupted, episode_task, rollout
+from mp_planner.rollout.store import ResultStore
 from mp_planner.rollout.summary import format_table, groups_of
 from policies import POLICIES, make_policy, parse_policy_spec
 
@@ -119,6 +121,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="keep every n-th step in the GIF (smaller file, same playback speed)",
     )
+    parser.add_argument(
+        "--results",
+        default=None,
+        metavar="DIR",
+        help="results store: every finished episode is written there at once, and the "
+        "episodes it already holds (same policy, checkpoint, scenario, seed, env config, "
+        "duration and code version) are read instead of run, so rerunning an interrupted "
+        "command completes it",
+    )
+    parser.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run the episodes as Ray tasks on the cluster at ADDRESS (e.g. 'auto' or "
+        "'HOST:6379'; the 'distributed' extra) instead of --workers local processes",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser
 
@@ -161,6 +179,13 @@ def main(argv: list[str] | None = None) -> int:
         episode_task(scenarios[0], policies[0], args.seed, env_kwargs, frames)
         path = save_gif(frames, args.gif, fps=1.0 / envs.DT, every=args.gif_every)
         print(f"wrote {path} ({len(frames)} steps, every {args.gif_every} kept)")
+    store = None
+    if args.results is not None:
+        try:
+            store = ResultStore(args.results)
+            store.keys([(s, p, args.seed) for s in scenarios for p in policies], env_kwargs)
+        except (OSError, ValueError) as err:
+            parser.error(f"--results {args.results}: {err}")
     failures: list[EpisodeFailure] = []
     interrupted = False
     try:
@@ -173,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
             workers=args.workers,
             progress=not args.no_progress,
             failures=failures,
+            store=store,
+            ray_address=args.ray,
         )
     except RolloutInterrupted as stop:
         interrupted, results, failures = True, stop.results, stop.failures

@@ -6,7 +6,9 @@ from __future__ import annotations
 import traceback
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
@@ -14,6 +16,9 @@ import envs
 from mp_planner.rollout import episode
 from mp_planner.rollout.episode import EpisodeResult
 from policies import make_policy
+
+if TYPE_CHECKING:
+    from mp_planner.rollout.store import ResultStore
 
 
 @dataclass(frozen=True)
@@ -121,38 +126,102 @@ def serial_episodes(
 def _run_in_pool(tasks, env_kwargs: dict, workers: int, record) -> bool:
     """Runs ``tasks`` on ``workers`` processes, calling ``record(task, outcome)`` as each
     finishes; returns whether Ctrl-C interrupted (a terminal's reaches the workers too: their
-    episodes under way end with KeyboardInterrupt and are dropped)."""
-    interrupted = False
+    episodes under way end with KeyboardInterrupt and are dropped).
 
-    def outcome_of(future):
+    A worker process that dies (killed, out of memory, a crash in C) breaks the pool, and
+    with it every episode not yet finished: those run again on a fresh pool. An episode
+    caught in two broken pools is recorded as failed, so one that kills its worker every
+    time ends; the episode running beside it may fail with it (a rerun with ``--results``
+    completes both)."""
+    interrupted = False
+    strikes: dict[tuple, int] = {}
+    pending = list(tasks)
+    broken: list[tuple] = []
+
+    def outcome_of(future, task):
         nonlocal interrupted
         try:
             return future.result()
         except KeyboardInterrupt:  # the worker's episode was interrupted: dropped
             interrupted = True
-            return None
-        except Exception as err:  # the worker process itself died (BrokenProcessPool)
-            return _failure(futures[future], err)
+        except BrokenProcessPool:  # a worker died: rerun on a fresh pool
+            broken.append(task)
+        except Exception as err:  # the task could not be sent or returned
+            return _failure(task, err)
+        return None
 
-    with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
-        futures = {pool.submit(_guarded_task, *t, env_kwargs): t for t in tasks}
-        waiting = set(futures)
-        try:
-            for future in as_completed(futures):
-                waiting.discard(future)
-                if (outcome := outcome_of(future)) is not None:
-                    record(futures[future], outcome)
-        except KeyboardInterrupt:
-            interrupted = True
-            running = [f for f in waiting if not f.cancel()]
+    while pending and not interrupted:
+        broken.clear()
+        with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
+            futures = {pool.submit(_guarded_task, *t, env_kwargs): t for t in pending}
+            waiting = set(futures)
+            try:
+                for future in as_completed(futures):
+                    waiting.discard(future)
+                    if (outcome := outcome_of(future, futures[future])) is not None:
+                        record(futures[future], outcome)
+            except KeyboardInterrupt:
+                interrupted = True
+                running = [f for f in waiting if not f.cancel()]
+                tqdm.write(
+                    f"Ctrl-C: {len(waiting) - len(running)} episodes cancelled; of the "
+                    f"{len(running)} already handed to the workers, the interrupted are dropped"
+                )
+                for future in as_completed(running):  # queued ones still run to the end
+                    if (outcome := outcome_of(future, futures[future])) is not None:
+                        record(futures[future], outcome)
+        pending = []
+        for task in list(broken):
+            strikes[task] = strikes.get(task, 0) + 1
+            if strikes[task] < 2:
+                pending.append(task)
+            else:
+                died = BrokenProcessPool("its worker process died in two pools in a row")
+                record(task, _failure(task, died))
+        if pending and not interrupted:
             tqdm.write(
-                f"Ctrl-C: {len(waiting) - len(running)} episodes cancelled; of the "
-                f"{len(running)} already handed to the workers, the interrupted are dropped"
+                f"a worker process died: the {len(pending)} episodes not finished run again "
+                "on a fresh pool"
             )
-            for future in as_completed(running):  # queued ones still run to the end
-                if (outcome := outcome_of(future)) is not None:
-                    record(futures[future], outcome)
     return interrupted
+
+
+def _ray_task(
+    scenario: str, policy_name: str, seed: int, env_kwargs: dict
+) -> EpisodeResult | EpisodeFailure:
+    """:func:`_guarded_task` as a Ray task: one torch thread, as in a local worker, so a
+    seeded episode is the same on either."""
+    _one_thread()
+    return _guarded_task(scenario, policy_name, seed, env_kwargs)
+
+
+def _run_on_ray(tasks, env_kwargs: dict, address: str, record) -> bool:
+    """Runs ``tasks`` as Ray tasks (one CPU each) on the cluster at ``address``, calling
+    ``record`` as each finishes; Ray reruns a task whose worker died (twice at most), after
+    which it is recorded as failed. Returns whether Ctrl-C interrupted (the tasks not
+    finished are cancelled)."""
+    import ray
+
+    if not ray.is_initialized():
+        ray.init(address=address, log_to_driver=False)
+    remote = ray.remote(num_cpus=1, max_retries=2)(_ray_task)
+    refs = {remote.remote(*t, env_kwargs): t for t in tasks}
+    waiting = list(refs)
+    try:
+        while waiting:
+            done, waiting = ray.wait(waiting, num_returns=1)
+            for ref in done:
+                try:
+                    outcome = ray.get(ref)
+                except ray.exceptions.RayError as err:  # its worker died more than twice
+                    outcome = _failure(refs[ref], err)
+                record(refs[ref], outcome)
+    except KeyboardInterrupt:
+        for ref in waiting:
+            ray.cancel(ref, force=True)
+        tqdm.write(f"Ctrl-C: {len(waiting)} Ray tasks not finished were cancelled")
+        return True
+    return False
 
 
 def _one_thread() -> None:
@@ -171,10 +240,15 @@ def rollout(
     workers: int = 1,
     progress: bool = True,
     failures: list[EpisodeFailure] | None = None,
+    store: ResultStore | None = None,
+    ray_address: str | None = None,
 ) -> list[EpisodeResult]:
     """Runs ``episodes`` seeded episodes of every policy on every scenario.
 
-    With ``workers`` > 1 the episodes are spread over that many processes. An episode that
+    With ``workers`` > 1 the episodes are spread over that many processes; with
+    ``ray_address`` they are Ray tasks on that cluster instead (``workers`` is then the
+    cluster's business). With a ``store`` (:mod:`.store`), the episodes it holds are read
+    from it and not run, and every episode that finishes is written to it at once. An episode that
     raises (or whose worker process dies) does not stop the others: it is reported on the
     progress bar and appended to ``failures``; without that list, a :class:`RolloutError`
     naming every failed seed is raised once all other episodes finished. Ctrl-C cancels the
@@ -186,9 +260,20 @@ def rollout(
     """
     env_kwargs = env_kwargs or {}
     tasks = [(s, p, seed + i) for s in scenarios for p in policy_names for i in range(episodes)]
-    bar = tqdm(total=len(tasks), disable=not progress, unit="episode")
+    all_tasks = tasks
     results: list[EpisodeResult] = []
     failed: list[EpisodeFailure] = []
+    keys = store.keys(tasks, env_kwargs) if store is not None else {}
+    if store is not None:
+        stored = {t: store.get(k) for t, k in keys.items()}
+        results = [r for r in stored.values() if r is not None]
+        tasks = [t for t in tasks if stored[t] is None]
+        if progress or results:
+            tqdm.write(
+                f"{store.root}: {len(results)} of {len(all_tasks)} episodes already stored; "
+                f"running the other {len(tasks)}"
+            )
+    bar = tqdm(total=len(tasks), disable=not progress, unit="episode")
 
     def record(task: tuple[str, str, int], outcome: EpisodeResult | EpisodeFailure) -> None:
         scenario, name, s = task
@@ -197,13 +282,17 @@ def rollout(
             tqdm.write(f"episode {scenario} {name} seed {s} FAILED: {outcome.error}")
             bar.set_postfix_str(f"{scenario} {name} seed {s}: FAILED ({len(failed)} so far)")
         else:
+            if store is not None:
+                store.put(keys[task], outcome)
             results.append(outcome)
             bar.set_postfix_str(f"{scenario} {name} seed {s}: {outcome.outcome}")
         bar.update()
 
     interrupted = False
     try:
-        if workers <= 1:
+        if ray_address is not None:
+            interrupted = _run_on_ray(tasks, env_kwargs, ray_address, record)
+        elif workers <= 1:
             for task, outcome in zip(tasks, serial_episodes(tasks, env_kwargs), strict=True):
                 record(task, outcome)
         else:
@@ -211,7 +300,7 @@ def rollout(
     except KeyboardInterrupt:
         interrupted = True
     bar.close()
-    order = {t: i for i, t in enumerate(tasks)}
+    order = {t: i for i, t in enumerate(all_tasks)}
     results.sort(key=lambda r: order[(r.scenario, r.policy, r.seed)])
     failed.sort(key=lambda f: order[(f.scenario, f.policy, f.seed)])
     if interrupted:

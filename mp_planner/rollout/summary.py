@@ -95,6 +95,26 @@ def provenance() -> dict[str, object]:
     }
 
 
+CODE_PACKAGES = ("mp_planner", "envs", "policies")
+"""The packages whose source decides what an episode does."""
+
+
+def code_version() -> str:
+    """The code that drives an episode: SHA-256 (first 16 hex digits) over the path and bytes
+    of every ``.py`` file of :data:`CODE_PACKAGES`, in path order. Unlike the commit, it stays
+    the same across commits that touch only docs, tests or notebooks, so a results store
+    stays valid across them; any edit to the source (committed or not) changes it."""
+    import hashlib
+
+    root = Path(__file__).resolve().parents[2]
+    digest = hashlib.sha256()
+    for package in CODE_PACKAGES:
+        for path in sorted((root / package).rglob("*.py")):
+            digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+            digest.update(path.read_bytes() + b"\0")
+    return f"src-{digest.hexdigest()[:16]}"
+
+
 def _fmt_rate(s: dict, key: str) -> str:
     lo, hi = s[f"{key}_ci95"]
     return f"{100 * s[key]:.0f} [{100 * lo:.0f}-{100 * hi:.0f}]"

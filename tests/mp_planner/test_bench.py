@@ -12,7 +12,7 @@ from mp_planner.bench.prediction import _min_ade_curve, samples_to_match
 @pytest.mark.slow  # 83 s on the quiet machine: with it the default suite passed 10 minutes
 def test_bench_quick_writes_every_figure(tmp_path):
     out = tmp_path / "bench.json"
-    sections = ["env", "policy", "raster", "planner", "collector", "memory", "soak"]
+    sections = ["env", "policy", "raster", "planner", "collector", "rollouts", "memory", "soak"]
     args = ["--quick", "--json", str(out), "--no-progress", "--only", *sections]
     assert bench.main(args) == 0
     report = json.loads(out.read_text())
@@ -38,6 +38,11 @@ def test_bench_quick_writes_every_figure(tmp_path):
             if solver != "PIQP":
                 gap = r["position_gap_m_median"]
                 assert gap is None or gap >= 0.0
+    rollouts = report["rollouts"]
+    assert rollouts["episodes"] == 4 and rollouts["same_outcomes"] is True
+    for how in ("serial", "local_2_workers", "ray_2_cpus"):
+        assert rollouts[how]["episodes_per_s"] == pytest.approx(4 / rollouts[how]["wall_s"])
+    assert rollouts["ratio_2_workers"] > 0 and rollouts["ray_over_local"] > 0
     assert report["memory"]["rollout"]["episodes"] == 2
     assert report["memory"]["rollout"]["peak_rss_mb"] > 100  # torch alone is more
     assert "training_skipped" in report["memory"]

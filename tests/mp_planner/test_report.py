@@ -1,4 +1,5 @@
-"""The README's generated tables agree with the committed results."""
+"""The generated tables of the README and docs/results.md agree with the committed results;
+the study's join and rank correlations."""
 
 from __future__ import annotations
 
@@ -30,16 +31,16 @@ def test_a_stale_or_unknown_block_is_found(tmp_path, capsys):
     (tmp_path / "docs" / "closed_loop.json").write_text(json.dumps(groups))
     readme = tmp_path / "README.md"
     readme.write_text("intro\n<!-- generated: closed-loop -->\nold\n<!-- end generated -->\nrest\n")
-    assert report.main(["--readme", str(readme), "--check"]) == 1
+    assert report.main(["--root", str(tmp_path), "--check"]) == 1
     assert "block 'closed-loop' is stale" in capsys.readouterr().out
-    assert report.main(["--readme", str(readme)]) == 0
+    assert report.main(["--root", str(tmp_path)]) == 0
     text = readme.read_text()
     assert "| `mpc-cv` | 10 / 50 |" in text and "| `idm` | 0 / 100 |" in text
     assert text.startswith("intro\n") and text.endswith("<!-- end generated -->\nrest\n")
-    assert report.main(["--readme", str(readme), "--check"]) == 0
+    assert report.main(["--root", str(tmp_path), "--check"]) == 0
     readme.write_text("<!-- generated: nonsense -->\n<!-- end generated -->\n")
     with pytest.raises(ValueError, match="unknown generated block 'nonsense'"):
-        report.main(["--readme", str(readme), "--check"])
+        report.main(["--root", str(tmp_path), "--check"])
 
 
 def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
@@ -65,3 +66,138 @@ def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
     assert "| plan median / p99 | 5.2 / 10 |" in lines and "| solve median | 2.50 |" in lines
     assert "| MultiPath predict, agents | 5 | 10 |" in lines  # ordered by count, not as text
     assert "| ms a scene | 12.2 | 16.5 |" in lines
+
+
+def _episode(policy: str, scenario: str, seed: int, outcome: str, progress: float) -> dict:
+    from dataclasses import asdict
+
+    from mp_planner.rollout.episode import EpisodeResult
+
+    nan = float("nan")
+    result = EpisodeResult(
+        scenario,
+        policy,
+        seed,
+        outcome,
+        50,
+        5.0,
+        progress,
+        3.0,
+        0.0,
+        5.0,
+        1.0,
+        0.0,
+        0.0,
+        0.1,
+        0.01,
+        1.0,
+        1.0,
+        2.0,
+        1.0,
+        2.0,
+        nan,
+        1.0,
+        failure=""
+        if outcome == "success"
+        else "collision-ego-moving"
+        if outcome == "collision"
+        else "timeout-slow",
+    )
+    return asdict(result)
+
+
+def _plant_store(root, methods: dict, episodes: int = 6):
+    """A results store where predictor i of ``methods`` (ordered by minADE_5, best first)
+    collides in i of ``episodes`` episodes and progresses less with every rank."""
+    from mp_planner.rollout.episode import EpisodeResult
+    from mp_planner.rollout.store import EpisodeKey, ResultStore
+
+    store = ResultStore(root)
+    ranked = sorted(methods, key=lambda m: methods[m]["per_scenario"]["merge"]["min_ade_5"])
+    for rank, method in enumerate(ranked):
+        for scenario in ("merge", "highway"):
+            for seed in range(episodes):
+                outcome = "collision" if seed < rank else "success"
+                result = _episode(f"mpc-{method}", scenario, seed, outcome, 300 - 10 * rank)
+                key = EpisodeKey(f"mpc-{method}", None, scenario, seed, {}, None, "src-x")
+                store.put(key, EpisodeResult(**result))
+    store.put(
+        EpisodeKey("idm", None, "merge", 0, {}, None, "src-x"),
+        EpisodeResult(**_episode("idm", "merge", 0, "success", 300)),
+    )
+    return store
+
+
+def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp_path, capsys):
+    from mp_planner import study
+
+    def per(ade: float) -> dict:
+        return {"min_ade_5": ade, "ade": 2 * ade, "ll": -ade, "in_2sigma": 0.9, "miss_5": None}
+
+    methods = {
+        name: {"per_scenario": {"merge": per(ade), "highway": per(ade / 2)}}
+        for name, ade in (
+            ("multipath", 0.5),
+            ("min-of-k", 0.7),
+            ("cvae", 1.1),
+            ("regression", 1.5),
+            ("cv", 2.0),
+        )
+    }
+    store = _plant_store(tmp_path / "store", methods)
+    (tmp_path / "docs").mkdir()
+    evaluation = tmp_path / "docs" / "eval_all.json"
+    evaluation.write_text(json.dumps({"methods": methods}))
+    (tmp_path / "docs" / "results.md").write_text(
+        "# Results\n<!-- generated: results-correlation -->\n<!-- end generated -->\n"
+        "<!-- generated: results-closed-loop -->\n<!-- end generated -->\nfinding\n"
+    )
+    assert report.main(["--root", str(tmp_path), "--results", str(store.root)]) == 0
+    summary = json.loads((tmp_path / "docs" / "results.json").read_text())
+    assert len(summary["groups"]) == 5 * 2 + 1 and len(summary["join"]) == 5 * 2  # idm: no join
+    corr = summary["correlations"]
+    # collisions rise and progress falls with minADE_5 in both scenarios, in ranks exactly
+    assert corr["min_ade_5"]["collision_rate"]["rho"] == pytest.approx(1.0)
+    assert corr["min_ade_5"]["progress_m"]["rho"] == pytest.approx(-1.0)
+    assert corr["ll"]["success_rate"]["rho"] == pytest.approx(1.0)
+    assert corr["min_ade_5"]["collision_rate"]["lo"] == pytest.approx(1.0)
+    assert corr["in_2sigma"]["collision_rate"]["rho"] is None  # constant coverage: no ranks
+    assert corr["miss_5"]["collision_rate"]["rho"] is None  # nobody has it
+    for png in ("results_tradeoff.png", "results_correlation.png"):
+        assert (tmp_path / "docs" / png).read_bytes()[:4] == b"\x89PNG"
+    text = (tmp_path / "docs" / "results.md").read_text()
+    assert "| min_ade_5 | +1.00 [+1.00, +1.00] |" in text and text.endswith("finding\n")
+    assert "| `mpc-cv` | 67 [30–90] / 33 [10–70] (n = 6) |" in text
+    assert report.main(["--root", str(tmp_path), "--check"]) == 0
+    assert study.predictor_of("mpc-multipath-map") == "multipath-map"
+    assert study.predictor_of("mpc-regression@runs/r.pt") == "regression"
+    assert study.predictor_of("mpc-oracle") is None and study.predictor_of("idm") is None
+
+
+def test_spearman_is_scipys_and_a_store_with_one_episode_twice_is_refused(tmp_path):
+    import numpy as np
+    from scipy.stats import spearmanr
+
+    from mp_planner import study
+
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=9), rng.normal(size=9)
+    y[:3] = y[3]  # ties
+    rho = study._spearman_rows(np.stack([x, x]), np.stack([y, np.ones(9)]))
+    assert rho[0] == pytest.approx(spearmanr(x, y).statistic) and np.isnan(rho[1])
+    records = [
+        {
+            "key": {
+                "policy": "idm",
+                "scenario": "merge",
+                "seed": 0,
+                "code": code,
+                "env_config": {},
+            },
+            "result": _episode("idm", "merge", 0, "success", 1.0),
+            "provenance": {},
+        }
+        for code in ("src-a", "src-b")
+    ]
+    with pytest.raises(ValueError, match="seed 0 twice"):
+        study.summarize_store(records)

@@ -148,9 +148,19 @@ if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
 
     def fails_on_seed_2(env, policy, seed, frames=None):
         if seed == int(os.environ["MP_PLANNER_TEST_FAIL_SEED"]):
-            raise {"interrupt": KeyboardInterrupt}.get(
-                os.environ.get("MP_PLANNER_TEST_FAULT"), RuntimeError
-            )("injected fault")
+            fault = os.environ.get("MP_PLANNER_TEST_FAULT")
+            if fault.startswith("kill"):  # SIGKILL this worker while the episode runs
+                import signal
+                import threading
+
+                once = os.environ.get("MP_PLANNER_TEST_KILL_ONCE")
+                if once is None or not os.path.exists(once):
+                    if once is not None:
+                        open(once, "w").close()
+                    kill = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731
+                    threading.Timer(0.2, kill).start()
+            else:
+                raise {"interrupt": KeyboardInterrupt}.get(fault, RuntimeError)("injected fault")
         return real(env, policy, seed, frames)
 
     episode.run_episode = fails_on_seed_2
@@ -275,3 +285,125 @@ def test_every_failed_episode_has_a_failure_class_and_the_json_its_provenance(tm
     assert made_by["highway-env"] and made_by["torch"] and made_by["piqp"]
     assert isinstance(made_by["torch_cpu"], str) and made_by["torch_cpu"]  # "AVX2", ...
     assert made_by["commit"] is None or len(made_by["commit"]) == 40
+
+
+def _store_argv(store, episodes: int = 4, workers: int = 2) -> list[str]:
+    argv = ["--scenario", "merge", "--policy", "idm", "--episodes", str(episodes), "--seed", "0"]
+    return [*argv, "--duration", "2", "--workers", str(workers), "--results", str(store)]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_rerun_with_results_runs_only_the_missing_episodes(workers, tmp_path, capsys):
+    store = tmp_path / "store"
+    assert rollout.main([*_store_argv(store, 2, workers), "--no-progress"]) == 0
+    first = {p.name: p.stat().st_mtime_ns for p in (store / "episodes").iterdir()}
+    assert len(first) == 2
+    out = tmp_path / "r.json"
+    assert rollout.main([*_store_argv(store, 3, workers), "--json", str(out)]) == 0
+    assert "2 of 3 episodes already stored; running the other 1" in capsys.readouterr().out
+    now = {p.name: p.stat().st_mtime_ns for p in (store / "episodes").iterdir()}
+    assert len(now) == 3 and all(now[name] == t for name, t in first.items())  # not rewritten
+    (group,) = json.loads(out.read_text())
+    assert [e["seed"] for e in group["per_episode"]] == [0, 1, 2]  # stored ones in the table
+    stored = {r["result"]["seed"]: r for r in rollout.ResultStore(store).records()}
+    assert sorted(stored) == [0, 1, 2] and stored[2]["provenance"]["highway-env"]
+    assert stored[2]["key"]["duration"] == 2.0 and stored[2]["key"]["policy"] == "idm"
+
+
+def test_an_episode_key_differs_in_every_field_and_a_tampered_record_is_refused(tmp_path):
+    from dataclasses import replace
+
+    from mp_planner.rollout.store import EpisodeKey, ResultStore
+
+    key = EpisodeKey("idm", None, "merge", 3, {"vehicles_count": 5}, 2.0, "abc")
+    changes = dict(
+        policy="mpc-cv",
+        checkpoint_sha256="0" * 64,
+        scenario="highway",
+        seed=4,
+        env_config={"vehicles_count": 6},
+        duration=3.0,
+        code="abd",
+    )
+    digests = {replace(key, **{name: value}).digest for name, value in changes.items()}
+    assert len(digests | {key.digest}) == len(changes) + 1
+    assert EpisodeKey("idm", None, "merge", 3, {"vehicles_count": 5}, 2.0, "abc").digest == (
+        key.digest
+    )
+    (result,) = rollout.rollout(["merge"], ["idm"], 1, 3, {"duration": 1.0}, progress=False)
+    store = ResultStore(tmp_path / "s")
+    with pytest.raises(ValueError, match="does not match its key"):
+        store.put(replace(key, seed=4), result)
+    path = store.put(key, result)
+    assert _records([store.get(key)]) == _records([result])  # NaN timings aside
+    record = json.loads(path.read_text())
+    record["key"]["seed"] = 5
+    path.write_text(json.dumps(record))
+    with pytest.raises(ValueError, match="holds another episode"):
+        store.get(key)
+    path.write_text("{")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        store.get(key)
+
+
+def test_a_checkpoint_policy_is_keyed_by_the_checkpoint_bytes(tmp_path):
+    from mp_planner.rollout.store import ResultStore, checkpoint_sha256, file_sha256
+    from tests.policies.test_mpc_network import _checkpoint
+
+    path = _checkpoint(tmp_path / "reg.pt", "regression", 1)
+    spec = f"mpc-regression@{path}"
+    assert checkpoint_sha256(spec) == file_sha256(path) and checkpoint_sha256("idm") is None
+    keys = ResultStore(tmp_path / "s").keys([("merge", spec, 0)])
+    before = keys[("merge", spec, 0)]
+    path.write_bytes(path.read_bytes() + b"\0")
+    after = ResultStore(tmp_path / "s").keys([("merge", spec, 0)])[("merge", spec, 0)]
+    assert before.checkpoint_sha256 != after.checkpoint_sha256 and before.digest != after.digest
+
+
+def test_a_worker_killed_mid_episode_costs_no_other_episode(monkeypatch, tmp_path, capsys):
+    """SIGKILL of the worker running seed 2 (once): the pool breaks, the episodes not
+    finished run again on a fresh pool, and every episode ends in the store."""
+    _plant_fault(monkeypatch, tmp_path, "kill")
+    monkeypatch.setenv("MP_PLANNER_TEST_KILL_ONCE", str(tmp_path / "killed-once"))
+    store = tmp_path / "store"
+    assert rollout.main([*_store_argv(store), "--no-progress"]) == 0
+    assert (tmp_path / "killed-once").exists()  # the worker was killed
+    assert "a worker process died" in capsys.readouterr().out
+    seeds = sorted(r["result"]["seed"] for r in rollout.ResultStore(store).records())
+    assert seeds == [0, 1, 2, 3]
+
+
+def test_an_episode_that_kills_its_worker_every_time_fails_alone_and_a_rerun_completes(
+    monkeypatch, tmp_path, capsys
+):
+    _plant_fault(monkeypatch, tmp_path, "kill")
+    store = tmp_path / "store"
+    out = tmp_path / "r.json"
+    assert rollout.main([*_store_argv(store), "--json", str(out), "--no-progress"]) == 1
+    assert "seed 2: BrokenProcessPool: its worker process died in two pools" in (
+        capsys.readouterr().err
+    )
+    (group,) = json.loads(out.read_text())
+    finished = [e["seed"] for e in group["per_episode"]]
+    failed = [f["seed"] for f in group["failed"]]
+    assert 2 in failed and sorted(finished + failed) == [0, 1, 2, 3]
+    assert len(finished) >= 2  # at most the one episode beside it fails with it
+    monkeypatch.delenv("MP_PLANNER_TEST_FAIL_SEED")  # workers read it when they start
+    assert rollout.main([*_store_argv(store), "--no-progress"]) == 0
+    assert f"{len(finished)} of 4 episodes already stored" in capsys.readouterr().out
+    assert len(rollout.ResultStore(store)) == 4
+
+
+def test_ray_tasks_give_the_same_episodes_as_local_workers(ray_cluster, tmp_path):
+    tasks = dict(
+        scenarios=["intersection"],
+        policy_names=["mpc-multipath"],
+        episodes=2,
+        seed=20011,
+        env_kwargs={"duration": 2.0},
+        progress=False,
+    )
+    local = rollout.rollout(**tasks, workers=2)
+    store = rollout.ResultStore(tmp_path / "store")
+    on_ray = rollout.rollout(**tasks, ray_address=ray_cluster, store=store)
+    assert _records(on_ray) == _records(local) and len(store) == 2

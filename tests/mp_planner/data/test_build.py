@@ -206,37 +206,6 @@ def test_cli_info_and_show(dataset_dir, tmp_path, capsys):
     assert meta["complete"] is True and meta["versions"]["torchrl"].startswith("0.14")
 
 
-@pytest.fixture
-def ray_cluster():
-    """A local 2-CPU Ray head node, started and stopped by the test."""
-    import os
-    import shutil
-    import socket
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    ray_bin = shutil.which("ray") or str(Path(sys.executable).parent / "ray")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    start = [ray_bin, "start", "--head", "--num-cpus", "2", "--port", str(port)]
-    start += ["--include-dashboard", "false", "--disable-usage-stats"]
-    # Ray runs its workers at nice 15 by default: behind any busy process (another test, a
-    # training job) they starve, which made this test take 5-7 minutes instead of ~30 s
-    env = {**os.environ, "RAY_worker_niceness": "0"}
-    started = subprocess.run(start, capture_output=True, text=True, timeout=120, env=env)
-    if started.returncode != 0:
-        pytest.fail(f"`ray start` failed:\n{started.stdout[-2000:]}\n{started.stderr[-2000:]}")
-    try:
-        yield f"127.0.0.1:{port}"
-    finally:
-        import ray
-
-        ray.shutdown()
-        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120)
-
-
 def test_ray_collection_gives_the_same_dataset(dataset_dir, ray_cluster, tmp_path):
     out = build_small_dataset(tmp_path / "ray", workers=2, ray_address=ray_cluster)
     ray_data = load_dataset(out)

@@ -1,0 +1,380 @@
+"""Does open-loop prediction quality predict closed-loop safety? The join of the two.
+
+A results store (:mod:`mp_planner.rollout.store`) holds the closed-loop episodes of every
+``mpc-<predictor>`` policy; the open-loop evaluation JSON (``docs/eval_all.json``, written by
+``python -m mp_planner.evaluate``) holds each predictor's test-split metrics per scenario.
+:func:`summarize_store` reduces the store to one summary per (policy, scenario) — the JSON
+that is committed (``docs/results.json``), not the episodes — and :func:`join` pairs each
+policy's closed-loop summary with its predictor's open-loop metrics. :func:`rank_correlations`
+then asks, within each scenario, whether the predictors that rank better open-loop also rank
+better closed-loop: Spearman's ρ across predictors per scenario, averaged over the scenarios
+(so that a scenario's difficulty, which moves both, does not count as agreement), with a
+bootstrap interval from resampling each scenario's predictors.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import defaultdict
+from collections.abc import Iterable
+
+import numpy as np
+
+OPEN_LOOP_METRICS = ("min_ade_5", "ade", "ll", "in_2sigma", "miss_5")
+"""Test-split metrics of ``eval_all.json`` (a single trajectory's minADE_5 is its ADE)."""
+CLOSED_LOOP_OUTCOMES = ("collision_rate", "success_rate", "progress_m", "chance_violation_rate")
+"""Per (policy, scenario) outcomes of the closed loop."""
+
+
+def predictor_of(policy: str) -> str | None:
+    """The ``eval_all.json`` method whose predictions policy ``policy`` plans around: ``cv``
+    for ``mpc-cv``, the model kind for ``mpc-<kind>[@CKPT]``, ``multipath-map`` for the MAP
+    ablation; None for policies without a predictor (``idm``, ``mpc-none``, the oracle)."""
+    name = policy.partition("@")[0]
+    if not name.startswith("mpc-") or name in ("mpc-none", "mpc-oracle"):
+        return None
+    kind = name.removeprefix("mpc-")
+    return None if kind.endswith("-single") or kind.startswith("oracle") else kind
+
+
+def open_loop_metrics(methods: dict, predictor: str, scenario: str) -> dict[str, float | None]:
+    """:data:`OPEN_LOOP_METRICS` of ``predictor`` on ``scenario`` from ``eval_all.json``'s
+    ``methods``; ``multipath-map`` is MultiPath's most likely mode alone (its ADE, as a single
+    trajectory; no Σ, so no LL or coverage). None where the JSON has no figure."""
+    if predictor == "multipath-map":
+        row = methods.get("multipath", {}).get("per_scenario", {}).get(scenario)
+        if row is None:
+            return dict.fromkeys(OPEN_LOOP_METRICS)
+        return {
+            "min_ade_5": row["ade"],
+            "ade": row["ade"],
+            "ll": None,
+            "in_2sigma": None,
+            "miss_5": None,
+        }
+    row = methods.get(predictor, {}).get("per_scenario", {}).get(scenario)
+    if row is None:
+        return dict.fromkeys(OPEN_LOOP_METRICS)
+    out = {m: row.get(m) for m in OPEN_LOOP_METRICS}
+    if out["min_ade_5"] is None:
+        out["min_ade_5"] = row.get("ade")
+    return out
+
+
+def summarize_store(records: Iterable[dict]) -> list[dict]:
+    """One group per (policy, scenario) of the store's records, as the rollout's JSON groups:
+    ``policy``, ``scenario``, ``episodes``, ``seeds`` (first, last), ``summary``
+    (:func:`~mp_planner.rollout.summary.summarize`), ``code`` (the code versions that wrote
+    them) and ``provenance`` (of the newest record). Several records of one (policy,
+    scenario, seed) — other code versions or configs — are refused: a summary mixes only
+    one run of each episode."""
+    from mp_planner.rollout.episode import EpisodeResult
+    from mp_planner.rollout.summary import summarize
+
+    by: dict[tuple[str, str], dict[int, tuple[EpisodeResult, dict]]] = defaultdict(dict)
+    for record in records:
+        key, result = record["key"], EpisodeResult(**record["result"])
+        group = by[(key["policy"], key["scenario"])]
+        if key["seed"] in group:
+            other = group[key["seed"]][1]["key"]
+            raise ValueError(
+                f"the store holds {key['policy']} {key['scenario']} seed {key['seed']} twice "
+                f"(code {other['code']} and {key['code']}, configs {other['env_config']} and "
+                f"{key['env_config']}): summarize one run, e.g. a store per code version"
+            )
+        group[key["seed"]] = (result, record)
+    groups = []
+    for (policy, scenario), episodes in sorted(by.items()):
+        seeds = sorted(episodes)
+        results = [episodes[s][0] for s in seeds]
+        groups.append(
+            {
+                "policy": policy,
+                "scenario": scenario,
+                "episodes": len(results),
+                "seeds": [seeds[0], seeds[-1]],
+                "summary": summarize(results),
+                "code": sorted({episodes[s][1]["key"]["code"] for s in seeds}),
+                "provenance": episodes[seeds[-1]][1]["provenance"],
+            }
+        )
+    return groups
+
+
+def join(groups: list[dict], methods: dict) -> list[dict]:
+    """Rows (policy, predictor, scenario, episodes, the closed-loop outcomes, the open-loop
+    metrics) for every group whose policy has a predictor."""
+    rows = []
+    for g in groups:
+        predictor = predictor_of(g["policy"])
+        if predictor is None:
+            continue
+        s = g["summary"]
+        row = {
+            "policy": g["policy"],
+            "predictor": predictor,
+            "scenario": g["scenario"],
+            "episodes": g["episodes"],
+        }
+        row.update({o: s.get(o) for o in CLOSED_LOOP_OUTCOMES})
+        row.update(open_loop_metrics(methods, predictor, g["scenario"]))
+        rows.append(row)
+    return rows
+
+
+def _spearman_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Spearman's ρ of each row pair of ``x``, ``y`` [R, P]: Pearson's correlation of the
+    ranks (ties get their mean rank); NaN for a row where either side is constant."""
+    from scipy.stats import rankdata
+
+    rx, ry = rankdata(x, axis=1), rankdata(y, axis=1)
+    rx, ry = rx - rx.mean(1, keepdims=True), ry - ry.mean(1, keepdims=True)
+    den = np.sqrt((rx**2).sum(1) * (ry**2).sum(1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, (rx * ry).sum(1) / np.where(den > 0, den, 1.0), np.nan)
+
+
+def rank_correlations(
+    rows: list[dict], boot: int = 1000, seed: int = 0, min_predictors: int = 4
+) -> dict[str, dict[str, dict]]:
+    """Spearman's ρ between each open-loop metric and each closed-loop outcome.
+
+    Per scenario, ρ across the predictors that have both figures there (at least
+    ``min_predictors`` of them); the estimate is the mean over those scenarios. The 95 %
+    interval comes from ``boot`` bootstrap draws, each resampling every scenario's predictors
+    with replacement (a draw's scenario with fewer than 3 distinct predictors, or a constant
+    side, is left out of that draw's mean).
+
+    Returns:
+        ``{metric: {outcome: {"rho", "lo", "hi", "scenarios", "predictors"}}}`` (``rho`` None
+        when no scenario has enough predictors or every usable one is constant).
+    """
+    rng = np.random.default_rng(seed)
+    scenarios = sorted({r["scenario"] for r in rows})
+    out: dict[str, dict[str, dict]] = {}
+    for metric in OPEN_LOOP_METRICS:
+        out[metric] = {}
+        for outcome in CLOSED_LOOP_OUTCOMES:
+            estimates, draws, used, counted = [], [], [], set()
+            for scenario in scenarios:
+                pairs = np.array(
+                    [
+                        (r[metric], r[outcome])
+                        for r in rows
+                        if r["scenario"] == scenario
+                        and r[metric] is not None
+                        and r[outcome] is not None
+                    ],
+                    dtype=float,
+                ).reshape(-1, 2)
+                n = len(pairs)
+                if n < min_predictors:
+                    continue
+                rho = _spearman_rows(pairs[None, :, 0], pairs[None, :, 1])[0]
+                if not np.isfinite(rho):
+                    continue
+                pick = rng.integers(0, n, (boot, n))
+                drawn = _spearman_rows(pairs[pick, 0], pairs[pick, 1])
+                picked = np.sort(pick, axis=1)
+                distinct = 1 + (np.diff(picked, axis=1) != 0).sum(1)
+                draws.append(np.where(distinct >= 3, drawn, np.nan))
+                estimates.append(rho)
+                used.append(scenario)
+                counted |= {r["predictor"] for r in rows if r["scenario"] == scenario}
+            if not estimates:
+                out[metric][outcome] = {
+                    "rho": None,
+                    "lo": None,
+                    "hi": None,
+                    "scenarios": [],
+                    "predictors": 0,
+                }
+                continue
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a draw with no scenario
+                means = np.nanmean(np.stack(draws), axis=0)
+            means = means[np.isfinite(means)]
+            out[metric][outcome] = {
+                "rho": float(np.mean(estimates)),
+                "lo": float(np.quantile(means, 0.025)) if len(means) else None,
+                "hi": float(np.quantile(means, 0.975)) if len(means) else None,
+                "scenarios": used,
+                "predictors": len(counted),
+            }
+    return out
+
+
+def study(records: Iterable[dict], methods: dict, boot: int = 1000) -> dict:
+    """The committed summary of a store: ``groups`` (:func:`summarize_store`), ``join`` and
+    ``correlations`` (:func:`rank_correlations`)."""
+    groups = summarize_store(records)
+    rows = join(groups, methods)
+    return {"groups": groups, "join": rows, "correlations": rank_correlations(rows, boot)}
+
+
+# -- markdown ---------------------------------------------------------------------------------
+
+
+def _rate(s: dict, key: str) -> str:
+    lo, hi = s[f"{key}_ci95"]
+    return f"{100 * s[key]:.0f} [{100 * lo:.0f}–{100 * hi:.0f}]"
+
+
+def _scenarios(groups: list[dict]) -> list[str]:
+    from mp_planner.gym_ids import SCENARIO_NAMES
+
+    return [s for s in SCENARIO_NAMES if any(g["scenario"] == s for g in groups)]
+
+
+def closed_loop_markdown(groups: list[dict]) -> str:
+    """Collision % / success % with Wilson 95 % intervals (n) per policy and scenario."""
+    scenarios = _scenarios(groups)
+    by = {(g["policy"], g["scenario"]): g for g in groups}
+    policies = list(dict.fromkeys(g["policy"] for g in groups))
+    lines = ["| policy | " + " | ".join(scenarios) + " |", "|---" * (len(scenarios) + 1) + "|"]
+    for p in policies:
+        cells = []
+        for s in scenarios:
+            g = by.get((p, s))
+            cells.append(
+                "–"
+                if g is None
+                else f"{_rate(g['summary'], 'collision_rate')} / "
+                f"{_rate(g['summary'], 'success_rate')} (n = {g['episodes']})"
+            )
+        lines.append(f"| `{p}` | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def failures_markdown(groups: list[dict]) -> str:
+    """The failure classes of every (policy, scenario) with any."""
+    lines = ["| policy | scenario | failures |", "|---|---|---|"]
+    for g in groups:
+        named = ", ".join(f"{c} {n}" for c, n in g["summary"]["failures"].items() if n)
+        lines.append(f"| `{g['policy']}` | {g['scenario']} | {named or '–'} |")
+    return "\n".join(lines)
+
+
+def _num(value, spec: str) -> str:
+    return "–" if value is None else format(value, spec)
+
+
+def join_markdown(rows: list[dict]) -> str:
+    """Open-loop metrics beside closed-loop outcomes, per predictor and scenario."""
+    lines = [
+        "| predictor | scenario | minADE_5 m | ADE m | LL | 2σ % | miss % | collision % "
+        "| success % | progress m | chance viol. % |",
+        "|---" * 11 + "|",
+    ]
+
+    def pct(v):
+        return _num(None if v is None else 100 * v, ".1f")
+
+    for r in sorted(rows, key=lambda r: (r["scenario"], r["predictor"])):
+        lines.append(
+            f"| `{r['predictor']}` | {r['scenario']} | {_num(r['min_ade_5'], '.2f')} | "
+            f"{_num(r['ade'], '.2f')} | {_num(r['ll'], '.2f')} | {pct(r['in_2sigma'])} | "
+            f"{pct(r['miss_5'])} | {pct(r['collision_rate'])} | {pct(r['success_rate'])} | "
+            f"{_num(r['progress_m'], '.0f')} | {pct(r['chance_violation_rate'])} |"
+        )
+    return "\n".join(lines)
+
+
+def correlation_markdown(correlations: dict) -> str:
+    """ρ [95 % interval] per open-loop metric (rows) and closed-loop outcome (columns)."""
+    outcomes = list(CLOSED_LOOP_OUTCOMES)
+    lines = ["| ρ | " + " | ".join(outcomes) + " |", "|---" * (len(outcomes) + 1) + "|"]
+    for metric, by_outcome in correlations.items():
+        cells = []
+        for o in outcomes:
+            c = by_outcome[o]
+            if c["rho"] is None:
+                cells.append("–")
+            elif c["lo"] is None:
+                cells.append(f"{c['rho']:+.2f}")
+            else:
+                cells.append(f"{c['rho']:+.2f} [{c['lo']:+.2f}, {c['hi']:+.2f}]")
+        lines.append(f"| {metric} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+# -- figures ----------------------------------------------------------------------------------
+
+
+def plot_tradeoff(groups: list[dict], path) -> None:
+    """Per scenario, each policy as a point of collision rate against success rate with their
+    Wilson 95 % intervals: the safety–progress trade at a glance (the top left is best)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenarios = _scenarios(groups)
+    policies = list(dict.fromkeys(g["policy"] for g in groups))
+    colors = plt.get_cmap("tab20")(np.linspace(0, 1, max(len(policies), 2)))
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(4.2 * len(scenarios), 4.4), squeeze=False)
+    for ax, scenario in zip(axes[0], scenarios, strict=True):
+        for g in groups:
+            if g["scenario"] != scenario:
+                continue
+            s, color = g["summary"], colors[policies.index(g["policy"])]
+            x, y = 100 * s["collision_rate"], 100 * s["success_rate"]
+            (xlo, xhi), (ylo, yhi) = s["collision_rate_ci95"], s["success_rate_ci95"]
+            ax.errorbar(
+                x,
+                y,
+                xerr=[[x - 100 * xlo], [100 * xhi - x]],
+                yerr=[[y - 100 * ylo], [100 * yhi - y]],
+                fmt="o",
+                color=color,
+                capsize=2,
+                label=g["policy"],
+            )
+        ax.set(title=scenario, xlabel="collision %", xlim=(-3, 103), ylim=(-3, 103))
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("success %")
+    handles, labels = [], []
+    for ax in axes[0]:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in labels:
+                handles.append(h)
+                labels.append(label)
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_correlations(correlations: dict, path) -> None:
+    """Heat map of ρ (metrics × outcomes), each cell annotated with ρ and its interval."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics, outcomes = list(correlations), list(CLOSED_LOOP_OUTCOMES)
+    rho = np.array(
+        [
+            [
+                np.nan if correlations[m][o]["rho"] is None else correlations[m][o]["rho"]
+                for o in outcomes
+            ]
+            for m in metrics
+        ]
+    )
+    fig, ax = plt.subplots(figsize=(1.9 * len(outcomes) + 1.5, 0.7 * len(metrics) + 1.5))
+    image = ax.imshow(rho, cmap="RdBu_r", vmin=-1, vmax=1)
+    for i, m in enumerate(metrics):
+        for j, o in enumerate(outcomes):
+            c = correlations[m][o]
+            text = "–" if c["rho"] is None else f"{c['rho']:+.2f}"
+            if c["lo"] is not None:
+                text += f"\n[{c['lo']:+.2f}, {c['hi']:+.2f}]"
+            ax.text(j, i, text, ha="center", va="center", fontsize=8)
+    ax.set_xticks(range(len(outcomes)), outcomes, rotation=20, ha="right")
+    ax.set_yticks(range(len(metrics)), metrics)
+    ax.set_title("Spearman ρ across predictors, mean over scenarios")
+    fig.colorbar(image, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
