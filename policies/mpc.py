@@ -1,8 +1,9 @@
 """MPC ego policies: the chance-constrained planner fed by a predictor from the registry.
 
 ``mpc-none`` ignores other agents (a progress reference, not safe); ``mpc-cv`` plans around
-constant-velocity predictions; ``mpc-<model>`` around a trained network's (``mpc-multipath``:
-the shipped MultiPath checkpoint, all K modes with their covariances — the default policy);
+constant-velocity predictions, ``mpc-linear`` around the paper's Linear baseline;
+``mpc-<model>`` around a trained network's (``mpc-multipath``: the shipped MultiPath
+checkpoint, all K modes with their covariances — the default policy);
 ``mpc-multipath-map`` around MultiPath's most likely mode only, without covariance
 tightening (the ablation); ``mpc-oracle`` around the simulator's own future (evaluation only:
 it needs the env through ``bind_env``). A new predictor becomes a policy by one more
@@ -117,6 +118,14 @@ class MpcCvPolicy(MpcPolicy):
     """The MPC around constant-velocity predictions with growing covariance."""
 
     predictor_name = "cv"
+
+
+@register_policy("mpc-linear")
+class MpcLinearPolicy(MpcPolicy):
+    """The MPC around the paper's Linear baseline (a least-squares line through the past
+    positions; Σ = 0, so no tightening)."""
+
+    predictor_name = "linear"
 
 
 @register_policy("mpc-cv-single")

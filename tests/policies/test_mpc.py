@@ -1,4 +1,5 @@
-"""The MPC policy's input gates: a non-finite prediction is an error naming step and agent."""
+"""The MPC policy's input gates (a non-finite prediction is an error naming step and agent),
+and the predictors it plans around."""
 
 from __future__ import annotations
 
@@ -37,3 +38,19 @@ def test_a_non_finite_prediction_raises_naming_the_step_and_agent():
 def test_a_predictor_shorter_than_the_planner_is_refused_at_construction():
     with pytest.raises(ValueError, match="predicts 10 steps, fewer than the planner's horizon"):
         MpcPolicy(ConstantVelocityPredictor(horizon=10))
+
+
+def test_mpc_linear_plans_around_the_least_squares_line_of_each_agent():
+    from mp_planner.predictors.linear import LinearPredictor
+    from policies import make_policy
+
+    policy = make_policy("mpc-linear")
+    assert isinstance(policy.predictor, LinearPredictor)
+    env = envs.make("merge")
+    obs, _ = env.reset(seed=2)
+    policy.reset(obs, env.road_map)
+    for _ in range(3):
+        obs, *_ = env.step(policy.act(obs))
+    prediction = policy.telemetry().prediction
+    assert prediction.num_modes == 1 and np.all(prediction.covariances == 0)
+    assert policy.telemetry().plan.status == "solved"
