@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from mp_planner.gym_ids import SCENARIO_NAMES
+from mp_planner.study import markdown_grid
 
 ROOT = Path(__file__).resolve().parent.parent
 SUMMARY_POLICIES = ("mpc-multipath", "mpc-cv", "mpc-oracle", "mpc-none", "idm")
@@ -30,23 +31,15 @@ def closed_loop_block(root: Path = ROOT) -> str:
     groups = json.loads((root / "docs" / "closed_loop.json").read_text())
     by = {(g["policy"], g["scenario"]): g["summary"] for g in groups if g.get("summary")}
     scenarios = [s for s in SCENARIO_NAMES if any(k[1] == s for k in by)]
-    lines = [
-        "| collision / success % | " + " | ".join(scenarios) + " |",
-        "|---" * (len(scenarios) + 1) + "|",
-    ]
-    for policy in SUMMARY_POLICIES:
-        if not any(k[0] == policy for k in by):
-            continue
-        cells = []
-        for scenario in scenarios:
-            s = by.get((policy, scenario))
-            cells.append(
-                "-"
-                if s is None
-                else f"{100 * s['collision_rate']:.0f} / {100 * s['success_rate']:.0f}"
-            )
-        lines.append(f"| `{policy}` | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    policies = [p for p in SUMMARY_POLICIES if any(k[0] == p for k in by)]
+
+    def cell(policy: str, scenario: str) -> str:
+        s = by.get((policy, scenario))
+        return (
+            "-" if s is None else f"{100 * s['collision_rate']:.0f} / {100 * s['success_rate']:.0f}"
+        )
+
+    return markdown_grid("collision / success %", policies, scenarios, cell)
 
 
 PREDICTION_METHODS = (

@@ -226,24 +226,28 @@ def _scenarios(groups: list[dict]) -> list[str]:
     return [s for s in SCENARIO_NAMES if any(g["scenario"] == s for g in groups)]
 
 
+def markdown_grid(corner: str, rows: list[str], columns: list[str], cell) -> str:
+    """A markdown table: ``corner`` then ``columns`` as the header, one line per row name
+    (in backticks) with ``cell(row, column)`` in each column."""
+    lines = [f"| {corner} | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    for row in rows:
+        lines.append(f"| `{row}` | " + " | ".join(cell(row, c) for c in columns) + " |")
+    return "\n".join(lines)
+
+
 def closed_loop_markdown(groups: list[dict]) -> str:
     """Collision % / success % with Wilson 95 % intervals (n) per policy and scenario."""
-    scenarios = _scenarios(groups)
     by = {(g["policy"], g["scenario"]): g for g in groups}
+
+    def cell(policy: str, scenario: str) -> str:
+        g = by.get((policy, scenario))
+        if g is None:
+            return "–"
+        s = g["summary"]
+        return f"{_rate(s, 'collision_rate')} / {_rate(s, 'success_rate')} (n = {g['episodes']})"
+
     policies = list(dict.fromkeys(g["policy"] for g in groups))
-    lines = ["| policy | " + " | ".join(scenarios) + " |", "|---" * (len(scenarios) + 1) + "|"]
-    for p in policies:
-        cells = []
-        for s in scenarios:
-            g = by.get((p, s))
-            cells.append(
-                "–"
-                if g is None
-                else f"{_rate(g['summary'], 'collision_rate')} / "
-                f"{_rate(g['summary'], 'success_rate')} (n = {g['episodes']})"
-            )
-        lines.append(f"| `{p}` | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    return markdown_grid("policy", policies, _scenarios(groups), cell)
 
 
 def failures_markdown(groups: list[dict]) -> str:

@@ -236,17 +236,22 @@ def _records(results) -> list[dict]:
     return [{k: v for k, v in asdict(r).items() if k not in _TIMING} for r in results]
 
 
-def test_a_seeded_episode_is_the_same_with_one_or_two_workers_and_any_thread_count():
-    import torch
-
-    tasks = dict(
+def _two_multipath_episodes(duration: float) -> dict:
+    """rollout() arguments: two intersection episodes of mpc-multipath (seeds 20011, 20012)."""
+    return dict(
         scenarios=["intersection"],
         policy_names=["mpc-multipath"],
         episodes=2,
         seed=20011,
-        env_kwargs={"duration": 6.0},
+        env_kwargs={"duration": duration},
         progress=False,
     )
+
+
+def test_a_seeded_episode_is_the_same_with_one_or_two_workers_and_any_thread_count():
+    import torch
+
+    tasks = _two_multipath_episodes(6.0)
     threads = torch.get_num_threads()
     try:
         torch.set_num_threads(2)
@@ -395,14 +400,7 @@ def test_an_episode_that_kills_its_worker_every_time_fails_alone_and_a_rerun_com
 
 
 def test_ray_tasks_give_the_same_episodes_as_local_workers(ray_cluster, tmp_path):
-    tasks = dict(
-        scenarios=["intersection"],
-        policy_names=["mpc-multipath"],
-        episodes=2,
-        seed=20011,
-        env_kwargs={"duration": 2.0},
-        progress=False,
-    )
+    tasks = _two_multipath_episodes(2.0)
     local = rollout.rollout(**tasks, workers=2)
     store = rollout.ResultStore(tmp_path / "store")
     on_ray = rollout.rollout(**tasks, ray_address=ray_cluster, store=store)
