@@ -45,6 +45,7 @@ from mp_planner.prediction import Prediction
 from mp_planner.types import ArrayRecord, Route, Scene
 
 SLACK_TOLERANCE = 1e-3  # [m] summed slack below this counts as a hard-feasible solution
+HEADING_ALLOWANCE = 0.02  # [rad] added to every step's heading spread but the current one
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,11 @@ class MpcConfig:
         overlap_tier: give the QP the overlap tier (:mod:`.tree_qp`): the same rows
             untightened with a costlier slack of their own, so that where no tightened plan
             exists the mean footprints still stay apart.
+        robust_heading: build each collision row for every ego heading between the nominal
+            one (the route's tangent) and the previous plan's, ± ``HEADING_ALLOWANCE``
+            (:func:`~.footprint.support_over`), not for the nominal heading alone: an ego that
+            turns less sharply than its route otherwise reaches further along a row's normal
+            than the row allows (measured in docs/closed_loop.md).
         yield_gate: before the route's yield line, enter only on a plan that needs no slack
             on any branch: a plan whose likeliest path would cross the line while some node
             needs slack is solved again with a row (in both tiers) that holds the ego's front
@@ -115,6 +121,7 @@ class MpcConfig:
     base_margin: float = 0.3
     follower_distance: float = 3.0
     overlap_tier: bool = False
+    robust_heading: bool = False
     yield_gate: bool = False
     yield_clearance: float = 1.0
     weights: TreeWeights = field(default_factory=TreeWeights)
@@ -229,12 +236,14 @@ class Plan(ArrayRecord):
 @dataclass(frozen=True)
 class _Nominals:
     """Per branch path b: states [B, N + 1, 4] (ego-centred), controls [B, N, 2], arc lengths
-    [B, N + 1] on the route, and the braking nominal's positions [N + 1, 2]."""
+    [B, N + 1] on the route, the braking nominal's positions [N + 1, 2], and how far the
+    previous plan's heading was from the nominal one, |Δψ| [B, N + 1] radians (0 without one)."""
 
     states: np.ndarray
     controls: np.ndarray
     s: np.ndarray
     brake_xy: np.ndarray
+    heading_spread: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -335,7 +344,14 @@ class MpcPlanner:
         controls = np.stack([np.diff(speeds, axis=1) / dt, steer], axis=-1)
         s_brake = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (brake[1:] + brake[:-1]) * dt)])
         brake_xy, _ = interpolate_polyline(route.points, s_brake)
-        return _Nominals(states, controls, s, brake_xy - x0[:2])
+        spread = np.zeros((cfg.branches, n + 1))
+        if prev is not None and prev.branch_states is not None:  # shifted by the step taken
+            planned = np.concatenate(
+                [prev.branch_states[:, 1:, 2], prev.branch_states[:, -1:, 2]], axis=1
+            )
+            spread = np.abs(wrap_angle(planned - states[..., 2]))
+            spread[:, 0] = 0.0  # the current heading is exact
+        return _Nominals(states, controls, s, brake_xy - x0[:2], spread)
 
     def _steering_limit(self, speeds: np.ndarray) -> np.ndarray:
         """|δ| [rad] that keeps yaw rate and lateral acceleration comfortable at ``speeds``."""
@@ -346,15 +362,20 @@ class MpcPlanner:
         return np.minimum(np.arctan(2.0 * np.tan(beta)), model.max_steering)
 
     def _node_values(self, nominals: _Nominals) -> tuple[np.ndarray, ...]:
-        """Per node: the nominal state [V, 4], the edge's linearization point (state, control)
-        and the arc length [V], each taken from the node's own branch path (trunk: path 0)."""
+        """Per node: the nominal state [V, 4], the edge's linearization point (state, control),
+        the arc length [V] and the heading spread [V], each taken from the node's own branch
+        path (trunk: the largest spread over the paths, whose nodes it shares)."""
         branch = np.maximum(self._node_branch, 0)
         step = self._node_step
+        spread = nominals.heading_spread[branch, step]
+        trunk = self._node_branch < 0
+        spread[trunk] = nominals.heading_spread[:, step[trunk]].max(axis=0)
         return (
             nominals.states[branch, step],
             nominals.states[branch, step - 1],
             nominals.controls[branch, step - 1],
             nominals.s[branch, step],
+            spread,
         )
 
     # -- agents and rows ---------------------------------------------------------------------
@@ -407,6 +428,7 @@ class MpcPlanner:
         agents: _Agents,
         tree: ScenarioTree,
         node_state: np.ndarray,
+        node_spread: np.ndarray,
         brake_xy: np.ndarray,
         ego_half: tuple[float, float],
         in_lane_ahead: np.ndarray,
@@ -448,14 +470,21 @@ class MpcPlanner:
         half = agents.half[agent]
         p_nom = node_state[node, :2]
         psi_e = node_state[node, 2]
-        normal, reach, gap = separating_rows(p_nom, psi_e, ego_half, c, psi_o, half)
+        spread = node_spread[node]
+        normal, reach, gap = separating_rows(p_nom, psi_e, ego_half, c, psi_o, half, spread)
         # a nominal that runs into the agent picks its side badly, and one that jumps past a
         # car ahead in the ego's lane would plan to drive through it: take the braking
         # nominal's axis there (stay on this side of the agent, as a yielding driver does)
         redo = (gap < 0.0) | in_lane_ahead[agent, mode, t]
         if redo.any():
             n_b, reach_b, gap_b = separating_rows(
-                brake_xy[t[redo]], psi_e[redo], ego_half, c[redo], psi_o[redo], half[redo]
+                brake_xy[t[redo]],
+                psi_e[redo],
+                ego_half,
+                c[redo],
+                psi_o[redo],
+                half[redo],
+                spread[redo],
             )
             use = (gap[redo] < 0.0) & (gap_b > gap[redo]) | in_lane_ahead[agent, mode, t][redo]
             idx = np.flatnonzero(redo)[use]
@@ -535,7 +564,7 @@ class MpcPlanner:
         s0, d0, h0 = route.project(x0[:2])
         s0 = float(s0)
         nominals = self._nominals(route, x0, s0)
-        node_state, lin_state, lin_control, node_s = self._node_values(nominals)
+        node_state, lin_state, lin_control, node_s, node_spread = self._node_values(nominals)
         # slack may take the centre past the lane limit only as far as the ego already is, plus
         # the drift it cannot stop at once (its sideways speed for 3 steps): enough that the
         # QP stays feasible, too little to swerve out of the lane around traffic
@@ -548,7 +577,18 @@ class MpcPlanner:
         tree = None
         if agents is not None:
             tree, normals, bounds, floors, telemetry, detail = self._collision(
-                agents, route, x0, s0, lateral_cap, ego_half, nominals, node_state, prediction
+                agents,
+                route,
+                x0,
+                s0,
+                lateral_cap,
+                ego_half,
+                nominals,
+                node_state,
+                node_spread + HEADING_ALLOWANCE
+                if cfg.robust_heading
+                else np.zeros_like(node_spread),
+                prediction,
             )
         else:
             normals = np.zeros((v_count, r_count, 2))
@@ -655,7 +695,9 @@ class MpcPlanner:
         w[0] = 1.0
         return w / w.sum()
 
-    def _collision(self, agents, route, x0, s0, lateral_cap, ego_half, nominals, node_state, pred):
+    def _collision(
+        self, agents, route, x0, s0, lateral_cap, ego_half, nominals, node_state, node_spread, pred
+    ):
         cfg, model = self.config, self.model
         a_count, k_count, n = agents.means.shape[:3]
         rs, rd, _ = route.project(agents.means + x0[:2])
@@ -694,7 +736,7 @@ class MpcPlanner:
             np.abs(rd) <= cfg.lateral_limit + ego_half[1] + agents.half[:, None, None, 1]
         )
         normals, bounds, floors, overflow, active, detail = self._rows(
-            agents, tree, node_state, nominals.brake_xy, ego_half, in_lane_ahead
+            agents, tree, node_state, node_spread, nominals.brake_xy, ego_half, in_lane_ahead
         )
         crit = tuple(int(pred.track_ids[agents.index[j]]) if j >= 0 else -1 for j in tree.critical)
         telemetry = PlanTelemetry(
