@@ -297,8 +297,9 @@ def _store_argv(store, episodes: int = 4, workers: int = 2) -> list[str]:
     return [*argv, "--duration", "2", "--workers", str(workers), "--results", str(store)]
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_a_rerun_with_results_runs_only_the_missing_episodes(workers, tmp_path, capsys):
+def test_a_rerun_with_results_runs_only_the_missing_episodes(tmp_path, capsys):
+    """In this process; the pool path writes through the same ``record`` (the kill tests)."""
+    workers = 1
     store = tmp_path / "store"
     assert rollout.main([*_store_argv(store, 2, workers), "--no-progress"]) == 0
     first = {p.name: p.stat().st_mtime_ns for p in (store / "episodes").iterdir()}
