@@ -379,6 +379,7 @@ def test_a_worker_killed_mid_episode_costs_no_other_episode(monkeypatch, tmp_pat
     assert seeds == [0, 1, 2, 3]
 
 
+@pytest.mark.slow  # 85 s under xdist (three pools of two workers); the single kill is default
 def test_an_episode_that_kills_its_worker_every_time_fails_alone_and_a_rerun_completes(
     monkeypatch, tmp_path, capsys
 ):
