@@ -33,6 +33,11 @@ from mp_planner.predictors.learned import CHECKPOINT_DIR
 from mp_planner.types import RoadMap
 from policies.base import Observation, Policy, StepTelemetry, register_policy
 
+RADIUS_MARGIN = 10.0
+"""[m] beyond the planner's ``agent_radius``, still predicted: the planner keeps an agent whose
+predicted path comes within its radius, and two cars closing at 25 m/s each cover 10 m in
+one 0.2 s step."""
+
 
 class MpcPolicy(Policy):
     """The planner of :mod:`mp_planner.planning.mpc` behind the Policy interface.
@@ -64,9 +69,16 @@ class MpcPolicy(Policy):
                 f"the predictor ({predictor.name}) predicts {predictor.horizon} steps, "
                 f"fewer than the planner's horizon of {self.config.horizon}"
             )
-        self.predictor = predictor
+        self.predictor = self._in_range(predictor)
         self.planner = MpcPlanner(self.config)
         self.road_map: RoadMap | None = None
+
+    def _in_range(self, predictor: Predictor | None) -> Predictor | None:
+        """The predictor, set to predict only the agents the planner can meet (within its
+        ``agent_radius`` plus ``RADIUS_MARGIN``) unless it was given a radius of its own."""
+        if predictor is not None and predictor.radius is None:
+            predictor.radius = self.config.agent_radius + RADIUS_MARGIN
+        return predictor
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:
         self.road_map = road_map
@@ -209,7 +221,7 @@ class MpcOraclePolicy(MpcPolicy):
     def bind_env(self, env) -> None:
         from envs.oracle import OraclePredictor
 
-        self.predictor = OraclePredictor(env, horizon=self.config.horizon)
+        self.predictor = self._in_range(OraclePredictor(env, horizon=self.config.horizon))
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:
         if self.predictor is None:

@@ -7,9 +7,13 @@ Classes (``EpisodeResult.failure``):
   (the one whose box is closest to the ego's at the end) and ``collision_side`` where it was
   in the ego's frame (front, rear, left, right);
 - ``off-road``;
-- ``timeout-blocked``: the ego waited (slower than ``STANDING``) and on every waiting step
-  the lane ahead of it (``AHEAD`` metres along its route, within ``BAND`` of the centreline)
-  held a standing vehicle: the junction or merge gap was blocked for the whole wait;
+- ``timeout-in-junction``: the ego waited with its front past the route's yield line on some
+  waiting step: it stood inside the junction or ring, in the way of crossing traffic that
+  does not yield to it (a deadlock: the NPCs around it stop for it and for one another);
+- ``timeout-blocked``: the ego waited (slower than ``STANDING``), never past the yield line,
+  and on every waiting step the lane ahead of it (``AHEAD`` metres along its route, within
+  ``BAND`` of the centreline) held a standing vehicle: the junction or merge gap was
+  blocked for the whole wait;
 - ``timeout-gap-not-taken``: it waited with the lane ahead free on some step;
 - ``timeout-slow``: it never waited but did not arrive in time;
 - ``""`` for a success.
@@ -28,6 +32,7 @@ FAILURE_CLASSES = (
     "collision-ego-moving",
     "collision-ego-standing",
     "off-road",
+    "timeout-in-junction",
     "timeout-blocked",
     "timeout-gap-not-taken",
     "timeout-slow",
@@ -60,6 +65,15 @@ def lane_ahead_blocked(scene: Scene) -> bool:
     return bool(((s > s_ego) & (s - s_ego <= AHEAD) & (np.abs(d) <= BAND)).any())
 
 
+def past_yield_line(scene: Scene) -> bool:
+    """Is the ego's front past its route's yield line (False on a route without one)?"""
+    if scene.route is None or scene.route.yield_arc_length is None:
+        return False
+    e = scene.ego_index
+    s_ego, _, _ = scene.route.project(scene.current_xy[e])
+    return bool(s_ego + scene.length[e] / 2.0 > scene.route.yield_arc_length)
+
+
 def collision_partner(scene: Scene) -> tuple[int, str]:
     """(track id, side in the ego's frame) of the vehicle whose box is closest to the ego's."""
     e = scene.ego_index
@@ -88,7 +102,11 @@ def collision_partner(scene: Scene) -> tuple[int, str]:
 
 
 def classify(
-    outcome: str, last_scene: Scene, ego_speeds: np.ndarray, blocked: np.ndarray
+    outcome: str,
+    last_scene: Scene,
+    ego_speeds: np.ndarray,
+    blocked: np.ndarray,
+    inside: np.ndarray | None = None,
 ) -> Failure:
     """The failure class of an episode.
 
@@ -97,6 +115,7 @@ def classify(
         last_scene: the scene after the last step.
         ego_speeds: [S] ego speed after each step, m/s.
         blocked: [S] :func:`lane_ahead_blocked` after each step.
+        inside: [S] :func:`past_yield_line` after each step (None: never).
     """
     if outcome == "success":
         return Failure()
@@ -109,6 +128,8 @@ def classify(
     waiting = ego_speeds < STANDING
     if not waiting.any():
         return Failure("timeout-slow")
+    if inside is not None and inside[waiting].any():
+        return Failure("timeout-in-junction")
     if blocked[waiting].all():
         return Failure("timeout-blocked")
     return Failure("timeout-gap-not-taken")

@@ -121,7 +121,7 @@ class MpcConfig:
     base_margin: float = 0.3
     follower_distance: float = 3.0
     overlap_tier: bool = False
-    robust_heading: bool = False
+    robust_heading: bool = True
     yield_gate: bool = False
     yield_clearance: float = 1.0
     weights: TreeWeights = field(default_factory=TreeWeights)

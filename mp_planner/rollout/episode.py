@@ -14,7 +14,7 @@ import numpy as np
 import envs
 from mp_planner.metrics import comfort, time_to_collision
 from mp_planner.metrics.chance import chance_violations
-from mp_planner.metrics.failures import classify, lane_ahead_blocked
+from mp_planner.metrics.failures import classify, lane_ahead_blocked, past_yield_line
 from mp_planner.types import Feature
 
 OUTCOMES = ("success", "collision", "off_road", "timeout")
@@ -110,7 +110,7 @@ def run_episode(
     obs, info = env.reset(seed=seed)
     policy.reset(obs, env.road_map)
     progress0 = info["route_progress"]
-    speeds, headings, ttcs, dists, act_ms, blocked = [], [], [], [], [], []
+    speeds, headings, ttcs, dists, act_ms, blocked, inside = [], [], [], [], [], [], []
     fallbacks = slacked = 0
     speeds.append(float(obs["ego"][Feature.SPEED]))
     headings.append(float(obs["ego"][Feature.HEADING]))
@@ -159,6 +159,7 @@ def run_episode(
             )
         ttc, dist = _scene_safety(scene)
         blocked.append(lane_ahead_blocked(scene))
+        inside.append(past_yield_line(scene))
         ttcs.append(ttc)
         dists.append(dist)
         if terminated or truncated:
@@ -171,7 +172,9 @@ def run_episode(
             chance_violated += v
             chance_total += t
     ride = comfort(np.asarray(speeds), np.asarray(headings), env.dt) if steps >= 2 else None
-    failure = classify(info["outcome"], scene, np.asarray(speeds[1:]), np.asarray(blocked))
+    failure = classify(
+        info["outcome"], scene, np.asarray(speeds[1:]), np.asarray(blocked), np.asarray(inside)
+    )
     plan_ms, predict_ms = plan_ms or [float("nan")], predict_ms or [float("nan")]
     return EpisodeResult(
         scenario=env.scenario,

@@ -54,3 +54,24 @@ def test_mpc_linear_plans_around_the_least_squares_line_of_each_agent():
     prediction = policy.telemetry().prediction
     assert prediction.num_modes == 1 and np.all(prediction.covariances == 0)
     assert policy.telemetry().plan.status == "solved"
+
+
+def test_the_policy_predicts_only_the_agents_its_planner_can_meet():
+    from mp_planner.planning.mpc import MpcConfig
+    from policies.mpc import RADIUS_MARGIN
+
+    policy = MpcPolicy(ConstantVelocityPredictor(horizon=30), MpcConfig(agent_radius=15.0))
+    assert policy.predictor.radius == 15.0 + RADIUS_MARGIN
+    env = envs.make("highway")
+    obs, info = env.reset(seed=2)
+    policy.reset(obs, env.road_map)
+    policy.act(obs)
+    scene = info["scene"]
+    distance = np.hypot(*(scene.current_xy - scene.current_xy[scene.ego_index]).T)
+    in_range = {int(t) for t, d in zip(scene.track_ids, distance, strict=True) if 0 < d <= 25.0}
+    far = {int(t) for t, d in zip(scene.track_ids, distance, strict=True) if d > 25.0}
+    assert far, "the test needs an agent out of range"
+    assert set(policy.telemetry().prediction.track_ids.tolist()) == in_range
+    own = ConstantVelocityPredictor(horizon=30)
+    own.radius = 80.0
+    assert MpcPolicy(own).predictor.radius == 80.0  # a radius of its own is left alone

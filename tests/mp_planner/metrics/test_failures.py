@@ -2,18 +2,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from mp_planner.metrics.failures import classify, collision_partner, lane_ahead_blocked
+from mp_planner.metrics.failures import (
+    classify,
+    collision_partner,
+    lane_ahead_blocked,
+    past_yield_line,
+)
 from mp_planner.types import RoadMap, Route, Scene
 
 
-def _scene(others: list[tuple[float, float, float, float]]) -> Scene:
-    """The ego at the origin heading +x on a straight route; others as (x, y, ψ, v)."""
+def _scene(others: list[tuple[float, float, float, float]], yield_at: float | None = None) -> Scene:
+    """The ego at the origin heading +x on a straight route (its yield line ``yield_at``
+    metres of arc length from the route's start at x = −50); others as (x, y, ψ, v)."""
     a = 1 + len(others)
     xy = np.zeros((a, 1, 2))
     heading, speed = np.zeros((a, 1)), np.zeros((a, 1))
     for i, (x, y, psi, v) in enumerate(others, start=1):
         xy[i, 0], heading[i, 0], speed[i, 0] = (x, y), psi, v
-    route = Route((), np.array([[-50.0, 0.0], [200.0, 0.0]]), np.array([10.0, 10.0]))
+    route = Route((), np.array([[-50.0, 0.0], [200.0, 0.0]]), np.array([10.0, 10.0]), yield_at)
     return Scene(
         "test",
         0,
@@ -57,3 +63,20 @@ def test_classes():
     assert classify("timeout", scene, np.array([3.0]), np.array([False])).failure == "timeout-slow"
     assert classify("success", scene, speeds, blocked).failure == ""
     assert classify("off_road", scene, speeds, blocked).failure == "off-road"
+
+
+def test_past_the_yield_line_means_the_ego_front_crossed_it():
+    # the ego's centre is at arc length 50 and it is 5 m long: its front at 52.5
+    assert past_yield_line(_scene([], yield_at=52.0))
+    assert not past_yield_line(_scene([], yield_at=53.0))
+    assert not past_yield_line(_scene([]))  # no yield line on the route
+
+
+def test_a_wait_past_the_yield_line_is_a_junction_deadlock_whatever_the_lane_ahead():
+    scene = _scene([(12.0, 0.0, 0.0, 0.0)])
+    speeds, blocked = np.array([5.0, 0.1, 0.0]), np.array([True, True, True])
+    inside = np.array([True, False, False])  # past the line only while still moving
+    assert classify("timeout", scene, speeds, blocked, inside).failure == "timeout-blocked"
+    inside[2] = True
+    assert classify("timeout", scene, speeds, blocked, inside).failure == "timeout-in-junction"
+    assert classify("collision", scene, speeds, blocked, inside).failure.startswith("collision")
