@@ -6,7 +6,10 @@ drift from them: ``python -m mp_planner.report`` rewrites each generated block o
 Blocks: ``closed-loop`` — collision % / success % per policy and scenario of
 ``docs/closed_loop.json`` (100 seeded episodes each); ``prediction`` — minADE_5 / ADE per
 method and scenario of ``docs/eval_all.json`` (the test split); ``bench`` — the planner's and
-the predictor's times of ``docs/bench.json``.
+the predictor's times of ``docs/bench.json``; in ``docs/closed_loop.md``,
+``closed-loop-intervals`` (the rates with Wilson intervals and mean speed) and
+``closed-loop-planner`` (fallbacks, slack, chance violations, plan times, failure classes) of
+``docs/closed_loop.json``; in ``docs/results.md``, the study's blocks.
 """
 
 from __future__ import annotations
@@ -130,13 +133,27 @@ def results_blocks() -> dict:
     }
 
 
+def closed_loop_doc_blocks() -> dict:
+    """The blocks of ``docs/closed_loop.md``, each from ``docs/closed_loop.json``."""
+    from mp_planner import study
+
+    def groups(root: Path) -> list[dict]:
+        return json.loads((root / "docs" / "closed_loop.json").read_text())
+
+    return {
+        "closed-loop-intervals": lambda root: study.closed_loop_markdown(groups(root), speed=True),
+        "closed-loop-planner": lambda root: study.planner_markdown(groups(root)),
+    }
+
+
 BLOCKS = {
     "closed-loop": closed_loop_block,
+    **closed_loop_doc_blocks(),
     "prediction": prediction_block,
     "bench": bench_block,
     **results_blocks(),
 }
-DOCUMENTS = ("README.md", "docs/results.md")
+DOCUMENTS = ("README.md", "docs/closed_loop.md", "docs/results.md")
 """The files with generated blocks (those that exist)."""
 
 
@@ -194,7 +211,8 @@ def render(text: str, root: Path = ROOT) -> tuple[str, list[str]]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m mp_planner.report",
-        description="Rewrite the generated tables of README.md and docs/results.md from "
+        description="Rewrite the generated tables of README.md, docs/closed_loop.md and "
+        "docs/results.md from "
         "docs/*.json (--check: only say which are stale, exit 1 if any). With --results DIR, "
         "first summarize that results store (python -m mp_planner.rollout --results DIR) "
         "against the open-loop evaluation into docs/results.json and its figures.",

@@ -235,8 +235,9 @@ def markdown_grid(corner: str, rows: list[str], columns: list[str], cell) -> str
     return "\n".join(lines)
 
 
-def closed_loop_markdown(groups: list[dict]) -> str:
-    """Collision % / success % with Wilson 95 % intervals (n) per policy and scenario."""
+def closed_loop_markdown(groups: list[dict], speed: bool = False) -> str:
+    """Collision % / success % with Wilson 95 % intervals (n) per policy and scenario; with
+    ``speed``, the mean speed (m/s) after them."""
     by = {(g["policy"], g["scenario"]): g for g in groups}
 
     def cell(policy: str, scenario: str) -> str:
@@ -244,7 +245,10 @@ def closed_loop_markdown(groups: list[dict]) -> str:
         if g is None:
             return "–"
         s = g["summary"]
-        return f"{_rate(s, 'collision_rate')} / {_rate(s, 'success_rate')} (n = {g['episodes']})"
+        rates = f"{_rate(s, 'collision_rate')} / {_rate(s, 'success_rate')}"
+        if speed:
+            rates += f", {s['mean_speed_mps']:.1f}"
+        return f"{rates} (n = {g['episodes']})"
 
     policies = list(dict.fromkeys(g["policy"] for g in groups))
     return markdown_grid("policy", policies, _scenarios(groups), cell)
@@ -256,6 +260,32 @@ def failures_markdown(groups: list[dict]) -> str:
     for g in groups:
         named = ", ".join(f"{c} {n}" for c, n in g["summary"]["failures"].items() if n)
         lines.append(f"| `{g['policy']}` | {g['scenario']} | {named or '–'} |")
+    return "\n".join(lines)
+
+
+def planner_markdown(groups: list[dict]) -> str:
+    """Per (policy, scenario): emergency fallbacks and slack (% of steps), realized chance
+    violations (%), planning time a step (median of the episodes' medians / largest p99, ms)
+    and the failure classes."""
+    lines = [
+        "| policy | scenario | fallback % steps | slack % steps | chance viol. % "
+        "| plan ms median / p99 | failures |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for g in groups:
+        s = g["summary"]
+        chance = s.get("chance_violation_rate")
+        plan = (
+            "–"
+            if s.get("plan_ms_median") is None
+            else f"{s['plan_ms_median']:.1f} / {s['plan_ms_p99']:.0f}"
+        )
+        named = ", ".join(f"{c} {n}" for c, n in s.get("failures", {}).items() if n)
+        chance_pct = _num(None if chance is None else 100 * chance, ".1f")
+        lines.append(
+            f"| `{g['policy']}` | {g['scenario']} | {100 * s['fallback_rate']:.2f} "
+            f"| {100 * s['slack_rate']:.0f} | {chance_pct} | {plan} | {named or '–'} |"
+        )
     return "\n".join(lines)
 
 

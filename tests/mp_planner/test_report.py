@@ -43,6 +43,33 @@ def test_a_stale_or_unknown_block_is_found(tmp_path, capsys):
         report.main(["--root", str(tmp_path), "--check"])
 
 
+def test_the_closed_loop_doc_blocks_are_drawn_from_the_table(tmp_path):
+    (tmp_path / "docs").mkdir()
+    summary = {
+        "collision_rate": 0.02,
+        "collision_rate_ci95": [0.005, 0.07],
+        "success_rate": 0.9,
+        "success_rate_ci95": [0.83, 0.94],
+        "mean_speed_mps": 7.25,
+        "fallback_rate": 0.0105,
+        "slack_rate": 0.594,
+        "chance_violation_rate": 0.045,
+        "plan_ms_median": 8.94,
+        "plan_ms_p99": 190.2,
+        "failures": {"collision-ego-moving": 2, "timeout-in-junction": 8, "off-road": 0},
+    }
+    groups = [{"policy": "mpc-cv", "scenario": "merge", "episodes": 100, "summary": summary}]
+    (tmp_path / "docs" / "closed_loop.json").write_text(json.dumps(groups))
+    blocks = report.closed_loop_doc_blocks()
+    assert blocks["closed-loop-intervals"](tmp_path).splitlines()[2] == (
+        "| `mpc-cv` | 2 [0–7] / 90 [83–94], 7.2 (n = 100) |"
+    )
+    assert blocks["closed-loop-planner"](tmp_path).splitlines()[2] == (
+        "| `mpc-cv` | merge | 1.05 | 59 | 4.5 | 8.9 / 190 | "
+        "collision-ego-moving 2, timeout-in-junction 8 |"
+    )
+
+
 def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
     (tmp_path / "docs").mkdir()
     methods = {
