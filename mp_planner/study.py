@@ -265,12 +265,12 @@ def failures_markdown(groups: list[dict]) -> str:
 
 def planner_markdown(groups: list[dict]) -> str:
     """Per (policy, scenario): emergency fallbacks and slack (% of steps), realized chance
-    violations (%), planning time a step (median of the episodes' medians / largest p99, ms)
-    and the failure classes."""
+    violations (%), planning time a step (median of the episodes' medians / largest p99, ms),
+    the failure classes and the commit that produced the group."""
     lines = [
         "| policy | scenario | fallback % steps | slack % steps | chance viol. % "
-        "| plan ms median / p99 | failures |",
-        "|---|---|---|---|---|---|---|",
+        "| plan ms median / p99 | failures | commit |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for g in groups:
         s = g["summary"]
@@ -282,9 +282,11 @@ def planner_markdown(groups: list[dict]) -> str:
         )
         named = ", ".join(f"{c} {n}" for c, n in s.get("failures", {}).items() if n)
         chance_pct = _num(None if chance is None else 100 * chance, ".1f")
+        commit = (g.get("provenance") or {}).get("commit", "")[:7] or "–"
         lines.append(
             f"| `{g['policy']}` | {g['scenario']} | {100 * s['fallback_rate']:.2f} "
-            f"| {100 * s['slack_rate']:.0f} | {chance_pct} | {plan} | {named or '–'} |"
+            f"| {100 * s['slack_rate']:.0f} | {chance_pct} | {plan} | {named or '–'} "
+            f"| {commit} |"
         )
     return "\n".join(lines)
 

@@ -58,7 +58,15 @@ def test_the_closed_loop_doc_blocks_are_drawn_from_the_table(tmp_path):
         "plan_ms_p99": 190.2,
         "failures": {"collision-ego-moving": 2, "timeout-in-junction": 8, "off-road": 0},
     }
-    groups = [{"policy": "mpc-cv", "scenario": "merge", "episodes": 100, "summary": summary}]
+    groups = [
+        {
+            "policy": "mpc-cv",
+            "scenario": "merge",
+            "episodes": 100,
+            "summary": summary,
+            "provenance": {"commit": "a3cdba3a4f4d"},
+        }
+    ]
     (tmp_path / "docs" / "closed_loop.json").write_text(json.dumps(groups))
     blocks = report.closed_loop_doc_blocks()
     assert blocks["closed-loop-intervals"](tmp_path).splitlines()[2] == (
@@ -66,7 +74,7 @@ def test_the_closed_loop_doc_blocks_are_drawn_from_the_table(tmp_path):
     )
     assert blocks["closed-loop-planner"](tmp_path).splitlines()[2] == (
         "| `mpc-cv` | merge | 1.05 | 59 | 4.5 | 8.9 / 190 | "
-        "collision-ego-moving 2, timeout-in-junction 8 |"
+        "collision-ego-moving 2, timeout-in-junction 8 | a3cdba3 |"
     )
 
 
