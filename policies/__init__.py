@@ -11,7 +11,6 @@ from policies.base import (
     parse_policy_spec,
     register_policy,
 )
-from policies.torchrl_policy import CollectorPolicy
 
 __all__ = [
     "POLICIES",
@@ -22,3 +21,13 @@ __all__ = [
     "parse_policy_spec",
     "register_policy",
 ]
+
+
+def __getattr__(name: str):
+    # CollectorPolicy needs tensordict (seconds to import): loaded when first asked for, so
+    # that a rollout worker driving idm or an MPC never pays for it
+    if name == "CollectorPolicy":
+        from policies.torchrl_policy import CollectorPolicy
+
+        return CollectorPolicy
+    raise AttributeError(f"module 'policies' has no attribute {name!r}")

@@ -17,15 +17,19 @@ The agent frame is :func:`mp_planner.geometry.to_agent_frame` at the agent's cur
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
 from mp_planner.anchors import nearest_anchor
-from mp_planner.data.storage import Dataset
 from mp_planner.geometry import to_agent_frame
 from mp_planner.raster import RasterConfig, Rasterizer
 from mp_planner.types import POSITION, Feature
+
+if TYPE_CHECKING:  # torchrl's storage; a predictor that only crops windows never loads it
+    from mp_planner.data.storage import Dataset
 
 CENTRES = ("agent", "ego")
 

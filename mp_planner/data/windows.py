@@ -26,15 +26,19 @@ and ``scenario`` [P]; :func:`collate_windows` concatenates agents over windows a
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
 from mp_planner.data.loader import current_speeds, local_futures
-from mp_planner.data.storage import Dataset
 from mp_planner.geometry import to_agent_frame
 from mp_planner.raster import Rasterizer
 from mp_planner.types import POSITION, Feature
+
+if TYPE_CHECKING:  # torchrl's storage; a predictor that only crops windows never loads it
+    from mp_planner.data.storage import Dataset
 
 AGENT_KEYS = ("pose", "history", "history_valid", "speed")
 

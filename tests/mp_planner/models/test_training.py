@@ -85,13 +85,15 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_reaches_the_uninterrupted_weights
     dataset_dir, tmp_path
 ):
     """A real SIGINT to the trainer's process group (as a terminal's Ctrl-C, reaching the
-    DataLoader worker too) once its first periodic checkpoint exists."""
-    steps = ["--steps", "40", "--checkpoint-every", "2", "--loader-workers", "1"]
+    DataLoader worker too) once its first periodic checkpoint exists. The uninterrupted run
+    and the resumed one load in-process (a worker's start-up costs about 15 s here): the
+    batches do not depend on the loader's worker count."""
+    steps = ["--steps", "40", "--checkpoint-every", "2"]
     _train(dataset_dir, tmp_path / "full.pt", *steps)
     out = tmp_path / "interrupted.pt"
     args = ["--data", str(dataset_dir), "--out", str(out), "--num-modes", "4"]
     args += ["--config", json.dumps(TINY_MODEL), "--batch-size", "4", "--warmup", "2"]
-    args += ["--no-progress", "--val-every", "3", *steps]
+    args += ["--no-progress", "--val-every", "3", "--loader-workers", "1", *steps]
     proc = subprocess.Popen(
         [sys.executable, "-m", "mp_planner.train", *args],
         stderr=subprocess.PIPE,
