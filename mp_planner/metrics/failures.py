@@ -7,9 +7,10 @@ Classes (``EpisodeResult.failure``):
   (the one whose box is closest to the ego's at the end) and ``collision_side`` where it was
   in the ego's frame (front, rear, left, right);
 - ``off-road``;
-- ``timeout-in-junction``: the ego waited with its front past the route's yield line on some
-  waiting step: it stood inside the junction or ring, in the way of crossing traffic that
-  does not yield to it (a deadlock: the NPCs around it stop for it and for one another);
+- ``timeout-in-junction``: the ego waited with its front more than ``INSIDE`` metres past the
+  route's yield line on some waiting step: it stood inside the junction or ring, in the way
+  of crossing traffic that does not yield to it (a deadlock: the NPCs around it stop for it
+  and for one another). A nose a few decimetres over the line is still waiting at it;
 - ``timeout-blocked``: the ego waited (slower than ``STANDING``), never past the yield line,
   and on every waiting step the lane ahead of it (``AHEAD`` metres along its route, within
   ``BAND`` of the centreline) held a standing vehicle: the junction or merge gap was
@@ -40,6 +41,7 @@ FAILURE_CLASSES = (
 STANDING = 0.5  # [m/s]
 AHEAD = 25.0  # [m] along the route from the ego's centre
 BAND = 2.5  # [m] from the route's centreline
+INSIDE = 2.0  # [m] the front past the yield line: half a lane, into the first crossing lane
 
 
 @dataclass(frozen=True)
@@ -66,12 +68,13 @@ def lane_ahead_blocked(scene: Scene) -> bool:
 
 
 def past_yield_line(scene: Scene) -> bool:
-    """Is the ego's front past its route's yield line (False on a route without one)?"""
+    """Is the ego's front more than ``INSIDE`` past its route's yield line (False on a route
+    without one)?"""
     if scene.route is None or scene.route.yield_arc_length is None:
         return False
     e = scene.ego_index
     s_ego, _, _ = scene.route.project(scene.current_xy[e])
-    return bool(s_ego + scene.length[e] / 2.0 > scene.route.yield_arc_length)
+    return bool(s_ego + scene.length[e] / 2.0 > scene.route.yield_arc_length + INSIDE)
 
 
 def collision_partner(scene: Scene) -> tuple[int, str]:

@@ -65,10 +65,10 @@ def test_classes():
     assert classify("off_road", scene, speeds, blocked).failure == "off-road"
 
 
-def test_past_the_yield_line_means_the_ego_front_crossed_it():
+def test_past_the_yield_line_means_the_ego_front_is_two_metres_over_it():
     # the ego's centre is at arc length 50 and it is 5 m long: its front at 52.5
-    assert past_yield_line(_scene([], yield_at=52.0))
-    assert not past_yield_line(_scene([], yield_at=53.0))
+    assert past_yield_line(_scene([], yield_at=50.4))
+    assert not past_yield_line(_scene([], yield_at=50.6))  # a nose 1.9 m over: at the line
     assert not past_yield_line(_scene([]))  # no yield line on the route
 
 
