@@ -90,6 +90,10 @@ class MpcConfig:
             (:func:`~.footprint.support_over`), not for the nominal heading alone: an ego that
             turns less sharply than its route otherwise reaches further along a row's normal
             than the row allows (measured in docs/closed_loop.md).
+        plan_heading: lay each nominal's heading (the linearization point and the heading the
+            collision rows are built at) on the previous plan's, shifted by the step taken,
+            instead of the route's tangent: with it the rows need no heading spread beyond
+            ``HEADING_ALLOWANCE`` where the ego turns less sharply than its route.
         yield_gate: before the route's yield line, enter only on a plan that needs no slack
             on any branch: a plan whose likeliest path would cross the line while some node
             needs slack is solved again with a row (in both tiers) that holds the ego's front
@@ -121,7 +125,8 @@ class MpcConfig:
     base_margin: float = 0.3
     follower_distance: float = 3.0
     overlap_tier: bool = False
-    robust_heading: bool = True
+    robust_heading: bool = False
+    plan_heading: bool = False
     yield_gate: bool = False
     yield_clearance: float = 1.0
     weights: TreeWeights = field(default_factory=TreeWeights)
@@ -349,6 +354,9 @@ class MpcPlanner:
             planned = np.concatenate(
                 [prev.branch_states[:, 1:, 2], prev.branch_states[:, -1:, 2]], axis=1
             )
+            if cfg.plan_heading:  # linearize about the heading the ego is planned to have
+                planned = states[..., 2] + wrap_angle(planned - states[..., 2])
+                states[:, 1:, 2] = planned[:, 1:]
             spread = np.abs(wrap_angle(planned - states[..., 2]))
             spread[:, 0] = 0.0  # the current heading is exact
         return _Nominals(states, controls, s, brake_xy - x0[:2], spread)
