@@ -50,12 +50,17 @@ def test_a_tiny_model_overfits_a_handful_of_samples(dataset_dir, kind):
         return float(err.mean())
 
     before = error()
-    for _ in range(500):
-        loss = compute_loss(net, batch)["loss"]
-        optimizer.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
-        optimizer.step()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # beside another test on 2 cores, two threads ran it 5× slower
+    try:
+        for _ in range(500):
+            loss = compute_loss(net, batch)["loss"]
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+            optimizer.step()
+    finally:
+        torch.set_num_threads(threads)
     after = error()
     assert after < 0.2 * before and after < 0.15, (before, after)
 
