@@ -258,9 +258,13 @@ def failures_markdown(groups: list[dict]) -> str:
     """The failure classes of every (policy, scenario) with any."""
     lines = ["| policy | scenario | failures |", "|---|---|---|"]
     for g in groups:
-        named = ", ".join(f"{c} {n}" for c, n in g["summary"]["failures"].items() if n)
-        lines.append(f"| `{g['policy']}` | {g['scenario']} | {named or '–'} |")
+        lines.append(f"| `{g['policy']}` | {g['scenario']} | {_named(g['summary']['failures'])} |")
     return "\n".join(lines)
+
+
+def _named(failures: dict[str, int]) -> str:
+    """``class count, …`` of the classes that occurred, or ``–``."""
+    return ", ".join(f"{c} {n}" for c, n in failures.items() if n) or "–"
 
 
 def planner_markdown(groups: list[dict]) -> str:
@@ -280,12 +284,12 @@ def planner_markdown(groups: list[dict]) -> str:
             if s.get("plan_ms_median") is None
             else f"{s['plan_ms_median']:.1f} / {s['plan_ms_p99']:.0f}"
         )
-        named = ", ".join(f"{c} {n}" for c, n in s.get("failures", {}).items() if n)
         chance_pct = _num(None if chance is None else 100 * chance, ".1f")
         commit = (g.get("provenance") or {}).get("commit", "")[:7] or "–"
         lines.append(
             f"| `{g['policy']}` | {g['scenario']} | {100 * s['fallback_rate']:.2f} "
-            f"| {100 * s['slack_rate']:.0f} | {chance_pct} | {plan} | {named or '–'} "
+            f"| {100 * s['slack_rate']:.0f} | {chance_pct} | {plan} "
+            f"| {_named(s.get('failures', {}))} "
             f"| {commit} |"
         )
     return "\n".join(lines)
