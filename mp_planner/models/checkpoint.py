@@ -2,12 +2,20 @@
 
 A checkpoint is a ``torch.save`` of plain containers and tensors only, loaded with
 ``torch.load(weights_only=True)`` — no pickled code runs. Written atomically (temporary file,
-then rename).
+then rename). The weights carry a SHA-256 digest, checked on load (files written before the
+digest existed load unchecked). Shipped checkpoints store their parameters as float16
+(``half=True``: half the bytes; buffers stay float32); they load into the float32 network.
+
+``python -m mp_planner.models.checkpoint PATH`` prints what a checkpoint holds;
+``--out DST --half`` rewrites it with float16 weights and prints the largest weight change.
 """
 
 from __future__ import annotations
 
+import argparse
+import hashlib
 import json
+import sys
 from pathlib import Path
 
 import torch
@@ -18,10 +26,43 @@ from mp_planner.models.network import PredictionNet
 
 FORMAT = "mp_planner-checkpoint"
 VERSION = 1
+#: how floating-point weights may be stored (they always load as float32)
+WEIGHT_DTYPES = {"float32": torch.float32, "float16": torch.float16}
 
 
 class CheckpointError(ValueError):
     """A file that is not a usable checkpoint, or one that does not fit what was asked."""
+
+
+def weights_digest(state_dict: dict[str, torch.Tensor]) -> str:
+    """SHA-256 hex digest of a state dict's names, dtypes, shapes and bytes (as stored)."""
+    digest = hashlib.sha256()
+    for key in sorted(state_dict):
+        tensor = state_dict[key].detach().cpu().contiguous()
+        digest.update(f"{key}|{tensor.dtype}|{tuple(tensor.shape)}|".encode())
+        digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return digest.hexdigest()
+
+
+def _stored_weights(net: PredictionNet, half: bool) -> dict[str, torch.Tensor]:
+    """The state dict as written: float32 parameters cast to float16 when ``half``.
+
+    Buffers (anchors in metres, batch-norm statistics: a few thousand numbers) stay float32:
+    float16's spacing at 64 m is 6 cm.
+
+    Raises:
+        ValueError: a weight outside float16's range (it would be stored as ±inf).
+    """
+    parameters = {key for key, _ in net.named_parameters()}
+    stored = {}
+    for key, value in net.state_dict().items():
+        value = value.detach().cpu().clone()
+        if half and key in parameters and value.dtype == torch.float32:
+            value = value.to(torch.float16)
+            if not torch.isfinite(value).all():
+                raise ValueError(f"weight {key} exceeds float16's range (±65504); save it as fp32")
+        stored[key] = value
+    return stored
 
 
 def save_checkpoint(
@@ -29,14 +70,19 @@ def save_checkpoint(
     net: PredictionNet,
     meta: dict | None = None,
     training_state: dict | None = None,
+    half: bool = False,
 ) -> Path:
-    """Writes ``net`` (config, anchors in its state dict, weights), JSON-able ``meta`` and an
-    optional ``training_state`` (optimizer, scheduler, step, RNG: tensors and numbers)."""
+    """Writes ``net`` (config, anchors in its state dict, weights, their digest), JSON-able
+    ``meta`` and an optional ``training_state`` (optimizer, scheduler, step, RNG: tensors and
+    numbers). ``half``: float32 weights are stored as float16 (for shipping, not training)."""
+    state_dict = _stored_weights(net, half)
     payload = {
         "format": FORMAT,
         "version": VERSION,
         "config": json.dumps(net.config.to_dict()),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
+        "state_dict": state_dict,
+        "weights_dtype": "float16" if half else "float32",
+        "weights_sha256": weights_digest(state_dict),
         "meta": json.dumps(meta or {}),
     }
     if training_state is not None:
@@ -75,7 +121,32 @@ def read_checkpoint(path: str | Path) -> dict:
         raise CheckpointError(f"{path} holds no valid model config: {err}") from err
     if not isinstance(payload.get("state_dict"), dict):
         raise CheckpointError(f"{path} holds no state_dict")
+    _check_weights(path, payload)
     return payload
+
+
+def _check_weights(path: Path, payload: dict) -> None:
+    """Raises :class:`CheckpointError` unless the stored weights are what the file declares:
+    their digest (when recorded), float dtype (the declared one, or float32 for buffers of a
+    float16 file) and finite values."""
+    state_dict = payload["state_dict"]
+    if not all(isinstance(value, torch.Tensor) for value in state_dict.values()):
+        raise CheckpointError(f"{path}: its state_dict holds something other than tensors")
+    recorded = payload.get("weights_sha256")
+    if recorded is not None and weights_digest(state_dict) != recorded:
+        raise CheckpointError(
+            f"{path}: its weights do not match their recorded SHA-256 digest (corrupt file?)"
+        )
+    name = payload.get("weights_dtype", "float32")
+    if name not in WEIGHT_DTYPES:
+        raise CheckpointError(
+            f"{path} stores weights as {name!r}; this code reads {sorted(WEIGHT_DTYPES)}"
+        )
+    for key, value in state_dict.items():
+        if value.is_floating_point() and value.dtype not in (WEIGHT_DTYPES[name], torch.float32):
+            raise CheckpointError(f"{path}: weight {key} is {value.dtype}, the file says {name}")
+        if value.is_floating_point() and not torch.isfinite(value).all():
+            raise CheckpointError(f"{path}: weight {key} holds NaN or inf")
 
 
 def checkpoint_kind(path: str | Path) -> str:
@@ -96,15 +167,66 @@ def load_checkpoint(path: str | Path, expect: dict | None = None) -> tuple[Predi
     """
     payload = read_checkpoint(path)
     config: ModelConfig = payload["config"]
+    state_dict = {  # float16-stored weights load into the float32 network
+        key: value.float() if value.is_floating_point() else value
+        for key, value in payload["state_dict"].items()
+    }
     for key, want in (expect or {}).items():
         got = getattr(config, key)
         if got != want:
             raise CheckpointError(f"{path} has {key} = {got!r}, but {want!r} was requested")
-    anchors = payload["state_dict"].get("head.anchors") if config.uses_anchors else None
+    anchors = state_dict.get("head.anchors") if config.uses_anchors else None
     net = PredictionNet(config, anchors)
     try:
-        net.load_state_dict(payload["state_dict"])
+        net.load_state_dict(state_dict)
     except RuntimeError as err:
         raise CheckpointError(f"{path}: weights do not fit its config: {err}") from err
     net.eval()
     return net, payload["meta"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m mp_planner.models.checkpoint",
+        description="Print what a checkpoint holds; with --out, rewrite it without its training "
+        "state (and with --half, with float16 weights, as the package ships them).",
+    )
+    parser.add_argument("path", help="checkpoint to read")
+    parser.add_argument("--out", default=None, help="write the network and meta here")
+    parser.add_argument("--half", action="store_true", help="store the weights as float16")
+    args = parser.parse_args(argv)
+    if args.half and args.out is None:
+        parser.error("--half needs --out DST")
+    try:
+        payload = read_checkpoint(args.path)
+        net, meta = load_checkpoint(args.path)
+    except (FileNotFoundError, CheckpointError) as err:
+        parser.error(str(err))
+    params = sum(value.numel() for value in net.parameters())
+    print(
+        f"{args.path}: {payload['config'].kind}, {params:,} parameters stored as "
+        f"{payload.get('weights_dtype', 'float32')}, training state: "
+        f"{'yes' if 'training_state' in payload else 'no'}, meta keys: {sorted(meta)}"
+    )
+    print(json.dumps(payload["config"].to_dict(), sort_keys=True))
+    if args.out is None:
+        return 0
+    try:
+        out = save_checkpoint(args.out, net, meta, half=args.half)
+    except ValueError as err:
+        parser.error(str(err))
+    written, _ = load_checkpoint(out)
+    with torch.no_grad():  # each tensor's largest change against its largest magnitude
+        change = max(
+            float((a - b).abs().max() / a.abs().max().clamp_min(1e-12))
+            for a, b in zip(net.parameters(), written.parameters(), strict=True)
+        )
+    print(
+        f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB); largest relative parameter change "
+        f"{change:.3g}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
