@@ -37,7 +37,7 @@ from mp_planner.planning.contingency import (
     build_tree,
     mode_geometry,
 )
-from mp_planner.planning.footprint import separating_rows, substep_margin
+from mp_planner.planning.footprint import interval_margin, separating_rows, substep_margin
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.planning.tree_qp import TreeData, TreeLimits, TreeQp, TreeShape, TreeWeights
 from mp_planner.planning.vehicle_model import BicycleModel
@@ -80,6 +80,11 @@ class MpcConfig:
         lateral_limit: |offset| of the ego centre from the route, metres (exceeding it costs
             the lane slack penalty).
         base_margin: metres added to every collision row.
+        interval_rows: each collision row also holds over the interval since the previous
+            policy step (:func:`~.footprint.interval_margin`: the opening speed along its
+            normal × dt added to its margin), not at the step alone: highway-env checks for
+            crashes at every simulation substep, and between two rows the boxes' gap can dip
+            (measured in docs/closed_loop.md).
         follower_distance: agents this far behind the ego (metres, along its heading) that
             drive its way are left out: planning cannot avoid a car from behind.
         overlap_tier: give the QP the overlap tier (:mod:`.tree_qp`): the same rows
@@ -123,6 +128,7 @@ class MpcConfig:
     max_lateral_acceleration: float = 3.0
     lateral_limit: float = 0.8
     base_margin: float = 0.3
+    interval_rows: bool = False
     follower_distance: float = 3.0
     overlap_tier: bool = False
     robust_heading: bool = False
@@ -499,9 +505,10 @@ class MpcPlanner:
             normal[idx], reach[idx] = n_b[use], reach_b[use]
         speed = node_state[node, 3:4]
         ego_vel = speed * np.column_stack([np.cos(psi_e), np.sin(psi_e)])
-        margin = cfg.base_margin + substep_margin(
-            normal, ego_vel, agents.velocity[agent, mode, t], self.model.h
-        )
+        agent_vel = agents.velocity[agent, mode, t]
+        margin = cfg.base_margin + substep_margin(normal, ego_vel, agent_vel, self.model.h)
+        if cfg.interval_rows:
+            margin = margin + interval_margin(normal, ego_vel, agent_vel, self.model.dt)
         risk = np.minimum(tree.risks[agent, mode], 0.5)
         tight = tightening(risk, normal, agents.cov[agent, mode, t])
         bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight
