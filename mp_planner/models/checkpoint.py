@@ -7,7 +7,7 @@ digest existed load unchecked). Shipped checkpoints store their parameters as fl
 (``half=True``: half the bytes; buffers stay float32); they load into the float32 network.
 
 ``python -m mp_planner.models.checkpoint PATH`` prints what a checkpoint holds;
-``--out DST --half`` rewrites it with float16 weights and prints the largest weight change.
+``--out DST --half`` rewrites it with float16 weights and prints the largest relative change.
 """
 
 from __future__ import annotations
@@ -143,9 +143,11 @@ def _check_weights(path: Path, payload: dict) -> None:
             f"{path} stores weights as {name!r}; this code reads {sorted(WEIGHT_DTYPES)}"
         )
     for key, value in state_dict.items():
-        if value.is_floating_point() and value.dtype not in (WEIGHT_DTYPES[name], torch.float32):
+        if not value.is_floating_point():
+            continue
+        if value.dtype not in (WEIGHT_DTYPES[name], torch.float32):
             raise CheckpointError(f"{path}: weight {key} is {value.dtype}, the file says {name}")
-        if value.is_floating_point() and not torch.isfinite(value).all():
+        if not torch.isfinite(value).all():
             raise CheckpointError(f"{path}: weight {key} holds NaN or inf")
 
 
@@ -165,7 +167,11 @@ def load_checkpoint(path: str | Path, expect: dict | None = None) -> tuple[Predi
         expect: config values the caller needs, e.g. ``{"num_modes": 16, "horizon": 30}``;
             a mismatch is a :class:`CheckpointError` naming both values.
     """
-    payload = read_checkpoint(path)
+    return _network(read_checkpoint(path), path, expect)
+
+
+def _network(payload: dict, path: str | Path, expect: dict | None) -> tuple[PredictionNet, dict]:
+    """:func:`load_checkpoint` of a payload already read by :func:`read_checkpoint`."""
     config: ModelConfig = payload["config"]
     state_dict = {  # float16-stored weights load into the float32 network
         key: value.float() if value.is_floating_point() else value
@@ -199,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--half needs --out DST")
     try:
         payload = read_checkpoint(args.path)
-        net, meta = load_checkpoint(args.path)
+        net, meta = _network(payload, args.path, None)
     except (FileNotFoundError, CheckpointError) as err:
         parser.error(str(err))
     params = sum(value.numel() for value in net.parameters())

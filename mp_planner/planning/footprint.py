@@ -128,6 +128,11 @@ def separating_rows(
     )
 
 
+def _opening_rate(normal, ego_velocity, agent_velocity) -> np.ndarray:
+    """[...] how fast the gap along ``normal`` (agent towards ego) grows, m/s (< 0: closing)."""
+    return np.sum(normal * (np.asarray(ego_velocity) - np.asarray(agent_velocity)), axis=-1)
+
+
 def substep_margin(
     normal: np.ndarray, ego_velocity: np.ndarray, agent_velocity: np.ndarray, substep: float
 ):
@@ -137,8 +142,7 @@ def substep_margin(
         normal: [..., 2] from agent to ego; velocities [..., 2] m/s.
         substep: the simulation step h over which the crash test looks ahead, seconds.
     """
-    rate = np.sum(normal * (np.asarray(ego_velocity) - np.asarray(agent_velocity)), axis=-1)
-    return substep * np.maximum(-rate, 0.0)
+    return substep * np.maximum(-_opening_rate(normal, ego_velocity, agent_velocity), 0.0)
 
 
 def interval_margin(
@@ -156,5 +160,4 @@ def interval_margin(
         normal: [..., 2] from agent to ego; velocities [..., 2] m/s over the interval.
         step: the policy step, seconds.
     """
-    rate = np.sum(normal * (np.asarray(ego_velocity) - np.asarray(agent_velocity)), axis=-1)
-    return step * np.maximum(rate, 0.0)
+    return step * np.maximum(_opening_rate(normal, ego_velocity, agent_velocity), 0.0)
