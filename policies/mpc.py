@@ -63,7 +63,7 @@ class MpcPolicy(Policy):
         if self.single:
             self.config = replace(self.config, **SINGLE)
         if predictor is None and self.predictor_name is not None:
-            predictor = make_predictor(self.predictor_name, horizon=self.config.horizon)
+            predictor = make_predictor(self.predictor_name, horizon=self.prediction_steps)
         if predictor is not None and predictor.horizon < self.config.horizon:
             raise ValueError(
                 f"the predictor ({predictor.name}) predicts {predictor.horizon} steps, "
@@ -72,6 +72,13 @@ class MpcPolicy(Policy):
         self.predictor = self._in_range(predictor)
         self.planner = MpcPlanner(self.config)
         self.road_map: RoadMap | None = None
+
+    @property
+    def prediction_steps(self) -> int:
+        """Steps a predictor built for this policy predicts: the planning horizon and the
+        terminal condition's steps beyond it (a network predicts its own T; the planner
+        uses as many as it has)."""
+        return self.config.horizon + self.config.terminal_steps
 
     def _in_range(self, predictor: Predictor | None) -> Predictor | None:
         """The predictor, set to predict only the agents the planner can meet (within its
@@ -221,7 +228,7 @@ class MpcOraclePolicy(MpcPolicy):
     def bind_env(self, env) -> None:
         from envs.oracle import OraclePredictor
 
-        self.predictor = self._in_range(OraclePredictor(env, horizon=self.config.horizon))
+        self.predictor = self._in_range(OraclePredictor(env, horizon=self.prediction_steps))
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:
         if self.predictor is None:

@@ -12,11 +12,15 @@ Variables z = [X (V × 4: x, y, ψ, v), U (V × 2: a, δ), s_col (V), s_lat (V),
 the current state x₀ is data. Cost ½ zᵀPz + qᵀz; constraints
 
     dynamics   X_v − A_v X_parent(v) − B_v U_v = c_v                (x₀ folded into c)
-    collision  n_vrᵀ (x, y)_v + s_col,v ≥ b_vr,   r = 1..R           (R fixed rows a node)
-    overlap    n_vrᵀ (x, y)_v + s_ovl,v ≥ f_vr                       (the same rows untightened)
+    collision  n_vrᵀ (x, y)_v + m_vr v_v + s_col,v ≥ b_vr,   r = 1..R   (R fixed rows a node)
+    overlap    n_vrᵀ (x, y)_v + m_vr v_v + s_ovl,v ≥ f_vr           (the same rows untightened)
     lane       |n_vᵀ(x, y)_v − o_v| ≤ L + s_lat,v
     rates      a_v − a_parent ≥ −j dt,  |δ_v − δ_parent| ≤ δ̇ dt       (u_prev at the root)
     bounds     a ∈ [a_min, a_max],  |δ_v| ≤ δ_max,v,  v ≥ 0,  s_col, s_ovl ≥ 0,  0 ≤ s_lat ≤ cap
+
+The speed coefficient m (``speed_rows=True``; else m = 0 and the pattern has no such entries)
+lets a row depend on the node's speed: a terminal row asks that the ego, braking from node v,
+stops clear of an agent, and how far it travels grows with v (linearized about the nominal).
 
 The jerk bound limits how fast braking sets in, not how fast it is released: with both sides,
 a stop (a jumps back to 0 as v reaches 0) made v ≥ 0 infeasible; acceleration ramps are
@@ -160,6 +164,8 @@ class TreeData:
         row_normals: [V, R, 2]; row_bounds: [V, R] (−inf: inactive).
         row_floors: [V, R] the same rows without tightening (−inf: inactive; None: no overlap
             tier).
+        row_speed: [V, R] each row's coefficient m of the node's speed, metres per m/s (None:
+            0; needs a QP built with ``speed_rows``).
         u_prev: [2] control applied last step.
         lateral_limit, lateral_cap: metres (how far off the reference the centre may be, and
             how much further with slack).
@@ -181,6 +187,7 @@ class TreeData:
     lateral_limit: float
     lateral_cap: float
     row_floors: np.ndarray | None = None
+    row_speed: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -234,6 +241,8 @@ class TreeQp:
         settings: solver settings (OSQP: eps_abs, eps_rel, max_iter, ...).
         overlap: build the overlap tier (its rows and slack); without it ``row_floors`` is
             ignored and the QP is the one-tier problem.
+        speed_rows: give every collision row an entry for its node's speed (``row_speed``);
+            without it a ``row_speed`` is refused.
     """
 
     def __init__(
@@ -244,12 +253,14 @@ class TreeQp:
         solver: str = "PIQP",
         settings: dict | None = None,
         overlap: bool = False,
+        speed_rows: bool = False,
     ) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"unknown QP solver {solver!r}; choose from {SOLVERS}")
         self.shape, self.weights, self.limits, self.solver_name = shape, weights, limits, solver
         self.settings = dict(settings or {})
         self.overlap = overlap
+        self.speed_rows = speed_rows
         v, r = shape.nodes, shape.rows
         self.tiers = 2 if overlap else 1
         self.parent = shape.parents()
@@ -322,6 +333,9 @@ class TreeQp:
         for offset, slack in ((0, self.isc), (v * r, self.iso))[: self.tiers]:  # then overlap
             rows += [offset + col_rows.ravel()] * 3
             cols += [np.repeat(ix[:, 0], r), np.repeat(ix[:, 1], r), np.repeat(slack, r)]
+            if self.speed_rows:
+                rows.append(offset + col_rows.ravel())
+                cols.append(np.repeat(ix[:, 3], r))
         base = self.tiers * v * r
         lane_hi = base + np.arange(v)  # nᵀp − s_lat ≤ o + L
         lane_lo = base + v + np.arange(v)  # nᵀp + s_lat ≥ o − L
@@ -392,7 +406,11 @@ class TreeQp:
         ln = d.lane_normal
         jerk, steer_rate = lim.max_jerk * lim.dt, lim.max_steering_rate * lim.dt
         has = parent >= 0
-        ineq_vals = [n_rows[:, 0], n_rows[:, 1], ones] * self.tiers
+        row_vals = [n_rows[:, 0], n_rows[:, 1], ones]
+        if self.speed_rows:
+            speed = d.row_speed if d.row_speed is not None else np.zeros((v, r))
+            row_vals.append(speed.reshape(v * r))
+        ineq_vals = row_vals * self.tiers
         floors = d.row_floors if d.row_floors is not None else np.full((v, r), -INF)
         tiers = [d.row_bounds, floors][: self.tiers]
         ineq_vals += [ln[:, 0], ln[:, 1], -np.ones(v), ln[:, 0], ln[:, 1], np.ones(v)]
@@ -462,6 +480,11 @@ class TreeQp:
                 raise ValueError(f"MPC data {name} is not finite: {value}")
         if np.isnan(data.row_bounds).any() or np.isposinf(data.row_bounds).any():
             raise ValueError("MPC collision bounds hold NaN or +inf")
+        if data.row_speed is not None:
+            if not self.speed_rows:
+                raise ValueError("row_speed given to a TreeQp built without speed_rows")
+            if not np.all(np.isfinite(data.row_speed)):
+                raise ValueError(f"MPC data row_speed is not finite: {data.row_speed}")
         floors = data.row_floors
         if floors is not None and (np.isnan(floors).any() or np.isposinf(floors).any()):
             raise ValueError("MPC overlap bounds hold NaN or +inf")
