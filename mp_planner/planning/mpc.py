@@ -85,9 +85,10 @@ class MpcConfig:
             the lane slack penalty).
         base_margin: metres added to every collision row.
         terminal_steps: E, the terminal condition (0: off): each branch's last state must be
-            able to stop at ``brake_deceleration`` along the route without meeting any mode
-            the branch carries, checked against the prediction over up to E steps beyond the
-            horizon (rows on the last node, one per mode and step until the stop). Without it
+            able to stop at ``brake_deceleration`` along the route without running into any
+            mode the branch carries, checked against the prediction over up to E steps beyond
+            the horizon (rows on the last node, one per mode and step until the stop; none
+            for an agent that would run into the stopping ego from behind). Without it
             a plan whose end cannot stop before a conflict the horizon does not yet show is
             accepted, and the next step may find no plan (recursive feasibility, measured in
             docs/closed_loop.md). Predictors built for the policy predict N + E steps.
@@ -568,15 +569,19 @@ class MpcPlanner:
             margin = margin + interval_margin(normal, ego_vel, agent_vel, self.model.dt)
         risk = np.minimum(tree.risks[agent, mode], 0.5)
         tight = tightening(risk, normal, agents.cov[agent, mode, t])
-        # on the node's variables nᵀp + m v ≥ bound. The stop's travel is convex in v; the
-        # tangent at v̄ is exact there and off by (v − v̄)² / 2a elsewhere, under-estimating
-        # (conservative where travelling further helps the row). A nominal slower than the
-        # floor travels almost nowhere, so where travelling further cuts into the row
-        # (nᵀ direction < 0) the secant to the floor's speed takes over: it over-estimates
-        # the travel for every v up to that speed
+        # A terminal row asks that braking not drive the ego into the agent: it is kept only
+        # where travelling further cuts into it (nᵀ direction < 0). Where it does not, the
+        # agent would run into the stopping ego from behind or its side, which no stop can
+        # prevent (as with followers) and whose slack bent the plan (measured in
+        # docs/closed_loop.md). On the node's variables the row is nᵀp + m v ≥ bound: the
+        # stop's travel is convex in v, the tangent at v̄ exact there and short by
+        # (v − v̄)² / 2a elsewhere; a nominal slower than the floor travels almost nowhere, so
+        # there the secant to the fastest last speed, over-estimating the travel for every v
+        # up to it, takes over
         v_nom = node_state[node, 3]
         along = np.einsum("pi,pi->p", normal, np.column_stack([np.cos(psi_e), np.sin(psi_e)]))
-        use_secant = terminal & (along < 0.0) & (v_nom < TERMINAL_SPEED_FLOOR)
+        candidate = ~terminal | (along < 0.0)
+        use_secant = terminal & (v_nom < TERMINAL_SPEED_FLOOR)
         gain = np.where(
             use_secant,
             np.einsum("pi,pi->p", normal, secant),
@@ -587,6 +592,7 @@ class MpcPlanner:
         slack_nom = np.einsum("pi,pi->p", normal, p_nom - shift) + gain * v_nom - bound
         # the R most binding pairs of each node: sort by (node, slack), rank within the node
         order = np.lexsort((slack_nom, node))
+        order = order[candidate[order]]
         sorted_node = node[order]
         first = np.searchsorted(sorted_node, sorted_node, side="left")
         rank = np.arange(len(order)) - first
@@ -609,7 +615,7 @@ class MpcPlanner:
             "margin": margin[record],
         }
         kept_terminal = int(terminal[keep].sum())
-        dropped = int(len(node) - len(keep))
+        dropped = int(candidate.sum() - len(keep))
         return normals, bounds, floors, speeds, dropped, len(keep), kept_terminal, detail
 
     def _with_terminal(self, mask, agents: _Agents, nominals: _Nominals, node_state, pairs):

@@ -373,3 +373,14 @@ def test_from_a_standing_start_the_terminal_condition_still_holds(car):
         assert plan.variant == "plan" and plan.slack_used < 1e-3
         assert plan.telemetry.terminal_rows > 0
         assert front.max() <= car - 2.5 + 0.05
+
+
+def test_the_terminal_condition_asks_nothing_about_a_car_behind():
+    """Braking cannot keep a car behind from running into the ego: a car standing 6 m behind
+    (not a follower: it does not drive the ego's way) gives rows at the steps of the horizon
+    but no terminal rows, while the same car 30 m ahead gives both."""
+    planner = MpcPlanner(MpcConfig(terminal_steps=15))
+    behind = planner.plan(_scene(speed=8.0), _static_agent(-6.0))
+    assert behind.telemetry.agents == 1 and behind.telemetry.terminal_rows == 0
+    ahead = MpcPlanner(MpcConfig(terminal_steps=15)).plan(_scene(speed=8.0), _static_agent(30.0))
+    assert ahead.telemetry.terminal_rows > 0
