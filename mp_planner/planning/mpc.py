@@ -622,7 +622,8 @@ class MpcPlanner:
         """``pairs`` (node, agent, mode, step, ego position, heading, speed, shift, tangent,
         secant) with the terminal condition's tuples appended, and a flag [P] marking those:
         each branch's last node against its modes at every step of its stop that the
-        prediction covers and the stop from the secant's speed still moves into.
+        prediction covers and the stop from the secant's speed still moves into (only modes
+        whose first predicted position is ahead of the ego's centre).
 
         The stop from speed v travels d(τ) = v τ − ½ a τ² until it stands (then v² / 2a):
         ``shift`` is the ego's position on the nominal's stop (last speed v̄) minus the
@@ -641,10 +642,14 @@ class MpcPlanner:
         moving = before > 1e-6  # [B, E']
         elapsed = self.model.dt * np.arange(1, extra + 1)
         d_dv = np.minimum(elapsed[None], v_end[:, None] / self.config.brake_deceleration)
+        # only agents ahead of the ego's centre now: one coming from behind (a car overtaking
+        # on the outer lane of the roundabout) meets a braking ego sooner, not later
+        heading = nominals.states[0, 0, 2]
+        ahead = agents.means[:, :, 0] @ np.array([np.cos(heading), np.sin(heading)]) > 0.0
         parts = [list(pairs)]
         for b in range(len(self._paths)):
             last = int(self._paths[b][-1])
-            a_idx, k_idx = np.nonzero(mask[last])
+            a_idx, k_idx = np.nonzero(mask[last] & ahead)
             taus = np.flatnonzero(moving[b])
             if len(a_idx) == 0 or len(taus) == 0:
                 continue
