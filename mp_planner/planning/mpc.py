@@ -99,6 +99,10 @@ class MpcConfig:
             (measured in docs/closed_loop.md).
         follower_distance: agents this far behind the ego (metres, along its heading) that
             drive its way are left out: planning cannot avoid a car from behind.
+        followers_in_line: a follower must also be behind the ego's box, not beside its
+            line (lateral offset ≤ the two half widths): a car coming up in the next lane
+            is one the ego can avoid by not cutting in (on the roundabout the oracle exited
+            across the outer lane into a car it had left out as a follower).
         overlap_tier: give the QP the overlap tier (:mod:`.tree_qp`): the same rows
             untightened with a costlier slack of their own, so that where no tightened plan
             exists the mean footprints still stay apart.
@@ -143,6 +147,7 @@ class MpcConfig:
     terminal_steps: int = 0
     interval_rows: bool = False
     follower_distance: float = 3.0
+    followers_in_line: bool = False
     overlap_tier: bool = False
     robust_heading: bool = False
     plan_heading: bool = False
@@ -457,6 +462,14 @@ class MpcPlanner:
         # followers: behind the ego and driving its way; it cannot avoid them by planning
         forward = np.array([np.cos(x0[2]), np.sin(x0[2])])
         behind = (means[:, :, 0] @ forward < -cfg.follower_distance).all(axis=1)
+        if cfg.followers_in_line:
+            left = np.array([-np.sin(x0[2]), np.cos(x0[2])])
+            width = _widths(scene, prediction.track_ids)
+            beside = (
+                np.abs(means[:, :, 0] @ left)
+                > 0.5 * (scene.width[scene.ego_index] + width)[:, None]
+            )
+            behind &= ~beside.any(axis=1)
         motion = prediction.means[:, :, min(1, n - 1)] - prediction.means[:, :, 0]
         same_way = np.einsum("ak,akd->ad", prediction.probs, motion) @ forward > 0.0
         near &= ~(behind & same_way)
@@ -475,7 +488,7 @@ class MpcPlanner:
         now = np.where(rows >= 0, scene.heading[np.maximum(rows, 0), -1], 0.0)
         heading = np.where(moving, heading, now[:, None, None])
         length = np.where(rows >= 0, scene.length[np.maximum(rows, 0)], 5.0)
-        width = np.where(rows >= 0, scene.width[np.maximum(rows, 0)], 2.0)
+        width = _widths(scene, prediction.track_ids[index])
         return _Agents(
             index=index,
             means=means,
@@ -956,6 +969,13 @@ class MpcPlanner:
             None,
             telemetry=telemetry,
         )
+
+
+def _widths(scene: Scene, track_ids: np.ndarray) -> np.ndarray:
+    """[A] each track's width from the scene, metres (2 m for a track it does not hold)."""
+    row_of = {int(t): i for i, t in enumerate(scene.track_ids)}
+    rows = np.array([row_of.get(int(t), -1) for t in track_ids], dtype=int)
+    return np.where(rows >= 0, scene.width[np.maximum(rows, 0)], 2.0)
 
 
 def _with_status(telemetry: PlanTelemetry, status: str) -> PlanTelemetry:
