@@ -482,6 +482,10 @@ class Trainer:
             self.total = args.steps or args.epochs * self.batches_per_epoch
 
         self.step_count, self.history = 0, []
+        # wall seconds of the run so far, summed over its resumes (None: it began before the
+        # checkpoints recorded them); the clock of this process starts in run()
+        self.seconds_before: float | None = 0.0
+        self.run_started: float | None = None
         if resumed is not None:
             state = resumed["training_state"]
             self.optimizer.load_state_dict(state["optimizer"])
@@ -489,6 +493,7 @@ class Trainer:
             self.total = int(state["total"])
             torch.set_rng_state(state["torch_rng"])
             self.history = list(resumed["meta"].get("validation", []))
+            self.seconds_before = resumed["meta"].get("train_seconds")
 
         self.val_batches = []
         if val_set is not None:
@@ -521,9 +526,19 @@ class Trainer:
             "assignment": args.assignment,
             "quotas": args.quotas,
             "validation": self.history,
+            "train_seconds": self.train_seconds(),
+            "threads": torch.get_num_threads(),
             "parameters": count_parameters(self.net),
             "versions": {"torch": torch.__version__},
         }
+
+    def train_seconds(self) -> float | None:
+        """Wall seconds spent training (steps and validations) over every resume, or None
+        when an earlier part of the run did not record its own."""
+        if self.seconds_before is None:
+            return None
+        running = 0.0 if self.run_started is None else time.perf_counter() - self.run_started
+        return round(self.seconds_before + running, 1)
 
     def checkpoint(self) -> None:
         """Weights, optimizer, step and RNG of this step to ``--out`` (rank 0 only)."""
@@ -622,6 +637,7 @@ class Trainer:
         )
         self.model.train()
         samples, t0 = 0, time.perf_counter()
+        self.run_started = t0
         stop = StopRequest(enabled=world == 1)
         patience_out = False
         try:

@@ -78,10 +78,14 @@ def test_resume_reaches_the_weights_of_an_uninterrupted_run(dataset_dir, tmp_pat
     assert meta["steps"] == 6 and len(meta["validation"]) == 2
     # the same run stopped after step 4 of 6 (mid-cosine), then resumed
     _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--stop-at", "4")
-    assert load_checkpoint(tmp_path / "resumed.pt")[1]["steps"] == 4
+    first = load_checkpoint(tmp_path / "resumed.pt")[1]
+    assert first["steps"] == 4 and first["train_seconds"] > 0.0
     _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--resume")
     resumed, meta_r = load_checkpoint(tmp_path / "resumed.pt")
     assert meta_r["steps"] == 6
+    # the wall time of both parts: the second adds its own to the first's
+    assert meta_r["train_seconds"] > first["train_seconds"]
+    assert meta["train_seconds"] > 0.0 and meta["threads"] >= 1
     for key, value in full.state_dict().items():
         assert torch.allclose(resumed.state_dict()[key].float(), value.float(), atol=1e-6), key
 
