@@ -127,3 +127,28 @@ def test_cli_prints_a_summary_and_rewrites_as_half(tmp_path, capsys):
     with pytest.raises(SystemExit):
         checkpoint_main([str(src), "--half"])
     assert "--half needs --out" in capsys.readouterr().err
+
+
+def test_every_shipped_checkpoint_loads_with_its_digest_and_names_its_kind():
+    """Each file in mp_planner/checkpoints/ is ``<kind>.pt`` or ``<kind>_<tag>.pt`` of a model
+    kind, loads (its digest checked where it has one) and predicts 30 steps of 16 modes."""
+    from pathlib import Path
+
+    from mp_planner.models.checkpoint import checkpoint_kind
+    from mp_planner.models.config import MODEL_KINDS
+
+    shipped = sorted((Path(__file__).parents[3] / "mp_planner" / "checkpoints").glob("*.pt"))
+    assert shipped
+    for path in shipped:
+        kind = checkpoint_kind(path)
+        assert kind in MODEL_KINDS and path.stem.split("_")[0] == kind, path
+        net, _ = load_checkpoint(path, expect={"horizon": 30, "num_modes": 16})
+        assert all(p.dtype == torch.float32 for p in net.parameters())
+        if path.name != "multipath.pt":  # the one file from before digests and float16
+            payload = read_checkpoint(path)
+            assert len(payload["weights_sha256"]) == 64, path
+            assert all(
+                v.dtype != torch.float32
+                for k, v in payload["state_dict"].items()
+                if k.endswith("weight") and v.dim() > 1
+            ), path  # stored float16
