@@ -486,6 +486,7 @@ class Trainer:
         # checkpoints recorded them); the clock of this process starts in run()
         self.seconds_before: float | None = 0.0
         self.run_started: float | None = None
+        self.run_ended: float | None = None  # set once training stops: every file agrees
         if resumed is not None:
             state = resumed["training_state"]
             self.optimizer.load_state_dict(state["optimizer"])
@@ -537,7 +538,8 @@ class Trainer:
         when an earlier part of the run did not record its own."""
         if self.seconds_before is None:
             return None
-        running = 0.0 if self.run_started is None else time.perf_counter() - self.run_started
+        now = self.run_ended if self.run_ended is not None else time.perf_counter()
+        running = 0.0 if self.run_started is None else now - self.run_started
         return round(self.seconds_before + running, 1)
 
     def checkpoint(self) -> None:
@@ -671,6 +673,7 @@ class Trainer:
             )
             return 130
         finally:
+            self.run_ended = time.perf_counter()
             if self.source is not None:
                 self.source.close()
         if stop.requested and self.step_count < self.total:
