@@ -78,6 +78,22 @@ def recorded():
     return _recorded()
 
 
+def _assert_agrees_with_cvxpy(qp: TreeQp, d):
+    """Solves ``d`` in place and checks it against cvxpy's solution; the in-place one."""
+    got = qp.solve(d)
+    assert got.status == "solved"
+    x, u, slack, _ = _reference(qp, d)
+    # a branch without a scenario is a copy of branch 0 at weight 1e-3: its optimum is
+    # nearly flat, so solvers may differ there; compare the nodes that carry weight
+    on = d.weight >= 0.01
+    np.testing.assert_allclose(got.states[on, :2], x[on, :2], atol=0.05)
+    np.testing.assert_allclose(got.states[on, 3], x[on, 3], atol=0.05)
+    np.testing.assert_allclose(got.controls[0], u[0], atol=0.05)
+    np.testing.assert_allclose(got.slack[on], slack[0][on], atol=0.05)
+    np.testing.assert_allclose(got.overlap_slack[on], slack[1][on], atol=0.05)
+    return got
+
+
 @pytest.mark.parametrize("solver, overlap", [("PIQP", False), ("PIQP", True), ("OSQP", True)])
 def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver, overlap):
     planner, problems = recorded
@@ -85,17 +101,7 @@ def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver
     qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, solver, settings, overlap)
     assert any(np.isfinite(d.row_bounds).any() for d in problems)  # agents were in the rows
     for d in problems[::3]:  # one solver instance, updated in place from problem to problem
-        got = qp.solve(d)
-        assert got.status == "solved"
-        x, u, slack, _ = _reference(qp, d)
-        # a branch without a scenario is a copy of branch 0 at weight 1e-3: its optimum is
-        # nearly flat, so solvers may differ there; compare the nodes that carry weight
-        on = d.weight >= 0.01
-        np.testing.assert_allclose(got.states[on, :2], x[on, :2], atol=0.05)
-        np.testing.assert_allclose(got.states[on, 3], x[on, 3], atol=0.05)
-        np.testing.assert_allclose(got.controls[0], u[0], atol=0.05)
-        np.testing.assert_allclose(got.slack[on], slack[0][on], atol=0.05)
-        np.testing.assert_allclose(got.overlap_slack[on], slack[1][on], atol=0.05)
+        _assert_agrees_with_cvxpy(qp, d)
 
 
 @pytest.mark.parametrize("overlap", [False, True])
@@ -127,14 +133,7 @@ def test_rows_with_a_speed_coefficient_agree_with_cvxpy(recorded, overlap):
         walled = replace(
             d, row_normals=normals, row_bounds=bounds, row_floors=floors, row_speed=speeds
         )
-        got = qp.solve(walled)
-        assert got.status == "solved"
-        x, u, slack, _ = _reference(qp, walled)
-        on = walled.weight >= 0.01
-        np.testing.assert_allclose(got.states[on, :2], x[on, :2], atol=0.05)
-        np.testing.assert_allclose(got.states[on, 3], x[on, 3], atol=0.05)
-        np.testing.assert_allclose(got.controls[0], u[0], atol=0.05)
-        np.testing.assert_allclose(got.slack[on], slack[0][on], atol=0.05)
+        got = _assert_agrees_with_cvxpy(qp, walled)
         without = qp.solve(replace(walled, row_speed=np.zeros(bounds.shape)))
         effect = max(effect, float(np.abs(without.states[ends, 3] - got.states[ends, 3]).max()))
     assert effect > 0.1  # the coefficient binds: without it the branches end faster
