@@ -462,12 +462,15 @@ class MpcPlanner:
         # followers: behind the ego and driving its way; it cannot avoid them by planning
         forward = np.array([np.cos(x0[2]), np.sin(x0[2])])
         behind = (means[:, :, 0] @ forward < -cfg.follower_distance).all(axis=1)
+        # each predicted track's row in the scene (−1: a track the scene does not hold)
+        row_of = {int(t): i for i, t in enumerate(scene.track_ids)}
+        scene_rows = np.array([row_of.get(int(t), -1) for t in prediction.track_ids], dtype=int)
+        widths = np.where(scene_rows >= 0, scene.width[np.maximum(scene_rows, 0)], 2.0)
         if cfg.followers_in_line:
             left = np.array([-np.sin(x0[2]), np.cos(x0[2])])
-            width = _widths(scene, prediction.track_ids)
             beside = (
                 np.abs(means[:, :, 0] @ left)
-                > 0.5 * (scene.width[scene.ego_index] + width)[:, None]
+                > 0.5 * (scene.width[scene.ego_index] + widths)[:, None]
             )
             behind &= ~beside.any(axis=1)
         motion = prediction.means[:, :, min(1, n - 1)] - prediction.means[:, :, 0]
@@ -483,12 +486,11 @@ class MpcPlanner:
         moving = np.linalg.norm(steps, axis=-1) > 1e-3
         heading = np.arctan2(steps[..., 1], steps[..., 0])
         # a standing mode keeps the heading the agent has now
-        row_of = {int(t): i for i, t in enumerate(scene.track_ids)}
-        rows = np.array([row_of.get(int(t), -1) for t in prediction.track_ids[index]])
+        rows = scene_rows[index]
         now = np.where(rows >= 0, scene.heading[np.maximum(rows, 0), -1], 0.0)
         heading = np.where(moving, heading, now[:, None, None])
         length = np.where(rows >= 0, scene.length[np.maximum(rows, 0)], 5.0)
-        width = _widths(scene, prediction.track_ids[index])
+        width = widths[index]
         return _Agents(
             index=index,
             means=means,
@@ -969,13 +971,6 @@ class MpcPlanner:
             None,
             telemetry=telemetry,
         )
-
-
-def _widths(scene: Scene, track_ids: np.ndarray) -> np.ndarray:
-    """[A] each track's width from the scene, metres (2 m for a track it does not hold)."""
-    row_of = {int(t): i for i, t in enumerate(scene.track_ids)}
-    rows = np.array([row_of.get(int(t), -1) for t in track_ids], dtype=int)
-    return np.where(rows >= 0, scene.width[np.maximum(rows, 0)], 2.0)
 
 
 def _with_status(telemetry: PlanTelemetry, status: str) -> PlanTelemetry:
