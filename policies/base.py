@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar
 
@@ -54,6 +54,9 @@ class Policy(ABC):
     plans: ClassVar[bool] = False
     """Whether its steps carry a Plan (whose chance constraints a rollout checks against the
     traffic that followed)."""
+    config_type: ClassVar[type | None] = None
+    """The settings dataclass whose scalar fields a spec's ``+KEY=VALUE`` options set (its
+    constructor takes ``config=``); None: the policy takes no options."""
 
     @classmethod
     def checkpoint_file(cls, checkpoint: str | None) -> Path | None:
@@ -87,40 +90,114 @@ register_policy = POLICIES.register
 """Class decorator adding a policy to :data:`POLICIES` under a name."""
 
 
-def parse_policy_spec(spec: str) -> tuple[str, str | None]:
-    """(name, checkpoint) of ``NAME`` or ``NAME@CHECKPOINT``, checked.
+@dataclass(frozen=True)
+class PolicySpec:
+    """A parsed policy spec: ``NAME[+KEY=VALUE...][@CHECKPOINT]``.
+
+    Attributes:
+        name: the registered policy name.
+        checkpoint: the network file given after ``@`` (None: the policy's default one).
+        options: (key, value) settings of the policy's ``config_type`` (e.g.
+            ``mpc-oracle+interval_rows=true+terminal_steps=15``), sorted by key.
+    """
+
+    name: str
+    checkpoint: str | None = None
+    options: tuple[tuple[str, bool | int | float | str], ...] = ()
+
+    def __str__(self) -> str:
+        """The canonical text: options sorted, values as Python writes them, lowercased
+        booleans; the same settings give the same text (and the same results-store key)."""
+        text = self.name + "".join(f"+{k}={_option_text(v)}" for k, v in self.options)
+        return text if self.checkpoint is None else f"{text}@{self.checkpoint}"
+
+
+def _option_text(value: bool | int | float | str) -> str:
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def _option_value(spec: str, key: str, text: str, default):
+    """``text`` read as the type of the setting's ``default``; ValueError names the spec."""
+    kind = type(default)
+    what = {bool: "a boolean (true or false)", int: "an integer", float: "a number"}.get(
+        kind, "a string"
+    )
+    try:
+        if kind is bool:
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError
+            return text.lower() in ("true", "1")
+        return kind(text)
+    except ValueError:
+        raise ValueError(
+            f"option {key}={text!r} in policy {spec!r} is not {what} "
+            f"(the default is {_option_text(default)})"
+        ) from None
+
+
+def parse_policy_spec(spec: str) -> PolicySpec:
+    """The checked :class:`PolicySpec` of ``NAME[+KEY=VALUE...][@CHECKPOINT]``.
+
+    Options set scalar fields of the policy's ``config_type`` (:class:`MpcConfig` for the
+    MPC policies); a value is read as the type of the field's default.
 
     Raises:
         ValueError: an unknown name (the known ones are listed), a checkpoint for a policy
-            that takes none, an empty checkpoint path.
+            that takes none, an empty checkpoint path, an option for a policy without
+            settings, an unknown or non-scalar option (the settable ones are listed), a
+            value of the wrong type, an option given twice.
     """
-    name, at, checkpoint = spec.partition("@")
+    head, at, checkpoint = spec.partition("@")
+    name, *items = head.split("+")
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
-    if not at:
-        return name, None
-    if not POLICIES[name].takes_checkpoint:
+    cls = POLICIES[name]
+    if at and not cls.takes_checkpoint:
         takers = [n for n in POLICIES if POLICIES[n].takes_checkpoint]
         raise ValueError(
             f"policy {name!r} takes no checkpoint (in {spec!r}); these do: {', '.join(takers)}"
         )
-    if not checkpoint:
+    if at and not checkpoint:
         raise ValueError(f"empty checkpoint path in policy {spec!r}; write NAME@PATH")
-    return name, checkpoint
+    options: dict[str, bool | int | float | str] = {}
+    if items:
+        if cls.config_type is None:
+            raise ValueError(f"policy {name!r} takes no options (in {spec!r})")
+        settable = {
+            f.name: f.default
+            for f in fields(cls.config_type)
+            if isinstance(f.default, bool | int | float | str)
+        }
+        for item in items:
+            key, eq, text = item.partition("=")
+            if key not in settable or not eq:
+                raise ValueError(
+                    f"option {item!r} in policy {spec!r}: write KEY=VALUE with KEY one of "
+                    f"{', '.join(sorted(settable))}"
+                )
+            if key in options:
+                raise ValueError(f"option {key!r} is given twice in policy {spec!r}")
+            options[key] = _option_value(spec, key, text, settable[key])
+    return PolicySpec(name, checkpoint if at else None, tuple(sorted(options.items())))
 
 
 def make_policy(spec: str) -> Policy:
-    """A new policy from ``NAME`` or ``NAME@CHECKPOINT`` (network policies, e.g.
-    ``mpc-regression@runs/regression.pt``); its ``name`` is the whole spec, so results keep
-    which checkpoint drove.
+    """A new policy from ``NAME[+KEY=VALUE...][@CHECKPOINT]`` (network policies, e.g.
+    ``mpc-regression@runs/regression.pt``; planner options, e.g.
+    ``mpc-cv+terminal_steps=15``); its ``name`` is the whole spec, so results keep which
+    checkpoint and settings drove.
 
     Raises:
         ValueError: see :func:`parse_policy_spec`.
     """
-    name, checkpoint = parse_policy_spec(spec)
-    policy = (
-        POLICIES.make(name) if checkpoint is None else POLICIES.make(name, checkpoint=checkpoint)
-    )
+    parsed = parse_policy_spec(spec)
+    cls = POLICIES[parsed.name]
+    kwargs: dict = {}
+    if parsed.checkpoint is not None:
+        kwargs["checkpoint"] = parsed.checkpoint
+    if parsed.options:
+        kwargs["config"] = cls.config_type(**dict(parsed.options))
+    policy = POLICIES.make(parsed.name, **kwargs)
     policy.name = spec
     return policy
 

@@ -12,7 +12,9 @@ registration; the planner is unchanged. Every one of them plans a contingency tr
 the single-trajectory ablation: the same planner with one branch over the whole horizon.
 
 Network policies take ``checkpoint=PATH`` (``make_policy("mpc-regression@runs/reg.pt")``);
-without it they load the package's ``mp_planner/checkpoints/<model>.pt``.
+without it they load the package's ``mp_planner/checkpoints/<model>.pt``. Every MPC policy
+takes planner options in its spec, scalar fields of :class:`MpcConfig`
+(``mpc-cv+terminal_steps=15+interval_rows=true``).
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ class MpcPolicy(Policy):
     """
 
     plans: ClassVar[bool] = True
+    config_type: ClassVar[type | None] = MpcConfig
     predictor_name: ClassVar[str | None] = None
     map_only: ClassVar[bool] = False
     """Plan around each agent's most likely mode only, as certain (the MAP ablation)."""

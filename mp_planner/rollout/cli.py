@@ -30,15 +30,19 @@ from policies import POLICIES, make_policy, parse_policy_spec
 
 
 def _policies(text: str) -> list[str]:
-    """Comma-separated ``NAME`` or ``NAME@CHECKPOINT`` specs, each checked."""
-    specs = [t.strip() for t in text.split(",")]
-    for spec in specs:
+    """Comma-separated ``NAME[+KEY=VALUE...][@CHECKPOINT]`` specs, each checked and written
+    canonically (options sorted), so that the same settings key the same stored episodes."""
+    specs = []
+    for spec in (t.strip() for t in text.split(",")):
         try:
-            _, checkpoint = parse_policy_spec(spec)
+            parsed = parse_policy_spec(spec)
         except ValueError as err:
             raise argparse.ArgumentTypeError(str(err)) from None
-        if checkpoint is not None and not Path(checkpoint).is_file():
-            raise argparse.ArgumentTypeError(f"no checkpoint file {checkpoint!r} (in {spec!r})")
+        if parsed.checkpoint is not None and not Path(parsed.checkpoint).is_file():
+            raise argparse.ArgumentTypeError(
+                f"no checkpoint file {parsed.checkpoint!r} (in {spec!r})"
+            )
+        specs.append(str(parsed))
     return specs
 
 
@@ -70,7 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--policy",
         type=_policies,
         default="mpc-multipath",
-        help="ego policy (see --list-policies); network policies take NAME@CHECKPOINT",
+        help="ego policy (see --list-policies); network policies take NAME@CHECKPOINT; MPC "
+        "policies take planner options, scalar fields of MpcConfig, as NAME+KEY=VALUE "
+        "(e.g. mpc-cv+terminal_steps=15+interval_rows=true)",
     )
     parser.add_argument(
         "--compare",

@@ -73,8 +73,8 @@ def checkpoint_sha256(spec: str) -> str | None:
     """
     from policies import POLICIES, parse_policy_spec
 
-    name, checkpoint = parse_policy_spec(spec)
-    path = POLICIES[name].checkpoint_file(checkpoint)
+    parsed = parse_policy_spec(spec)
+    path = POLICIES[parsed.name].checkpoint_file(parsed.checkpoint)
     if path is None:
         return None
     if not Path(path).is_file():

@@ -129,6 +129,7 @@ def test_list_policies(capsys):
         (["--policy", "autopilot"], "autopilot"),
         (["--policy", "mpc-regression@/no/such.pt"], "no checkpoint file '/no/such.pt'"),
         (["--checkpoint", "/no/such.pt"], "no checkpoint at /no/such.pt"),
+        (["--policy", "mpc-cv+moon=1"], "option 'moon=1' in policy 'mpc-cv+moon=1'"),
     ],
 )
 def test_rollout_cli_bad_input_exits_2(argv, message, capsys):
@@ -407,3 +408,12 @@ def test_ray_tasks_give_the_same_episodes_as_local_workers(ray_cluster, tmp_path
     store = rollout.ResultStore(tmp_path / "store")
     on_ray = rollout.rollout(**tasks, ray_address=ray_cluster, store=store)
     assert _records(on_ray) == _records(local) and len(store) == 2
+
+
+def test_planner_options_key_their_own_stored_episodes_under_the_canonical_spec(tmp_path):
+    store = tmp_path / "store"
+    argv = ["--scenario", "merge", "--episodes", "1", "--duration", "1", "--no-progress"]
+    for policy in ("mpc-none", "mpc-none+terminal_steps=5+interval_rows=1"):
+        assert rollout.main([*argv, "--policy", policy, "--results", str(store)]) == 0
+    policies = sorted(r["key"]["policy"] for r in rollout.ResultStore(store).records())
+    assert policies == ["mpc-none", "mpc-none+interval_rows=true+terminal_steps=5"]
