@@ -25,8 +25,17 @@ from mp_planner.gym_ids import SCENARIO_NAMES
 from mp_planner.study import markdown_grid
 
 ROOT = Path(__file__).resolve().parent.parent
-SUMMARY_POLICIES = ("mpc-multipath", "mpc-cv", "mpc-oracle", "mpc-none", "idm")
-"""The closed-loop table's rows, in order (policies the JSON lacks are left out)."""
+SUMMARY_POLICIES = (
+    "mpc-multipath",
+    "mpc-multipath-single",
+    "mpc-cv",
+    "mpc-cv-single",
+    "mpc-oracle",
+    "mpc-none",
+    "idm",
+)
+"""The closed-loop table's rows, in order (policies the JSON lacks are left out): the
+contingency planner beside its single-trajectory ablation for both predictors."""
 
 
 def closed_loop_block(root: Path = ROOT) -> str:
