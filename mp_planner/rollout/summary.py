@@ -57,8 +57,9 @@ def summarize(results: list[EpisodeResult]) -> dict[str, object]:
 
 def provenance() -> dict[str, object]:
     """What produced a table: the git commit (``dirty`` if the tree had changes), the versions
-    that change closed-loop behaviour, and torch's CPU kernels (``torch_cpu``: AVX2, AVX512,
-    ...; they round differently, which can change a seeded episode's outcome)."""
+    that change closed-loop behaviour, torch's CPU kernels (``torch_cpu``: AVX2, AVX512, ...)
+    and the processor's model name (``cpu``): kernels and BLAS round differently on different
+    processors, which can move a seeded episode, so a table says where it was made."""
     import subprocess
     from importlib.metadata import PackageNotFoundError, version
 
@@ -92,7 +93,21 @@ def provenance() -> dict[str, object]:
         "python": sys.version.split()[0],
         **versions,
         "torch_cpu": torch.backends.cpu.get_cpu_capability(),
+        "cpu": _cpu_model(),
     }
+
+
+def _cpu_model() -> str:
+    """The processor's model name (Linux's /proc/cpuinfo; else :func:`platform.processor`)."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.partition(":")[2].strip()
+    except OSError:
+        pass  # not Linux: platform's answer below
+    return platform.processor() or platform.machine()
 
 
 CODE_PACKAGES = ("mp_planner", "envs", "policies")

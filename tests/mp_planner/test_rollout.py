@@ -290,6 +290,7 @@ def test_every_failed_episode_has_a_failure_class_and_the_json_its_provenance(tm
     made_by = group["provenance"]
     assert made_by["highway-env"] and made_by["torch"] and made_by["piqp"]
     assert isinstance(made_by["torch_cpu"], str) and made_by["torch_cpu"]  # "AVX2", ...
+    assert isinstance(made_by["cpu"], str) and made_by["cpu"]  # "AMD EPYC", ...
     assert made_by["commit"] is None or len(made_by["commit"]) == 40
 
 
