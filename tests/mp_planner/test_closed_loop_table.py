@@ -1,6 +1,7 @@
 """The committed closed-loop table (docs/closed_loop.json, the README's tables) still
 describes the code: a few of its episodes — the shortest success, collision and timeout of the
-MPC policies it holds — are driven again and must end the same way at the same step."""
+MPC policies it holds, and the shortest success of ``mpc-multipath`` — are driven again and
+must end the same way at the same step."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from policies import make_policy
 
 TABLE = Path(__file__).parent.parent.parent / "docs" / "closed_loop.json"
 CHEAP = ("mpc-cv", "mpc-multipath")  # policies without the oracle's simulator copies
+NETWORK = "mpc-multipath"
 
 
 def _picks() -> list[tuple[str, str, int, str, int]]:
@@ -25,12 +27,21 @@ def _picks() -> list[tuple[str, str, int, str, int]]:
         if g["policy"] in CHEAP and g.get("provenance")  # rows of the current planner only
         for e in g["per_episode"]
     ]
+
+    def shortest(of: list[dict]) -> tuple[str, str, int, str, int]:
+        e = min(of, key=lambda e: (e["steps"], e["scenario"], e["policy"], e["seed"]))
+        return e["scenario"], e["policy"], e["seed"], e["outcome"], e["steps"]
+
     picks = []
     for outcome in ("success", "collision", "timeout"):
         of = [e for e in episodes if e["outcome"] == outcome]
         if of:
-            e = min(of, key=lambda e: (e["steps"], e["scenario"], e["policy"], e["seed"]))
-            picks.append((e["scenario"], e["policy"], e["seed"], e["outcome"], e["steps"]))
+            picks.append(shortest(of))
+    # and one episode through a network's predictions (rasters, the in-range window, the
+    # forward pass), which the constant-velocity picks above never touch
+    of = [e for e in episodes if e["policy"] == NETWORK and e["outcome"] == "success"]
+    if of:
+        picks.append(shortest(of))
     return picks
 
 
