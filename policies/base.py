@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -119,7 +120,7 @@ def _option_text(value: bool | int | float | str) -> str:
 def _option_value(spec: str, key: str, text: str, default):
     """``text`` read as the type of the setting's ``default``; ValueError names the spec."""
     kind = type(default)
-    what = {bool: "a boolean (true or false)", int: "an integer", float: "a number"}.get(
+    what = {bool: "a boolean (true or false)", int: "an integer", float: "a finite number"}.get(
         kind, "a string"
     )
     try:
@@ -127,7 +128,10 @@ def _option_value(spec: str, key: str, text: str, default):
             if text.lower() not in ("true", "false", "1", "0"):
                 raise ValueError
             return text.lower() in ("true", "1")
-        return kind(text)
+        value = kind(text)
+        if kind is float and not math.isfinite(value):
+            raise ValueError
+        return value
     except ValueError:
         raise ValueError(
             f"option {key}={text!r} in policy {spec!r} is not {what} "

@@ -115,6 +115,7 @@ def test_a_spec_is_written_canonically_whatever_the_order_and_spelling_of_its_op
             "terminal_steps='1.5' in policy 'mpc-cv+terminal_steps=1.5' is not an integer",
         ),
         ("mpc-cv+interval_rows=yes", "is not a boolean (true or false)"),
+        ("mpc-cv+epsilon=nan", "is not a finite number"),
         ("mpc-cv+epsilon=0.1+epsilon=0.2", "given twice"),
     ],
 )
