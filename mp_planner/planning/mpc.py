@@ -147,8 +147,8 @@ class MpcConfig:
     terminal_steps: int = 0
     interval_rows: bool = False
     follower_distance: float = 3.0
-    followers_in_line: bool = True
-    overlap_tier: bool = True
+    followers_in_line: bool = False
+    overlap_tier: bool = False
     robust_heading: bool = False
     plan_heading: bool = False
     yield_gate: bool = False
