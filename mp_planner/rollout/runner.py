@@ -15,7 +15,7 @@ from tqdm import tqdm
 import envs
 from mp_planner.rollout import episode
 from mp_planner.rollout.episode import EpisodeResult
-from policies import make_policy
+from policies import make_policy, parse_policy_spec
 
 if TYPE_CHECKING:
     from mp_planner.rollout.store import ResultStore
@@ -255,10 +255,18 @@ def rollout(
     episodes not yet started, drops those under way and raises :class:`RolloutInterrupted`
     holding every finished one.
 
+    Each policy spec is written canonically first (:class:`~policies.base.PolicySpec`:
+    options sorted, booleans lowercased), so that the same settings give the same episode
+    records and store keys however a caller orders them.
+
     Returns:
         the finished episodes, in task order (scenario, policy, seed).
+
+    Raises:
+        ValueError: a policy spec does not parse (:func:`~policies.base.parse_policy_spec`).
     """
     env_kwargs = env_kwargs or {}
+    policy_names = [str(parse_policy_spec(p)) for p in policy_names]
     tasks = [(s, p, seed + i) for s in scenarios for p in policy_names for i in range(episodes)]
     all_tasks = tasks
     results: list[EpisodeResult] = []

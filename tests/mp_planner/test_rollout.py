@@ -418,3 +418,21 @@ def test_planner_options_key_their_own_stored_episodes_under_the_canonical_spec(
         assert rollout.main([*argv, "--policy", policy, "--results", str(store)]) == 0
     policies = sorted(r["key"]["policy"] for r in rollout.ResultStore(store).records())
     assert policies == ["mpc-none", "mpc-none+interval_rows=true+terminal_steps=5"]
+
+
+def test_a_library_caller_gets_the_canonical_spec_however_it_orders_the_options(tmp_path):
+    store = rollout.ResultStore(tmp_path / "store")
+    for spec in (
+        "mpc-none+terminal_steps=5+interval_rows=1",
+        "mpc-none+interval_rows=true+terminal_steps=5",
+    ):
+        (result,) = rollout.rollout(
+            ["merge"], [spec], 1, 0, {"duration": 1.0}, progress=False, store=store
+        )
+        assert result.policy == "mpc-none+interval_rows=true+terminal_steps=5"
+    assert len(store) == 1  # the second ordering found the first one's episode
+
+
+def test_a_library_caller_with_a_bad_spec_is_told_before_anything_runs():
+    with pytest.raises(ValueError, match="terminal_steps"):
+        rollout.rollout(["merge"], ["mpc-none+terminal_steps=x"], 1, 0, progress=False)
