@@ -1,8 +1,8 @@
 """Closed-loop driving: ``python -m mp_planner.rollout``.
 
 One episode (:mod:`.episode`), many on a pool or Ray (:mod:`.runner`), the store that keeps
-them (:mod:`.store`), what they amount to (:mod:`.summary`) and the command line
-(:mod:`.cli`).
+them (:mod:`.store`), what they amount to (:mod:`.summary`), one of them step by step
+(:mod:`.trace`) and the command line (:mod:`.cli`).
 """
 
 from mp_planner.rollout.cli import build_parser, checkpoint_policy, main

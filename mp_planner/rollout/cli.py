@@ -128,6 +128,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep every n-th step in the GIF (smaller file, same playback speed)",
     )
     parser.add_argument(
+        "--trace",
+        default=None,
+        metavar="FILE",
+        help="write the first episode (first scenario and policy) step by step to this JSON "
+        "file: the ego's state and action, the plan's variant, slack and critical agents, "
+        "and every predicted agent's position and likeliest modes 0.4 s and 1 s ahead",
+    )
+    parser.add_argument(
         "--results",
         default=None,
         metavar="DIR",
@@ -185,6 +193,15 @@ def main(argv: list[str] | None = None) -> int:
         episode_task(scenarios[0], policies[0], args.seed, env_kwargs, frames)
         path = save_gif(frames, args.gif, fps=1.0 / envs.DT, every=args.gif_every)
         print(f"wrote {path} ({len(frames)} steps, every {args.gif_every} kept)")
+    if args.trace:
+        from mp_planner.rollout.trace import write_trace
+
+        steps: list = []
+        traced = episode_task(scenarios[0], policies[0], args.seed, env_kwargs, trace=steps)
+        about = {"scenario": scenarios[0], "policy": policies[0], "seed": args.seed}
+        about |= {"outcome": traced.outcome, "steps": traced.steps, "failure": traced.failure}
+        write_trace(steps, args.trace, about)
+        print(f"wrote {args.trace} ({traced.outcome} at step {traced.steps})")
     store = None
     if args.results is not None:
         try:

@@ -100,11 +100,16 @@ def _scene_safety(scene) -> tuple[float, float]:
 
 
 def run_episode(
-    env: envs.DrivingEnv, policy, seed: int, frames: list[np.ndarray] | None = None
+    env: envs.DrivingEnv,
+    policy,
+    seed: int,
+    frames: list[np.ndarray] | None = None,
+    trace: list | None = None,
 ) -> EpisodeResult:
     """Drives one episode of ``env`` with ``policy`` from ``seed``.
 
-    With ``frames``, a picture of every step is appended to it (see :mod:`mp_planner.viz`).
+    With ``frames``, a picture of every step is appended to it (see :mod:`mp_planner.viz`);
+    with ``trace``, a :class:`~.trace.TraceStep` of every step.
     """
     start = time.perf_counter()
     obs, info = env.reset(seed=seed)
@@ -135,6 +140,10 @@ def run_episode(
         fallbacks += plan is not None and plan.variant == "emergency"
         slacked += plan is not None and plan.variant == "soft"
         plans.append(plan)
+        if trace is not None:
+            from mp_planner.rollout.trace import trace_step
+
+            trace.append(trace_step(len(act_ms) - 1, info["scene"], action, step))
         if frames is not None:
             frames.append(
                 draw_frame(

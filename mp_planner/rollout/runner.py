@@ -65,13 +65,13 @@ def _policy_and_env(scenario: str, policy_name: str, env_kwargs: dict):
 
 
 def episode_task(
-    scenario: str, policy_name: str, seed: int, env_kwargs: dict, frames=None
+    scenario: str, policy_name: str, seed: int, env_kwargs: dict, frames=None, trace=None
 ) -> EpisodeResult:
-    """One episode with a new policy and env (closed afterwards); ``frames`` as in
-    :func:`~.episode.run_episode`."""
+    """One episode with a new policy and env (closed afterwards); ``frames`` and ``trace``
+    as in :func:`~.episode.run_episode`."""
     policy, env = _policy_and_env(scenario, policy_name, env_kwargs)
     try:
-        return episode.run_episode(env, policy, seed, frames)
+        return episode.run_episode(env, policy, seed, frames, trace)
     finally:
         env.close()
 

@@ -147,7 +147,7 @@ if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
 
     real = episode.run_episode
 
-    def fails_on_seed_2(env, policy, seed, frames=None):
+    def fails_on_seed_2(env, policy, seed, *args, **kwargs):
         if seed == int(os.environ["MP_PLANNER_TEST_FAIL_SEED"]):
             fault = os.environ.get("MP_PLANNER_TEST_FAULT")
             if fault.startswith("kill"):  # SIGKILL this worker while the episode runs
@@ -162,7 +162,7 @@ if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
                     threading.Timer(0.2, kill).start()
             else:
                 raise {"interrupt": KeyboardInterrupt}.get(fault, RuntimeError)("injected fault")
-        return real(env, policy, seed, frames)
+        return real(env, policy, seed, *args, **kwargs)
 
     episode.run_episode = fails_on_seed_2
 """
@@ -436,3 +436,35 @@ def test_a_library_caller_gets_the_canonical_spec_however_it_orders_the_options(
 def test_a_library_caller_with_a_bad_spec_is_told_before_anything_runs():
     with pytest.raises(ValueError, match="terminal_steps"):
         rollout.rollout(["merge"], ["mpc-none+terminal_steps=x"], 1, 0, progress=False)
+
+
+def test_a_trace_records_every_policy_step_and_constant_velocity_modes_in_closed_form():
+    import numpy as np
+
+    import envs
+    from policies import make_policy
+
+    env, policy = envs.make("merge", duration=1.0), make_policy("mpc-cv")
+    trace: list = []
+    result = rollout.run_episode(env, policy, 3, trace=trace)
+    env.close()
+    assert [s.step for s in trace] == list(range(result.steps))
+    assert np.allclose([s.time_s for s in trace], np.arange(result.steps) * envs.DT)
+    assert all(s.variant in ("plan", "soft", "emergency") and s.slack_m >= 0.0 for s in trace)
+    traced = [a for s in trace for a in s.agents]
+    assert traced  # merge traffic is predicted from the first step
+    for agent in traced:
+        (mode,) = agent.modes  # constant velocity: one mode, certain
+        assert mode.probability == 1.0
+        travelled = np.linalg.norm(np.subtract(mode.means[0], agent.xy))
+        assert abs(travelled - 0.4 * agent.speed) < 0.02  # 0.4 s at its own speed
+
+
+def test_the_cli_writes_the_first_episode_as_a_trace(tmp_path):
+    path = tmp_path / "trace.json"
+    argv = ["--scenario", "merge", "--policy", "idm", "--episodes", "1", "--duration", "1"]
+    assert rollout.main([*argv, "--no-progress", "--trace", str(path)]) == 0
+    traced = json.loads(path.read_text())
+    assert traced["episode"]["policy"] == "idm" and traced["episode"]["steps"] == 5
+    assert len(traced["steps"]) == 5
+    assert all(s["variant"] is None and s["agents"] == [] for s in traced["steps"])
