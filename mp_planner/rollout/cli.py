@@ -186,18 +186,18 @@ def main(argv: list[str] | None = None) -> int:
             envs.make(name, **env_kwargs).close()
         except ValueError as err:
             parser.error(str(err))
+    if args.gif or args.trace:  # the first episode once, drawn and/or traced
+        frames: list[np.ndarray] | None = [] if args.gif else None
+        steps: list | None = [] if args.trace else None
+        traced = episode_task(scenarios[0], policies[0], args.seed, env_kwargs, frames, steps)
     if args.gif:
         from mp_planner.viz import save_gif
 
-        frames: list[np.ndarray] = []
-        episode_task(scenarios[0], policies[0], args.seed, env_kwargs, frames)
         path = save_gif(frames, args.gif, fps=1.0 / envs.DT, every=args.gif_every)
         print(f"wrote {path} ({len(frames)} steps, every {args.gif_every} kept)")
     if args.trace:
         from mp_planner.rollout.trace import write_trace
 
-        steps: list = []
-        traced = episode_task(scenarios[0], policies[0], args.seed, env_kwargs, trace=steps)
         about = {"scenario": scenarios[0], "policy": policies[0], "seed": args.seed}
         about |= {"outcome": traced.outcome, "steps": traced.steps, "failure": traced.failure}
         write_trace(steps, args.trace, about)
