@@ -220,6 +220,58 @@ def plot_step_error(results: dict[str, dict], path: Path, dt: float) -> Path:
     return save_figure(fig, path)
 
 
+def training_record(meta: dict | None) -> dict | None:
+    """What a checkpoint's meta says of its training: optimizer steps, windows a step and
+    wall-clock seconds (None where the checkpoint predates the field); None for a method
+    without a checkpoint."""
+    if meta is None:
+        return None
+    return {
+        "steps": meta.get("steps"),
+        "batch_size": meta.get("batch_size"),
+        "train_seconds": meta.get("train_seconds"),
+    }
+
+
+def include_results(
+    paths: list[str], results: dict[str, dict], split: str, max_scenes: int | None
+) -> dict[str, dict]:
+    """``results`` after the methods of earlier ``--json`` files (in the order given).
+
+    Raises:
+        ValueError: a file is missing or not an evaluation, was made on another split or
+            ``--max-scenes`` or on other samples (another pooled sample count: another
+            dataset), or names a method already present.
+    """
+    import json
+
+    merged = {}
+    for path in paths:
+        try:
+            earlier = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise ValueError(f"--include {path}: not a readable evaluation JSON ({err})") from err
+        if not isinstance(earlier, dict) or not isinstance(earlier.get("methods"), dict):
+            raise ValueError(f"--include {path}: no 'methods' (not an evaluate --json file)")
+        for key, wanted in (("split", split), ("max_scenes", max_scenes)):
+            if earlier.get(key) != wanted:
+                raise ValueError(
+                    f"--include {path}: {key} {earlier.get(key)!r}, this run's is {wanted!r}"
+                )
+        for name, result in earlier["methods"].items():
+            if name in merged or name in results:
+                raise ValueError(f"--include {path}: method {name!r} is already in the table")
+            merged[name] = result
+    everything = {**merged, **results}
+    counts = {name: r["pooled"]["count"] for name, r in everything.items()}
+    if len(set(counts.values())) > 1:
+        raise ValueError(
+            f"--include: the methods were evaluated on different samples (pooled counts "
+            f"{counts}): another dataset or split"
+        )
+    return everything
+
+
 def _metric_names(text: str) -> tuple[str, ...]:
     return tuple(comma_names(text, TABLE_KEYS, "metric"))
 
@@ -250,6 +302,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=_metric_names,
         default=",".join(TABLE_KEYS),
         help="comma-separated columns of the printed and markdown tables (the JSON keeps all)",
+    )
+    parser.add_argument(
+        "--include",
+        nargs="*",
+        default=[],
+        metavar="JSON",
+        help="earlier --json results of the same split to tabulate beside these (methods "
+        "evaluated apart, e.g. side by side in two processes); a method name in two is refused",
     )
     parser.add_argument("--json", default=None, help="write the results here")
     parser.add_argument("--png-dir", default=None, help="write the error-per-step plot here")
@@ -290,8 +350,8 @@ def main(argv: list[str] | None = None) -> int:
             methods[name] = make_predictor(name, horizon=horizon, include_ego=True)
         except (ValueError, FileNotFoundError) as err:
             parser.error(str(err))
-    if not methods:
-        parser.error("nothing to evaluate: pass --checkpoint, --linear or --predictor")
+    if not methods and not args.include:
+        parser.error("nothing to evaluate: pass --checkpoint, --linear, --predictor or --include")
     scenarios = list(dataset.meta["scenarios"])
     results = {}
     for name, predictor in methods.items():
@@ -301,6 +361,11 @@ def main(argv: list[str] | None = None) -> int:
         results[name] = report(per_sample, scenarios)
         results[name]["predictor"] = predictor.name  # the registry name
         results[name]["checkpoint"] = str(getattr(predictor, "checkpoint", "")) or None
+        results[name]["training"] = training_record(getattr(predictor, "meta", None))
+    try:
+        results = include_results(args.include, results, args.split, args.max_scenes)
+    except ValueError as err:
+        parser.error(str(err))
     for where in [*scenarios, "mean_over_scenarios"]:
         if where in scenarios and where not in next(iter(results.values()))["per_scenario"]:
             continue

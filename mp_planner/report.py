@@ -56,6 +56,8 @@ def closed_loop_block(root: Path = ROOT) -> str:
 
 PREDICTION_METHODS = (
     "multipath",
+    "multipath (multipath_v2)",
+    "multipath (multipath_paper_anchors)",
     "min-of-k",
     "min-of-k-mu",
     "cvae",
@@ -67,14 +69,28 @@ PREDICTION_METHODS = (
 """The prediction table's rows, in order (methods the JSON lacks are left out)."""
 
 
+def training_cell(training: dict | None) -> str:
+    """``steps × windows a step, wall hours`` of an evaluation's ``training`` record ("–" for
+    a method without training, or a field the checkpoint predates)."""
+    if not training or training.get("steps") is None:
+        return "–"
+    cell = f"{training['steps'] / 1000:g}k"
+    if training.get("batch_size"):
+        cell += f" × {training['batch_size']}"
+    if training.get("train_seconds"):
+        cell += f", {training['train_seconds'] / 3600:.1f} h"
+    return cell
+
+
 def prediction_block(root: Path = ROOT) -> str:
     """The markdown table of ``docs/eval_all.json``: minADE_5 / ADE (metres) per scenario,
-    ADE alone for single-trajectory methods."""
+    ADE alone for single-trajectory methods, and each method's training (steps × batch, wall
+    time)."""
     methods = json.loads((root / "docs" / "eval_all.json").read_text())["methods"]
     scenarios = [s for s in SCENARIO_NAMES if any(s in m["per_scenario"] for m in methods.values())]
     lines = [
-        "| minADE_5 / ADE, m | " + " | ".join(scenarios) + " |",
-        "|---" * (len(scenarios) + 1) + "|",
+        "| minADE_5 / ADE, m | " + " | ".join(scenarios) + " | training |",
+        "|---" * (len(scenarios) + 2) + "|",
     ]
     for name in PREDICTION_METHODS:
         if name not in methods:
@@ -88,6 +104,7 @@ def prediction_block(root: Path = ROOT) -> str:
                 cells.append(f"{r['ade']:.2f}")
             else:
                 cells.append(f"{r['min_ade_5']:.2f} / {r['ade']:.2f}")
+        cells.append(training_cell(methods[name].get("training")))
         lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

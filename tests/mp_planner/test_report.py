@@ -81,15 +81,23 @@ def test_the_closed_loop_doc_blocks_are_drawn_from_the_table(tmp_path):
 def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
     (tmp_path / "docs").mkdir()
     methods = {
-        "multipath": {"per_scenario": {"merge": {"min_ade_5": 0.5, "ade": 1.25}}},
-        "linear": {"per_scenario": {"merge": {"min_ade_5": None, "ade": 2.0}}},
+        "multipath": {
+            "per_scenario": {"merge": {"min_ade_5": 0.5, "ade": 1.25}},
+            "training": {"steps": 24000, "batch_size": 16, "train_seconds": 9000.0},
+        },
+        "cvae": {
+            "per_scenario": {"merge": {"min_ade_5": 0.75, "ade": 1.5}},
+            "training": {"steps": 4000, "batch_size": 16, "train_seconds": None},
+        },
+        "linear": {"per_scenario": {"merge": {"min_ade_5": None, "ade": 2.0}}, "training": None},
     }
     (tmp_path / "docs" / "eval_all.json").write_text(json.dumps({"methods": methods}))
     assert report.prediction_block(tmp_path).splitlines() == [
-        "| minADE_5 / ADE, m | merge |",
-        "|---|---|",
-        "| `multipath` | 0.50 / 1.25 |",
-        "| `linear` | 2.00 |",
+        "| minADE_5 / ADE, m | merge | training |",
+        "|---|---|---|",
+        "| `multipath` | 0.50 / 1.25 | 24k × 16, 2.5 h |",
+        "| `cvae` | 0.75 / 1.50 | 4k × 16 |",  # trained before wall time was recorded
+        "| `linear` | 2.00 | – |",
     ]
     piqp = {"plan_ms_median": 5.25, "plan_ms_p99": 9.6, "solve_ms_median": 2.5}
     bench = {

@@ -161,6 +161,7 @@ def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
     assert results["multipath (mp)"]["predictor"] == "multipath"
     assert results["multipath (mp)"]["checkpoint"] == str(tmp_path / "mp.pt")
     assert results["cv"]["predictor"] == "cv" and results["cv"]["checkpoint"] is None
+    assert results["multipath (mp)"]["training"]["steps"] == 2 and results["cv"]["training"] is None
     mp = results["multipath (mp)"]["per_scenario"]["merge"]
     assert mp["ll"] is not None and mp["min_ade_5"] is None  # K = 4 < 5: the cell stays empty
     assert results["linear"]["per_scenario"]["merge"]["ll"] is None  # no Σ, no likelihood
@@ -168,6 +169,33 @@ def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
     assert len(set(counts.values())) == 1 and counts["cv"] > 0  # every method saw every sample
     step = results["cv"]["step_error"]["merge"]
     assert len(step) == 5 and np.all(np.diff(step) > 0)  # cv error grows with the look-ahead
+
+
+def test_evaluations_run_apart_are_tabulated_together(dataset_dir, tmp_path, capsys):
+    from mp_planner.evaluate import main as evaluate_main
+
+    common = ["--data", str(dataset_dir), "--no-progress"]
+    first, second = tmp_path / "cv.json", tmp_path / "both.json"
+    assert evaluate_main([*common, "--predictor", "cv", "--json", str(first)]) == 0
+    args = [*common, "--linear", "--include", str(first), "--json", str(second)]
+    assert evaluate_main([*args, "--markdown", str(tmp_path / "t.md")]) == 0
+    together = json.loads(second.read_text())["methods"]
+    alone = json.loads(first.read_text())["methods"]
+    assert list(together) == ["cv", "linear"] and together["cv"] == alone["cv"]
+    assert "| merge | cv |" in (tmp_path / "t.md").read_text()
+    capsys.readouterr()
+    other = tmp_path / "other.json"  # the same method on another dataset: other samples
+    alone["cv"]["pooled"]["count"] += 1
+    other.write_text(json.dumps({**json.loads(first.read_text()), "methods": alone}))
+    for argv, message in (
+        ([*common, "--linear", "--include", str(other)], "evaluated on different samples"),
+        ([*common, "--predictor", "cv", "--include", str(first)], "method 'cv' is already"),
+        ([*common, "--linear", "--max-scenes", "1", "--include", str(first)], "max_scenes None"),
+        ([*common, "--linear", "--include", str(tmp_path / "none.json")], "not a readable"),
+    ):
+        with pytest.raises(SystemExit) as err:
+            evaluate_main(argv)
+        assert err.value.code == 2 and message in capsys.readouterr().err, argv
 
 
 def test_online_training_runs_steps_from_a_collector(dataset_dir, tmp_path):
