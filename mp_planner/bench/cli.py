@@ -10,6 +10,8 @@ import envs
 from mp_planner.bench.memory import rollout_memory
 from mp_planner.bench.planner import bench_solvers
 from mp_planner.bench.prediction import (
+    INFERENCE_OPTIONS,
+    QUICK_INFERENCE_OPTIONS,
     bench_inference,
     bench_prediction,
     bench_raster,
@@ -185,6 +187,7 @@ def format_report(report: dict, policy: str) -> str:
             lines.append(
                 f"  {name:<24}{o['ms_per_scene']:>7.1f} ms  × {ratio} of fp32; max |Δμ| "
                 f"{o['max_mean_diff_m']:.1e} m, max |Δπ| {o['max_prob_diff']:.1e}"
+                + (f"; compiled in {o['compile_seconds']:.0f} s" if "compile_seconds" in o else "")
             )
     sampling = report.get("sampling")
     if sampling and "skipped" not in sampling:
@@ -310,7 +313,11 @@ def main(argv: list[str] | None = None) -> int:
         report["raster"] = bench_raster(10 if quick else 200)
     if "prediction" in sections:
         report["prediction"] = bench_prediction(args.checkpoint, 5 if quick else 100)
-        report["prediction"]["in_range"] = bench_inference(args.checkpoint, 2 if quick else 100)
+        report["prediction"]["in_range"] = bench_inference(
+            args.checkpoint,
+            2 if quick else 100,
+            options=QUICK_INFERENCE_OPTIONS if quick else INFERENCE_OPTIONS,
+        )
     if "sampling" in sections:
         if args.data and args.cvae:
             report["sampling"] = bench_sampling(

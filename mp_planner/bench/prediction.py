@@ -197,7 +197,10 @@ INFERENCE_OPTIONS = (
     "folded_bn_channels_last",
     "two_threads",
     "bf16",
+    "compiled",
 )
+QUICK_INFERENCE_OPTIONS = tuple(o for o in INFERENCE_OPTIONS if o != "compiled")
+"""``--quick`` leaves out ``torch.compile``: compiling costs a minute or more on two cores."""
 
 
 def bench_inference(
@@ -213,7 +216,9 @@ def bench_inference(
     - ``channels_last``: weights and inputs in NHWC memory layout;
     - ``folded_bn``: batch norms folded into the convolutions (:func:`fold_batch_norms`);
     - ``two_threads``: two torch threads instead of one;
-    - ``bf16``: bfloat16 autocast.
+    - ``bf16``: bfloat16 autocast;
+    - ``compiled``: ``torch.compile`` (inductor, dynamic shapes); its first call, which
+      compiles, is timed apart (``compile_seconds``).
     """
     import contextlib
 
@@ -239,6 +244,12 @@ def bench_inference(
         if "channels_last" in name:
             predictor.net = predictor.net.to(memory_format=torch.channels_last)
         predictors[name] = predictor
+    compile_seconds = None
+    if "compiled" in predictors:
+        predictors["compiled"].net = torch.compile(predictors["compiled"].net, dynamic=True)
+        start = time.perf_counter()
+        predictors["compiled"].predict(frames[0])
+        compile_seconds = time.perf_counter() - start
 
     def run(name, scene):
         autocast = (
@@ -275,6 +286,8 @@ def bench_inference(
             "max_mean_diff_m": deviation[name][0],
             "max_prob_diff": deviation[name][1],
         }
+    if compile_seconds is not None:
+        out["options"]["compiled"]["compile_seconds"] = compile_seconds
     fp32 = out["options"].get("fp32", {}).get("ms_per_scene")
     for r in out["options"].values():
         r["ratio_to_fp32"] = None if not fp32 else r["ms_per_scene"] / fp32

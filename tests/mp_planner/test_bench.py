@@ -74,6 +74,23 @@ def test_a_500_episode_soak_grows_resident_memory_by_at_most_50_mb():
     assert result["growth_mb"] <= 50.0, result["rss_mb"][::50]
 
 
+@pytest.mark.slow
+def test_the_compiled_network_predicts_what_the_eager_one_does(tmp_path):
+    import torch
+
+    from mp_planner.models.checkpoint import save_checkpoint
+    from mp_planner.models.network import PredictionNet
+    from tests.conftest import tiny_config
+
+    mp = save_checkpoint(
+        tmp_path / "mp.pt", PredictionNet(tiny_config(horizon=30), torch.zeros(4, 30, 2))
+    )
+    result = bench.prediction.bench_inference(str(mp), 2, options=("fp32", "compiled"))
+    compiled = result["options"]["compiled"]
+    assert compiled["compile_seconds"] > 0 and compiled["ms_per_scene"] > 0
+    assert compiled["max_mean_diff_m"] < 1e-3 and compiled["max_prob_diff"] < 1e-4
+
+
 def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset_dir):
     import torch
 
@@ -94,7 +111,8 @@ def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset
     assert set(report["prediction"]) == {"1", "5", "10", "20", "40", "scaling"}
     assert all(r["ms_per_scene"] > 0 for k, r in report["prediction"].items() if k != "scaling")
     options = in_range["options"]
-    assert set(options) == set(bench.prediction.INFERENCE_OPTIONS) and in_range["agents"] == 20
+    assert set(options) == set(bench.prediction.QUICK_INFERENCE_OPTIONS)
+    assert in_range["agents"] == 20
     assert options["fp32"]["max_mean_diff_m"] == 0 and options["fp32"]["ratio_to_fp32"] == 1
     assert all(o["ms_per_scene"] > 0 and o["max_mean_diff_m"] < 1.0 for o in options.values())
     args = ["--data", str(dataset_dir), "--cvae", str(cvae), "--checkpoint", str(mp5)]
