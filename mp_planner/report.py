@@ -138,6 +138,14 @@ def bench_block(root: Path = ROOT) -> str:
         + " | ".join(f"{prediction[c]['ms_per_scene']:.1f}" for c in counts)
         + " |",
     ]
+    in_range = prediction.get("in_range", {}).get("options", {}).get("fp32")
+    if in_range:
+        lines += [
+            "",
+            f"Closed-loop predict (only the {prediction['in_range']['agents']} agents within "
+            f"{prediction['in_range']['radius_m']:g} m, one raster, as the MPC policy calls it): "
+            f"{in_range['ms_per_scene']:.1f} ms median.",
+        ]
     return "\n".join(lines)
 
 

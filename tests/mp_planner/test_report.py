@@ -102,13 +102,26 @@ def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
     piqp = {"plan_ms_median": 5.25, "plan_ms_p99": 9.6, "solve_ms_median": 2.5}
     bench = {
         "planner": {"merge": {"PIQP": piqp, "OSQP": {}}},
-        "prediction": {"10": {"ms_per_scene": 16.5}, "5": {"ms_per_scene": 12.25}, "scaling": {}},
+        "prediction": {
+            "10": {"ms_per_scene": 16.5},
+            "5": {"ms_per_scene": 12.25},
+            "scaling": {},
+            "in_range": {
+                "agents": 20,
+                "radius_m": 50.0,
+                "options": {"fp32": {"ms_per_scene": 8.6}},
+            },
+        },
     }
     (tmp_path / "docs" / "bench.json").write_text(json.dumps(bench))
     lines = report.bench_block(tmp_path).splitlines()
     assert "| plan median / p99 | 5.2 / 10 |" in lines and "| solve median | 2.50 |" in lines
     assert "| MultiPath predict, agents | 5 | 10 |" in lines  # ordered by count, not as text
     assert "| ms a scene | 12.2 | 16.5 |" in lines
+    assert lines[-1] == (
+        "Closed-loop predict (only the 20 agents within 50 m, one raster, as the MPC policy "
+        "calls it): 8.6 ms median."
+    )
 
 
 def _episode(policy: str, scenario: str, seed: int, outcome: str, progress: float) -> dict:
