@@ -131,7 +131,8 @@ def test_cli_prints_a_summary_and_rewrites_as_half(tmp_path, capsys):
 
 def test_every_shipped_checkpoint_loads_with_its_digest_and_names_its_kind():
     """Each file in mp_planner/checkpoints/ is ``<kind>.pt`` or ``<kind>_<tag>.pt`` of a model
-    kind, loads (its digest checked where it has one) and predicts 30 steps of 16 modes."""
+    kind, loads (its digest checked where it has one) and predicts 30 steps of 16 modes (one
+    for the regressions)."""
     from pathlib import Path
 
     from mp_planner.models.checkpoint import checkpoint_kind
@@ -142,7 +143,8 @@ def test_every_shipped_checkpoint_loads_with_its_digest_and_names_its_kind():
     for path in shipped:
         kind = checkpoint_kind(path)
         assert kind in MODEL_KINDS and path.stem.split("_")[0] == kind, path
-        net, _ = load_checkpoint(path, expect={"horizon": 30, "num_modes": 16})
+        modes = 1 if kind.startswith("regression") else 16
+        net, _ = load_checkpoint(path, expect={"horizon": 30, "num_modes": modes})
         assert all(p.dtype == torch.float32 for p in net.parameters())
         if path.name != "multipath.pt":  # the one file from before digests and float16
             payload = read_checkpoint(path)
