@@ -2,8 +2,9 @@
 
 Every model kind of :data:`~mp_planner.models.config.MODEL_KINDS` is a registered predictor
 name (``make_predictor("multipath")``) that loads ``checkpoint`` (default:
-``mp_planner/checkpoints/<kind>.pt``; only ``multipath`` ships with the package — train the
-others with ``python -m mp_planner.train``). The checkpoint's kind must match the name.
+``mp_planner/checkpoints/<kind>.pt``, where the package ships one — its README lists which;
+train the others with ``python -m mp_planner.train``). The checkpoint's kind must match the
+name.
 """
 
 from __future__ import annotations
