@@ -22,6 +22,8 @@ Every speed and scale claim of the product, measured in one run on the machine a
   process, on 2 local workers and as Ray tasks on a local 2-CPU head;
 - ``training`` (:mod:`.training`): training steps in process, and with ``--data`` one
   process against ``torchrun`` with two;
+- ``width`` (:mod:`.training`): the shipped config at ResNet width 16 and 32 (untrained):
+  parameters, training agent samples/s and closed-loop predict ms for 20 agents in range;
 - ``memory`` (:mod:`.memory`): peak resident memory of a 100-episode rollout and (with
   ``--data``) of one training epoch, each a child process;
 - ``soak`` (:mod:`.soak`): resident memory over 500 short episodes in one process (growth from

@@ -20,7 +20,7 @@ from mp_planner.bench.prediction import (
 from mp_planner.bench.rollouts import bench_rollouts
 from mp_planner.bench.sim import bench_collector, bench_env, bench_policy
 from mp_planner.bench.soak import soak
-from mp_planner.bench.training import bench_training, bench_training_scaling
+from mp_planner.bench.training import bench_training, bench_training_scaling, bench_width
 from mp_planner.cli import positive_float, positive_int
 from mp_planner.io import write_json_atomic
 
@@ -34,6 +34,7 @@ SECTIONS = (
     "collector",
     "rollouts",
     "training",
+    "width",
     "memory",
     "soak",
 )
@@ -189,6 +190,12 @@ def format_report(report: dict, policy: str) -> str:
                 f"{o['max_mean_diff_m']:.1e} m, max |Δπ| {o['max_prob_diff']:.1e}"
                 + (f"; compiled in {o['compile_seconds']:.0f} s" if "compile_seconds" in o else "")
             )
+    for width, r in report.get("width", {}).items():
+        lines.append(
+            f"width {width:>3}: {r['parameters']:,} parameters, "
+            f"{r['train_agent_samples_per_s']:.0f} training agent samples/s, closed-loop "
+            f"predict {r['predict_ms_20_in_range']:.1f} ms (20 agents in range)"
+        )
     sampling = report.get("sampling")
     if sampling and "skipped" not in sampling:
         curve = ", ".join(f"{c}: {v:.2f}" for c, v in sampling["cvae_curve"].items())
@@ -335,6 +342,8 @@ def main(argv: list[str] | None = None) -> int:
     if "rollouts" in sections:
         episodes, duration = (4, 4.0) if quick else (args.rollout_episodes, None)
         report["rollouts"] = bench_rollouts("intersection", args.policy, episodes, duration)
+    if "width" in sections:
+        report["width"] = bench_width(args.checkpoint, 3 if quick else 30, 2 if quick else 50)
     if "training" in sections:
         report["training"]["in_process"] = bench_training(args.checkpoint, 3 if quick else 30)
     if "training" in sections:

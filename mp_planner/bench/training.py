@@ -1,5 +1,5 @@
-"""Training throughput: in-process steps of the shipped config, and one process against
-``torchrun`` with two."""
+"""Training throughput: in-process steps of the shipped config, one process against
+``torchrun`` with two, and what a wider scene CNN costs."""
 
 from __future__ import annotations
 
@@ -110,4 +110,36 @@ def bench_training_scaling(data: str, steps: int, epoch: bool = False) -> dict[s
             run = run_job("mp_planner.train", _train_args(data, f"{tmp}/epoch.pt", None))
             out["epoch"] = {"peak_rss_mb": run["peak_rss_mb"], "wall_s": run["wall_s"]}
     out["ratio"] = out["2_process"]["agent_samples_per_s"] / out["1_process"]["agent_samples_per_s"]
+    return out
+
+
+def bench_width(
+    checkpoint: str | None, steps: int, scenes: int, widths: tuple[int, ...] = (16, 32)
+) -> dict[str, dict[str, float]]:
+    """What a wider scene CNN costs on this CPU: for each ResNet width, the shipped model's
+    config and anchors at that width (untrained: timing only), its parameter count, training
+    agent samples/s (:func:`bench_training`) and closed-loop predict ms for 20 agents in range
+    (:func:`~mp_planner.bench.prediction.bench_inference`, fp32, one thread)."""
+    from dataclasses import replace
+
+    from mp_planner.bench.prediction import bench_inference
+    from mp_planner.models.checkpoint import load_checkpoint, save_checkpoint
+    from mp_planner.models.network import PredictionNet, count_parameters
+    from mp_planner.predictors.learned import CHECKPOINT_DIR
+
+    shipped, _ = load_checkpoint(checkpoint or CHECKPOINT_DIR / "multipath.pt")
+    anchors = getattr(shipped.head, "anchors", None)
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for width in widths:
+            net = PredictionNet(replace(shipped.config, width=width), anchors)
+            path = save_checkpoint(f"{tmp}/w{width}.pt", net)
+            predict = bench_inference(str(path), scenes, options=("fp32",))
+            out[str(width)] = {
+                "parameters": count_parameters(net),
+                "train_agent_samples_per_s": bench_training(str(path), steps)[
+                    "agent_samples_per_s"
+                ],
+                "predict_ms_20_in_range": predict["options"]["fp32"]["ms_per_scene"],
+            }
     return out

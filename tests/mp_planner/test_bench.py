@@ -115,6 +115,12 @@ def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset
     assert in_range["agents"] == 20
     assert options["fp32"]["max_mean_diff_m"] == 0 and options["fp32"]["ratio_to_fp32"] == 1
     assert all(o["ms_per_scene"] > 0 and o["max_mean_diff_m"] < 1.0 for o in options.values())
+    assert bench.main([*common, "--checkpoint", str(mp), "--only", "width"]) == 0
+    widths = json.loads(out.read_text())["width"]
+    assert set(widths) == {"16", "32"}
+    assert widths["32"]["parameters"] > widths["16"]["parameters"]
+    assert all(r["train_agent_samples_per_s"] > 0 for r in widths.values())
+    assert all(r["predict_ms_20_in_range"] > 0 for r in widths.values())
     args = ["--data", str(dataset_dir), "--cvae", str(cvae), "--checkpoint", str(mp5)]
     assert bench.main([*common, *args, "--epoch", "--only", "sampling", "training"]) == 0
     report = json.loads(out.read_text())
