@@ -286,6 +286,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--data", required=True, help="dataset directory")
     parser.add_argument("--checkpoint", nargs="*", default=[], help="checkpoints to evaluate")
+    parser.add_argument(
+        "--raw-sigma",
+        action="store_true",
+        help="also evaluate each checkpoint that carries a fitted Σ scale without it "
+        "(the raw Σ the planner uses), as '<name> (raw Σ)'",
+    )
     parser.add_argument("--linear", action="store_true", help="add the Linear baseline")
     parser.add_argument(
         "--predictor", nargs="*", default=[], help="registered predictors by name (e.g. cv)"
@@ -343,7 +349,12 @@ def main(argv: list[str] | None = None) -> int:
                 f"{args.data} has H = {dataset.meta['history']}"
             )
         stem = Path(path).stem
-        methods[kind if stem == kind else f"{kind} ({stem})"] = predictor
+        name = kind if stem == kind else f"{kind} ({stem})"
+        methods[name] = predictor
+        if args.raw_sigma and predictor.sigma_scale:
+            methods[f"{name} (raw Σ)"] = PREDICTORS[kind](
+                checkpoint=path, horizon=horizon, include_ego=True, calibrated=False
+            )
     names = (["linear"] if args.linear else []) + list(args.predictor)
     for name in names:
         try:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -56,6 +58,16 @@ def test_the_fitted_scale_reproduces_the_nominal_coverage(dataset_dir, tmp_path,
     assert uncalibrated.sigma_scale == {}
     assert main([*argv, "--out", str(tmp_path / "again.pt")]) == 0
     assert read_checkpoint(tmp_path / "again.pt")["meta"]["sigma_scale"] == scale
+    # evaluate --raw-sigma tabulates both: the same means, other ellipses
+    from mp_planner.evaluate import main as evaluate_main
+
+    table = tmp_path / "both.json"
+    common = ["--data", str(dataset_dir), "--checkpoint", str(out), "--no-progress"]
+    assert evaluate_main([*common, "--raw-sigma", "--json", str(table)]) == 0
+    rows = json.loads(table.read_text())["methods"]
+    cal, raw_row = rows["multipath (calibrated)"], rows["multipath (calibrated) (raw Σ)"]
+    assert cal["pooled"]["ade"] == raw_row["pooled"]["ade"]
+    assert cal["pooled"]["in_2sigma"] != raw_row["pooled"]["in_2sigma"]
 
 
 def test_the_nearest_mode_fit_reproduces_the_nominal_coverage_of_the_nearest_mode(

@@ -151,6 +151,7 @@ def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
             "--no-progress",
             "--markdown",
             str(tmp_path / "table.md"),
+            "--raw-sigma",
         ]
     )
     assert code == 0 and (tmp_path / "step_error.png").stat().st_size > 0
@@ -162,6 +163,7 @@ def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
     assert results["multipath (mp)"]["checkpoint"] == str(tmp_path / "mp.pt")
     assert results["cv"]["predictor"] == "cv" and results["cv"]["checkpoint"] is None
     assert results["multipath (mp)"]["training"]["steps"] == 2 and results["cv"]["training"] is None
+    assert "multipath (mp) (raw Σ)" not in results  # no fitted scale: nothing to compare
     mp = results["multipath (mp)"]["per_scenario"]["merge"]
     assert mp["ll"] is not None and mp["min_ade_5"] is None  # K = 4 < 5: the cell stays empty
     assert results["linear"]["per_scenario"]["merge"]["ll"] is None  # no Σ, no likelihood
