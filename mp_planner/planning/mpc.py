@@ -132,6 +132,9 @@ class MpcConfig:
             ``PlanTelemetry.relieved_rows``). Otherwise a narrow tube that grazes even the
             stopped ego makes every plan soft, and a soft plan that keeps its speed costs
             little more than one that stops (measured in docs/closed_loop.md).
+        relief_min_speed: the relief applies only while the ego moves at least this fast,
+            m/s: from a standstill the quickest stop is standing where the ego is, and
+            relieving it makes waiting free wherever the ego stands.
         weights: cost weights and slack penalties.
         solver: ``"OSQP"`` (warm-started in place) or ``"PIQP"``.
         solver_settings: passed to the solver.
@@ -165,6 +168,7 @@ class MpcConfig:
     yield_gate: bool = False
     yield_clearance: float = 1.0
     passive_relief: bool = False
+    relief_min_speed: float = 0.0
     weights: TreeWeights = field(default_factory=TreeWeights)
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
@@ -651,7 +655,7 @@ class MpcPlanner:
         bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight - offset
         floor = bound - tight
         relieved = np.zeros(len(node), dtype=bool)
-        if cfg.passive_relief:
+        if cfg.passive_relief and float(nominals.states[0, 0, 3]) >= cfg.relief_min_speed:
             # where the quickest stop violates a row, the row is built again about the stop
             # (its separating line from there: at the nominal's it may be one that going on
             # satisfies), then capped at the stop's side of that line; where the stop itself

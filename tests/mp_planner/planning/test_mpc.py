@@ -421,6 +421,10 @@ def test_with_passive_relief_braking_needs_no_slack_and_is_still_what_the_ego_do
     np.testing.assert_allclose(plan.controls[0, 0], -step, atol=1e-3)  # brakes from the start
     assert (plan.branch_states[:, :, 0] - plan.states[0, 0] <= travel + 0.02).all()
     assert _min_gap(plan, (car, 0.0)) > 0.0
+    # below relief_min_speed the rows are the default's
+    slow = MpcPlanner(MpcConfig(passive_relief=True, relief_min_speed=16.0))
+    held = slow.plan(scene, prediction)
+    assert held.telemetry.relieved_rows == 0 and held.slack_used == default.slack_used
 
 
 def test_passive_relief_leaves_rows_that_braking_meets_as_they_are():
