@@ -150,16 +150,20 @@ if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
     def fails_on_seed_2(env, policy, seed, *args, **kwargs):
         if seed == int(os.environ["MP_PLANNER_TEST_FAIL_SEED"]):
             fault = os.environ.get("MP_PLANNER_TEST_FAULT")
-            if fault.startswith("kill"):  # SIGKILL this worker while the episode runs
+            if fault.startswith("kill"):  # SIGKILL this worker while it holds the episode
                 import signal
                 import threading
 
                 once = os.environ.get("MP_PLANNER_TEST_KILL_ONCE")
-                if once is None or not os.path.exists(once):
-                    if once is not None:
-                        open(once, "w").close()
-                    kill = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731
-                    threading.Timer(0.2, kill).start()
+                kill = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731
+                if once is not None and not os.path.exists(once):
+                    open(once, "w").close()
+                    # at once, not on a timer: a 2 s idm episode can end within the timer's
+                    # delay, and the kill then lands after the result (no broken pool) or
+                    # while the pool shuts down, which hung the suite
+                    kill()
+                elif once is None:  # every time: on a timer, so that the episode beside it
+                    threading.Timer(0.2, kill).start()  # can finish first (see the note)
             else:
                 raise {"interrupt": KeyboardInterrupt}.get(fault, RuntimeError)("injected fault")
         return real(env, policy, seed, *args, **kwargs)
