@@ -90,7 +90,10 @@ def test_a_checkpoint_of_another_kind_or_horizon_is_refused(checkpoint):
         make_predictor("multipath", checkpoint=checkpoint, horizon=30)
 
 
-def test_a_missing_default_checkpoint_says_how_to_train_one():
+def test_a_missing_default_checkpoint_says_how_to_train_one(tmp_path, monkeypatch):
+    from mp_planner.predictors import learned
+
+    monkeypatch.setattr(learned, "CHECKPOINT_DIR", tmp_path)  # a package that ships none
     with pytest.raises(FileNotFoundError, match=r"python -m mp_planner\.train --model regression"):
         make_predictor("regression")
 
