@@ -127,11 +127,11 @@ class MpcConfig:
             a terminal one) that the quickest stop the QP can plan — from where the ego
             stands, along the route, within the acceleration range and the jerk bound —
             violates is moved back to that stop's side of it (in both tiers), so that
-            braking never needs slack and slack is
-            paid only for going further towards an agent than braking would (counted:
-            ``PlanTelemetry.relieved_rows``). Otherwise a narrow tube that grazes even the
-            stopped ego makes every plan soft, and a soft plan that keeps its speed costs
-            little more than one that stops (measured in docs/closed_loop.md).
+            braking never needs slack and slack is paid only for going further towards an
+            agent than braking would (counted: ``PlanTelemetry.relieved_rows``). Otherwise a
+            narrow tube that grazes even the stopped ego makes every plan soft, and a soft
+            plan that keeps its speed costs little more than one that stops (measured in
+            docs/closed_loop.md).
         relief_min_speed: the relief applies only while the ego moves at least this fast,
             m/s: from a standstill the quickest stop is standing where the ego is, and
             relieving it makes waiting free wherever the ego stands.
@@ -294,7 +294,8 @@ class _Nominals:
     the ego can reach (``stop_high``; the secant's end), E = ``terminal_steps``; and the
     quickest stop the QP can plan (``relief_xy`` [N + 1, 2]: from the current speed and the
     last applied acceleration, within the acceleration range and the jerk bound, integrated
-    as the model does, along the route from where the ego stands: displacements from it)."""
+    as the model does, along the route from where the ego stands: displacements from it;
+    None where the relief is off or the ego slower than ``relief_min_speed``)."""
 
     states: np.ndarray
     controls: np.ndarray
@@ -303,7 +304,7 @@ class _Nominals:
     heading_spread: np.ndarray
     stop: np.ndarray
     stop_high: np.ndarray
-    relief_xy: np.ndarray
+    relief_xy: np.ndarray | None
 
 
 @dataclass(frozen=True)
@@ -417,9 +418,12 @@ class MpcPlanner:
                 states[:, 1:, 2] = planned[:, 1:]
             spread = np.abs(wrap_angle(planned - states[..., 2]))
             spread[:, 0] = 0.0  # the current heading is exact
-        travel = self._quickest_stop(v0, float(self.u_applied[0]))
-        ends, _ = interpolate_polyline(route.points, s0 + travel)
-        relief = ends - ends[0]
+        relief = None  # only the relief reads it: no work on the default path
+        if cfg.passive_relief and v0 >= cfg.relief_min_speed:
+            ends, _ = interpolate_polyline(
+                route.points, s0 + self._quickest_stop(v0, float(self.u_applied[0]))
+            )
+            relief = ends - ends[0]
         return _Nominals(states, controls, s, brake_xy - x0[:2], spread, stop, stop_high, relief)
 
     def _quickest_stop(self, v0: float, a_prev: float) -> np.ndarray:
@@ -655,7 +659,7 @@ class MpcPlanner:
         bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight - offset
         floor = bound - tight
         relieved = np.zeros(len(node), dtype=bool)
-        if cfg.passive_relief and float(nominals.states[0, 0, 3]) >= cfg.relief_min_speed:
+        if nominals.relief_xy is not None:
             # where the quickest stop violates a row, the row is built again about the stop
             # (its separating line from there: at the nominal's it may be one that going on
             # satisfies), then capped at the stop's side of that line; where the stop itself
