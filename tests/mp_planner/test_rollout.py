@@ -148,7 +148,9 @@ if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
     real = episode.run_episode
 
     def fails_on_seed_2(env, policy, seed, *args, **kwargs):
-        if seed == int(os.environ["MP_PLANNER_TEST_FAIL_SEED"]):
+        # read at each call: a rerun that unsets it must run clean, also in a pool forked
+        # from this (already planted) process
+        if seed == int(os.environ.get("MP_PLANNER_TEST_FAIL_SEED", -1)):
             fault = os.environ.get("MP_PLANNER_TEST_FAULT")
             if fault.startswith("kill"):  # SIGKILL this worker while it holds the episode
                 import signal
