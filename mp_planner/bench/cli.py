@@ -217,9 +217,9 @@ def format_report(report: dict, policy: str) -> str:
     elif sampling:
         lines.append(f"\nsampling: skipped ({sampling['skipped']})")
     if report.get("planner"):
-        w = (13, 7, 10, 9, 11, 10, 8, 10)
+        w = (13, 15, 10, 9, 11, 10, 8, 10)
         lines.append("")
-        head = ("scenario", "solver", "plan ms", "plan p99", "solve ms", "solve p99", "failed")
+        head = ("scenario", "solver path", "plan ms", "plan p99", "solve ms", "solve p99", "failed")
         lines.append(_row((*head, "gap m p99"), w))
         for name, paths in report["planner"].items():
             for solver, r in paths.items():

@@ -18,8 +18,15 @@ import numpy as np
 
 import envs
 
-SOLVER_PATHS = ("PIQP", "OSQP")
-"""PIQP (the default, interior point) and OSQP (ADMM, warm-started), both updated in place."""
+SOLVER_PATHS = {
+    "PIQP": {"solver": "PIQP", "compact_rows": False},
+    "PIQP compact": {"solver": "PIQP", "compact_rows": True},
+    "OSQP": {"solver": "OSQP", "compact_rows": False},
+}
+"""Each path's planner options: PIQP (the default, interior point), the same on only as many
+rows a node as the step uses (``compact_rows``), and OSQP (ADMM, warm-started); all updated
+in place. The path whose options the policy's match is its own; the others plan in its
+shadow."""
 
 
 def bench_solvers(
@@ -33,10 +40,21 @@ def bench_solvers(
     env = envs.make(scenario)
     policy = make_policy(policy_name)
     policy.bind_env(env)
-    main_solver = policy.config.solver
+    main_solver = next(
+        (
+            name
+            for name, options in SOLVER_PATHS.items()
+            if all(getattr(policy.config, key) == value for key, value in options.items())
+        ),
+        None,
+    )
+    if main_solver is None:
+        raise ValueError(
+            f"policy {policy_name!r} plans on none of the benchmarked solver paths {SOLVER_PATHS}"
+        )
     shadows = {
-        name: MpcPlanner(replace(policy.config, solver=name))
-        for name in SOLVER_PATHS
+        name: MpcPlanner(replace(policy.config, **options))
+        for name, options in SOLVER_PATHS.items()
         if name != main_solver
     }
     names = (main_solver, *shadows)

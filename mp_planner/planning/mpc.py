@@ -138,6 +138,9 @@ class MpcConfig:
         weights: cost weights and slack penalties.
         solver: ``"OSQP"`` (warm-started in place) or ``"PIQP"``.
         solver_settings: passed to the solver.
+        compact_rows: solve each step's QP on a copy with only as many rows a node as the
+            step uses (:class:`~.tree_qp.TreeQp`'s ``compact``): the same problem, fewer
+            inactive rows for the solver.
     """
 
     horizon: int = 15
@@ -172,6 +175,7 @@ class MpcConfig:
     weights: TreeWeights = field(default_factory=TreeWeights)
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
+    compact_rows: bool = False
 
 
 SINGLE = {"branches": 1, "commit_steps": 15}
@@ -347,6 +351,7 @@ class MpcPlanner:
             cfg.solver_settings,
             cfg.overlap_tier,
             speed_rows=cfg.terminal_steps > 0,
+            compact=cfg.compact_rows,
         )
         self._paths = np.stack([self.shape.path(b) for b in range(cfg.branches)])  # [B, N]
         self._node_branch = np.full(self.shape.nodes, -1)  # −1: trunk

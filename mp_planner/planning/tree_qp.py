@@ -42,13 +42,21 @@ The pattern (which entries of P and of the constraint matrix may be non-zero) ne
 inactive collision rows keep their entries with value 0 and bound −∞. Each step fills one
 value array per matrix in a fixed order (:class:`_Pattern`) and the solver is updated in place
 (OSQP warm-started from its last solution).
+
+Compact rows (``compact=True``). An inactive row still costs an interior-point solver a slack,
+a multiplier and a row of its KKT system, and most steps use few of the R rows a node has (a
+highway step with three agents: 3 of 20). Such a QP packs each node's active rows first and
+solves the same problem on a copy of the QP built with the smallest of
+:data:`ROW_CAPACITIES` rows a node that holds them, each copy built once and updated in place
+like this one. The dropped rows were inactive, so the problem is the same (the solution
+agrees to the solver's tolerance; a test checks it).
 """
 
 from __future__ import annotations
 
 import importlib
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -57,6 +65,8 @@ SOLVERS = ("OSQP", "PIQP")
 INF = np.inf
 MIN_PLANNED_SPEED = 0.0  # [m/s] the plan never reverses
 INACTIVE_BOUND = -1.0e3  # [m] bound of an unused collision row (0 + s ≥ −1e3 always holds)
+ROW_CAPACITIES = (4, 8, 12)
+"""Rows a node of the smaller QPs that a ``compact`` QP solves on (its own R beyond them)."""
 
 
 class _Pattern:
@@ -243,6 +253,8 @@ class TreeQp:
             ignored and the QP is the one-tier problem.
         speed_rows: give every collision row an entry for its node's speed (``row_speed``);
             without it a ``row_speed`` is refused.
+        compact: solve each step on the smallest copy of this QP whose rows a node hold the
+            step's active rows (see the module docstring).
     """
 
     def __init__(
@@ -254,6 +266,7 @@ class TreeQp:
         settings: dict | None = None,
         overlap: bool = False,
         speed_rows: bool = False,
+        compact: bool = False,
     ) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"unknown QP solver {solver!r}; choose from {SOLVERS}")
@@ -261,6 +274,8 @@ class TreeQp:
         self.settings = dict(settings or {})
         self.overlap = overlap
         self.speed_rows = speed_rows
+        self.compact = compact
+        self._smaller: dict[int, TreeQp] = {}  # rows a node -> the copy solved on (compact)
         v, r = shape.nodes, shape.rows
         self.tiers = 2 if overlap else 1
         self.parent = shape.parents()
@@ -281,6 +296,8 @@ class TreeQp:
         self._solver = None  # PIQP's instance
         self._osqp = None  # OSQP's: the solver, or PIQP's second chance
         self.last: TreeSolution | None = None
+        for smaller in self._smaller.values():
+            smaller.reset()
 
     # -- patterns ----------------------------------------------------------------------------
 
@@ -488,6 +505,11 @@ class TreeQp:
         floors = data.row_floors
         if floors is not None and (np.isnan(floors).any() or np.isposinf(floors).any()):
             raise ValueError("MPC overlap bounds hold NaN or +inf")
+        if self.compact:
+            packed, rows = self._packed(data)
+            if rows < self.shape.rows:
+                self.last = self._smaller_qp(rows).solve(packed)
+                return self.last
         start = time.perf_counter()
         p_vals, q = self._cost(data)
         b_eq, eq_vals, ineq_vals, lower, upper, x_lo, x_hi = self._constraints(data)
@@ -518,6 +540,48 @@ class TreeQp:
             cost=cost,
         )
         return self.last
+
+    def _packed(self, d: TreeData) -> tuple[TreeData, int]:
+        """``d`` with each node's active rows (a finite bound in either tier) first, cut to
+        the smallest capacity that holds the busiest node's; and that capacity (R: none
+        smaller holds them)."""
+        active = d.row_bounds > INACTIVE_BOUND
+        if d.row_floors is not None and self.overlap:
+            active |= d.row_floors > INACTIVE_BOUND
+        busiest = int(active.sum(axis=1).max())
+        fits = [c for c in ROW_CAPACITIES if busiest <= c < self.shape.rows]
+        if not fits:
+            return d, self.shape.rows
+        rows = fits[0]
+        order = np.argsort(~active, axis=1, kind="stable")[:, :rows]  # active first, in order
+
+        def cut(values):
+            if values is None:
+                return None
+            return np.take_along_axis(values, order[..., None] if values.ndim == 3 else order, 1)
+
+        packed = replace(
+            d,
+            row_normals=cut(d.row_normals),
+            row_bounds=cut(d.row_bounds),
+            row_floors=cut(d.row_floors),
+            row_speed=cut(d.row_speed),
+        )
+        return packed, rows
+
+    def _smaller_qp(self, rows: int) -> TreeQp:
+        if rows not in self._smaller:
+            sh = self.shape
+            self._smaller[rows] = TreeQp(
+                TreeShape(sh.horizon, sh.commit, sh.branches, rows),
+                self.weights,
+                self.limits,
+                self.solver_name,
+                self.settings,
+                self.overlap,
+                self.speed_rows,
+            )
+        return self._smaller[rows]
 
     def _solve_osqp(self, p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi):
         import osqp

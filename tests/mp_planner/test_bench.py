@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from mp_planner import bench
+from mp_planner.bench.planner import SOLVER_PATHS
 from mp_planner.bench.prediction import _min_ade_curve, samples_to_match
 
 
@@ -30,7 +31,7 @@ def test_bench_quick_writes_every_figure(tmp_path):
         assert figures["predict_ms_median"] > 0 and figures["plan_ms_median"] > 0
     assert set(report["planner"]) == scenarios
     for paths in report["planner"].values():
-        assert set(paths) == {"PIQP", "OSQP"}
+        assert set(paths) == set(SOLVER_PATHS)
         for solver, r in paths.items():
             assert 0 < r["solve_ms_median"] <= r["solve_ms_p99"]
             assert r["solve_ms_median"] < r["plan_ms_median"]  # plan = rows + tree + solve

@@ -94,11 +94,15 @@ def _assert_agrees_with_cvxpy(qp: TreeQp, d):
     return got
 
 
-@pytest.mark.parametrize("solver, overlap", [("PIQP", False), ("PIQP", True), ("OSQP", True)])
-def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver, overlap):
+@pytest.mark.parametrize(
+    "solver, overlap, compact",
+    [("PIQP", False, False), ("PIQP", True, False), ("OSQP", True, False), ("PIQP", True, True)],
+)
+def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver, overlap, compact):
     planner, problems = recorded
     settings = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 100000} if solver == "OSQP" else {}
-    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, solver, settings, overlap)
+    weights, limits = planner.qp.weights, planner.qp.limits
+    qp = TreeQp(planner.shape, weights, limits, solver, settings, overlap, compact=compact)
     assert any(np.isfinite(d.row_bounds).any() for d in problems)  # agents were in the rows
     for d in problems[::3]:  # one solver instance, updated in place from problem to problem
         _assert_agrees_with_cvxpy(qp, d)
@@ -140,6 +144,33 @@ def test_rows_with_a_speed_coefficient_agree_with_cvxpy(recorded, overlap):
     plain = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
     with pytest.raises(ValueError, match="speed_rows"):
         plain.solve(walled)
+
+
+def test_a_compact_qp_solves_the_same_problem_on_as_few_rows_as_the_step_uses(recorded):
+    """Each recorded step on the full pattern and on the compact one: the same plan, and the
+    compact one solved the steps whose nodes use few rows on a smaller copy."""
+    from dataclasses import replace
+
+    planner, problems = recorded
+    full = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
+    compact = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP", compact=True)
+    # one step with an active row in the last slot only (as the hold row is placed)
+    d = problems[-1]
+    normals, bounds = np.zeros_like(d.row_normals), np.full(d.row_bounds.shape, -np.inf)
+    normals[:, -1] = -np.array([np.cos(d.x0[2]), np.sin(d.x0[2])])
+    bounds[:, -1] = -(d.x0[3] * 1.5 + 2.0)  # a wall the ego reaches within the horizon
+    walled = replace(d, row_normals=normals, row_bounds=bounds, row_floors=bounds.copy())
+    for d in [*problems, walled]:
+        a, b = full.solve(d), compact.solve(d)
+        assert a.status == b.status == "solved"
+        on = d.weight >= 0.01
+        np.testing.assert_allclose(b.states[on], a.states[on], atol=2e-3)
+        np.testing.assert_allclose(b.controls[on], a.controls[on], atol=2e-3)
+        np.testing.assert_allclose(b.slack[on], a.slack[on], atol=2e-3)
+    assert compact._smaller and min(compact._smaller) < planner.shape.rows
+    # the wall (the last step's) binds: the plan runs up to it, so the packed row was kept
+    reach = float((a.states[:, :2] @ -normals[0, -1]).max())
+    assert abs(reach - (-bounds[0, -1])) < 0.5
 
 
 def test_a_branch_that_is_infeasible_alone_does_not_make_the_step_infeasible(recorded):
