@@ -202,21 +202,29 @@ def format_category_table(results: dict[str, dict], key: str = "min_ade_5") -> s
 
 
 def plot_step_error(results: dict[str, dict], path: Path, dt: float) -> Path:
+    from matplotlib import colormaps
+
     from mp_planner.viz import new_figure, save_figure
 
     scenarios = list(next(iter(results.values()))["step_error"])
-    fig = new_figure(figsize=(4 * len(scenarios), 3.2))
+    fig = new_figure(figsize=(4 * len(scenarios) + 2.5, 3.2))
     axes = fig.subplots(1, len(scenarios), squeeze=False)
+    # a colour each (tab20: the default cycle repeats after 10, and the table has more
+    # methods), dashed for the fixed baselines so that the learned ones stand out
+    palette = colormaps["tab20"]
     for ax, sc in zip(axes[0], scenarios, strict=True):
-        for name, res in results.items():
+        for i, (name, res) in enumerate(results.items()):
             err = res["step_error"][sc]
-            ax.plot(dt * np.arange(1, len(err) + 1), err, label=name)
+            style = "--" if name in ("cv", "linear") else "-"
+            color = palette(i % palette.N)
+            ax.plot(dt * np.arange(1, len(err) + 1), err, style, color=color, label=name)
         ax.set_title(sc)
         ax.set_xlabel("look-ahead (s)")
         ax.set_ylabel("error of the most likely mode (m)")
         ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0, 1 - 2.5 / (4 * len(scenarios) + 2.5), 1))
+    fig.legend(handles, labels, loc="center right", fontsize=7)
     return save_figure(fig, path)
 
 

@@ -58,6 +58,7 @@ PREDICTION_METHODS = (
     "multipath",
     "multipath (multipath_v2)",
     "multipath (multipath_paper_anchors)",
+    "multipath-mu",
     "min-of-k",
     "min-of-k-mu",
     "cvae",

@@ -5,6 +5,7 @@ import torch
 from mp_planner.data.storage import load_dataset
 from mp_planner.data.windows import collate_windows, window_item
 from mp_planner.models.checkpoint import save_checkpoint
+from mp_planner.models.config import MODEL_KINDS
 from mp_planner.models.network import PredictionNet
 from mp_planner.models.outputs import mixture
 from mp_planner.predictors import make_predictor
@@ -79,6 +80,19 @@ def test_a_scene_at_another_step_than_the_training_datas_is_refused(dataset_dir,
 
 def test_the_shipped_checkpoint_records_its_step():
     assert make_predictor("multipath").dt == 0.2
+
+
+@pytest.mark.parametrize("kind", MODEL_KINDS)
+def test_every_model_kind_ships_a_checkpoint_that_predicts_a_scene(kind, dataset_dir):
+    """So that every ``mpc-<kind>`` policy drives on a fresh clone: the package's own
+    checkpoint loads (its kind and weights checked), predicts a dataset scene, and its
+    test-split evaluation ships beside it."""
+    from mp_planner.predictors import learned
+
+    predictor = make_predictor(kind)
+    pred = predictor.predict(load_dataset(dataset_dir).scene("train", 5)).validate()
+    assert predictor.config.kind == kind and np.isfinite(pred.means).all()
+    assert (learned.CHECKPOINT_DIR / f"{kind}_eval.json").is_file()
 
 
 def test_a_checkpoint_of_another_kind_or_horizon_is_refused(checkpoint):
