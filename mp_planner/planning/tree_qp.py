@@ -507,9 +507,13 @@ class TreeQp:
             raise ValueError("MPC overlap bounds hold NaN or +inf")
         if self.compact:
             packed, rows = self._packed(data)
-            if rows < self.shape.rows:
-                self.last = self._smaller_qp(rows).solve(packed)
+            if rows < self.shape.rows:  # the packed copy holds rows checked above
+                self.last = self._smaller_qp(rows)._solve_checked(packed)
                 return self.last
+        return self._solve_checked(data)
+
+    def _solve_checked(self, data: TreeData) -> TreeSolution:
+        """:meth:`solve` on data already checked."""
         start = time.perf_counter()
         p_vals, q = self._cost(data)
         b_eq, eq_vals, ineq_vals, lower, upper, x_lo, x_hi = self._constraints(data)

@@ -165,7 +165,7 @@ if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
                     # while the pool shuts down, which hung the suite
                     kill()
                 elif once is None:  # every time: on a timer, so that the episode beside it
-                    threading.Timer(0.2, kill).start()  # can finish first (see the note)
+                    threading.Timer(0.2, kill).start()  # can finish first
             else:
                 raise {"interrupt": KeyboardInterrupt}.get(fault, RuntimeError)("injected fault")
         return real(env, policy, seed, *args, **kwargs)
