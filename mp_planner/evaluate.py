@@ -207,7 +207,9 @@ def plot_step_error(results: dict[str, dict], path: Path, dt: float) -> Path:
     from mp_planner.viz import new_figure, save_figure
 
     scenarios = list(next(iter(results.values()))["step_error"])
-    fig = new_figure(figsize=(4 * len(scenarios) + 2.5, 3.2))
+    legend_in = 2.5  # [in] the column the legend takes beside the plots
+    width = 4 * len(scenarios) + legend_in
+    fig = new_figure(figsize=(width, 3.2))
     axes = fig.subplots(1, len(scenarios), squeeze=False)
     # a colour each (tab20: the default cycle repeats after 10, and the table has more
     # methods), dashed for the fixed baselines so that the learned ones stand out
@@ -223,7 +225,7 @@ def plot_step_error(results: dict[str, dict], path: Path, dt: float) -> Path:
         ax.set_ylabel("error of the most likely mode (m)")
         ax.grid(alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.tight_layout(rect=(0, 0, 1 - 2.5 / (4 * len(scenarios) + 2.5), 1))
+    fig.tight_layout(rect=(0, 0, 1 - legend_in / width, 1))
     fig.legend(handles, labels, loc="center right", fontsize=7)
     return save_figure(fig, path)
 
