@@ -21,8 +21,19 @@ from policies import make_policy
 DATA = Path(__file__).parent.parent / "data"
 RUNS = {
     "mpc-cv": (DATA / "mpc_cv_intersection_seed3.json", 3, 15),
-    "mpc-multipath": (DATA / "mpc_multipath_intersection_seed3.json", 3, 20),
+    "mpc-multipath": (DATA / "mpc_multipath_intersection_seed3_{isa}.json", 3, 20),
 }
+"""Reference file, seed, steps. ``{isa}``: one reference per torch CPU kernel path
+(``torch.backends.cpu.get_cpu_capability()``, lower case): the network's predictions differ in
+their last bits between the AVX2 and AVX-512 kernels, and the closed loop carries that to
+0.5 m of the ego's position within 20 steps (measured: the AVX-512 reference against an AVX2
+AMD EPYC). ``mpc-cv`` runs no network and shares one reference."""
+
+
+def _reference(template: Path) -> Path:
+    import torch
+
+    return Path(str(template).format(isa=torch.backends.cpu.get_cpu_capability().lower()))
 
 
 def _run(name: str, seed: int, steps: int) -> dict[str, list]:
@@ -46,10 +57,13 @@ def _run(name: str, seed: int, steps: int) -> dict[str, list]:
 
 @pytest.mark.parametrize("name", sorted(RUNS))
 def test_closed_loop_matches_the_committed_reference(name):
-    path, seed, steps = RUNS[name]
+    template, seed, steps = RUNS[name]
+    path = _reference(template)
     run = _run(name, seed, steps)
     if os.environ.get("MP_PLANNER_REGENERATE"):
         path.write_text(json.dumps(run, indent=1) + "\n")
+    if not path.exists():
+        pytest.skip(f"no reference for this CPU's torch kernels: {path.name} (regenerate, above)")
     reference = json.loads(path.read_text())
     got, want = np.array(run["ego_states"]), np.array(reference["ego_states"])
     np.testing.assert_allclose(got[:, :2], want[:, :2], atol=0.05)  # x, y [m]
