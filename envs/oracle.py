@@ -44,34 +44,61 @@ class OraclePredictor(Predictor):
         self.ego_controls = np.asarray(controls, dtype=float)
 
     def _actions(self) -> np.ndarray:
-        """[T, 2] ContinuousActions in [-1, 1] for the copy's ego."""
-        actions = np.zeros((self.horizon, 2))
-        if self.ego_controls is not None:
-            # the plan starts at the step being taken now; the copy starts after it
-            planned = self.ego_controls[1 : 1 + self.horizon]
-            d = self.env.dynamics
-            actions[: len(planned)] = planned / np.array([d.max_acceleration, d.max_steering])
-            if len(planned):
-                actions[len(planned) :] = actions[len(planned) - 1]
+        """[T, 2] ContinuousActions in [-1, 1] for the copy's ego: the latest plan's."""
+        if self.ego_controls is None:
+            return np.zeros((self.horizon, 2))
+        # the plan starts at the step being taken now; the copy starts after it
+        return self._to_actions(self.ego_controls[1:], self.horizon)
+
+    def _to_actions(self, controls: np.ndarray, steps: int) -> np.ndarray:
+        """[steps, 2] ContinuousActions from controls [M, 2] (a [m/s²], δ [rad]), the last
+        one held beyond M (zero when M = 0)."""
+        actions = np.zeros((steps, 2))
+        planned = np.asarray(controls, dtype=float)[:steps]
+        d = self.env.dynamics
+        actions[: len(planned)] = planned / np.array([d.max_acceleration, d.max_steering])
+        if len(planned):
+            actions[len(planned) :] = actions[len(planned) - 1]
         return np.clip(actions, -1.0, 1.0)
 
-    def predict(self, scene: Scene) -> Prediction:
+    def _simulate(self, scene: Scene, actions: np.ndarray) -> tuple[np.ndarray, int | None]:
+        """Steps a copy of the simulator with the ego applying ``actions`` [T, 2]: the
+        positions [A, T, 2] of the scene's predicted agents after each step, and the first
+        step (0-based) at which the copy's ego collided or left the road (None: neither)."""
         env = self.env
         memo: dict[int, object] = {}
         with traffic_profile(env.spec_.traffic):
             sim = copy.deepcopy(env.sim, memo)
         ids = {env.tracks.track_id(v): memo[id(v)] for v in env.sim.road.vehicles}
         idx = self.agent_indices(scene)
-        wanted = [int(t) for t in scene.track_ids[idx]]
-        copies = [ids[t] for t in wanted]
-        means = np.zeros((len(idx), self.horizon, 2))
+        copies = [ids[int(t)] for t in scene.track_ids[idx]]
+        means = np.zeros((len(idx), len(actions), 2))
         last = np.array([v.position for v in copies]).reshape(-1, 2)
-        for k, action in enumerate(self._actions()):
+        crashed = None
+        for k, action in enumerate(actions):
             with traffic_profile(env.spec_.traffic):
                 sim.step(action)
+            if crashed is None and (sim.vehicle.crashed or not sim.vehicle.on_road):
+                crashed = k
             alive = {id(v) for v in sim.road.vehicles}
             for a, vehicle in enumerate(copies):
                 if id(vehicle) in alive:
                     last[a] = vehicle.position
             means[:, k] = last
+        return means, crashed
+
+    def predict(self, scene: Scene) -> Prediction:
+        idx = self.agent_indices(scene)
+        means, _ = self._simulate(scene, self._actions())
         return Prediction.deterministic(scene.track_ids[idx], means, scene.dt)
+
+    def answer(
+        self, scene: Scene, controls: np.ndarray, steps: int | None = None
+    ) -> tuple[Prediction, int | None]:
+        """Traffic answering the ego driving ``controls`` [M, 2] from now (a plan made at this
+        step: its first control is the one applied now; the last one held beyond M), over
+        ``steps`` (default: the horizon): the prediction, and the first step (0-based) at
+        which the ego collides or leaves the road in the copy (None: neither)."""
+        idx = self.agent_indices(scene)
+        means, crashed = self._simulate(scene, self._to_actions(controls, steps or self.horizon))
+        return Prediction.deterministic(scene.track_ids[idx], means, scene.dt), crashed

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import envs
+from mp_planner.prediction import Prediction
 from mp_planner.predictors.constant_velocity import ConstantVelocityPredictor
-from policies.mpc import MpcPolicy
+from policies.mpc import MpcOracleInteractivePolicy, MpcPolicy
 
 
 class _NanAfter(ConstantVelocityPredictor):
@@ -124,3 +125,72 @@ def test_bad_planner_options_name_the_option_and_what_is_allowed(spec, message):
 
     with pytest.raises(ValueError, match=re.escape(message)):
         parse_policy_spec(spec)
+
+
+class _StandingCarOracle:
+    """An oracle stand-in: a car standing 12 m ahead of the ego; every answer to a proposal
+    ends in a collision at step ``crash`` (None: never)."""
+
+    name, radius = "standing-car", None
+
+    def __init__(self, crash):
+        self.crash, self.horizon, self.asked = crash, 20, []
+
+    def reset(self, scene):
+        pass
+
+    def observe_plan(self, controls):
+        pass
+
+    def predict(self, scene):
+        ego = scene.ego_index
+        ahead = scene.current_xy[ego] + 12.0 * np.array(
+            [np.cos(scene.heading[ego, -1]), np.sin(scene.heading[ego, -1])]
+        )
+        means = np.broadcast_to(ahead, (1, self.horizon, 2)).copy()
+        return Prediction.deterministic(np.array([999]), means, scene.dt)
+
+    def answer(self, scene, controls, steps=None):
+        self.asked.append(steps)
+        return self.predict(scene), self.crash
+
+
+@pytest.mark.parametrize(
+    ("crash", "choice", "asked"),
+    [
+        # free is checked over the horizon and the tail
+        (None, "free", [20]),
+        # go, planned against the same standing car, travels no farther than the plan: not
+        # checked
+        (3, "plan", [20]),
+    ],
+)
+def test_the_interactive_oracle_drives_a_proposal_only_if_its_simulation_has_no_collision(
+    crash, choice, asked
+):
+    env = envs.make("intersection")
+    obs, _ = env.reset(seed=3)
+    oracle = _StandingCarOracle(crash)
+    policy = MpcOracleInteractivePolicy(oracle)
+    policy.reset(obs, env.road_map)
+    policy.act(obs)
+    assert policy.went == [choice]
+    assert oracle.asked == asked
+    # the free drive plans as if alone: no rows; the oracle's plan has the standing car's
+    assert (policy.last_plan.rows is None) == (choice == "free")
+
+
+def test_the_interactive_oracle_continues_every_planner_from_the_plan_it_drives():
+    from policies import make_policy
+
+    env = envs.make("intersection")
+    obs, _ = env.reset(seed=20001)
+    policy = make_policy("mpc-oracle-interactive")
+    policy.bind_env(env)
+    policy.reset(obs, env.road_map)
+    for _ in range(6):
+        obs, *_ = env.step(policy.act(obs))
+        for planner in (policy.planner, policy.free, policy.going):
+            assert planner.previous is policy.last_plan
+            np.testing.assert_array_equal(planner.u_applied, policy.last_plan.controls[0])
+    assert len(policy.went) == 6
