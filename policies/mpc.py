@@ -330,14 +330,10 @@ class MpcOracleInteractivePolicy(MpcOraclePolicy):
         return chosen, world
 
 
-COMMIT_MIN_STEPS = 1
-"""Checked controls a committed plan must still have to be driven on."""
-
-
 def _rest(plan: Plan) -> Plan | None:
-    """``plan`` one step on (its first state and control dropped); None
-    when fewer than ``COMMIT_MIN_STEPS`` of its controls remain."""
-    if len(plan.controls) <= COMMIT_MIN_STEPS:
+    """``plan`` one step on (its first state and control dropped); None when that leaves no
+    control."""
+    if len(plan.controls) <= 1:
         return None
     return replace(
         plan,

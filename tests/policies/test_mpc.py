@@ -180,6 +180,21 @@ def test_the_interactive_oracle_drives_a_proposal_only_if_its_simulation_has_no_
     assert (policy.last_plan.rows is None) == (choice == "free")
 
 
+def test_the_interactive_oracle_drives_on_the_checked_controls_it_committed_to():
+    env = envs.make("intersection")
+    obs, _ = env.reset(seed=3)
+    oracle = _StandingCarOracle(None)
+    policy = MpcOracleInteractivePolicy(oracle)
+    policy.reset(obs, env.road_map)
+    obs, *_ = env.step(policy.act(obs))
+    free = policy.last_plan
+    answers = iter([5, None])  # the fresh free plan collides now, the rest of the old one not
+    oracle.answer = lambda scene, controls, steps=None: (oracle.predict(scene), next(answers))
+    policy.act(obs)
+    assert policy.went == ["free", "commit"]
+    np.testing.assert_array_equal(policy.last_plan.controls, free.controls[1:])
+
+
 def test_the_interactive_oracle_continues_every_planner_from_the_plan_it_drives():
     from policies import make_policy
 
