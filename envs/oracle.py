@@ -61,10 +61,11 @@ class OraclePredictor(Predictor):
             actions[len(planned) :] = actions[len(planned) - 1]
         return np.clip(actions, -1.0, 1.0)
 
-    def _simulate(self, scene: Scene, actions: np.ndarray) -> tuple[np.ndarray, int | None]:
+    def _simulate(self, scene: Scene, actions: np.ndarray) -> tuple[Prediction, int | None]:
         """Steps a copy of the simulator with the ego applying ``actions`` [T, 2]: the
-        positions [A, T, 2] of the scene's predicted agents after each step, and the first
-        step (0-based) at which the copy's ego collided or left the road (None: neither)."""
+        positions of the scene's predicted agents after each step (K = 1, Σ = 0), and the
+        first step (0-based) at which the copy's ego collided or left the road (None:
+        neither)."""
         env = self.env
         memo: dict[int, object] = {}
         with traffic_profile(env.spec_.traffic):
@@ -85,12 +86,10 @@ class OraclePredictor(Predictor):
                 if id(vehicle) in alive:
                     last[a] = vehicle.position
             means[:, k] = last
-        return means, crashed
+        return Prediction.deterministic(scene.track_ids[idx], means, scene.dt), crashed
 
     def predict(self, scene: Scene) -> Prediction:
-        idx = self.agent_indices(scene)
-        means, _ = self._simulate(scene, self._actions())
-        return Prediction.deterministic(scene.track_ids[idx], means, scene.dt)
+        return self._simulate(scene, self._actions())[0]
 
     def answer(
         self, scene: Scene, controls: np.ndarray, steps: int | None = None
@@ -99,6 +98,4 @@ class OraclePredictor(Predictor):
         step: its first control is the one applied now; the last one held beyond M), over
         ``steps`` (default: the horizon): the prediction, and the first step (0-based) at
         which the ego collides or leaves the road in the copy (None: neither)."""
-        idx = self.agent_indices(scene)
-        means, crashed = self._simulate(scene, self._to_actions(controls, steps or self.horizon))
-        return Prediction.deterministic(scene.track_ids[idx], means, scene.dt), crashed
+        return self._simulate(scene, self._to_actions(controls, steps or self.horizon))

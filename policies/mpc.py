@@ -325,14 +325,14 @@ class MpcOracleInteractivePolicy(MpcOraclePolicy):
         self.went.append(choice)
         self.committed = chosen if choice in ("free", "commit") else None
         for planner in (self.planner, self.free, self.going):  # all continue from what is driven
-            planner.previous = None if chosen.fallback or choice == "commit" else chosen
+            planner.previous = None if chosen.fallback else chosen
             planner.u_applied = chosen.controls[0].copy()
         return chosen, world
 
 
 def _rest(plan: Plan) -> Plan | None:
     """``plan`` one step on (its first state and control dropped); None when that leaves no
-    control."""
+    control. Without branches: a planner continuing from it lays fresh nominals."""
     if len(plan.controls) <= 1:
         return None
     return replace(

@@ -11,6 +11,7 @@ import pytest
 import envs
 from mp_planner.prediction import Prediction
 from mp_planner.predictors.constant_velocity import ConstantVelocityPredictor
+from policies import make_policy
 from policies.mpc import MpcOracleInteractivePolicy, MpcPolicy
 
 
@@ -196,8 +197,6 @@ def test_the_interactive_oracle_drives_on_the_checked_controls_it_committed_to()
 
 
 def test_the_interactive_oracle_continues_every_planner_from_the_plan_it_drives():
-    from policies import make_policy
-
     env = envs.make("intersection")
     obs, _ = env.reset(seed=20001)
     policy = make_policy("mpc-oracle-interactive")
