@@ -115,6 +115,35 @@ def portable_piqp():
         ) from error
 
 
+PIQP_DEFAULTS = {
+    "verbose": False,
+    "eps_abs": 1e-5,
+    "eps_rel": 1e-5,
+    "max_iter": 500,
+    "kkt_solver": "sparse_ldlt_cond",
+}
+"""The planner's PIQP settings. Centimetres, not PIQP's default 1e-8: fewer iterations, and
+the iteration cap is met on far fewer steps. The KKT system is factored with the inequality
+rows condensed into the primal block (``sparse_ldlt_cond``; PIQP's default ``sparse_ldlt``
+keeps them as rows of the system): on recorded ``mpc-multipath`` QPs (312 variables, 936
+rows) it solved every one of 380 intersection problems where the default hit the iteration
+cap on 10 (each an OSQP second chance or an emergency brake), at a median 0.85–0.9 × the time,
+to the same objective (relative 1e-8); docs/benchmarks.md."""
+
+
+def piqp_settings(overrides: dict) -> dict:
+    """:data:`PIQP_DEFAULTS` updated with ``overrides``, ``kkt_solver`` named by its string
+    (one of ``piqp.KKTSolver``'s members) turned into PIQP's enum."""
+    settings = {**PIQP_DEFAULTS, **overrides}
+    kkt = settings["kkt_solver"]
+    if isinstance(kkt, str):
+        members = portable_piqp().KKTSolver.__members__
+        if kkt not in members:
+            raise ValueError(f"unknown PIQP kkt_solver {kkt!r}; choose from {sorted(members)}")
+        settings["kkt_solver"] = members[kkt]
+    return settings
+
+
 @dataclass(frozen=True)
 class TreeShape:
     """Sizes of the tree: horizon N, commitment C (1 ≤ C ≤ N), branches B, rows per node R."""
@@ -248,7 +277,8 @@ class TreeQp:
         shape: tree sizes.
         weights: cost weights; limits: hard bounds.
         solver: one of :data:`SOLVERS`.
-        settings: solver settings (OSQP: eps_abs, eps_rel, max_iter, ...).
+        settings: solver settings (OSQP: eps_abs, eps_rel, max_iter, ...; PIQP: over
+            :data:`PIQP_DEFAULTS`, ``kkt_solver`` by name).
         overlap: build the overlap tier (its rows and slack); without it ``row_floors`` is
             ignored and the QP is the one-tier problem.
         speed_rows: give every collision row an entry for its node's speed (``row_speed``);
@@ -621,10 +651,7 @@ class TreeQp:
         piqp = portable_piqp()
         if self._solver is None:
             self._solver = piqp.SparseSolver()
-            # the planner needs centimetres, not PIQP's default 1e-8: fewer iterations, and
-            # the iteration cap is met on far fewer steps (each one an emergency fallback)
-            defaults = {"verbose": False, "eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 500}
-            for key, value in {**defaults, **self.settings}.items():
+            for key, value in piqp_settings(self.settings).items():
                 setattr(self._solver.settings, key, value)
             self._solver.setup(p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
         else:
