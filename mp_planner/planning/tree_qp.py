@@ -302,6 +302,8 @@ class TreeQp:
             raise ValueError(f"unknown QP solver {solver!r}; choose from {SOLVERS}")
         self.shape, self.weights, self.limits, self.solver_name = shape, weights, limits, solver
         self.settings = dict(settings or {})
+        if solver == "PIQP":
+            piqp_settings(self.settings)  # refuses an unknown kkt_solver before any solve
         self.overlap = overlap
         self.speed_rows = speed_rows
         self.compact = compact

@@ -95,12 +95,22 @@ def _assert_agrees_with_cvxpy(qp: TreeQp, d):
 
 
 @pytest.mark.parametrize(
-    "solver, overlap, compact",
-    [("PIQP", False, False), ("PIQP", True, False), ("OSQP", True, False), ("PIQP", True, True)],
+    "solver, overlap, compact, kkt",
+    [
+        ("PIQP", False, False, None),
+        ("PIQP", True, False, None),
+        ("PIQP", True, False, "sparse_ldlt"),  # PIQP's own default factorization
+        ("OSQP", True, False, None),
+        ("PIQP", True, True, None),
+    ],
 )
-def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver, overlap, compact):
+def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(
+    recorded, solver, overlap, compact, kkt
+):
     planner, problems = recorded
     settings = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 100000} if solver == "OSQP" else {}
+    if kkt is not None:
+        settings["kkt_solver"] = kkt
     weights, limits = planner.qp.weights, planner.qp.limits
     qp = TreeQp(planner.shape, weights, limits, solver, settings, overlap, compact=compact)
     assert any(np.isfinite(d.row_bounds).any() for d in problems)  # agents were in the rows
@@ -244,3 +254,16 @@ def test_piqp_runs_its_portable_build_whatever_the_cpu(recorded):
     qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
     assert qp.solve(problems[0]).status == "solved"
     assert type(qp._solver) is portable_piqp().SparseSolver
+
+
+def test_piqp_factors_as_configured_and_refuses_an_unknown_kkt_solver(recorded):
+    planner, problems = recorded
+    shape, weights, limits = planner.shape, planner.qp.weights, planner.qp.limits
+    qp = TreeQp(shape, weights, limits, "PIQP", {"kkt_solver": "sparse_ldlt"})
+    assert qp.solve(problems[0]).status == "solved"
+    assert qp._solver.settings.kkt_solver == portable_piqp().KKTSolver.sparse_ldlt
+    default = TreeQp(shape, weights, limits, "PIQP")
+    default.solve(problems[0])
+    assert default._solver.settings.kkt_solver == portable_piqp().KKTSolver.sparse_ldlt_cond
+    with pytest.raises(ValueError, match=r"'sparse_lu'.*sparse_ldlt_cond"):
+        TreeQp(shape, weights, limits, "PIQP", {"kkt_solver": "sparse_lu"})
