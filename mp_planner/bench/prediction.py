@@ -212,15 +212,18 @@ def bench_inference(
     ``predict`` for each inference option, side by side on the same scenes, with each
     option's largest deviation from fp32 (metres of a mean, probability):
 
-    - ``fp32``: as shipped (inference mode, one torch thread);
+    - ``fp32``: the module as trained (inference mode, one torch thread);
     - ``channels_last``: weights and inputs in NHWC memory layout;
     - ``folded_bn``: batch norms folded into the convolutions (:func:`fold_batch_norms`);
+    - ``folded_bn_channels_last``: both, what the predictors run
+      (:func:`~mp_planner.models.network.inference_copy`);
     - ``two_threads``: two torch threads instead of one;
     - ``bf16``: bfloat16 autocast;
     - ``compiled``: ``torch.compile`` (inductor, dynamic shapes); its first call, which
       compiles, is timed apart (``compile_seconds``).
     """
     import contextlib
+    import copy
 
     import torch
 
@@ -239,14 +242,17 @@ def bench_inference(
             threads=2 if name == "two_threads" else 1,
         )
         predictor.radius = radius
-        if "folded_bn" in name:
-            predictor.net = fold_batch_norms(predictor.net)
+        net = (
+            fold_batch_norms(predictor.net) if "folded_bn" in name else copy.deepcopy(predictor.net)
+        )
         if "channels_last" in name:
-            predictor.net = predictor.net.to(memory_format=torch.channels_last)
+            net = net.to(memory_format=torch.channels_last)
+        predictor.inference_net = net  # each option on its own copy of the trained module
         predictors[name] = predictor
     compile_seconds = None
     if "compiled" in predictors:
-        predictors["compiled"].net = torch.compile(predictors["compiled"].net, dynamic=True)
+        compiled = predictors["compiled"]
+        compiled.inference_net = torch.compile(compiled.inference_net, dynamic=True)
         start = time.perf_counter()
         predictors["compiled"].predict(frames[0])
         compile_seconds = time.perf_counter() - start
@@ -266,6 +272,7 @@ def bench_inference(
     deviation = {name: [0.0, 0.0] for name in options}
     base = make_predictor("multipath", checkpoint=checkpoint, calibrated=False)
     base.radius = radius
+    base.inference_net = base.net  # the reference: the module as trained
     for scene in frames:
         reference = base.predict(scene)
         for name in options:

@@ -312,5 +312,14 @@ def fold_batch_norms(net: nn.Module) -> nn.Module:
     return folded
 
 
+def inference_copy(net: nn.Module) -> nn.Module:
+    """The module a predictor runs: ``net`` with its batch norms folded
+    (:func:`fold_batch_norms`) and its weights in channels-last (NHWC) layout, in eval mode;
+    ``net`` itself is unchanged (it is what a checkpoint saves). Measured by the bench's
+    closed-loop predict (docs/benchmarks.md): × 0.88–0.93 the time of the plain module, means
+    within 2e-5 m and probabilities within 1e-6 of it."""
+    return fold_batch_norms(net).to(memory_format=torch.channels_last)
+
+
 def count_parameters(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())

@@ -19,6 +19,7 @@ import torch
 from mp_planner.data.windows import collate_windows, cover_windows, window_item
 from mp_planner.models.checkpoint import load_checkpoint
 from mp_planner.models.kinds import MODEL_KINDS, get_kind
+from mp_planner.models.network import inference_copy
 from mp_planner.models.outputs import mixture, to_world
 from mp_planner.prediction import Prediction
 from mp_planner.predictors.base import PREDICTORS, Predictor
@@ -68,6 +69,8 @@ class NetworkPredictor(Predictor):
             the process's thread setting).
 
     Attributes:
+        net: the checkpoint's module, as trained (what a checkpoint saves).
+        inference_net: the one ``predict`` runs (:func:`~mp_planner.models.network.inference_copy`).
         sigma_scale: the applied scales by scenario (empty: raw Σ).
     """
 
@@ -96,6 +99,7 @@ class NetworkPredictor(Predictor):
         if horizon is not None:
             expect["horizon"] = int(horizon)
         self.net, self.meta = load_checkpoint(path, expect)
+        self.inference_net = inference_copy(self.net)  # what predict runs; net is saved
         self.config = self.net.config
         if samples is not None and (
             not get_kind(self.config.kind).draws_samples or int(samples) < 1
@@ -159,7 +163,7 @@ class NetworkPredictor(Predictor):
         batch = collate_windows(items)
         generator = torch.Generator().manual_seed(self.seed + scene.step)
         with torch.inference_mode(), torch_threads(self.threads):
-            out = mixture(self.net, batch, generator, self.samples)
+            out = mixture(self.inference_net, batch, generator, self.samples)
             origin = torch.from_numpy(agents[idx[np.concatenate(order)], -1, :2])
             means, cov = to_world(
                 out["means"].double(),

@@ -157,3 +157,23 @@ def test_folding_batch_norms_keeps_the_function_and_leaves_the_net_alone():
     with torch.no_grad():
         a, b = net.scene(raster), folded.scene(raster)
     assert torch.allclose(a, b, atol=1e-5) and not torch.equal(a, b)
+
+
+def test_the_inference_copy_is_folded_and_channels_last_with_the_same_function():
+    from mp_planner.models.network import inference_copy
+
+    torch.manual_seed(0)
+    config = tiny_config()
+    net = PredictionNet(config, torch.randn(4, config.horizon, 2)).eval()
+    for m in net.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-1, 1), m.running_var.uniform_(0.5, 2)
+    keys = set(net.state_dict())
+    fast = inference_copy(net)
+    assert set(net.state_dict()) == keys  # the trained module is left as a checkpoint saves it
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fast.modules())
+    convs = [m for m in fast.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert convs and all(c.weight.is_contiguous(memory_format=torch.channels_last) for c in convs)
+    raster = torch.rand(2, 13, 64, 64)
+    with torch.no_grad():
+        assert torch.allclose(net.scene(raster), fast.scene(raster), atol=1e-5)
