@@ -192,10 +192,12 @@ DOCUMENTS = ("README.md", "docs/closed_loop.md", "docs/results.md")
 """The files with generated blocks (those that exist)."""
 
 
-def write_study(store: Path, evaluation: Path, root: Path = ROOT) -> Path:
+def write_study(store: Path, evaluation: Path, root: Path = ROOT, add: bool = False) -> Path:
     """Summarizes the results store ``store`` against the open-loop ``evaluation`` JSON into
     ``docs/results.json`` with its two figures (``docs/results_tradeoff.png``,
-    ``docs/results_correlation.png``); returns the JSON's path."""
+    ``docs/results_correlation.png``); returns the JSON's path. With ``add``, the groups of the
+    existing ``docs/results.json`` that the store does not hold are kept (:func:`study.study`'s
+    ``keep``)."""
     from mp_planner import study
     from mp_planner.io import atomic_path, write_json_atomic
     from mp_planner.rollout.store import ResultStore
@@ -203,10 +205,15 @@ def write_study(store: Path, evaluation: Path, root: Path = ROOT) -> Path:
     results = ResultStore(store)
     if not len(results):
         raise ValueError(f"results store {store} holds no episodes")
-    methods = json.loads(evaluation.read_text())["methods"]
-    summary = study.study(results.records(), methods)
-    summary["evaluation"] = os.path.relpath(evaluation.resolve(), root.resolve())
     docs = root / "docs"
+    keep = []
+    if add:
+        if not (docs / "results.json").is_file():
+            raise ValueError(f"--add: there is no {docs / 'results.json'} to add the store to")
+        keep = json.loads((docs / "results.json").read_text())["groups"]
+    methods = json.loads(evaluation.read_text())["methods"]
+    summary = study.study(results.records(), methods, keep=keep)
+    summary["evaluation"] = os.path.relpath(evaluation.resolve(), root.resolve())
     for name, plot, data in (
         ("results_tradeoff.png", study.plot_tradeoff, summary["groups"]),
         ("results_correlation.png", study.plot_correlations, summary["correlations"]),
@@ -260,8 +267,17 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="open-loop evaluation JSON of the predictors (default: ROOT/docs/eval_all.json)",
     )
+    parser.add_argument(
+        "--add",
+        action="store_true",
+        help="with --results: keep the groups of the committed docs/results.json that the "
+        "store does not hold (a study run in pieces, one store a piece; the store's groups "
+        "replace those of the same policy and scenario)",
+    )
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args(argv)
+    if args.add and args.results is None:
+        parser.error("--add adds a results store to docs/results.json: give --results DIR")
     root = args.root
     if args.results is not None:
         if args.check:
@@ -272,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         if not evaluation.is_file():
             parser.error(f"--eval {evaluation}: no such file")
         try:
-            print(f"wrote {write_study(args.results, evaluation, root)}")
+            print(f"wrote {write_study(args.results, evaluation, root, args.add)}")
         except ValueError as err:
             parser.error(str(err))
     stale = 0

@@ -204,10 +204,21 @@ def rank_correlations(
     return out
 
 
-def study(records: Iterable[dict], methods: dict, boot: int = 1000) -> dict:
+def study(
+    records: Iterable[dict], methods: dict, boot: int = 1000, keep: Iterable[dict] = ()
+) -> dict:
     """The committed summary of a store: ``groups`` (:func:`summarize_store`), ``join`` and
-    ``correlations`` (:func:`rank_correlations`)."""
-    groups = summarize_store(records)
+    ``correlations`` (:func:`rank_correlations`).
+
+    ``keep``: groups of an earlier summary (its ``groups``) to carry over where the store has
+    no group of the same (policy, scenario) — a study run in pieces, one store a piece (a
+    machine's ``/work`` may not outlive a session), adds up in the committed summary. Each
+    group keeps its own ``code`` and ``provenance``.
+    """
+    fresh = summarize_store(records)
+    held = {(g["policy"], g["scenario"]) for g in fresh}
+    carried = [g for g in keep if (g["policy"], g["scenario"]) not in held]
+    groups = sorted(carried + fresh, key=lambda g: (g["policy"], g["scenario"]))
     rows = join(groups, methods)
     return {"groups": groups, "join": rows, "correlations": rank_correlations(rows, boot)}
 

@@ -257,3 +257,43 @@ def test_spearman_is_scipys_and_a_store_with_one_episode_twice_is_refused(tmp_pa
     ]
     with pytest.raises(ValueError, match="seed 0 twice"):
         study.summarize_store(records)
+
+
+def test_a_study_run_in_pieces_adds_up_to_the_study_of_one_store(tmp_path, capsys):
+    from mp_planner.rollout.episode import EpisodeResult
+    from mp_planner.rollout.store import EpisodeKey, ResultStore
+
+    def per(ade: float) -> dict:
+        return {"min_ade_5": ade, "ade": 2 * ade, "ll": -ade, "in_2sigma": 0.9, "miss_5": None}
+
+    methods = {
+        name: {"per_scenario": {"merge": per(ade), "highway": per(ade / 2)}}
+        for name, ade in (("multipath", 0.5), ("min-of-k", 0.7), ("cvae", 1.1), ("cv", 2.0))
+    }
+    whole = _plant_store(tmp_path / "whole", methods)
+    pieces = [ResultStore(tmp_path / "piece0"), ResultStore(tmp_path / "piece1")]
+    for record in whole.records():  # two policies a piece, idm in the second
+        piece = pieces[record["key"]["policy"] in ("mpc-cvae", "mpc-cv", "idm")]
+        piece.put(EpisodeKey(**record["key"]), EpisodeResult(**record["result"]))
+    summaries = {}
+    for name, runs in (("whole", [["whole"]]), ("pieces", [["piece0"], ["piece1", "--add"]])):
+        root = tmp_path / name / "root"
+        (root / "docs").mkdir(parents=True)
+        (root / "docs" / "eval_all.json").write_text(json.dumps({"methods": methods}))
+        for store, *flags in runs:
+            assert (
+                report.main(["--root", str(root), "--results", str(tmp_path / store), *flags]) == 0
+            )
+        summaries[name] = json.loads((root / "docs" / "results.json").read_text())
+    assert len(summaries["pieces"]["groups"]) == 4 * 2 + 1
+    for part in ("groups", "join", "correlations"):
+        assert summaries["pieces"][part] == summaries["whole"][part]
+    with pytest.raises(SystemExit):  # --add without a store to add
+        report.main(["--root", str(tmp_path / "whole" / "root"), "--add"])
+    assert "give --results DIR" in capsys.readouterr().err
+    empty = tmp_path / "empty" / "docs"
+    empty.mkdir(parents=True)
+    (empty / "eval_all.json").write_text(json.dumps({"methods": methods}))
+    with pytest.raises(SystemExit):  # nothing committed yet to add to
+        report.main(["--root", str(empty.parent), "--results", str(tmp_path / "piece1"), "--add"])
+    assert "results.json to add the store to" in capsys.readouterr().err
