@@ -29,6 +29,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from mp_planner.geometry import arc_length
 from mp_planner.models.config import MODEL_KINDS
 from mp_planner.observation import scene_from_observation
 from mp_planner.planning.mpc import SINGLE, MpcConfig, MpcPlanner, Plan
@@ -346,4 +347,4 @@ def _rest(plan: Plan) -> Plan | None:
 
 def _travel(plan: Plan) -> float:
     """Distance [m] the plan's most likely branch drives over the horizon."""
-    return float(np.linalg.norm(np.diff(plan.states[:, :2], axis=0), axis=1).sum())
+    return float(arc_length(plan.states[:, :2])[-1])

@@ -302,8 +302,8 @@ class TreeQp:
             raise ValueError(f"unknown QP solver {solver!r}; choose from {SOLVERS}")
         self.shape, self.weights, self.limits, self.solver_name = shape, weights, limits, solver
         self.settings = dict(settings or {})
-        if solver == "PIQP":
-            piqp_settings(self.settings)  # refuses an unknown kkt_solver before any solve
+        # resolved once (an unknown kkt_solver is refused here, before any solve)
+        self._piqp_settings = piqp_settings(self.settings) if solver == "PIQP" else None
         self.overlap = overlap
         self.speed_rows = speed_rows
         self.compact = compact
@@ -653,7 +653,7 @@ class TreeQp:
         piqp = portable_piqp()
         if self._solver is None:
             self._solver = piqp.SparseSolver()
-            for key, value in piqp_settings(self.settings).items():
+            for key, value in self._piqp_settings.items():
                 setattr(self._solver.settings, key, value)
             self._solver.setup(p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
         else:
