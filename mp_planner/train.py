@@ -163,6 +163,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, help="checkpoint file to write")
     parser.add_argument("--resume", action="store_true", help="continue from --out")
     parser.add_argument(
+        "--init",
+        default=None,
+        metavar="CKPT",
+        help="start from this checkpoint's weights and model config (fine-tuning: a fresh "
+        "optimizer and schedule)",
+    )
+    parser.add_argument(
         "--export",
         default=None,
         help="also write the final model without optimizer state here (what ships)",
@@ -204,6 +211,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--export then holds the best model (written at each improvement)",
     )
     parser.add_argument("--batch-size", type=positive_int, default=16, help="windows per batch")
+    parser.add_argument(
+        "--window-jitter",
+        type=non_negative_float,
+        default=0.0,
+        metavar="METRES",
+        help="move each training window's raster centre by a seeded offset within ± this "
+        "(augmentation: the highway's windows otherwise always sit on lane centres)",
+    )
     parser.add_argument("--lr", type=positive_float, default=1e-3)
     parser.add_argument("--warmup", type=non_negative_int, default=200, help="LR warm-up steps")
     parser.add_argument("--weight-decay", type=non_negative_float, default=1e-4)
@@ -339,6 +354,9 @@ def _resumed(args, parser) -> dict | None:
     saved_quotas = payload["meta"].get("quotas", "data")  # older runs: the data's mix
     if saved_quotas != args.quotas:
         parser.error(f"--resume: {args.out} was trained with --quotas {saved_quotas!r}")
+    saved_jitter = payload["meta"].get("window_jitter", 0.0)
+    if saved_jitter != args.window_jitter:
+        parser.error(f"--resume: {args.out} was trained with --window-jitter {saved_jitter}")
     if payload.get("training_state") is None:
         parser.error(f"--resume: {args.out} holds no training state (a final export?)")
     return payload
@@ -357,13 +375,38 @@ def _quota_shares(args, parser, train_set) -> dict[int, float] | None:
     return {train_set.scenarios.index(n): q for n, q in quotas.items()}
 
 
-def _initial_anchors(args, parser, config, train_set, resumed) -> torch.Tensor | None:
-    """The anchors [K, T, 2] the model starts with: the resumed ones, ``--anchors``, or
-    k-means on the train split (per unit of speed for speed-scaled anchors)."""
+def _initial(args, parser) -> dict | None:
+    """The checkpoint ``--init`` starts from, checked against the command line (None
+    without ``--init``)."""
+    if args.init is None:
+        return None
+    if args.resume:
+        parser.error("--init starts a new run from a model, --resume continues one: pick one")
+    try:
+        payload = read_checkpoint(args.init)
+    except (FileNotFoundError, CheckpointError) as err:
+        parser.error(f"--init: {err}")
+    config = payload["config"]
+    if config.kind != args.model:
+        parser.error(f"--init: {args.init} holds a {config.kind} model, not {args.model}")
+    if args.num_modes is not None and args.num_modes != config.num_modes:
+        parser.error(
+            f"--init: {args.init} has K = {config.num_modes} modes, not --num-modes "
+            f"{args.num_modes}"
+        )
+    if args.config or args.anchors:
+        parser.error("--init: the model keeps its own config and anchors (drop --config/--anchors)")
+    return payload
+
+
+def _initial_anchors(args, parser, config, train_set, start) -> torch.Tensor | None:
+    """The anchors [K, T, 2] the model starts with: those of the resumed or ``--init``
+    checkpoint, ``--anchors``, or k-means on the train split (per unit of speed for
+    speed-scaled anchors)."""
     if not config.uses_anchors:
         return None
-    if resumed is not None:
-        return resumed["state_dict"]["head.anchors"]
+    if start is not None:
+        return start["state_dict"]["head.anchors"].float()
     if args.anchors:
         from mp_planner.anchors import load_anchors
 
@@ -425,8 +468,11 @@ class Trainer:
         horizon = self.dataset.meta["horizon"] if self.dataset else 30
         history = self.dataset.meta["history"] if self.dataset else 5
         resumed = _resumed(args, parser)
+        initial = _initial(args, parser)
         if resumed is not None:
             config = resumed["config"]
+        elif initial is not None:
+            config = initial["config"]
         else:
             try:
                 config = make_config(args, horizon, history)
@@ -439,17 +485,28 @@ class Trainer:
         self.train_set = val_set = None
         if self.dataset:
             windows = (config.raster, config.window_half_extent, config.heading_normalization)
-            self.train_set = SceneWindows(self.dataset, "train", *windows)
+            try:
+                self.train_set = SceneWindows(
+                    self.dataset, "train", *windows, jitter=args.window_jitter, seed=args.seed
+                )
+            except ValueError as err:
+                parser.error(f"--window-jitter: {err}")
             if "val" in self.dataset.splits and len(self.dataset.split("val").samples):
                 val_set = SceneWindows(self.dataset, "val", *windows)
         self.shares = _quota_shares(args, parser, self.train_set) if self.train_set else None
         # each window's scenario, for the quota plan of every epoch (computed once)
         self.window_scenarios = self.train_set.window_scenarios if self.train_set else None
 
-        anchors = _initial_anchors(args, parser, config, self.train_set, resumed)
+        anchors = _initial_anchors(args, parser, config, self.train_set, resumed or initial)
         self.net = PredictionNet(config, anchors)
-        if resumed is not None:
-            self.net.load_state_dict(resumed["state_dict"])
+        for start in (resumed, initial):
+            if start is not None:  # float16-stored exports load into the float32 network
+                self.net.load_state_dict(
+                    {
+                        k: v.float() if v.is_floating_point() else v
+                        for k, v in start["state_dict"].items()
+                    }
+                )
         self.model = self.net
         if self.world > 1:
             self.model = torch.nn.parallel.DistributedDataParallel(self.net)
@@ -526,6 +583,8 @@ class Trainer:
             "online": bool(args.online),
             "assignment": args.assignment,
             "quotas": args.quotas,
+            "window_jitter": args.window_jitter,
+            "init": args.init,
             "validation": self.history,
             "train_seconds": self.train_seconds(),
             "threads": torch.get_num_threads(),

@@ -168,6 +168,14 @@ class SceneWindows(TorchDataset):
         rasterizer_config: the model's raster.
         half_extent: the window half side, metres (the model's ``window_half_extent``).
         heading_normalization: output frame rotated to each agent's heading.
+        jitter: each window's raster centre is moved by a seeded offset drawn uniformly from
+            [−jitter, jitter]² metres (training augmentation; the windows are planned with
+            ``half_extent − jitter`` so that every crop stays on its raster). Without it the
+            highway's windows sit on lane centres and every agent is a whole number of lanes
+            (4 px) from the raster centre, and the network learns that phase: a raster moved
+            by one pixel across the road spoils its highway predictions (measured in
+            docs/prediction_models.md).
+        seed: the offsets' seed (one fixed offset per window).
     """
 
     def __init__(
@@ -177,7 +185,11 @@ class SceneWindows(TorchDataset):
         rasterizer_config,
         half_extent: float,
         heading_normalization: bool = True,
+        jitter: float = 0.0,
+        seed: int = 0,
     ) -> None:
+        if not 0.0 <= jitter < half_extent:
+            raise ValueError(f"jitter must be in [0, half_extent = {half_extent}) m, got {jitter}")
         data = dataset.split(split)
         self.scenarios = list(dataset.meta["scenarios"])
         self.heading_normalization = heading_normalization
@@ -188,8 +200,14 @@ class SceneWindows(TorchDataset):
         self.samples = {k: v.numpy() for k, v in data.samples.items()}
         self.horizon = self.samples["future"].shape[1]
         self.windows = plan_windows(
-            self.samples["scene"], self.samples["slot"], self.scenes["agents"], half_extent
+            self.samples["scene"],
+            self.samples["slot"],
+            self.scenes["agents"],
+            half_extent - jitter,
         )
+        # [W, 2] metres: drawn once, so that a resumed run sees the same windows
+        rng = np.random.default_rng(seed)
+        self.offsets = rng.uniform(-jitter, jitter, size=(len(self.windows), 2))
 
     @property
     def num_samples(self) -> int:
@@ -206,6 +224,7 @@ class SceneWindows(TorchDataset):
 
     def __getitem__(self, index: int) -> dict[str, np.ndarray]:
         scene, centre, members = self.windows[index]
+        centre = centre + self.offsets[index]
         agents = self.scenes["agents"][scene]
         valid = self.scenes["agents_valid"][scene]
         scenario = int(self.scenes["scenario"][scene])

@@ -51,3 +51,28 @@ def test_without_heading_normalization_the_output_frame_keeps_the_world_axes(dat
     valid = item["future_valid"]
     shifted = windows.samples["future"][members] - now[:, None, :2]
     assert np.allclose(item["future"][valid], shifted[valid], atol=1e-3)
+
+
+def test_jittered_windows_move_their_rasters_and_keep_every_crop_on_them(dataset_dir):
+    ds = load_dataset(dataset_dir)
+    cfg, half = RasterConfig(size=64, resolution=1.0), 24.0
+    plain = SceneWindows(ds, "train", cfg, half)
+    moved = SceneWindows(ds, "train", cfg, half, jitter=3.0, seed=7)
+    again = SceneWindows(ds, "train", cfg, half, jitter=3.0, seed=7)
+    assert np.array_equal(moved.offsets, again.offsets)  # seeded: a resumed run sees the same
+    assert np.abs(moved.offsets).max() <= 3.0 and np.ptp(moved.offsets) > 0.5
+    assert np.all(plain.offsets == 0.0)
+    seen = np.concatenate([moved[i]["sample"] for i in range(len(moved))])
+    assert sorted(seen.tolist()) == list(range(moved.num_samples))
+    for i in range(len(moved)):
+        item = moved[i]
+        scene, centre, members = moved.windows[i]
+        # planned 3 m tighter, moved by at most 3 m: every agent within the half extent
+        # (+ the raster's half-pixel snap) of the raster it is cropped from
+        assert np.abs(item["pose"][:, :2]).max() <= half + 0.5 * cfg.resolution + 1e-4
+        # the pose is the agent's offset from the moved raster's centre
+        now = moved.scenes["agents"][scene, moved.samples["slot"][members], -1, :2]
+        offset = now - (centre + moved.offsets[i])
+        assert np.allclose(item["pose"][:, :2], offset, atol=0.5 * cfg.resolution + 1e-4)
+    with pytest.raises(ValueError, match=r"jitter must be in \[0, half_extent = 24.0\) m"):
+        SceneWindows(ds, "train", cfg, half, jitter=24.0)

@@ -294,6 +294,38 @@ def test_resume_with_other_quotas_is_refused(dataset_dir, tmp_path, capsys):
     assert "was trained with --quotas 'data'" in capsys.readouterr().err
 
 
+def test_init_fine_tunes_from_a_model_with_a_fresh_schedule_and_jittered_windows(
+    dataset_dir, tmp_path, capsys
+):
+    _train(dataset_dir, tmp_path / "base.pt", "--steps", "3")
+    base, _ = load_checkpoint(tmp_path / "base.pt")
+    tuned_args = ("--steps", "2", "--init", str(tmp_path / "base.pt"), "--window-jitter", "2.0")
+    # --init keeps the model's config and anchors: the shared helper's --config is refused
+    with pytest.raises(SystemExit) as err:
+        _train(dataset_dir, tmp_path / "tuned.pt", *tuned_args)
+    assert err.value.code == 2 and "keeps its own config and anchors" in capsys.readouterr().err
+    args = ["--data", str(dataset_dir), "--out", str(tmp_path / "tuned.pt"), "--batch-size", "4"]
+    args += ["--loader-workers", "0", "--no-progress", "--val-every", "3", "--warmup", "1"]
+    assert train_main([*args, *tuned_args]) == 0
+    tuned, meta = load_checkpoint(tmp_path / "tuned.pt")
+    assert meta["steps"] == 2 and meta["total_steps"] == 2  # its own schedule, from step 0
+    assert meta["init"] == str(tmp_path / "base.pt") and meta["window_jitter"] == 2.0
+    assert tuned.config == base.config
+    assert torch.equal(tuned.state_dict()["head.anchors"], base.state_dict()["head.anchors"])
+    moved = [k for k, v in base.state_dict().items() if not torch.equal(tuned.state_dict()[k], v)]
+    assert moved  # trained on from the base's weights
+    # a resumed run must keep its jitter, and --init does not mix with --resume
+    with pytest.raises(SystemExit):
+        train_main([*args, "--steps", "4", "--resume"])
+    assert "was trained with --window-jitter 2.0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train_main([*args, *tuned_args, "--resume"])
+    assert "pick one" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train_main([*args, "--steps", "2", "--init", str(tmp_path / "none.pt")])
+    assert "--init: no checkpoint at" in capsys.readouterr().err
+
+
 def test_bad_quotas_name_the_scenarios_that_have_windows(dataset_dir, tmp_path, capsys):
     with pytest.raises(SystemExit):
         _train(dataset_dir, tmp_path / "run.pt", "--steps", "2", "--quotas", "highway=1")
