@@ -31,7 +31,7 @@ def episode_windows(
     ep = label_episode(episode, horizon)
     items = []
     for scene, centre, members in plan_windows(
-        ep.sample_scene, ep.sample_slot, ep.agents, config.window_half_extent
+        ep.sample_scene, ep.sample_slot, ep.agents, config.window_half_extent, config.window_cover
     ):
         slots = ep.sample_slot[members]
         item = window_item(

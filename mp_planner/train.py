@@ -487,12 +487,17 @@ class Trainer:
             windows = (config.raster, config.window_half_extent, config.heading_normalization)
             try:
                 self.train_set = SceneWindows(
-                    self.dataset, "train", *windows, jitter=args.window_jitter, seed=args.seed
+                    self.dataset,
+                    "train",
+                    *windows,
+                    jitter=args.window_jitter,
+                    seed=args.seed,
+                    cover=config.window_cover,
                 )
             except ValueError as err:
                 parser.error(f"--window-jitter: {err}")
             if "val" in self.dataset.splits and len(self.dataset.split("val").samples):
-                val_set = SceneWindows(self.dataset, "val", *windows)
+                val_set = SceneWindows(self.dataset, "val", *windows, cover=config.window_cover)
         self.shares = _quota_shares(args, parser, self.train_set) if self.train_set else None
         # each window's scenario, for the quota plan of every epoch (computed once)
         self.window_scenarios = self.train_set.window_scenarios if self.train_set else None

@@ -30,7 +30,9 @@ def bench_training(checkpoint: str | None, steps: int, batch_size: int = 16) -> 
     items, raster = [], None
     for scene in _highway_scenes(batch_size * 2):
         raster = raster or Rasterizer(scene.road_map, cfg.raster)
-        for centre, members in cover_windows(scene.current_xy, cfg.window_half_extent):
+        for centre, members in cover_windows(
+            scene.current_xy, cfg.window_half_extent, method=cfg.window_cover
+        ):
             item = window_item(scene_agents(scene), scene.valid, members, centre, raster)
             item["future"] = np.zeros((len(members), cfg.horizon, 2), np.float32)
             item["future_valid"] = np.ones((len(members), cfg.horizon), bool)

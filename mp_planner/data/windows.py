@@ -3,12 +3,12 @@
 One forward pass serves every agent of a scene (the paper): the scene raster is encoded once
 and each agent's features are cropped from it. A raster covers ``size × resolution`` metres,
 so an agent far from the ego (highway traffic spreads over hundreds of metres) may lie
-outside one raster. A scene is therefore covered by one or more *windows*: greedily, the first
-window is centred on the ego (or the first agent), every agent within
+outside one raster. A scene is therefore covered by one or more *windows*
+(:func:`cover_windows`): the first centred on the ego (or the first agent), every agent within
 :attr:`~mp_planner.models.config.ModelConfig.window_half_extent` of its centre (so that its
-crop stays on the raster) belongs to it, and the next window is centred on the first agent
-left over. Training items and the predictor's inference batches are built the same way
-(:func:`window_item`).
+crop stays on the raster) belonging to it, and the agents left over covered as the model's
+``window_cover`` says. Training items and the predictor's inference batches are built the same
+way (:func:`window_item`).
 
 Per window the item holds (numpy, P agents of the window):
 
@@ -34,6 +34,7 @@ from torch.utils.data import Dataset as TorchDataset
 
 from mp_planner.data.loader import current_speeds, local_futures
 from mp_planner.geometry import to_agent_frame
+from mp_planner.models.config import WINDOW_COVERS
 from mp_planner.raster import Rasterizer
 from mp_planner.types import POSITION, Feature
 
@@ -41,23 +42,79 @@ if TYPE_CHECKING:  # torchrl's storage; a predictor that only crops windows neve
     from mp_planner.data.storage import Dataset
 
 AGENT_KEYS = ("pose", "history", "history_valid", "speed")
+EDGE_TOLERANCE = 1e-6
+"""[m] a point this far beyond a window's edge still belongs to it (floating-point rounding)."""
 
 
-def cover_windows(points: np.ndarray, half_extent: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Greedy cover of ``points`` [P, 2] by squares of half side ``half_extent`` (metres).
+def cover_windows(
+    points: np.ndarray,
+    half_extent: float,
+    centre: np.ndarray | None = None,
+    method: str = "centred",
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Greedy cover of ``points`` [P, 2] by world-aligned squares of half side ``half_extent``
+    (metres).
+
+    The first window is centred on ``centre`` (default points[0]; the predictor passes the
+    ego, so that the closed-loop case, every agent near the ego, is one ego-centred raster)
+    and holds every point within ``half_extent`` of it. The points left over are covered by
+
+    - ``"centred"``: a window centred on the first point left over, and so on (the shipped
+      models' cover: half of each window lies behind what earlier ones covered);
+    - ``"sweep"``: windows laid along the axis of greater spread, each window's near edge on
+      the lowest point left over; across the axis centred on the points of its slab, or on as
+      many of them as one window holds. On a line of traffic that is ⌈spread / (2 ·
+      half_extent)⌉ windows, the fewest possible (here every point is swept, the first
+      window too, unless all of them fit the first).
 
     Returns:
-        (centre [2], member indices) per window, in order: the first window is centred on
-        points[0]; every point belongs to exactly one window.
+        (centre [2], member indices) per window, in order; every point belongs to exactly one
+        window, within ``half_extent`` (+ ``EDGE_TOLERANCE``) of its centre along both axes.
     """
     if half_extent <= 0:
         raise ValueError(f"half_extent must be > 0 m, got {half_extent}")
-    left = np.arange(len(points))
+    if method not in WINDOW_COVERS:
+        raise ValueError(f"window cover must be one of {WINDOW_COVERS}, got {method!r}")
+    points = np.asarray(points, dtype=float)
+    if not len(points):
+        return []
+    first = points[0] if centre is None else np.asarray(centre, dtype=float).reshape(2)
+    if method == "sweep":
+        if np.max(np.abs(points - first)) <= half_extent:
+            return [(first.copy(), np.arange(len(points)))]
+        return _sweep(points, half_extent, np.arange(len(points)))
+    out, left = [], np.arange(len(points))
+    while len(left):
+        inside = np.max(np.abs(points[left] - first), axis=1) <= half_extent
+        if inside.any():
+            out.append((first.copy(), left[inside]))
+        left = left[~inside]
+        if len(left):
+            first = points[left[0]].copy()
+    return out
+
+
+def _sweep(points: np.ndarray, half_extent: float, left: np.ndarray) -> list:
+    """The ``"sweep"`` cover of ``points[left]`` (see :func:`cover_windows`)."""
+    along = int(np.argmax(np.ptp(points[left], axis=0)))
+    across = 1 - along
+    side = 2.0 * half_extent
+    left = left[np.argsort(points[left, along], kind="stable")]
     out = []
     while len(left):
-        centre = points[left[0]].astype(float)
-        inside = np.max(np.abs(points[left] - centre), axis=1) <= half_extent
-        out.append((centre, left[inside]))
+        start = points[left[0], along]
+        slab = left[points[left, along] <= start + side]
+        low, high = points[slab, across].min(), points[slab, across].max()
+        centre = np.empty(2)
+        centre[along] = start + half_extent
+        if high - low <= side:
+            centre[across] = 0.5 * (low + high)
+        else:  # as many of the slab as one window holds, the first point among them
+            first = points[left[0], across]
+            centre[across] = np.clip(low + half_extent, first - half_extent, first + half_extent)
+        # the first point lies on the window's edge: a rounding error must not leave it out
+        inside = np.max(np.abs(points[left] - centre), axis=1) <= half_extent + EDGE_TOLERANCE
+        out.append((centre, np.sort(left[inside])))
         left = left[~inside]
     return out
 
@@ -129,12 +186,17 @@ def samples_by_scene(sample_scene: np.ndarray) -> list[np.ndarray]:
 
 
 def plan_windows(
-    sample_scene: np.ndarray, sample_slot: np.ndarray, agents: np.ndarray, half_extent: float
+    sample_scene: np.ndarray,
+    sample_slot: np.ndarray,
+    agents: np.ndarray,
+    half_extent: float,
+    cover: str = "centred",
 ) -> list[tuple[int, np.ndarray, np.ndarray]]:
     """(scene, centre, sample indices) of every window covering the samples' scenes.
 
     Args:
         sample_scene, sample_slot: [M] each sample's scene and slot; agents: [S, N, H+1, 6].
+        cover: the :func:`cover_windows` method.
     """
     out = []
     for group in samples_by_scene(sample_scene):
@@ -142,7 +204,7 @@ def plan_windows(
         # the ego (slot 0) first when it is a sample, so that the first window is ego-centred
         group = group[np.argsort(sample_slot[group], kind="stable")]
         xy = agents[scene, sample_slot[group], -1, :2]
-        for centre, members in cover_windows(xy, half_extent):
+        for centre, members in cover_windows(xy, half_extent, method=cover):
             out.append((scene, centre, group[members]))
     return out
 
@@ -176,6 +238,7 @@ class SceneWindows(TorchDataset):
             by one pixel across the road spoils its highway predictions (measured in
             docs/prediction_models.md).
         seed: the offsets' seed (one fixed offset per window).
+        cover: the :func:`cover_windows` method (the model's ``window_cover``).
     """
 
     def __init__(
@@ -187,6 +250,7 @@ class SceneWindows(TorchDataset):
         heading_normalization: bool = True,
         jitter: float = 0.0,
         seed: int = 0,
+        cover: str = "centred",
     ) -> None:
         if not 0.0 <= jitter < half_extent:
             raise ValueError(f"jitter must be in [0, half_extent = {half_extent}) m, got {jitter}")
@@ -204,6 +268,7 @@ class SceneWindows(TorchDataset):
             self.samples["slot"],
             self.scenes["agents"],
             half_extent - jitter,
+            cover,
         )
         # [W, 2] metres: drawn once, so that a resumed run sees the same windows
         rng = np.random.default_rng(seed)

@@ -20,12 +20,14 @@ from dataclasses import asdict, dataclass, field, fields
 from mp_planner.models.kinds import MODEL_KINDS, get_kind
 from mp_planner.raster import RasterConfig
 
-__all__ = ["LOG_SIGMA_RANGE", "MODEL_KINDS", "RHO_LIMIT", "ModelConfig"]
+__all__ = ["LOG_SIGMA_RANGE", "MODEL_KINDS", "RHO_LIMIT", "WINDOW_COVERS", "ModelConfig"]
 
 LOG_SIGMA_RANGE = (-3.0, 4.0)
 """Clamp of the predicted log σ (σ from 5 cm to 55 m): keeps Σ well conditioned."""
 RHO_LIMIT = 0.95
 """|ρ| ≤ 0.95 (ρ = 0.95 · tanh(·)), so 1 − ρ² ≥ 0.0975."""
+WINDOW_COVERS = ("centred", "sweep")
+"""How a scene's agents are split into rasters (:func:`mp_planner.data.windows.cover_windows`)."""
 
 
 def _model_raster() -> RasterConfig:
@@ -65,6 +67,11 @@ class ModelConfig:
         anchor_min_speed: the floor of s, m/s (a standing agent's anchors are those of one
             driving this fast). 4 m/s: of floors 1, 2 and 4 on the README's dataset (K = 16,
             k-means on the train split), it left the val futures nearest to an anchor.
+        window_cover: how the agents beyond the first window are split into rasters, in
+            training and at inference alike (:func:`~mp_planner.data.windows.cover_windows`):
+            ``"centred"`` (the shipped models') or ``"sweep"`` (fewer windows, so fewer CNN
+            passes for spread-out traffic; a model trained with the other cover predicts
+            worse with it, measured in docs/prediction_models.md).
     """
 
     kind: str = "multipath"
@@ -87,6 +94,7 @@ class ModelConfig:
     road_context: bool = True
     anchor_speed_scale: bool = False
     anchor_min_speed: float = 4.0
+    window_cover: str = "centred"
 
     def __post_init__(self) -> None:
         kind = get_kind(self.kind)  # ValueError naming the known kinds
@@ -104,6 +112,10 @@ class ModelConfig:
             raise ValueError(f"anchor_min_speed must be > 0 m/s, got {self.anchor_min_speed}")
         if self.anchor_speed_scale and not self.uses_anchors:
             raise ValueError(f"{self.kind} has no anchors to scale (anchor_speed_scale)")
+        if self.window_cover not in WINDOW_COVERS:
+            raise ValueError(
+                f"window_cover must be one of {WINDOW_COVERS}, got {self.window_cover!r}"
+            )
         if not self.crop_extent > 0:
             raise ValueError(f"crop_extent must be > 0 m, got {self.crop_extent}")
         extent = self.raster.size * self.raster.resolution

@@ -143,23 +143,25 @@ class NetworkPredictor(Predictor):
                 dt=scene.dt,
             )
         agents = scene_agents(scene)
-        # the first window is centred on the ego, then on agents left over
-        points = np.concatenate([scene.current_xy[[scene.ego_index]], scene.current_xy[idx]])
+        # the first window is centred on the ego (the closed-loop case: the only one)
         items, order = [], []
-        for centre, members in cover_windows(points, self.config.window_half_extent):
-            members = members[members > 0] - 1  # drop the ego's centring point
-            if len(members):
-                items.append(
-                    window_item(
-                        agents,
-                        scene.valid,
-                        idx[members],
-                        centre,
-                        self._rasterizer(scene),
-                        self.config.heading_normalization,
-                    )
+        for centre, members in cover_windows(
+            scene.current_xy[idx],
+            self.config.window_half_extent,
+            centre=scene.current_xy[scene.ego_index],
+            method=self.config.window_cover,
+        ):
+            items.append(
+                window_item(
+                    agents,
+                    scene.valid,
+                    idx[members],
+                    centre,
+                    self._rasterizer(scene),
+                    self.config.heading_normalization,
                 )
-                order.append(members)
+            )
+            order.append(members)
         batch = collate_windows(items)
         generator = torch.Generator().manual_seed(self.seed + scene.step)
         with torch.inference_mode(), torch_threads(self.threads):

@@ -57,6 +57,39 @@ def test_predictions_of_every_agent_in_one_call_match_a_manual_world_transform(
     assert np.allclose(pred.probs[a], out["probs"][0].numpy(), atol=1e-6)
 
 
+def test_a_model_trained_on_swept_windows_predicts_on_the_same_windows(dataset_dir, tmp_path):
+    from dataclasses import replace
+
+    from mp_planner.data.windows import cover_windows
+
+    torch.manual_seed(0)
+    config = replace(tiny_config(), window_cover="sweep")
+    net = PredictionNet(config, torch.randn(4, config.horizon, 2) * 5).eval()
+    path = save_checkpoint(tmp_path / "sweep.pt", net)
+    scene = _spread_scene(dataset_dir)
+    predictor = make_predictor("multipath", checkpoint=path)
+    assert predictor.config.window_cover == "sweep"
+    pred = predictor.predict(scene).validate()
+    idx = np.array(predictor.agent_indices(scene))
+    windows = cover_windows(
+        scene.current_xy[idx], config.window_half_extent, scene.current_xy[0], "sweep"
+    )
+    # not the centred cover's windows (those centre on an agent): the sweep's are in use
+    centred = cover_windows(scene.current_xy[idx], config.window_half_extent, scene.current_xy[0])
+    assert not np.allclose(windows[0][0], centred[0][0])
+    raster = Rasterizer(scene.road_map, config.raster)
+    for centre, members in windows:  # each window by hand: the same means
+        item = window_item(scene_agents(scene), scene.valid, idx[members], centre, raster)
+        out = mixture(predictor.net, collate_windows([item]))
+        for row, a in enumerate(idx[members]):
+            h = scene.heading[a, -1]
+            rot = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])
+            world = out["means"][row].double().numpy() @ rot.T + scene.current_xy[a]
+            assert np.allclose(
+                pred.means[list(pred.track_ids).index(scene.track_ids[a])], world, atol=1e-3
+            )
+
+
 def test_the_ego_is_left_out_unless_asked(dataset_dir, checkpoint):
     scene = load_dataset(dataset_dir).scene("train", 5)
     pred = make_predictor("multipath", checkpoint=checkpoint).predict(scene)
