@@ -54,6 +54,18 @@ def non_negative_float(text: str) -> float:
     return _finite(text, zero_allowed=True)
 
 
+def metre_pair(text: str) -> tuple[float, float]:
+    """Two finite numbers ``X,Y`` (an offset in metres)."""
+    parts = text.split(",")
+    try:
+        values = tuple(float(v) for v in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected two finite numbers X,Y, got {text!r}")
+    return values
+
+
 def comma_names(text: str, known, kind: str, everything: str | None = None) -> list[str]:
     """Comma-separated names, each one of ``known`` (``everything``, e.g. "all": every one).
 

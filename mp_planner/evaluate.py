@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from mp_planner.cli import comma_names, positive_int
+from mp_planner.cli import comma_names, metre_pair, positive_int
 from mp_planner.data.windows import samples_by_scene
 from mp_planner.geometry import to_agent_frame
 from mp_planner.io import write_json_atomic
@@ -302,6 +302,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="also evaluate each checkpoint that carries a fitted Σ scale without it "
         "(the raw Σ the planner uses), as '<name> (raw Σ)'",
     )
+    parser.add_argument(
+        "--raster-shift",
+        type=metre_pair,
+        default=(0.0, 0.0),
+        metavar="X,Y",
+        help="move every window's raster of each checkpoint by X,Y metres (the agents and the "
+        "road stay): how much the predictions depend on where the agents fall on the pixel "
+        "grid; the methods are named '<name> @ X,Y m'",
+    )
     parser.add_argument("--linear", action="store_true", help="add the Linear baseline")
     parser.add_argument(
         "--predictor", nargs="*", default=[], help="registered predictors by name (e.g. cv)"
@@ -350,9 +359,13 @@ def main(argv: list[str] | None = None) -> int:
     for path in args.checkpoint:
         try:
             kind = checkpoint_kind(path)
-            predictor = PREDICTORS[kind](checkpoint=path, horizon=horizon, include_ego=True)
+            predictor = PREDICTORS[kind](
+                checkpoint=path, horizon=horizon, include_ego=True, raster_shift=args.raster_shift
+            )
         except (FileNotFoundError, CheckpointError) as err:
             parser.error(str(err))
+        except ValueError as err:
+            parser.error(f"--raster-shift: {err}")
         if predictor.config.history != dataset.meta["history"]:
             parser.error(
                 f"{path} reads H = {predictor.config.history} past steps, "
@@ -360,10 +373,16 @@ def main(argv: list[str] | None = None) -> int:
             )
         stem = Path(path).stem
         name = kind if stem == kind else f"{kind} ({stem})"
+        if any(args.raster_shift):
+            name += " @ {:g},{:g} m".format(*args.raster_shift)
         methods[name] = predictor
         if args.raw_sigma and predictor.sigma_scale:
             methods[f"{name} (raw Σ)"] = PREDICTORS[kind](
-                checkpoint=path, horizon=horizon, include_ego=True, calibrated=False
+                checkpoint=path,
+                horizon=horizon,
+                include_ego=True,
+                calibrated=False,
+                raster_shift=args.raster_shift,
             )
     names = (["linear"] if args.linear else []) + list(args.predictor)
     for name in names:

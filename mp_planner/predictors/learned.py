@@ -67,6 +67,11 @@ class NetworkPredictor(Predictor):
         samples: trajectories the CVAE draws per agent (default: its K); CVAE only.
         threads: torch threads of a forward pass (fixed, so that results do not depend on
             the process's thread setting).
+        raster_shift: (x, y) metres every window's raster is moved from where the cover puts
+            it, its agents and the road unmoved — a probe of how much the predictions depend
+            on where the agents fall on the raster's pixel grid (``evaluate --raster-shift``);
+            the windows are then planned ``max |shift|`` tighter so that every crop stays on
+            its raster.
 
     Attributes:
         net: the checkpoint's module, as trained (what a checkpoint saves).
@@ -85,10 +90,12 @@ class NetworkPredictor(Predictor):
         calibrated: bool = True,
         samples: int | None = None,
         threads: int = 1,
+        raster_shift: tuple[float, float] = (0.0, 0.0),
     ) -> None:
         if int(threads) != threads or threads < 1:
             raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
         self.threads = int(threads)
+        self.raster_shift = np.asarray(raster_shift, dtype=float).reshape(2)
         path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{self.kind}.pt"
         if checkpoint is None and not path.exists():
             raise FileNotFoundError(
@@ -101,6 +108,12 @@ class NetworkPredictor(Predictor):
         self.net, self.meta = load_checkpoint(path, expect)
         self.inference_net = inference_copy(self.net)  # what predict runs; net is saved
         self.config = self.net.config
+        reach = float(np.max(np.abs(self.raster_shift)))
+        if not (np.isfinite(reach) and reach < self.config.window_half_extent):
+            raise ValueError(
+                f"raster_shift {tuple(raster_shift)} m: each part must be finite and smaller "
+                f"than the window half side {self.config.window_half_extent} m"
+            )
         if samples is not None and (
             not get_kind(self.config.kind).draws_samples or int(samples) < 1
         ):
@@ -145,9 +158,10 @@ class NetworkPredictor(Predictor):
         agents = scene_agents(scene)
         # the first window is centred on the ego (the closed-loop case: the only one)
         items, order = [], []
+        reach = float(np.max(np.abs(self.raster_shift)))
         for centre, members in cover_windows(
             scene.current_xy[idx],
-            self.config.window_half_extent,
+            self.config.window_half_extent - reach,
             centre=scene.current_xy[scene.ego_index],
             method=self.config.window_cover,
         ):
@@ -156,7 +170,7 @@ class NetworkPredictor(Predictor):
                     agents,
                     scene.valid,
                     idx[members],
-                    centre,
+                    centre + self.raster_shift,
                     self._rasterizer(scene),
                     self.config.heading_normalization,
                 )

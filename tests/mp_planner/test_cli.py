@@ -16,6 +16,7 @@ from mp_planner import anchors, calibrate, evaluate, rollout, toy, train
 from mp_planner.bench import cli as bench_cli
 from mp_planner.cli import (
     json_object,
+    metre_pair,
     non_negative_float,
     non_negative_int,
     positive_float,
@@ -42,6 +43,9 @@ SHIPPED = "mp_planner/checkpoints/multipath.pt"  # horizon 30, K = 16
         (non_negative_float, "-0.1", "must be a finite number >= 0, got -0.1"),
         (json_object, "{bad", "not valid JSON"),
         (json_object, "[1, 2]", "expected a JSON object, got '[1, 2]'"),
+        (metre_pair, "1", "expected two finite numbers X,Y, got '1'"),
+        (metre_pair, "1,x", "expected two finite numbers X,Y, got '1,x'"),
+        (metre_pair, "0,nan", "expected two finite numbers X,Y, got '0,nan'"),
     ],
 )
 def test_argument_types_name_the_bad_value(parse, text, message):
@@ -53,6 +57,7 @@ def test_argument_types_accept_their_edge_values():
     assert positive_int("1") == 1 and non_negative_int("0") == 0
     assert positive_float("1e-9") == 1e-9 and non_negative_float("0") == 0.0
     assert json_object('{"a": 1}') == {"a": 1}
+    assert metre_pair("-0.5,2") == (-0.5, 2.0)
 
 
 @pytest.fixture(scope="module")
@@ -142,6 +147,11 @@ CASES = [
     (evaluate.main, ["--data", "{data}", "--checkpoint", "{root}/truncated.pt"], "not a loadable"),
     (evaluate.main, ["--data", "{data}", "--checkpoint", "{root}/h3.pt"], "reads H = 3 past steps"),
     (evaluate.main, ["--data", "{data}", "--linear", "--max-scenes", "0"], "must be >= 1"),
+    (
+        evaluate.main,
+        ["--data", "{data}", "--checkpoint", "{root}/tiny.pt", "--raster-shift", "0,60"],
+        "--raster-shift: raster_shift (0.0, 60.0) m: each part must be finite and smaller",
+    ),
     # the others
     (calibrate.main, ["--checkpoint", SHIPPED], "--checkpoint needs --data DIR and --out PATH"),
     (calibrate.main, ["--episodes", "0"], "--episodes: must be >= 1"),

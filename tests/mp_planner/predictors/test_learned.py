@@ -90,6 +90,31 @@ def test_a_model_trained_on_swept_windows_predicts_on_the_same_windows(dataset_d
             )
 
 
+def test_a_raster_shift_moves_every_window_and_nothing_else(dataset_dir, checkpoint):
+    from mp_planner.data.windows import cover_windows
+
+    scene = _spread_scene(dataset_dir)
+    shift = np.array([0.0, 1.0])
+    moved = make_predictor("multipath", checkpoint=checkpoint, raster_shift=tuple(shift))
+    pred = moved.predict(scene)
+    idx = np.array(moved.agent_indices(scene))
+    ego = scene.current_xy[scene.ego_index]
+    # planned 1 m tighter, each window moved 1 m: every crop stays on its raster
+    windows = cover_windows(scene.current_xy[idx], moved.config.window_half_extent - 1.0, ego)
+    raster = Rasterizer(scene.road_map, moved.config.raster)
+    for centre, members in windows:
+        item = window_item(scene_agents(scene), scene.valid, idx[members], centre + shift, raster)
+        out = mixture(moved.inference_net, collate_windows([item]))  # what predict runs
+        rows = [list(pred.track_ids).index(t) for t in scene.track_ids[idx[members]]]
+        assert np.allclose(pred.probs[rows], out["probs"].numpy(), atol=1e-5)
+    plain = make_predictor("multipath", checkpoint=checkpoint).predict(scene)
+    for zero in ((0.0, 0.0), (-0.0, 0.0)):
+        same = make_predictor("multipath", checkpoint=checkpoint, raster_shift=zero).predict(scene)
+        assert np.array_equal(same.means, plain.means)
+    with pytest.raises(ValueError, match=r"smaller than the window half side 24.0 m"):
+        make_predictor("multipath", checkpoint=checkpoint, raster_shift=(24.0, 0.0))
+
+
 def test_the_ego_is_left_out_unless_asked(dataset_dir, checkpoint):
     scene = load_dataset(dataset_dir).scene("train", 5)
     pred = make_predictor("multipath", checkpoint=checkpoint).predict(scene)
