@@ -146,8 +146,9 @@ def rank_correlations(
     side, is left out of that draw's mean).
 
     Returns:
-        ``{metric: {outcome: {"rho", "lo", "hi", "scenarios", "predictors"}}}`` (``rho`` None
-        when no scenario has enough predictors or every usable one is constant).
+        ``{metric: {outcome: {"rho", "lo", "hi", "scenarios", "predictors", "per_scenario"}}}``
+        (``rho`` None when no scenario has enough predictors or every usable one is constant;
+        ``per_scenario``: each used scenario's own ρ).
     """
     rng = np.random.default_rng(seed)
     scenarios = sorted({r["scenario"] for r in rows})
@@ -188,6 +189,7 @@ def rank_correlations(
                     "hi": None,
                     "scenarios": [],
                     "predictors": 0,
+                    "per_scenario": {},
                 }
                 continue
             with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -200,6 +202,7 @@ def rank_correlations(
                 "hi": float(np.quantile(means, 0.975)) if len(means) else None,
                 "scenarios": used,
                 "predictors": len(counted),
+                "per_scenario": {sc: float(r) for sc, r in zip(used, estimates, strict=True)},
             }
     return out
 
@@ -347,6 +350,24 @@ def correlation_markdown(correlations: dict) -> str:
                 cells.append(f"{c['rho']:+.2f} [{c['lo']:+.2f}, {c['hi']:+.2f}]")
         lines.append(f"| {metric} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def scenario_correlation_markdown(
+    correlations: dict, outcomes: tuple[str, ...] = ("collision_rate", "success_rate")
+) -> str:
+    """Each scenario's own ρ (columns) per open-loop metric and closed-loop outcome (rows):
+    where the mean over scenarios hides which scenario ranks the predictors."""
+    scenarios = sorted(
+        {sc for by in correlations.values() for o in outcomes for sc in by[o]["per_scenario"]}
+    )
+
+    def cell(row: str, scenario: str) -> str:
+        metric, outcome = row.split(" → ")
+        rho = correlations[metric][outcome]["per_scenario"].get(scenario)
+        return "–" if rho is None else f"{rho:+.2f}"
+
+    rows = [f"{m} → {o}" for o in outcomes for m in correlations]
+    return markdown_grid("ρ", rows, scenarios, cell)
 
 
 # -- figures ----------------------------------------------------------------------------------

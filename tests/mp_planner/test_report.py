@@ -206,7 +206,8 @@ def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp
     evaluation.write_text(json.dumps({"methods": methods}))
     (tmp_path / "docs" / "results.md").write_text(
         "# Results\n<!-- generated: results-correlation -->\n<!-- end generated -->\n"
-        "<!-- generated: results-closed-loop -->\n<!-- end generated -->\nfinding\n"
+        "<!-- generated: results-closed-loop -->\n<!-- end generated -->\n"
+        "<!-- generated: results-correlation-scenarios -->\n<!-- end generated -->\nfinding\n"
     )
     assert report.main(["--root", str(tmp_path), "--results", str(store.root)]) == 0
     summary = json.loads((tmp_path / "docs" / "results.json").read_text())
@@ -219,11 +220,19 @@ def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp
     assert corr["min_ade_5"]["collision_rate"]["lo"] == pytest.approx(1.0)
     assert corr["in_2sigma"]["collision_rate"]["rho"] is None  # constant coverage: no ranks
     assert corr["miss_5"]["collision_rate"]["rho"] is None  # nobody has it
+    assert corr["min_ade_5"]["collision_rate"]["per_scenario"] == {
+        "highway": pytest.approx(1.0),
+        "merge": pytest.approx(1.0),
+    }
+    assert corr["miss_5"]["collision_rate"]["per_scenario"] == {}
     for png in ("results_tradeoff.png", "results_correlation.png"):
         assert (tmp_path / "docs" / png).read_bytes()[:4] == b"\x89PNG"
     text = (tmp_path / "docs" / "results.md").read_text()
     assert "| min_ade_5 | +1.00 [+1.00, +1.00] |" in text and text.endswith("finding\n")
     assert "| `mpc-cv` | 67 [30–90] / 33 [10–70] (n = 6) |" in text
+    assert "| ρ | highway | merge |" in text
+    assert "| `min_ade_5 → collision_rate` | +1.00 | +1.00 |" in text
+    assert "| `miss_5 → success_rate` | – | – |" in text
     assert report.main(["--root", str(tmp_path), "--check"]) == 0
     assert study.predictor_of("mpc-multipath-map") == "multipath-map"
     assert study.predictor_of("mpc-regression@runs/r.pt") == "regression"
