@@ -168,6 +168,7 @@ def results_blocks() -> dict:
         "results-correlation-scenarios": lambda root: study.scenario_correlation_markdown(
             _results(root)["correlations"]
         ),
+        "results-summary": lambda root: study.summary_markdown(_results(root)["join"]),
     }
 
 

@@ -334,6 +334,33 @@ def join_markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def summary_markdown(rows: list[dict]) -> str:
+    """The README's summary of the study: per predictor (rows, best mean displacement over
+    the scenarios first) and scenario, "collision % / success % · minADE_5 m" (ADE where there
+    is none)."""
+    scenarios = sorted({r["scenario"] for r in rows})
+    by = {(r["predictor"], r["scenario"]): r for r in rows}
+
+    def displacement(r: dict | None):
+        return None if r is None else (r["min_ade_5"] if r["min_ade_5"] is not None else r["ade"])
+
+    def order(p: str):
+        found = [d for sc in scenarios if (d := displacement(by.get((p, sc)))) is not None]
+        return (not found, float(np.mean(found)) if found else 0.0, p)
+
+    def cell(p: str, scenario: str) -> str:
+        r = by.get((p, scenario))
+        if r is None:
+            return "–"
+        return (
+            f"{100 * r['collision_rate']:.0f} / {100 * r['success_rate']:.0f} · "
+            f"{_num(displacement(r), '.2f')}"
+        )
+
+    predictors = sorted({r["predictor"] for r in rows}, key=order)
+    return markdown_grid("predictor", predictors, scenarios, cell)
+
+
 def correlation_markdown(correlations: dict) -> str:
     """ρ [95 % interval] per open-loop metric (rows) and closed-loop outcome (columns)."""
     outcomes = list(CLOSED_LOOP_OUTCOMES)

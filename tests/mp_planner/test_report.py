@@ -207,7 +207,8 @@ def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp
     (tmp_path / "docs" / "results.md").write_text(
         "# Results\n<!-- generated: results-correlation -->\n<!-- end generated -->\n"
         "<!-- generated: results-closed-loop -->\n<!-- end generated -->\n"
-        "<!-- generated: results-correlation-scenarios -->\n<!-- end generated -->\nfinding\n"
+        "<!-- generated: results-correlation-scenarios -->\n<!-- end generated -->\n"
+        "<!-- generated: results-summary -->\n<!-- end generated -->\nfinding\n"
     )
     assert report.main(["--root", str(tmp_path), "--results", str(store.root)]) == 0
     summary = json.loads((tmp_path / "docs" / "results.json").read_text())
@@ -233,6 +234,10 @@ def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp
     assert "| ρ | highway | merge |" in text
     assert "| `min_ade_5 → collision_rate` | +1.00 | +1.00 |" in text
     assert "| `miss_5 → success_rate` | – | – |" in text
+    # the summary: the best predictor first; multipath collides in none of its 6 episodes
+    summary = "| predictor | highway | merge |\n|---|---|---|\n| `multipath` | 0 / 100 · 0.25 |"
+    assert summary in text
+    assert "| `cv` | 67 / 33 · 1.00 | 67 / 33 · 2.00 |" in text
     assert report.main(["--root", str(tmp_path), "--check"]) == 0
     assert study.predictor_of("mpc-multipath-map") == "multipath-map"
     assert study.predictor_of("mpc-regression@runs/r.pt") == "regression"
