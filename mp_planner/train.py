@@ -325,26 +325,32 @@ def _distributed() -> tuple[int, int]:
     return 0, 1
 
 
+def _start_checkpoint(args, parser, flag: str, path) -> dict:
+    """The checkpoint a run starts from (``--resume``'s or ``--init``'s), read and checked
+    against ``--model`` and ``--num-modes``; argparse's exit naming ``flag`` otherwise."""
+    if not Path(path).exists():
+        parser.error(f"{flag}: no checkpoint at {path}")
+    try:
+        payload = read_checkpoint(path)
+    except CheckpointError as err:
+        parser.error(f"{flag}: {err}")
+    config = payload["config"]
+    if config.kind != args.model:
+        parser.error(f"{flag}: {path} holds a {config.kind} model, not {args.model}")
+    if args.num_modes is not None and args.num_modes != config.num_modes:
+        parser.error(
+            f"{flag}: {path} has K = {config.num_modes} modes, not --num-modes {args.num_modes}"
+        )
+    return payload
+
+
 def _resumed(args, parser) -> dict | None:
     """The checkpoint ``--resume`` continues, checked against the command line (None without
     ``--resume``)."""
     if not args.resume:
         return None
-    if not Path(args.out).exists():
-        parser.error(f"--resume: no checkpoint at {args.out}")
-    try:
-        payload = read_checkpoint(args.out)
-    except CheckpointError as err:
-        parser.error(f"--resume: {err}")
-    config = payload["config"]
-    if config.kind != args.model:
-        parser.error(f"--resume: {args.out} holds a {config.kind} model, not {args.model}")
-    if args.num_modes is not None and args.num_modes != config.num_modes:
-        parser.error(
-            f"--resume: {args.out} has K = {config.num_modes} modes, not --num-modes "
-            f"{args.num_modes}"
-        )
-    saved = config.to_dict()
+    payload = _start_checkpoint(args, parser, "--resume", args.out)
+    saved = payload["config"].to_dict()
     for key, value in args.config.items():  # a resumed model keeps its own config
         have = saved.get(key)
         if isinstance(value, dict) and isinstance(have, dict):  # e.g. some raster fields
@@ -382,18 +388,7 @@ def _initial(args, parser) -> dict | None:
         return None
     if args.resume:
         parser.error("--init starts a new run from a model, --resume continues one: pick one")
-    try:
-        payload = read_checkpoint(args.init)
-    except (FileNotFoundError, CheckpointError) as err:
-        parser.error(f"--init: {err}")
-    config = payload["config"]
-    if config.kind != args.model:
-        parser.error(f"--init: {args.init} holds a {config.kind} model, not {args.model}")
-    if args.num_modes is not None and args.num_modes != config.num_modes:
-        parser.error(
-            f"--init: {args.init} has K = {config.num_modes} modes, not --num-modes "
-            f"{args.num_modes}"
-        )
+    payload = _start_checkpoint(args, parser, "--init", args.init)
     if args.config or args.anchors:
         parser.error("--init: the model keeps its own config and anchors (drop --config/--anchors)")
     return payload
