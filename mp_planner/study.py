@@ -461,15 +461,29 @@ def plot_correlations(correlations: dict, path) -> None:
             for m in metrics
         ]
     )
-    fig, ax = plt.subplots(figsize=(1.9 * len(outcomes) + 1.5, 0.7 * len(metrics) + 1.5))
-    image = ax.imshow(rho, cmap="RdBu_r", vmin=-1, vmax=1)
+    fig, ax = plt.subplots(figsize=(2.3 * len(outcomes) + 2.0, 0.8 * len(metrics) + 1.6))
+    # aspect "auto": cells as wide as their interval's text, not square
+    image = ax.imshow(rho, cmap="RdBu_r", vmin=-1, vmax=1, aspect="auto")
     for i, m in enumerate(metrics):
         for j, o in enumerate(outcomes):
             c = correlations[m][o]
-            text = "–" if c["rho"] is None else f"{c['rho']:+.2f}"
+            ax.text(
+                j,
+                i - 0.12,
+                "–" if c["rho"] is None else f"{c['rho']:+.2f}",
+                ha="center",
+                va="center",
+                fontsize=10,
+            )
             if c["lo"] is not None:
-                text += f"\n[{c['lo']:+.2f}, {c['hi']:+.2f}]"
-            ax.text(j, i, text, ha="center", va="center", fontsize=8)
+                ax.text(
+                    j,
+                    i + 0.22,
+                    f"[{c['lo']:+.2f}, {c['hi']:+.2f}]",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                )
     ax.set_xticks(range(len(outcomes)), outcomes, rotation=20, ha="right")
     ax.set_yticks(range(len(metrics)), metrics)
     ax.set_title("Spearman ρ across predictors, mean over scenarios")
