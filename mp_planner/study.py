@@ -336,29 +336,36 @@ def join_markdown(rows: list[dict]) -> str:
 
 def summary_markdown(rows: list[dict]) -> str:
     """The README's summary of the study: per predictor (rows, best mean displacement over
-    the scenarios first) and scenario, "collision % / success % · minADE_5 m" (ADE where there
+    the scenarios first; named by policy where two policies plan around one predictor, e.g.
+    another checkpoint) and scenario, "collision % / success % · minADE_5 m" (ADE where there
     is none)."""
     scenarios = sorted({r["scenario"] for r in rows})
-    by = {(r["predictor"], r["scenario"]): r for r in rows}
+    policies = sorted({r["policy"] for r in rows})
+    predictor = {r["policy"]: r["predictor"] for r in rows}
+    names = [predictor[p] for p in policies]
+    label = {p: predictor[p] if names.count(predictor[p]) == 1 else p for p in policies}
+    by = {(label[r["policy"]], r["scenario"]): r for r in rows}
 
     def displacement(r: dict | None):
         return None if r is None else (r["min_ade_5"] if r["min_ade_5"] is not None else r["ade"])
 
-    def order(p: str):
-        found = [d for sc in scenarios if (d := displacement(by.get((p, sc)))) is not None]
-        return (not found, float(np.mean(found)) if found else 0.0, p)
+    def order(name: str):
+        found = [d for sc in scenarios if (d := displacement(by.get((name, sc)))) is not None]
+        return (not found, float(np.mean(found)) if found else 0.0, name)
 
-    def cell(p: str, scenario: str) -> str:
-        r = by.get((p, scenario))
+    def pct(v) -> str:
+        return _num(None if v is None else 100 * v, ".0f")
+
+    def cell(name: str, scenario: str) -> str:
+        r = by.get((name, scenario))
         if r is None:
             return "–"
         return (
-            f"{100 * r['collision_rate']:.0f} / {100 * r['success_rate']:.0f} · "
+            f"{pct(r['collision_rate'])} / {pct(r['success_rate'])} · "
             f"{_num(displacement(r), '.2f')}"
         )
 
-    predictors = sorted({r["predictor"] for r in rows}, key=order)
-    return markdown_grid("predictor", predictors, scenarios, cell)
+    return markdown_grid("predictor", sorted(label.values(), key=order), scenarios, cell)
 
 
 def correlation_markdown(correlations: dict) -> str:
@@ -385,12 +392,17 @@ def scenario_correlation_markdown(
     """Each scenario's own ρ (columns) per open-loop metric and closed-loop outcome (rows):
     where the mean over scenarios hides which scenario ranks the predictors."""
     scenarios = sorted(
-        {sc for by in correlations.values() for o in outcomes for sc in by[o]["per_scenario"]}
+        {
+            sc
+            for by in correlations.values()
+            for o in outcomes
+            for sc in by[o].get("per_scenario", {})
+        }
     )
 
     def cell(row: str, scenario: str) -> str:
         metric, outcome = row.split(" → ")
-        rho = correlations[metric][outcome]["per_scenario"].get(scenario)
+        rho = correlations[metric][outcome].get("per_scenario", {}).get(scenario)
         return "–" if rho is None else f"{rho:+.2f}"
 
     rows = [f"{m} → {o}" for o in outcomes for m in correlations]

@@ -363,6 +363,9 @@ def _resumed(args, parser) -> dict | None:
     saved_jitter = payload["meta"].get("window_jitter", 0.0)
     if saved_jitter != args.window_jitter:
         parser.error(f"--resume: {args.out} was trained with --window-jitter {saved_jitter}")
+    saved_seed = payload["meta"].get("seed", args.seed)  # the windows' offsets and order
+    if saved_seed != args.seed:
+        parser.error(f"--resume: {args.out} was trained with --seed {saved_seed}")
     if payload.get("training_state") is None:
         parser.error(f"--resume: {args.out} holds no training state (a final export?)")
     return payload
@@ -386,11 +389,18 @@ def _initial(args, parser) -> dict | None:
     without ``--init``)."""
     if args.init is None:
         return None
-    if args.resume:
-        parser.error("--init starts a new run from a model, --resume continues one: pick one")
     payload = _start_checkpoint(args, parser, "--init", args.init)
-    if args.config or args.anchors:
-        parser.error("--init: the model keeps its own config and anchors (drop --config/--anchors)")
+    shaping = {
+        "--config": bool(args.config),
+        "--anchors": bool(args.anchors),
+        "--no-heading-normalization": args.no_heading_normalization,
+        "--no-road-context": args.no_road_context,
+    }
+    given = [flag for flag, on in shaping.items() if on]
+    if given:
+        parser.error(
+            f"--init: the model keeps its own config and anchors (drop {', '.join(given)})"
+        )
     return payload
 
 
@@ -447,6 +457,10 @@ class Trainer:
         args, parser = self.args, self.parser
         if not args.online and not args.data:
             parser.error("offline training needs --data DIR (or pass --online)")
+        if args.init and args.resume:
+            parser.error("--init starts a new run from a model, --resume continues one: pick one")
+        if args.online and args.window_jitter:
+            parser.error("--window-jitter moves the windows of --data; --online has none to move")
         self.rank, self.world = _distributed()
         torch.manual_seed(args.seed)
         np.random.seed(args.seed)
@@ -475,22 +489,26 @@ class Trainer:
                 parser.error(str(err))
         if self.dataset and config.horizon != horizon:
             parser.error(f"model horizon {config.horizon} differs from the data's T = {horizon}")
+        if self.dataset and config.history != history:
+            parser.error(f"the model reads H = {config.history} past steps, the data has {history}")
+        if not 0.0 <= args.window_jitter < config.window_half_extent:
+            parser.error(
+                f"--window-jitter {args.window_jitter} m: must be smaller than the window half "
+                f"side, {config.window_half_extent} m"
+            )
         self.config = config
 
         self.train_set = val_set = None
         if self.dataset:
             windows = (config.raster, config.window_half_extent, config.heading_normalization)
-            try:
-                self.train_set = SceneWindows(
-                    self.dataset,
-                    "train",
-                    *windows,
-                    jitter=args.window_jitter,
-                    seed=args.seed,
-                    cover=config.window_cover,
-                )
-            except ValueError as err:
-                parser.error(f"--window-jitter: {err}")
+            self.train_set = SceneWindows(
+                self.dataset,
+                "train",
+                *windows,
+                jitter=args.window_jitter,
+                seed=args.seed,
+                cover=config.window_cover,
+            )
             if "val" in self.dataset.splits and len(self.dataset.split("val").samples):
                 val_set = SceneWindows(self.dataset, "val", *windows, cover=config.window_cover)
         self.shares = _quota_shares(args, parser, self.train_set) if self.train_set else None

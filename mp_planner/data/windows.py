@@ -4,11 +4,10 @@ One forward pass serves every agent of a scene (the paper): the scene raster is 
 and each agent's features are cropped from it. A raster covers ``size × resolution`` metres,
 so an agent far from the ego (highway traffic spreads over hundreds of metres) may lie
 outside one raster. A scene is therefore covered by one or more *windows*
-(:func:`cover_windows`): the first centred on the ego (or the first agent), every agent within
-:attr:`~mp_planner.models.config.ModelConfig.window_half_extent` of its centre (so that its
-crop stays on the raster) belonging to it, and the agents left over covered as the model's
-``window_cover`` says. Training items and the predictor's inference batches are built the same
-way (:func:`window_item`).
+(:func:`cover_windows`): one centred on the ego (or the first agent) when every agent lies
+within :attr:`~mp_planner.models.config.ModelConfig.window_half_extent` of it (so that its
+crop stays on the raster), else as the model's ``window_cover`` says. Training items and the
+predictor's inference batches are built the same way (:func:`window_item`).
 
 Per window the item holds (numpy, P agents of the window):
 
@@ -55,17 +54,17 @@ def cover_windows(
     """Greedy cover of ``points`` [P, 2] by world-aligned squares of half side ``half_extent``
     (metres).
 
-    The first window is centred on ``centre`` (default points[0]; the predictor passes the
-    ego, so that the closed-loop case, every agent near the ego, is one ego-centred raster)
-    and holds every point within ``half_extent`` of it. The points left over are covered by
+    When every point lies within ``half_extent`` of ``centre`` (default points[0]; the
+    predictor passes the ego, so that the closed-loop case is one ego-centred raster), that is
+    the one window, whatever the method. Otherwise:
 
-    - ``"centred"``: a window centred on the first point left over, and so on (the shipped
-      models' cover: half of each window lies behind what earlier ones covered);
-    - ``"sweep"``: windows laid along the axis of greater spread, each window's near edge on
-      the lowest point left over; across the axis centred on the points of its slab, or on as
-      many of them as one window holds. On a line of traffic that is ⌈spread / (2 ·
-      half_extent)⌉ windows, the fewest possible (here every point is swept, the first
-      window too, unless all of them fit the first).
+    - ``"centred"`` (the shipped models' cover): the first window centred on ``centre`` with
+      every point within reach of it (none: no window), then a window centred on the first
+      point left over, and so on — half of each lies behind what earlier ones covered;
+    - ``"sweep"``: windows laid along the axis of greater spread, each one's near edge on the
+      lowest point left over; across the axis centred on the points of its slab, or on as many
+      of them as one window holds. On a line of traffic that is max(1, ⌈spread / (2 ·
+      half_extent)⌉) windows, the fewest possible.
 
     Returns:
         (centre [2], member indices) per window, in order; every point belongs to exactly one

@@ -95,7 +95,10 @@ class NetworkPredictor(Predictor):
         if int(threads) != threads or threads < 1:
             raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
         self.threads = int(threads)
-        self.raster_shift = np.asarray(raster_shift, dtype=float).reshape(2)
+        shift = np.asarray(raster_shift, dtype=float)
+        if shift.shape != (2,):
+            raise ValueError(f"raster_shift must be (x, y) metres, got {raster_shift!r}")
+        self.raster_shift = shift
         path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{self.kind}.pt"
         if checkpoint is None and not path.exists():
             raise FileNotFoundError(
@@ -111,7 +114,7 @@ class NetworkPredictor(Predictor):
         reach = float(np.max(np.abs(self.raster_shift)))
         if not (np.isfinite(reach) and reach < self.config.window_half_extent):
             raise ValueError(
-                f"raster_shift {tuple(raster_shift)} m: each part must be finite and smaller "
+                f"raster_shift {tuple(shift.tolist())} m: each part must be finite and smaller "
                 f"than the window half side {self.config.window_half_extent} m"
             )
         if samples is not None and (

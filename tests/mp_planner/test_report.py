@@ -311,3 +311,28 @@ def test_a_study_run_in_pieces_adds_up_to_the_study_of_one_store(tmp_path, capsy
     with pytest.raises(SystemExit):  # nothing committed yet to add to
         report.main(["--root", str(empty.parent), "--results", str(tmp_path / "piece1"), "--add"])
     assert "results.json to add the store to" in capsys.readouterr().err
+
+
+def test_the_summary_names_two_policies_of_one_predictor_by_policy():
+    from mp_planner import study
+
+    def row(policy, predictor, collision, min_ade):
+        return {
+            "policy": policy,
+            "predictor": predictor,
+            "scenario": "merge",
+            "collision_rate": collision,
+            "success_rate": None,  # not summarized: the cell says so, it does not fail
+            "min_ade_5": min_ade,
+            "ade": 2 * min_ade,
+        }
+
+    rows = [
+        row("mpc-multipath", "multipath", 0.1, 0.5),
+        row("mpc-multipath@runs/b.pt", "multipath", 0.2, 0.5),
+        row("mpc-cv", "cv", 0.3, 2.0),
+    ]
+    text = study.summary_markdown(rows)
+    assert "| `mpc-multipath` | 10 / – · 0.50 |" in text
+    assert "| `mpc-multipath@runs/b.pt` | 20 / – · 0.50 |" in text
+    assert text.splitlines()[-1] == "| `cv` | 30 / – · 2.00 |"  # the worst displacement last

@@ -14,7 +14,7 @@ import torch
 
 from mp_planner.data.storage import load_dataset
 from mp_planner.data.windows import SceneWindows, collate_windows
-from mp_planner.models.checkpoint import load_checkpoint
+from mp_planner.models.checkpoint import load_checkpoint, save_checkpoint
 from mp_planner.models.network import PredictionNet
 from mp_planner.models.outputs import mixture
 from mp_planner.train import compute_loss, lr_at
@@ -324,6 +324,29 @@ def test_init_fine_tunes_from_a_model_with_a_fresh_schedule_and_jittered_windows
     with pytest.raises(SystemExit):
         train_main([*args, "--steps", "2", "--init", str(tmp_path / "none.pt")])
     assert "--init: no checkpoint at" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # an ablation flag would be silently ignored
+        train_main([*args, *tuned_args, "--no-road-context"])
+    assert "(drop --no-road-context)" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # a resumed run keeps its seed: the offsets come from it
+        train_main([*args, "--steps", "4", "--resume", "--window-jitter", "2.0", "--seed", "1"])
+    assert "was trained with --seed 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train_main([*args, *tuned_args[:-1], "24"])  # the tiny model's half side is 24 m
+    assert "--window-jitter 24.0 m: must be smaller than the window half side, 24.0 m" in (
+        capsys.readouterr().err
+    )
+    with pytest.raises(SystemExit):
+        train_main([*args, "--online", "--steps", "2", "--window-jitter", "1"])
+    assert "--online has none to move" in capsys.readouterr().err
+
+
+def test_init_from_a_model_of_another_history_is_refused(dataset_dir, tmp_path, capsys):
+    short = PredictionNet(tiny_config(history=3), torch.randn(4, 5, 2))
+    path = save_checkpoint(tmp_path / "h3.pt", short)
+    args = ["--data", str(dataset_dir), "--out", str(tmp_path / "run.pt"), "--steps", "2"]
+    with pytest.raises(SystemExit):
+        train_main([*args, "--init", str(path), "--no-progress", "--loader-workers", "0"])
+    assert "the model reads H = 3 past steps, the data has 5" in capsys.readouterr().err
 
 
 def test_bad_quotas_name_the_scenarios_that_have_windows(dataset_dir, tmp_path, capsys):

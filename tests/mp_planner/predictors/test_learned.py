@@ -71,11 +71,10 @@ def test_a_model_trained_on_swept_windows_predicts_on_the_same_windows(dataset_d
     assert predictor.config.window_cover == "sweep"
     pred = predictor.predict(scene).validate()
     idx = np.array(predictor.agent_indices(scene))
-    windows = cover_windows(
-        scene.current_xy[idx], config.window_half_extent, scene.current_xy[0], "sweep"
-    )
+    ego = scene.current_xy[scene.ego_index]
+    windows = cover_windows(scene.current_xy[idx], config.window_half_extent, ego, "sweep")
     # not the centred cover's windows (those centre on an agent): the sweep's are in use
-    centred = cover_windows(scene.current_xy[idx], config.window_half_extent, scene.current_xy[0])
+    centred = cover_windows(scene.current_xy[idx], config.window_half_extent, ego)
     assert not np.allclose(windows[0][0], centred[0][0])
     raster = Rasterizer(scene.road_map, config.raster)
     for centre, members in windows:  # each window by hand: the same means
@@ -107,7 +106,17 @@ def test_a_raster_shift_moves_every_window_and_nothing_else(dataset_dir, checkpo
         out = mixture(moved.inference_net, collate_windows([item]))  # what predict runs
         rows = [list(pred.track_ids).index(t) for t in scene.track_ids[idx[members]]]
         assert np.allclose(pred.probs[rows], out["probs"].numpy(), atol=1e-5)
+        # the agents stay where they are: their outputs return to their own positions
+        h = scene.heading[idx[members], -1]
+        c, s_ = np.cos(h)[:, None, None], np.sin(h)[:, None, None]
+        local = out["means"].double().numpy()
+        world = np.stack(
+            [c * local[..., 0] - s_ * local[..., 1], s_ * local[..., 0] + c * local[..., 1]], -1
+        )
+        world += scene.current_xy[idx[members]][:, None, None]
+        assert np.allclose(pred.means[rows], world, atol=1e-3)
     plain = make_predictor("multipath", checkpoint=checkpoint).predict(scene)
+    assert not np.allclose(pred.probs, plain.probs, rtol=0, atol=1e-7)  # the grid moved
     for zero in ((0.0, 0.0), (-0.0, 0.0)):
         same = make_predictor("multipath", checkpoint=checkpoint, raster_shift=zero).predict(scene)
         assert np.array_equal(same.means, plain.means)
