@@ -657,6 +657,7 @@ class Trainer:
                     epoch,
                 )
             plan = plan[self.rank :: self.world][:per_epoch][within:]
+            self.train_set.set_epoch(epoch)  # the jittered windows of this epoch
             loader = DataLoader(
                 self.train_set,
                 batch_sampler=plan,

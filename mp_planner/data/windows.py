@@ -236,7 +236,8 @@ class SceneWindows(TorchDataset):
             (4 px) from the raster centre, and the network learns that phase: a raster moved
             by one pixel across the road spoils its highway predictions (measured in
             docs/prediction_models.md).
-        seed: the offsets' seed (one fixed offset per window).
+        seed: the offsets' seed; they are drawn again for each epoch (:meth:`set_epoch`),
+            from (seed, epoch), so that a resumed run sees the windows of an uninterrupted one.
         cover: the :func:`cover_windows` method (the model's ``window_cover``).
     """
 
@@ -269,9 +270,14 @@ class SceneWindows(TorchDataset):
             half_extent - jitter,
             cover,
         )
-        # [W, 2] metres: drawn once, so that a resumed run sees the same windows
-        rng = np.random.default_rng(seed)
-        self.offsets = rng.uniform(-jitter, jitter, size=(len(self.windows), 2))
+        self.jitter, self.seed = float(jitter), int(seed)
+        self.set_epoch(0)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draws the windows' offsets of ``epoch``: ``offsets`` [W, 2] metres (zeros without
+        jitter). Call it before a DataLoader's workers copy the dataset."""
+        rng = np.random.default_rng([self.seed, int(epoch)])
+        self.offsets = rng.uniform(-self.jitter, self.jitter, size=(len(self.windows), 2))
 
     @property
     def num_samples(self) -> int:

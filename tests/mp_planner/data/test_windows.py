@@ -92,6 +92,11 @@ def test_jittered_windows_move_their_rasters_and_keep_every_crop_on_them(dataset
     moved = SceneWindows(ds, "train", cfg, half, jitter=3.0, seed=7)
     again = SceneWindows(ds, "train", cfg, half, jitter=3.0, seed=7)
     assert np.array_equal(moved.offsets, again.offsets)  # seeded: a resumed run sees the same
+    first = moved.offsets.copy()
+    moved.set_epoch(1)  # another epoch, other offsets; the same again for epoch 0
+    assert not np.allclose(moved.offsets, first) and np.abs(moved.offsets).max() <= 3.0
+    moved.set_epoch(0)
+    assert np.array_equal(moved.offsets, first)
     assert np.abs(moved.offsets).max() <= 3.0 and np.ptp(moved.offsets) > 0.5
     assert np.all(plain.offsets == 0.0)
     seen = np.concatenate([moved[i]["sample"] for i in range(len(moved))])

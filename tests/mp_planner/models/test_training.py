@@ -72,15 +72,16 @@ def _train(dataset_dir, out, *extra):
     assert train_main(args) == 0
 
 
-def test_resume_reaches_the_weights_of_an_uninterrupted_run(dataset_dir, tmp_path):
-    _train(dataset_dir, tmp_path / "full.pt", "--steps", "6")
+@pytest.mark.parametrize("jitter", [(), ("--window-jitter", "1.5")], ids=["plain", "jittered"])
+def test_resume_reaches_the_weights_of_an_uninterrupted_run(dataset_dir, tmp_path, jitter):
+    _train(dataset_dir, tmp_path / "full.pt", "--steps", "6", *jitter)
     full, meta = load_checkpoint(tmp_path / "full.pt")
     assert meta["steps"] == 6 and len(meta["validation"]) == 2
     # the same run stopped after step 4 of 6 (mid-cosine), then resumed
-    _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--stop-at", "4")
+    _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--stop-at", "4", *jitter)
     first = load_checkpoint(tmp_path / "resumed.pt")[1]
     assert first["steps"] == 4 and first["train_seconds"] > 0.0
-    _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--resume")
+    _train(dataset_dir, tmp_path / "resumed.pt", "--steps", "6", "--resume", *jitter)
     resumed, meta_r = load_checkpoint(tmp_path / "resumed.pt")
     assert meta_r["steps"] == 6
     # the wall time of both parts: the second adds its own to the first's
