@@ -364,8 +364,8 @@ def main(argv: list[str] | None = None) -> int:
             )
         except (FileNotFoundError, CheckpointError) as err:
             parser.error(str(err))
-        except ValueError as err:
-            parser.error(f"--raster-shift: {err}")
+        except ValueError as err:  # the predictor's own check of its arguments, named in err
+            parser.error(f"{path}: {err}")
         if predictor.config.history != dataset.meta["history"]:
             parser.error(
                 f"{path} reads H = {predictor.config.history} past steps, "

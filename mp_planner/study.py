@@ -29,8 +29,10 @@ CLOSED_LOOP_OUTCOMES = ("collision_rate", "success_rate", "progress_m", "chance_
 def predictor_of(policy: str) -> str | None:
     """The ``eval_all.json`` method whose predictions policy ``policy`` plans around: ``cv``
     for ``mpc-cv``, the model kind for ``mpc-<kind>[@CKPT]``, ``multipath-map`` for the MAP
-    ablation; None for policies without a predictor (``idm``, ``mpc-none``, the oracle)."""
-    name = policy.partition("@")[0]
+    ablation; None for policies without a predictor (``idm``, ``mpc-none``, the oracle).
+    Planner options (``+KEY=VALUE``, :func:`policies.base.parse_policy_spec`) do not change
+    the predictor."""
+    name = policy.partition("@")[0].partition("+")[0]
     if not name.startswith("mpc-") or name in ("mpc-none", "mpc-oracle"):
         return None
     kind = name.removeprefix("mpc-")

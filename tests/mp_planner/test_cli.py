@@ -150,7 +150,7 @@ CASES = [
     (
         evaluate.main,
         ["--data", "{data}", "--checkpoint", "{root}/tiny.pt", "--raster-shift", "0,60"],
-        "--raster-shift: raster_shift (0.0, 60.0) m: each part must be finite and smaller",
+        "tiny.pt: raster_shift (0.0, 60.0) m: each part must be finite and smaller",
     ),
     # the others
     (calibrate.main, ["--checkpoint", SHIPPED], "--checkpoint needs --data DIR and --out PATH"),
