@@ -49,10 +49,22 @@ def to_world(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Output-frame [A, K, T, 2] means and [A, K, T, 2, 2] Σ into the world:
     μ_w = R(ψ) μ + p, Σ_w = R(ψ) Σ R(ψ)ᵀ, for agents at ``origin`` [A, 2] with frame
-    ``heading`` [A] radians."""
-    c, s = torch.cos(heading), torch.sin(heading)
-    rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)  # [A, 2, 2]
-    rot = rot[:, None, None]
-    world = (rot @ means[..., None])[..., 0] + origin[:, None, None]
-    cov = rot @ covariances @ rot.transpose(-1, -2)
+    ``heading`` [A] radians.
+
+    Written out element by element: batched 2 × 2 matrix products (``@`` over A·K·T tiny
+    matrices) took twice as long, a twentieth of a closed-loop predict, for the same floats
+    (checked bit for bit on the shipped models' predictions)."""
+    c, s = torch.cos(heading)[:, None, None], torch.sin(heading)[:, None, None]  # [A, 1, 1]
+    x, y = means[..., 0], means[..., 1]
+    world = torch.stack([c * x - s * y, s * x + c * y], dim=-1) + origin[:, None, None]
+    a, b = covariances[..., 0, 0], covariances[..., 0, 1]
+    e, d = covariances[..., 1, 0], covariances[..., 1, 1]
+    r00, r01, r10, r11 = c * a - s * e, c * b - s * d, s * a + c * e, s * b + c * d  # R Σ
+    cov = torch.stack(  # (R Σ) Rᵀ
+        [
+            torch.stack([r00 * c - r01 * s, r00 * s + r01 * c], dim=-1),
+            torch.stack([r10 * c - r11 * s, r10 * s + r11 * c], dim=-1),
+        ],
+        dim=-2,
+    )
     return world, cov

@@ -50,6 +50,22 @@ def test_to_world_rotates_means_and_covariances():
     assert torch.allclose(wcov[0, 0, 0], torch.tensor([[1.0, 0.0], [0.0, 4.0]]), atol=1e-6)
 
 
+def test_to_world_equals_the_matrix_products_for_any_heading_and_correlation():
+    g = torch.Generator().manual_seed(0)
+    a, k, t = 5, 3, 4
+    means = torch.randn(a, k, t, 2, generator=g, dtype=torch.float64)
+    root = torch.randn(a, k, t, 2, 2, generator=g, dtype=torch.float64)
+    cov = root @ root.transpose(-1, -2)
+    origin = torch.randn(a, 2, generator=g, dtype=torch.float64)
+    heading = 10 * torch.randn(a, generator=g, dtype=torch.float64)
+    c, s = torch.cos(heading), torch.sin(heading)
+    rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)[:, None, None]
+    world, wcov = to_world(means, cov, origin, heading)
+    torch.testing.assert_close(world, (rot @ means[..., None])[..., 0] + origin[:, None, None])
+    torch.testing.assert_close(wcov, rot @ cov @ rot.transpose(-1, -2))
+    torch.testing.assert_close(wcov, wcov.transpose(-1, -2))  # still symmetric
+
+
 def test_covariance_from_log_sigma_and_rho():
     cov = covariance_from(torch.tensor([math.log(2.0), math.log(3.0)]), torch.tensor(0.5))
     assert torch.allclose(cov, torch.tensor([[4.0, 3.0], [3.0, 9.0]]))
