@@ -62,6 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="MultiPath checkpoint of the prediction benches (default: shipped)",
     )
     parser.add_argument(
+        "--compare-checkpoint",
+        default=None,
+        metavar="CKPT",
+        help="a second MultiPath checkpoint whose all-agents predict the prediction section "
+        "times beside --checkpoint's, the two taking turns on every scene",
+    )
+    parser.add_argument(
         "--data",
         default=None,
         help="dataset directory: the sampling section's test split and the training runs "
@@ -167,10 +174,18 @@ def format_report(report: dict, policy: str) -> str:
         lines.append(f"raster, {n:>2} agents: {r['ms_per_scene']:.2f} ms per highway scene")
     prediction = report.get("prediction", {})
     for n, r in prediction.items():
-        if n not in ("scaling", "in_range"):
+        if n not in ("scaling", "in_range", "compare"):
             lines.append(
                 f"multipath predict, {n:>2} agents: {r['ms_per_scene']:.1f} ms per scene "
-                f"({r['ms_per_agent']:.2f} ms per agent)"
+                f"({r['ms_per_agent']:.2f} ms per agent, {r['windows']:.1f} windows)"
+            )
+    if "compare" in prediction:
+        c = prediction["compare"]
+        lines.append(f"  beside it, {c['checkpoint']} ({c['window_cover']} cover):")
+        for n, r in c["agents"].items():
+            lines.append(
+                f"    {n:>2} agents: {r['ms_per_scene']:.1f} ms ({r['windows']:.1f} windows), "
+                f"× {r['ratio']:.2f}"
             )
     if "scaling" in prediction:
         s = prediction["scaling"]
@@ -319,7 +334,9 @@ def main(argv: list[str] | None = None) -> int:
     if "raster" in sections:
         report["raster"] = bench_raster(10 if quick else 200)
     if "prediction" in sections:
-        report["prediction"] = bench_prediction(args.checkpoint, 5 if quick else 100)
+        report["prediction"] = bench_prediction(
+            args.checkpoint, 5 if quick else 100, compare=args.compare_checkpoint
+        )
         report["prediction"]["in_range"] = bench_inference(
             args.checkpoint,
             2 if quick else 100,

@@ -27,14 +27,37 @@ def bench_raster(scenes: int, agents: tuple[int, ...] = (10, 20)) -> dict[str, d
 def _warm_median_ms(work, frames: list, agents: int) -> float:
     """Median ms of ``work(scene)`` over ``frames`` cut to the ego + ``agents``, each timed on
     its second call (the first fills the road-tile caches, as in training and closed loop)."""
-    times = []
+    return _warm_medians_ms({"work": work}, frames, agents)["work"]
+
+
+def _warm_medians_ms(works: dict, frames: list, agents: int) -> dict[str, float]:
+    """:func:`_warm_median_ms` of several ``works`` taking turns on every scene (so that a
+    change of the machine's load reaches all of them alike)."""
+    times: dict[str, list[float]] = {name: [] for name in works}
     for scene in frames:
         cut = _first_agents(scene, agents + 1)
-        work(cut)
-        start = time.perf_counter()
-        work(cut)
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+        for name, work in works.items():
+            work(cut)
+            start = time.perf_counter()
+            work(cut)
+            times[name].append(time.perf_counter() - start)
+    return {name: 1e3 * statistics.median(t) for name, t in times.items()}
+
+
+def _window_count(predictor, scene) -> int:
+    """How many rasters (CNN passes) ``predictor`` draws for ``scene``: its cover of the agents
+    it predicts (:func:`~mp_planner.data.windows.cover_windows`, as ``predict`` calls it)."""
+    from mp_planner.data.windows import cover_windows
+
+    idx = np.array(predictor.agent_indices(scene), dtype=int)
+    idx = idx[scene.valid[idx, -1]] if len(idx) else idx
+    windows = cover_windows(
+        scene.current_xy[idx],
+        predictor.config.window_half_extent,
+        centre=scene.current_xy[scene.ego_index],
+        method=predictor.config.window_cover,
+    )
+    return len(windows)
 
 
 def _highway_scenes(count: int, seed: int = 0, vehicles: int = 20) -> list:
@@ -57,28 +80,56 @@ def _first_agents(scene, n: int):
 
 
 def bench_prediction(
-    checkpoint: str | None, scenes: int, agents: tuple[int, ...] = (1, 5, 10, 20, 40)
+    checkpoint: str | None,
+    scenes: int,
+    agents: tuple[int, ...] = (1, 5, 10, 20, 40),
+    compare: str | None = None,
 ) -> dict[str, object]:
     """Median ms of one MultiPath ``predict`` (every other agent of the scene, one forward
     pass) on highway scenes of 45 vehicles cut to the ego + n agents, and how the cost scales:
     the least-squares line ms = a + b·n (b: marginal ms per agent) and the log-log slope
-    between the smallest and the largest n (1: linear)."""
+    between the smallest and the largest n (1: linear); with the mean number of windows
+    (CNN passes) per scene.
+
+    ``compare``: a second MultiPath checkpoint timed on the same scenes, the two taking turns
+    on every scene (``out["compare"]``: its ms and windows per n, and its time over the
+    first's) — for a model whose ``window_cover`` differs, say.
+    """
     from mp_planner.predictors import make_predictor
 
-    predictor = make_predictor("multipath", checkpoint=checkpoint)
+    predictors = {"main": make_predictor("multipath", checkpoint=checkpoint)}
+    if compare is not None:
+        predictors["compare"] = make_predictor("multipath", checkpoint=compare)
     frames = _highway_scenes(scenes, vehicles=max(agents) + 5)
-    out: dict[str, object] = {}
+    rows: dict[str, dict[str, object]] = {name: {} for name in predictors}
     for n in agents:
-        ms = _warm_median_ms(predictor.predict, frames, n)
-        out[str(n)] = {"ms_per_scene": ms, "ms_per_agent": ms / n}
+        ms = _warm_medians_ms({k: p.predict for k, p in predictors.items()}, frames, n)
+        for name, predictor in predictors.items():
+            windows = [_window_count(predictor, _first_agents(f, n + 1)) for f in frames]
+            rows[name][str(n)] = {
+                "ms_per_scene": ms[name],
+                "ms_per_agent": ms[name] / n,
+                "windows": float(np.mean(windows)),
+            }
     counts = np.array(agents, dtype=float)
-    ms = np.array([out[str(n)]["ms_per_scene"] for n in agents])
+    ms = np.array([rows["main"][str(n)]["ms_per_scene"] for n in agents])
     slope, intercept = np.polyfit(counts, ms, 1)
+    out: dict[str, object] = dict(rows["main"])
     out["scaling"] = {
         "fixed_ms": float(intercept),
         "marginal_ms_per_agent": float(slope),
         "log_log_slope": float(np.log(ms[-1] / ms[0]) / np.log(counts[-1] / counts[0])),
     }
+    if compare is not None:
+        other = rows["compare"]
+        out["compare"] = {
+            "checkpoint": compare,
+            "window_cover": predictors["compare"].config.window_cover,
+            "agents": {
+                n: {**r, "ratio": r["ms_per_scene"] / rows["main"][n]["ms_per_scene"]}
+                for n, r in other.items()
+            },
+        }
     return out
 
 

@@ -92,6 +92,30 @@ def test_the_compiled_network_predicts_what_the_eager_one_does(tmp_path):
     assert compiled["max_mean_diff_m"] < 1e-3 and compiled["max_prob_diff"] < 1e-4
 
 
+def test_the_prediction_bench_times_a_second_checkpoint_beside_the_first(tmp_path):
+    import torch
+
+    from mp_planner.models.checkpoint import save_checkpoint
+    from mp_planner.models.network import PredictionNet
+    from tests.conftest import tiny_config
+
+    def model(path, cover):
+        net = PredictionNet(tiny_config(horizon=30, window_cover=cover), torch.zeros(4, 30, 2))
+        return str(save_checkpoint(tmp_path / path, net))
+
+    out = bench.prediction.bench_prediction(
+        model("centred.pt", "centred"), 2, agents=(1, 20), compare=model("sweep.pt", "sweep")
+    )
+    compare = out["compare"]
+    assert compare["window_cover"] == "sweep" and set(compare["agents"]) == {"1", "20"}
+    assert out["1"]["windows"] == compare["agents"]["1"]["windows"] == 1  # the ego's own
+    # spread highway traffic: edge-to-edge windows never take more rasters than the greedy cover
+    assert 1 <= compare["agents"]["20"]["windows"] <= out["20"]["windows"]
+    assert out["20"]["windows"] > 1  # the scenes do spread beyond one raster
+    for r in compare["agents"].values():
+        assert r["ms_per_scene"] > 0 and r["ratio"] > 0
+
+
 def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset_dir):
     import torch
 
