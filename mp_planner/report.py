@@ -58,6 +58,7 @@ PREDICTION_METHODS = (
     "multipath",
     "multipath (multipath_v2)",
     "multipath (multipath_paper_anchors)",
+    "multipath (multipath_sweep)",
     "multipath-mu",
     "min-of-k",
     "min-of-k-mu",
@@ -139,13 +140,24 @@ def bench_block(root: Path = ROOT) -> str:
         + " | ".join(f"{prediction[c]['ms_per_scene']:.1f}" for c in counts)
         + " |",
     ]
-    in_range = prediction.get("in_range", {}).get("options", {}).get("fp32")
-    if in_range:
+    compare = prediction.get("compare")
+    if compare:  # a second checkpoint timed beside the shipped one (bench --compare-checkpoint)
+        rows = compare["agents"]
+        lines.append(
+            f"| ms a scene, `{Path(compare['checkpoint']).name}` ({compare['window_cover']} "
+            "cover) | "
+            + " | ".join(f"{rows[c]['ms_per_scene']:.1f}" if c in rows else "–" for c in counts)
+            + " |"
+        )
+    options = prediction.get("in_range", {}).get("options", {})
+    # what the predictors run (the folded channels-last copy), else the module as trained
+    shipped = "folded_bn_channels_last" if "folded_bn_channels_last" in options else "fp32"
+    if shipped in options:
         lines += [
             "",
             f"Closed-loop predict (only the {prediction['in_range']['agents']} agents within "
             f"{prediction['in_range']['radius_m']:g} m, one raster, as the MPC policy calls it): "
-            f"{in_range['ms_per_scene']:.1f} ms median.",
+            f"{options[shipped]['ms_per_scene']:.1f} ms median.",
         ]
     return "\n".join(lines)
 

@@ -122,6 +122,19 @@ def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
         "Closed-loop predict (only the 20 agents within 50 m, one raster, as the MPC policy "
         "calls it): 8.6 ms median."
     )
+    # what the predictors run (the folded channels-last copy) wins over the plain module, and
+    # a second checkpoint timed beside the first gets its own row
+    prediction = bench["prediction"]
+    prediction["in_range"]["options"]["folded_bn_channels_last"] = {"ms_per_scene": 7.5}
+    prediction["compare"] = {
+        "checkpoint": "mp_planner/checkpoints/swept.pt",
+        "window_cover": "sweep",
+        "agents": {"10": {"ms_per_scene": 9.25}},
+    }
+    (tmp_path / "docs" / "bench.json").write_text(json.dumps(bench))
+    lines = report.bench_block(tmp_path).splitlines()
+    assert "| ms a scene, `swept.pt` (sweep cover) | – | 9.2 |" in lines
+    assert lines[-1].endswith("calls it): 7.5 ms median.")
 
 
 def _episode(policy: str, scenario: str, seed: int, outcome: str, progress: float) -> dict:
