@@ -141,6 +141,12 @@ class MpcConfig:
         compact_rows: solve each step's QP on a copy with only as many rows a node as the
             step uses (:class:`~.tree_qp.TreeQp`'s ``compact``): the same problem, fewer
             inactive rows for the solver.
+        standing_speed: m/s. A predicted mode slower than this over a step keeps the heading
+            the agent has now; faster, its box is laid along the step's displacement. The
+            default (5 mm/s: 1 mm a step) takes a network's centimetre jitter of a standing
+            car for motion, and the box of a car standing beside the ego's lane then turns
+            at random across it (docs/closed_loop.md, the merge deadlock); about 1 m/s keeps
+            standing cars' boxes where they stand.
     """
 
     horizon: int = 15
@@ -176,6 +182,13 @@ class MpcConfig:
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
     compact_rows: bool = False
+    standing_speed: float = 0.005
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.standing_speed) and self.standing_speed >= 0.0):
+            raise ValueError(
+                f"standing_speed must be a finite speed >= 0 m/s, got {self.standing_speed!r}"
+            )
 
 
 SINGLE = {"branches": 1, "commit_steps": 15}
@@ -533,7 +546,7 @@ class MpcPlanner:
         steps = np.diff(np.concatenate([means[:, :, :1], means], axis=2), axis=2)
         if n > 1:
             steps[:, :, 0] = steps[:, :, 1]
-        moving = np.linalg.norm(steps, axis=-1) > 1e-3
+        moving = np.linalg.norm(steps, axis=-1) > cfg.standing_speed * self.model.dt
         heading = np.arctan2(steps[..., 1], steps[..., 0])
         # a standing mode keeps the heading the agent has now
         rows = scene_rows[index]

@@ -449,3 +449,45 @@ def test_the_quickest_stop_is_what_the_model_integrates():
         x = model.step(x, np.array([a, 0.0]))
         assert x[0] == pytest.approx(travel[k + 1], abs=1e-9)
     assert x[3] == pytest.approx(0.0, abs=1e-9)
+
+
+def _beside_the_lane(jitter: float, seed: int = 0):
+    """The ego on a straight route and a car standing 3.6 m to its left, 12 m ahead, whose
+    predicted mean jitters by ``jitter`` metres a step in random directions (a network's
+    standing mode: centimetres, not motion)."""
+    scene = _scene(speed=5.0)
+    car = np.array([12.0, 3.6])
+    two = replace(
+        scene,
+        track_ids=np.array([0, 1]),
+        xy=np.stack([scene.xy[0], np.broadcast_to(car, (6, 2))]),
+        heading=np.zeros((2, 6)),
+        speed=np.stack([scene.speed[0], np.zeros(6)]),
+        length=np.array([5.0, 5.0]),
+        width=np.array([2.0, 2.0]),
+        valid=np.ones((2, 6), dtype=bool),
+    )
+    rng = np.random.default_rng(seed)
+    angles = rng.uniform(-np.pi, np.pi, 30)
+    wobble = jitter * np.column_stack([np.cos(angles), np.sin(angles)])
+    means = (car + np.cumsum(wobble, axis=0) * 0.5)[None, None]  # [1, 1, 30, 2]
+    pred = Prediction(np.array([1]), np.ones((1, 1)), means, np.zeros((1, 1, 30, 2, 2)))
+    return two, pred
+
+
+def test_a_standing_mode_keeps_the_cars_heading_below_standing_speed():
+    scene, pred = _beside_the_lane(jitter=0.05)
+    x0 = np.array([0.0, 0.0, 0.0, 5.0])
+    default = MpcPlanner()._agents(scene, pred, x0)
+    held = MpcPlanner(MpcConfig(standing_speed=1.0))._agents(scene, pred, x0)
+    # 2.5 cm a step is 0.125 m/s: above the default's 5 mm/s, so the box turns with the jitter
+    assert np.abs(default.heading).max() > 0.5
+    np.testing.assert_array_equal(held.heading, 0.0)  # the heading the car has now
+    plan = MpcPlanner(MpcConfig(standing_speed=1.0)).plan(scene, pred)
+    assert plan.variant == "plan" and plan.states[-1, 0] > 20.0  # it drives past the car
+    assert _min_gap(plan, [12.0, 3.6]) > 0.0
+
+
+def test_standing_speed_must_be_a_speed():
+    with pytest.raises(ValueError, match="standing_speed"):
+        MpcConfig(standing_speed=-1.0)
