@@ -44,7 +44,12 @@ from mp_planner.cli import (
     scenario_names,
 )
 from mp_planner.data.quotas import parse_quotas, quota_batches
-from mp_planner.models.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from mp_planner.models.checkpoint import (
+    CheckpointError,
+    float32_weights,
+    read_checkpoint,
+    save_checkpoint,
+)
 from mp_planner.models.config import MODEL_KINDS, ModelConfig
 from mp_planner.models.kinds import get_kind
 from mp_planner.models.losses import ASSIGNMENTS
@@ -404,14 +409,14 @@ def _initial(args, parser) -> dict | None:
     return payload
 
 
-def _initial_anchors(args, parser, config, train_set, start) -> torch.Tensor | None:
+def _initial_anchors(args, parser, config, train_set, start_weights) -> torch.Tensor | None:
     """The anchors [K, T, 2] the model starts with: those of the resumed or ``--init``
     checkpoint, ``--anchors``, or k-means on the train split (per unit of speed for
     speed-scaled anchors)."""
     if not config.uses_anchors:
         return None
-    if start is not None:
-        return start["state_dict"]["head.anchors"].float()
+    if start_weights is not None:
+        return start_weights["head.anchors"]
     if args.anchors:
         from mp_planner.anchors import load_anchors
 
@@ -515,16 +520,12 @@ class Trainer:
         # each window's scenario, for the quota plan of every epoch (computed once)
         self.window_scenarios = self.train_set.window_scenarios if self.train_set else None
 
-        anchors = _initial_anchors(args, parser, config, self.train_set, resumed or initial)
+        start = resumed or initial
+        start_weights = float32_weights(start) if start is not None else None
+        anchors = _initial_anchors(args, parser, config, self.train_set, start_weights)
         self.net = PredictionNet(config, anchors)
-        for start in (resumed, initial):
-            if start is not None:  # float16-stored exports load into the float32 network
-                self.net.load_state_dict(
-                    {
-                        k: v.float() if v.is_floating_point() else v
-                        for k, v in start["state_dict"].items()
-                    }
-                )
+        if start_weights is not None:
+            self.net.load_state_dict(start_weights)
         self.model = self.net
         if self.world > 1:
             self.model = torch.nn.parallel.DistributedDataParallel(self.net)

@@ -44,22 +44,6 @@ def _warm_medians_ms(works: dict, frames: list, agents: int) -> dict[str, float]
     return {name: 1e3 * statistics.median(t) for name, t in times.items()}
 
 
-def _window_count(predictor, scene) -> int:
-    """How many rasters (CNN passes) ``predictor`` draws for ``scene``: its cover of the agents
-    it predicts (:func:`~mp_planner.data.windows.cover_windows`, as ``predict`` calls it)."""
-    from mp_planner.data.windows import cover_windows
-
-    idx = np.array(predictor.agent_indices(scene), dtype=int)
-    idx = idx[scene.valid[idx, -1]] if len(idx) else idx
-    windows = cover_windows(
-        scene.current_xy[idx],
-        predictor.config.window_half_extent,
-        centre=scene.current_xy[scene.ego_index],
-        method=predictor.config.window_cover,
-    )
-    return len(windows)
-
-
 def _highway_scenes(count: int, seed: int = 0, vehicles: int = 20) -> list:
     """``count`` consecutive highway scenes of an idle ego among ``vehicles`` vehicles."""
     env = envs.make("highway", config={"vehicles_count": vehicles})
@@ -105,7 +89,7 @@ def bench_prediction(
     for n in agents:
         ms = _warm_medians_ms({k: p.predict for k, p in predictors.items()}, frames, n)
         for name, predictor in predictors.items():
-            windows = [_window_count(predictor, _first_agents(f, n + 1)) for f in frames]
+            windows = [len(predictor.windows(_first_agents(f, n + 1))[1]) for f in frames]
             rows[name][str(n)] = {
                 "ms_per_scene": ms[name],
                 "ms_per_agent": ms[name] / n,

@@ -170,13 +170,19 @@ def load_checkpoint(path: str | Path, expect: dict | None = None) -> tuple[Predi
     return _network(read_checkpoint(path), path, expect)
 
 
-def _network(payload: dict, path: str | Path, expect: dict | None) -> tuple[PredictionNet, dict]:
-    """:func:`load_checkpoint` of a payload already read by :func:`read_checkpoint`."""
-    config: ModelConfig = payload["config"]
-    state_dict = {  # float16-stored weights load into the float32 network
+def float32_weights(payload: dict) -> dict[str, torch.Tensor]:
+    """The state dict of a payload read by :func:`read_checkpoint`, float16-stored weights
+    cast back to float32: what the float32 network loads."""
+    return {
         key: value.float() if value.is_floating_point() else value
         for key, value in payload["state_dict"].items()
     }
+
+
+def _network(payload: dict, path: str | Path, expect: dict | None) -> tuple[PredictionNet, dict]:
+    """:func:`load_checkpoint` of a payload already read by :func:`read_checkpoint`."""
+    config: ModelConfig = payload["config"]
+    state_dict = float32_weights(payload)
     for key, want in (expect or {}).items():
         got = getattr(config, key)
         if got != want:

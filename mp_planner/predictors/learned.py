@@ -117,6 +117,8 @@ class NetworkPredictor(Predictor):
                 f"raster_shift {tuple(shift.tolist())} m: each part must be finite and smaller "
                 f"than the window half side {self.config.window_half_extent} m"
             )
+        # the cover's half side: the windows planned max |shift| tighter, crops on their raster
+        self._cover_half_extent = self.config.window_half_extent - reach
         if samples is not None and (
             not get_kind(self.config.kind).draws_samples or int(samples) < 1
         ):
@@ -141,14 +143,29 @@ class NetworkPredictor(Predictor):
             self._rasterizers[road] = Rasterizer(road, self.config.raster)
         return self._rasterizers[road]
 
+    def windows(self, scene: Scene) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+        """The agents ``predict`` predicts (indices [P] into the scene's agent axis: those of
+        :meth:`agent_indices` present now) and the windows its network passes cover them with:
+        (raster centre before the shift [2], members indexing the P agents), the first one
+        centred on the ego (the closed-loop case: the only one)."""
+        idx = np.array(self.agent_indices(scene), dtype=int)
+        idx = idx[scene.valid[idx, -1]] if len(idx) else idx
+        if len(idx) == 0:
+            return idx, []
+        return idx, cover_windows(
+            scene.current_xy[idx],
+            self._cover_half_extent,
+            centre=scene.current_xy[scene.ego_index],
+            method=self.config.window_cover,
+        )
+
     def predict(self, scene: Scene) -> Prediction:
         if self.dt is not None and not np.isclose(scene.dt, self.dt):
             raise ValueError(
                 f"{self.checkpoint} predicts steps of {self.dt} s (its training data's); the "
                 f"scene steps {scene.dt} s"
             )
-        idx = np.array(self.agent_indices(scene), dtype=int)
-        idx = idx[scene.valid[idx, -1]] if len(idx) else idx
+        idx, windows = self.windows(scene)
         t, k = self.horizon, self.samples or self.config.num_modes
         if len(idx) == 0:
             return Prediction(
@@ -159,15 +176,8 @@ class NetworkPredictor(Predictor):
                 dt=scene.dt,
             )
         agents = scene_agents(scene)
-        # the first window is centred on the ego (the closed-loop case: the only one)
         items, order = [], []
-        reach = float(np.max(np.abs(self.raster_shift)))
-        for centre, members in cover_windows(
-            scene.current_xy[idx],
-            self.config.window_half_extent - reach,
-            centre=scene.current_xy[scene.ego_index],
-            method=self.config.window_cover,
-        ):
+        for centre, members in windows:
             items.append(
                 window_item(
                     agents,
