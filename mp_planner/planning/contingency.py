@@ -10,7 +10,10 @@ stop can still travel (from the fastest speed it can have at N).
 
 Conflict. A relevant mode *conflicts* when its mean footprint enters the ego's lane band ahead
 of the ego within the distance the ego can reach: it may take the space the ego drives into.
-A mode that stays out of the band, stays behind, or stops before it does not.
+A mode that stays out of the band, stays behind, or stops before it does not. With
+``lane_ahead`` given, a mode whose mean is in the ego's lane ahead at any step of the horizon
+conflicts too, however far ahead: those are the modes whose rows hold the ego behind them (the
+rows' "stay on this side" case), so only a branch of their own frees the others of them.
 
 Scenarios. Up to B − 1 *critical* agents (conflicting mass q_j = Σ_{k conflicting} π_jk in
 (0, 1)) get a branch each: branch g carries agent j_g's conflicting modes; branch 0 carries
@@ -97,6 +100,7 @@ def mode_geometry(
     margin: np.ndarray,
     horizon: int | None = None,
     stop_distance: float = 0.0,
+    lane_ahead: np.ndarray | None = None,
 ) -> ModeGeometry:
     """Relevance and conflict of every mode (see the module docstring).
 
@@ -113,6 +117,7 @@ def mode_geometry(
         margin: [A, K, L] base margin + substep margin bound, metres.
         horizon: N, the steps conflicts are looked for in (None: all L).
         stop_distance: how far the ego's stop from step N can travel beyond it, metres.
+        lane_ahead: [A, K, ≥ N] bool, the mean in the ego's lane ahead (None: not used).
     """
     n = means.shape[2] if horizon is None else horizon
     t = dt * np.arange(1, means.shape[2] + 1)
@@ -131,6 +136,8 @@ def mode_geometry(
     )
     in_band = np.abs(route_d) <= band + ego_half_width + agent_half_width[:, None, None]
     enters = ahead & in_band & near_ego
+    if lane_ahead is not None:
+        enters = enters | lane_ahead[..., :n]
     conflict = relevant & enters.any(axis=-1)
     first = np.where(enters.any(axis=-1), np.argmax(enters, axis=-1) + 1, n + 1)
     return ModeGeometry(relevant=relevant, conflict=conflict, first_conflict=first)

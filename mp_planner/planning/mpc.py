@@ -147,6 +147,12 @@ class MpcConfig:
             car for motion, and the box of a car standing beside the ego's lane then turns
             at random across it (docs/closed_loop.md, the merge deadlock); about 1 m/s keeps
             standing cars' boxes where they stand.
+        lane_conflicts: a mode whose mean is in the ego's lane ahead within the horizon
+            conflicts (:mod:`.contingency`) however far ahead it is, not only within the
+            ego's reach: its rows hold the ego behind it on every branch it is on, so a
+            car's small creeping modes that are not counted as conflicting held the ego
+            behind a car standing beside its lane on the branch where the car stays
+            (docs/closed_loop.md, the merge deadlock).
     """
 
     horizon: int = 15
@@ -183,6 +189,7 @@ class MpcConfig:
     solver_settings: dict = field(default_factory=dict)
     compact_rows: bool = False
     standing_speed: float = 0.005
+    lane_conflicts: bool = False
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.standing_speed) and self.standing_speed >= 0.0):
@@ -980,6 +987,9 @@ class MpcPlanner:
         margin_bound = cfg.base_margin + model.h * (v_max + speed_o)
         if cfg.interval_rows:
             margin_bound = margin_bound + model.dt * (v_max + speed_o)
+        in_lane_ahead = (rs > s0) & (
+            np.abs(rd) <= cfg.lateral_limit + ego_half[1] + agents.half[:, None, None, 1]
+        )  # [A, K, L] the rows' "stay behind it" case
         geometry = mode_geometry(
             agents.means,
             agents.cov,
@@ -998,6 +1008,7 @@ class MpcPlanner:
             margin_bound,
             horizon=n,
             stop_distance=v_max**2 / (2.0 * cfg.brake_deceleration),
+            lane_ahead=in_lane_ahead if cfg.lane_conflicts else None,
         )
         probs = pred.probs[agents.index]
         tree = build_tree(
@@ -1008,9 +1019,6 @@ class MpcPlanner:
             cfg.drop_fraction,
             cfg.charge_fraction,
             cfg.nested_scenarios,
-        )
-        in_lane_ahead = (rs > s0) & (
-            np.abs(rd) <= cfg.lateral_limit + ego_half[1] + agents.half[:, None, None, 1]
         )
         normals, bounds, floors, speeds, counts, relieved, detail = self._rows(
             agents, tree, node_state, node_spread, nominals, ego_half, in_lane_ahead

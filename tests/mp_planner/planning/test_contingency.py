@@ -95,6 +95,40 @@ def test_far_modes_are_irrelevant_and_modes_ahead_in_the_lane_conflict():
     assert geometry.first_conflict[0, 0] == 7
 
 
+def test_lane_ahead_makes_a_mode_beyond_reach_conflict():
+    # the ego stands; a car 12 m ahead beside its lane creeps on at 2 m/s into the lane at 2 s,
+    # always farther than the ego's reach (1.15 t² + 2.5 + 2.69 m); σ = 1 m keeps it relevant
+    n = 15
+    t = 0.2 * np.arange(1, n + 1)
+    creeping = np.stack([12.0 + 2.0 * t, np.where(t >= 2.0 - 1e-9, 0.5, 3.5)], axis=-1)
+    standing = np.stack([12.0 + 0 * t, 0 * t + 3.5], axis=-1)
+    means = np.stack([creeping, standing])[None]  # [1, 2, N, 2]: one car, two modes
+    kwargs = dict(
+        covariances=np.broadcast_to(np.eye(2), (1, 2, n, 2, 2)),
+        agent_radius=np.full(1, np.hypot(2.5, 1.0)),
+        agent_half_width=np.full(1, 1.0),
+        route_s=means[..., 0],
+        route_d=means[..., 1],
+        ego_s=0.0,
+        ego_speed=0.0,
+        ego_radius=np.hypot(2.5, 1.0),
+        ego_half_length=2.5,
+        ego_half_width=1.0,
+        band=0.9,
+        max_acceleration=2.3,
+        dt=0.2,
+        margin=np.full((1, 2, n), 0.3),
+    )
+    plain = mode_geometry(means, **kwargs)
+    assert plain.relevant.all() and not plain.conflict.any()
+    lane_ahead = (means[..., 0] > 0.0) & (np.abs(means[..., 1]) <= 0.8 + 1.0 + 1.0)
+    with_lane = mode_geometry(means, lane_ahead=lane_ahead, **kwargs)
+    np.testing.assert_array_equal(with_lane.conflict[0], [True, False])
+    assert with_lane.first_conflict[0, 0] == 10  # in the lane from t = 2.0 s
+    assert with_lane.first_conflict[0, 1] == n + 1
+    np.testing.assert_array_equal(with_lane.relevant, np.ones((1, 2), dtype=bool))
+
+
 @given(pred=predictions(), branches=st.integers(2, 5), epsilon=st.floats(0.01, 0.2))
 def test_nested_scenarios_carry_every_mode_that_can_happen_on_the_branch_followed(
     pred, branches, epsilon

@@ -488,6 +488,24 @@ def test_a_standing_mode_keeps_the_cars_heading_below_standing_speed():
     assert _min_gap(plan, [12.0, 3.6]) > 0.0
 
 
+def test_lane_conflicts_gives_a_mode_entering_the_lane_far_ahead_a_branch():
+    """A car standing beside the lane 12 m ahead, 4 % likely to pull into the lane at 7 m/s
+    from 1.6 s on — always beyond the ego's reach: only ``lane_conflicts`` counts that mode
+    as conflicting, so the car becomes critical with a branch of 4 % weight for it."""
+    scene, _ = _beside_the_lane(jitter=0.0)
+    t = 0.2 * np.arange(1, 31)
+    stand = np.broadcast_to([12.0, 3.6], (30, 2))
+    pull_in = np.column_stack([12.0 + 7.0 * t, np.where(t >= 1.6 - 1e-9, 0.0, 3.6)])
+    means = np.stack([stand, pull_in])[None]
+    cov = np.broadcast_to(0.25 * np.eye(2), (1, 2, 30, 2, 2)).copy()  # σ 0.5 m: relevant
+    pred = Prediction(np.array([1]), np.array([[0.96, 0.04]]), means, cov)
+    plain = MpcPlanner(MpcConfig(standing_speed=1.0)).plan(scene, pred)
+    split = MpcPlanner(MpcConfig(standing_speed=1.0, lane_conflicts=True)).plan(scene, pred)
+    assert plain.telemetry.conflicting_modes == 0 and 1 not in plain.telemetry.critical
+    assert split.telemetry.conflicting_modes == 1 and split.telemetry.critical[1] == 1
+    assert split.branch_weights[1] == pytest.approx(0.04, abs=2e-3)
+
+
 def test_standing_speed_must_be_a_speed():
     with pytest.raises(ValueError, match="standing_speed"):
         MpcConfig(standing_speed=-1.0)
