@@ -182,6 +182,7 @@ def build_tree(
     drop_fraction: float,
     charge_fraction: float = 0.5,
     nested: bool = False,
+    early_drops: bool = False,
 ) -> ScenarioTree:
     """Scenario branches over the most critical agents (module docstring).
 
@@ -191,6 +192,9 @@ def build_tree(
         epsilon: per-agent risk budget; drop_fraction: share of it dropped modes may use.
         charge_fraction: largest share of ε a critical agent's charge may take.
         nested: the nested scenarios of the module docstring (no charge) instead.
+        early_drops: the drop budget goes to the conflicting modes that conflict earliest
+            (then the least likely) instead of the least likely: those hold the shared steps,
+            which no branch can free. The bound is the same for any dropped set.
     """
     a, k = probs.shape
     conflict = geometry.conflict
@@ -213,7 +217,13 @@ def build_tree(
     risks = (
         np.stack(
             [
-                allocate_risk(probs[j], epsilon - charge[j], drop_fraction, conflict[j])
+                allocate_risk(
+                    probs[j],
+                    epsilon - charge[j],
+                    drop_fraction,
+                    conflict[j],
+                    geometry.first_conflict[j] if early_drops else None,
+                )
                 for j in range(a)
             ]
         )

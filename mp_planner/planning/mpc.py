@@ -153,6 +153,10 @@ class MpcConfig:
             car's small creeping modes that are not counted as conflicting held the ego
             behind a car standing beside its lane on the branch where the car stays
             (docs/closed_loop.md, the merge deadlock).
+        early_drops: the drop budget (``drop_fraction``) goes to the conflicting modes that
+            conflict earliest, then the least likely, instead of the least likely: a car
+            stopped beside the lane whose 1 % mode creeps in within the shared steps held
+            the ego on every branch while a 1 % mode entering later was dropped.
     """
 
     horizon: int = 15
@@ -190,6 +194,7 @@ class MpcConfig:
     compact_rows: bool = False
     standing_speed: float = 0.005
     lane_conflicts: bool = False
+    early_drops: bool = False
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.standing_speed) and self.standing_speed >= 0.0):
@@ -1019,6 +1024,7 @@ class MpcPlanner:
             cfg.drop_fraction,
             cfg.charge_fraction,
             cfg.nested_scenarios,
+            cfg.early_drops,
         )
         normals, bounds, floors, speeds, counts, relieved, detail = self._rows(
             agents, tree, node_state, node_spread, nominals, ego_half, in_lane_ahead

@@ -23,10 +23,21 @@ def predictions(draw):
     return probs, conflict.reshape(a, k)
 
 
-@given(pred=predictions(), branches=st.integers(1, 5), epsilon=st.floats(0.01, 0.2))
-def test_every_agents_mixture_bound_stays_within_epsilon(pred, branches, epsilon):
+@given(
+    pred=predictions(),
+    branches=st.integers(1, 5),
+    epsilon=st.floats(0.01, 0.2),
+    early=st.booleans(),
+)
+def test_every_agents_mixture_bound_stays_within_epsilon(pred, branches, epsilon, early):
     probs, conflict = pred
-    tree = build_tree(probs, _geometry(conflict), branches, epsilon, drop_fraction=0.5)
+    geometry = _geometry(conflict)
+    geometry = ModeGeometry(
+        geometry.relevant,
+        conflict,
+        np.where(conflict, 1 + np.arange(conflict.size).reshape(conflict.shape) % 15, 16),
+    )
+    tree = build_tree(probs, geometry, branches, epsilon, drop_fraction=0.5, early_drops=early)
     assert np.all(tree.bound(probs) <= epsilon * (1 + 1e-9))
     np.testing.assert_allclose(tree.weight.sum(), 1.0)
     q = np.sum(np.where(conflict, probs, 0.0), axis=1)
