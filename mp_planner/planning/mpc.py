@@ -156,7 +156,10 @@ class MpcConfig:
         early_drops: the drop budget (``drop_fraction``) goes to the conflicting modes that
             conflict earliest, then the least likely, instead of the least likely: a car
             stopped beside the lane whose 1 % mode creeps in within the shared steps held
-            the ego on every branch while a 1 % mode entering later was dropped.
+            the ego on every branch while a 1 % mode entering later was dropped. With
+            ``lane_conflicts`` it also drops the earliest modes of a car just ahead in the
+            ego's lane, and on the roundabout that drove the ego into one (measured in
+            docs/closed_loop.md): selectable, not safe as it stands.
     """
 
     horizon: int = 15

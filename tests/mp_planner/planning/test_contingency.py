@@ -75,6 +75,30 @@ def test_one_branch_is_the_single_trajectory_and_a_too_costly_split_is_refused()
     assert (tree.critical >= 0).sum() == 1 and tree.charge.max() == 0.0
 
 
+def _on_the_route(means, cov, ego_speed, band, **options) -> ModeGeometry:
+    """:func:`mode_geometry` of 5 × 2 m cars and a 5 × 2 m ego at the origin of a straight
+    route along +x (route coordinates = the means), dt 0.2 s, 2.3 m/s², margin 0.3 m."""
+    a, k, n = means.shape[:3]
+    return mode_geometry(
+        means,
+        cov,
+        np.full(a, np.hypot(2.5, 1.0)),
+        np.full(a, 1.0),
+        route_s=means[..., 0],
+        route_d=means[..., 1],
+        ego_s=0.0,
+        ego_speed=ego_speed,
+        ego_radius=np.hypot(2.5, 1.0),
+        ego_half_length=2.5,
+        ego_half_width=1.0,
+        band=band,
+        max_acceleration=2.3,
+        dt=0.2,
+        margin=np.full((a, k, n), 0.3),
+        **options,
+    )
+
+
 def test_far_modes_are_irrelevant_and_modes_ahead_in_the_lane_conflict():
     n = 15
     t = 0.2 * np.arange(1, n + 1)
@@ -83,23 +107,7 @@ def test_far_modes_are_irrelevant_and_modes_ahead_in_the_lane_conflict():
     beside = np.stack([10.0 - 8 * t, 0 * t + 6.0], axis=-1)  # oncoming, two lanes over
     means = np.stack([ahead, far, beside])[:, None]  # [3, 1, N, 2]
     cov = np.zeros((3, 1, n, 2, 2))
-    geometry = mode_geometry(
-        means,
-        cov,
-        np.full(3, np.hypot(2.5, 1.0)),
-        np.full(3, 1.0),
-        route_s=means[..., 0],
-        route_d=means[..., 1],
-        ego_s=0.0,
-        ego_speed=10.0,
-        ego_radius=np.hypot(2.5, 1.0),
-        ego_half_length=2.5,
-        ego_half_width=1.0,
-        band=1.6,
-        max_acceleration=2.3,
-        dt=0.2,
-        margin=np.full((3, 1, n), 0.3),
-    )
+    geometry = _on_the_route(means, cov, ego_speed=10.0, band=1.6)
     np.testing.assert_array_equal(geometry.relevant[:, 0], [True, False, True])
     np.testing.assert_array_equal(geometry.conflict[:, 0], [True, False, False])
     # first within reach: 10 t + 1.15 t² + 2 · 2.69 + 0.3 ≥ 20 m first holds at t = 1.4 s
@@ -114,26 +122,11 @@ def test_lane_ahead_makes_a_mode_beyond_reach_conflict():
     creeping = np.stack([12.0 + 2.0 * t, np.where(t >= 2.0 - 1e-9, 0.5, 3.5)], axis=-1)
     standing = np.stack([12.0 + 0 * t, 0 * t + 3.5], axis=-1)
     means = np.stack([creeping, standing])[None]  # [1, 2, N, 2]: one car, two modes
-    kwargs = dict(
-        covariances=np.broadcast_to(np.eye(2), (1, 2, n, 2, 2)),
-        agent_radius=np.full(1, np.hypot(2.5, 1.0)),
-        agent_half_width=np.full(1, 1.0),
-        route_s=means[..., 0],
-        route_d=means[..., 1],
-        ego_s=0.0,
-        ego_speed=0.0,
-        ego_radius=np.hypot(2.5, 1.0),
-        ego_half_length=2.5,
-        ego_half_width=1.0,
-        band=0.9,
-        max_acceleration=2.3,
-        dt=0.2,
-        margin=np.full((1, 2, n), 0.3),
-    )
-    plain = mode_geometry(means, **kwargs)
+    cov = np.broadcast_to(np.eye(2), (1, 2, n, 2, 2))
+    plain = _on_the_route(means, cov, ego_speed=0.0, band=0.9)
     assert plain.relevant.all() and not plain.conflict.any()
     lane_ahead = (means[..., 0] > 0.0) & (np.abs(means[..., 1]) <= 0.8 + 1.0 + 1.0)
-    with_lane = mode_geometry(means, lane_ahead=lane_ahead, **kwargs)
+    with_lane = _on_the_route(means, cov, ego_speed=0.0, band=0.9, lane_ahead=lane_ahead)
     np.testing.assert_array_equal(with_lane.conflict[0], [True, False])
     assert with_lane.first_conflict[0, 0] == 10  # in the lane from t = 2.0 s
     assert with_lane.first_conflict[0, 1] == n + 1
