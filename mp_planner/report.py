@@ -59,6 +59,7 @@ PREDICTION_METHODS = (
     "multipath (multipath_v2)",
     "multipath (multipath_paper_anchors)",
     "multipath (multipath_sweep)",
+    "multipath (multipath_v3)",
     "multipath-mu",
     "min-of-k",
     "min-of-k-mu",
