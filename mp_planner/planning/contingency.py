@@ -182,7 +182,7 @@ def build_tree(
     drop_fraction: float,
     charge_fraction: float = 0.5,
     nested: bool = False,
-    early_drops: bool = False,
+    early_drops: bool | np.ndarray = False,
 ) -> ScenarioTree:
     """Scenario branches over the most critical agents (module docstring).
 
@@ -194,10 +194,12 @@ def build_tree(
         nested: the nested scenarios of the module docstring (no charge) instead.
         early_drops: the drop budget goes to the conflicting modes that conflict earliest
             (then the least likely) instead of the least likely: those hold the shared steps,
-            which no branch can free. The bound is the same for any dropped set.
+            which no branch can free. True, or [A] bool: for these agents only. The bound is
+            the same for any dropped set.
     """
     a, k = probs.shape
     conflict = geometry.conflict
+    early = np.broadcast_to(np.asarray(early_drops, dtype=bool), (a,))
     q = np.sum(np.where(conflict, probs, 0.0), axis=1)  # [A] includes droppable modes
     critical: list[int] = []
     if branches > 1:
@@ -222,7 +224,7 @@ def build_tree(
                     epsilon - charge[j],
                     drop_fraction,
                     conflict[j],
-                    geometry.first_conflict[j] if early_drops else None,
+                    geometry.first_conflict[j] if early[j] else None,
                 )
                 for j in range(a)
             ]

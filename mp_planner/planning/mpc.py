@@ -50,6 +50,7 @@ HEADING_ALLOWANCE = 0.02  # [rad] added to every step's heading spread but the c
 # stop's travel up to the fastest last speed the ego can reach, not the tangent: a branch
 # whose nominal stands (its stop travels nowhere, the tangent is flat) may still plan to go
 TERMINAL_SPEED_FLOOR = 5.0
+EARLY_DROP_SPEED = 1.0  # [m/s] an agent whose slowest mode starts slower may stand (early_drops)
 RELIEF_TOLERANCE = 0.01  # [m] a relieved row lies this far behind the braking nominal: the
 # linearized QP follows the route's braking profile only to within centimetres
 
@@ -153,13 +154,14 @@ class MpcConfig:
             car's small creeping modes that are not counted as conflicting held the ego
             behind a car standing beside its lane on the branch where the car stays
             (docs/closed_loop.md, the merge deadlock).
-        early_drops: the drop budget (``drop_fraction``) goes to the conflicting modes that
-            conflict earliest, then the least likely, instead of the least likely: a car
-            stopped beside the lane whose 1 % mode creeps in within the shared steps held
-            the ego on every branch while a 1 % mode entering later was dropped. With
-            ``lane_conflicts`` it also drops the earliest modes of a car just ahead in the
-            ego's lane, and on the roundabout that drove the ego into one (measured in
-            docs/closed_loop.md): selectable, not safe as it stands.
+        early_drops: for an agent that may stand now (its slowest mode's first step slower
+            than ``EARLY_DROP_SPEED``), the drop budget (``drop_fraction``) goes to the conflicting
+            modes that conflict earliest, then the least likely, instead of the least likely:
+            a car stopped beside the lane whose 1 % mode creeps in within the shared steps
+            held the ego on every branch while a 1 % mode entering later was dropped. For
+            moving agents it would drop the modes that arrive soonest — on the roundabout a
+            circulating car's crossing the ego's entry, which drove the ego into it
+            (measured in docs/closed_loop.md) — so they keep the least-likely-first rule.
     """
 
     horizon: int = 15
@@ -1027,7 +1029,7 @@ class MpcPlanner:
             cfg.drop_fraction,
             cfg.charge_fraction,
             cfg.nested_scenarios,
-            cfg.early_drops,
+            cfg.early_drops & (speed_o[:, :, 0].min(axis=1) < EARLY_DROP_SPEED),
         )
         normals, bounds, floors, speeds, counts, relieved, detail = self._rows(
             agents, tree, node_state, node_spread, nominals, ego_half, in_lane_ahead

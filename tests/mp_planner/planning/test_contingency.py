@@ -27,10 +27,11 @@ def predictions(draw):
     pred=predictions(),
     branches=st.integers(1, 5),
     epsilon=st.floats(0.01, 0.2),
-    early=st.booleans(),
+    early_seed=st.integers(0, 2**16),
 )
-def test_every_agents_mixture_bound_stays_within_epsilon(pred, branches, epsilon, early):
+def test_every_agents_mixture_bound_stays_within_epsilon(pred, branches, epsilon, early_seed):
     probs, conflict = pred
+    early = np.random.default_rng(early_seed).random(len(probs)) < 0.5  # agents dropped early
     geometry = _geometry(conflict)
     geometry = ModeGeometry(
         geometry.relevant,
@@ -39,6 +40,8 @@ def test_every_agents_mixture_bound_stays_within_epsilon(pred, branches, epsilon
     )
     tree = build_tree(probs, geometry, branches, epsilon, drop_fraction=0.5, early_drops=early)
     assert np.all(tree.bound(probs) <= epsilon * (1 + 1e-9))
+    late = build_tree(probs, geometry, branches, epsilon, drop_fraction=0.5)
+    np.testing.assert_array_equal(tree.risks[~early], late.risks[~early])  # only theirs move
     np.testing.assert_allclose(tree.weight.sum(), 1.0)
     q = np.sum(np.where(conflict, probs, 0.0), axis=1)
     critical = [j for j in tree.critical if j >= 0]
