@@ -32,12 +32,8 @@ def predictions(draw):
 def test_every_agents_mixture_bound_stays_within_epsilon(pred, branches, epsilon, early_seed):
     probs, conflict = pred
     early = np.random.default_rng(early_seed).random(len(probs)) < 0.5  # agents dropped early
-    geometry = _geometry(conflict)
-    geometry = ModeGeometry(
-        geometry.relevant,
-        conflict,
-        np.where(conflict, 1 + np.arange(conflict.size).reshape(conflict.shape) % 15, 16),
-    )
+    first = np.where(conflict, 1 + np.arange(conflict.size).reshape(conflict.shape) % 15, 16)
+    geometry = ModeGeometry(np.ones_like(conflict, dtype=bool), conflict, first)
     tree = build_tree(probs, geometry, branches, epsilon, drop_fraction=0.5, early_drops=early)
     assert np.all(tree.bound(probs) <= epsilon * (1 + 1e-9))
     late = build_tree(probs, geometry, branches, epsilon, drop_fraction=0.5)
