@@ -143,17 +143,17 @@ class MpcConfig:
             step uses (:class:`~.tree_qp.TreeQp`'s ``compact``): the same problem, fewer
             inactive rows for the solver.
         standing_speed: m/s. A predicted mode slower than this over a step keeps the heading
-            the agent has now; faster, its box is laid along the step's displacement. The
-            default (5 mm/s: 1 mm a step) takes a network's centimetre jitter of a standing
-            car for motion, and the box of a car standing beside the ego's lane then turns
-            at random across it (docs/closed_loop.md, the merge deadlock); about 1 m/s keeps
-            standing cars' boxes where they stand.
+            the agent has now; faster, its box is laid along the step's displacement. At
+            1 m/s standing cars' boxes stay where they stand; the old rule (5 mm/s: 1 mm a
+            step, ``+standing_speed=0.005``) took a network's centimetre jitter of a standing
+            car for motion, and the box of a car standing beside the ego's lane then turned
+            at random across it (docs/closed_loop.md, the merge deadlock).
         lane_conflicts: a mode whose mean is in the ego's lane ahead within the horizon
             conflicts (:mod:`.contingency`) however far ahead it is, not only within the
-            ego's reach: its rows hold the ego behind it on every branch it is on, so a
-            car's small creeping modes that are not counted as conflicting held the ego
-            behind a car standing beside its lane on the branch where the car stays
-            (docs/closed_loop.md, the merge deadlock).
+            ego's reach (``false``: the old rule): its rows hold the ego behind it on every
+            branch it is on, so a car's small creeping modes that were not counted as
+            conflicting held the ego behind a car standing beside its lane on the branch
+            where the car stays (docs/closed_loop.md, the merge deadlock).
         early_drops: for an agent that may stand now (its slowest mode's first step slower
             than ``EARLY_DROP_SPEED``), the drop budget (``drop_fraction``) goes to the conflicting
             modes that conflict earliest, then the least likely, instead of the least likely:
@@ -197,8 +197,8 @@ class MpcConfig:
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
     compact_rows: bool = False
-    standing_speed: float = 0.005
-    lane_conflicts: bool = False
+    standing_speed: float = 1.0
+    lane_conflicts: bool = True
     early_drops: bool = False
 
     def __post_init__(self) -> None:

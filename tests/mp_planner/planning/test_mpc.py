@@ -478,12 +478,12 @@ def _beside_the_lane(jitter: float, seed: int = 0):
 def test_a_standing_mode_keeps_the_cars_heading_below_standing_speed():
     scene, pred = _beside_the_lane(jitter=0.05)
     x0 = np.array([0.0, 0.0, 0.0, 5.0])
-    default = MpcPlanner()._agents(scene, pred, x0)
-    held = MpcPlanner(MpcConfig(standing_speed=1.0))._agents(scene, pred, x0)
-    # 2.5 cm a step is 0.125 m/s: above the default's 5 mm/s, so the box turns with the jitter
-    assert np.abs(default.heading).max() > 0.5
+    old = MpcPlanner(MpcConfig(standing_speed=0.005))._agents(scene, pred, x0)
+    held = MpcPlanner()._agents(scene, pred, x0)  # the default: 1 m/s
+    # 2.5 cm a step is 0.125 m/s: above the old rule's 5 mm/s, so the box turns with the jitter
+    assert np.abs(old.heading).max() > 0.5
     np.testing.assert_array_equal(held.heading, 0.0)  # the heading the car has now
-    plan = MpcPlanner(MpcConfig(standing_speed=1.0)).plan(scene, pred)
+    plan = MpcPlanner().plan(scene, pred)
     assert plan.variant == "plan" and plan.states[-1, 0] > 20.0  # it drives past the car
     assert _min_gap(plan, [12.0, 3.6]) > 0.0
 
@@ -499,8 +499,8 @@ def test_lane_conflicts_gives_a_mode_entering_the_lane_far_ahead_a_branch():
     means = np.stack([stand, pull_in])[None]
     cov = np.broadcast_to(0.25 * np.eye(2), (1, 2, 30, 2, 2)).copy()  # σ 0.5 m: relevant
     pred = Prediction(np.array([1]), np.array([[0.96, 0.04]]), means, cov)
-    plain = MpcPlanner(MpcConfig(standing_speed=1.0)).plan(scene, pred)
-    split = MpcPlanner(MpcConfig(standing_speed=1.0, lane_conflicts=True)).plan(scene, pred)
+    plain = MpcPlanner(MpcConfig(lane_conflicts=False)).plan(scene, pred)
+    split = MpcPlanner().plan(scene, pred)  # the default
     assert plain.telemetry.conflicting_modes == 0 and 1 not in plain.telemetry.critical
     assert split.telemetry.conflicting_modes == 1 and split.telemetry.critical[1] == 1
     assert split.branch_weights[1] == pytest.approx(0.04, abs=2e-3)
