@@ -68,12 +68,15 @@ def project_to_polyline(
     if len(seg) == 0 or not (seg_len > 0).all():
         raise ValueError("polyline needs >= 2 vertices and no repeated consecutive vertex")
     unit = seg / seg_len[:, None]
-    rel = flat[:, None, :] - a[None, :, :]  # [Q, S, 2]
-    along = np.einsum("qsk,sk->qs", rel, unit)  # [Q, S]
+    # per coordinate on [Q, S] arrays: the same floats as the [Q, S, 2] expressions
+    # (a + clip(along)·unit, then the squared distance summed over x and y), twice as fast
+    rx = flat[:, 0:1] - a[:, 0]  # [Q, S]
+    ry = flat[:, 1:2] - a[:, 1]
+    along = rx * unit[:, 0] + ry * unit[:, 1]  # [Q, S]
     along_c = np.clip(along, 0.0, seg_len)
-    closest = a[None] + along_c[..., None] * unit[None]
-    dist2 = np.sum((flat[:, None, :] - closest) ** 2, axis=-1)
-    best = np.argmin(dist2, axis=1)  # [Q]
+    dx = flat[:, 0:1] - (a[:, 0] + along_c * unit[:, 0])
+    dy = flat[:, 1:2] - (a[:, 1] + along_c * unit[:, 1])
+    best = np.argmin(dx * dx + dy * dy, axis=1)  # [Q]
     q = np.arange(len(flat))
     offset = along_c[q, best]
     before = (best == 0) & (along[q, 0] < 0)  # nearest the start and behind it: extend back
@@ -82,8 +85,7 @@ def project_to_polyline(
     cum = arc_length(polyline)
     s = cum[best] + offset
     u = unit[best]
-    r = rel[q, best]
-    d = u[:, 0] * r[:, 1] - u[:, 1] * r[:, 0]
+    d = u[:, 0] * ry[q, best] - u[:, 1] * rx[q, best]
     heading = np.arctan2(u[:, 1], u[:, 0])
     shape = pts.shape[:-1]
     return s.reshape(shape), d.reshape(shape), heading.reshape(shape)

@@ -156,3 +156,36 @@ def test_a_path_that_doubles_back_keeps_its_own_arc_length_over_an_extension():
     assert float(s) == pytest.approx(5.0)
     s, _, _ = project_to_polyline(L_PATH, np.array([-4.0, 0.0]))  # before the start: back
     assert float(s) == pytest.approx(-4.0)
+
+
+def _project_on_boxes(polyline, points):
+    """The projection written on [Q, S, 2] arrays, as it was before it went per coordinate."""
+    flat = points.reshape(-1, 2)
+    a, seg = polyline[:-1], np.diff(polyline, axis=0)
+    seg_len = np.linalg.norm(seg, axis=-1)
+    unit = seg / seg_len[:, None]
+    rel = flat[:, None, :] - a[None, :, :]
+    along = np.einsum("qsk,sk->qs", rel, unit)
+    along_c = np.clip(along, 0.0, seg_len)
+    closest = a[None] + along_c[..., None] * unit[None]
+    best = np.argmin(np.sum((flat[:, None, :] - closest) ** 2, axis=-1), axis=1)
+    q = np.arange(len(flat))
+    extend = ((best == 0) & (along[q, 0] < 0)) | (
+        (best == len(seg) - 1) & (along[q, -1] > seg_len[-1])
+    )
+    s = arc_length(polyline)[best] + np.where(extend, along[q, best], along_c[q, best])
+    u, r = unit[best], rel[q, best]
+    return s, u[:, 0] * r[:, 1] - u[:, 1] * r[:, 0], np.arctan2(u[:, 1], u[:, 0])
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_projection_gives_the_same_floats_as_the_box_arrays(seed):
+    """Closed-loop episodes are committed to the last bit (docs/closed_loop.json), so the
+    per-coordinate projection must equal the [Q, S, 2] form exactly, not to a tolerance."""
+    rng = np.random.default_rng(seed)
+    polyline = np.cumsum(rng.normal(0.0, 5.0, (int(rng.integers(2, 60)), 2)), axis=0)
+    points = rng.normal(0.0, 30.0, (int(rng.integers(1, 400)), 2)) + polyline.mean(axis=0)
+    for got, want in zip(
+        project_to_polyline(polyline, points), _project_on_boxes(polyline, points), strict=True
+    ):
+        np.testing.assert_array_equal(got, want)
