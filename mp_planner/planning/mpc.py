@@ -50,7 +50,6 @@ HEADING_ALLOWANCE = 0.02  # [rad] added to every step's heading spread but the c
 # stop's travel up to the fastest last speed the ego can reach, not the tangent: a branch
 # whose nominal stands (its stop travels nowhere, the tangent is flat) may still plan to go
 TERMINAL_SPEED_FLOOR = 5.0
-EARLY_DROP_SPEED = 1.0  # [m/s] an agent whose slowest mode starts slower may stand (early_drops)
 RELIEF_TOLERANCE = 0.01  # [m] a relieved row lies this far behind the braking nominal: the
 # linearized QP follows the route's braking profile only to within centimetres
 
@@ -141,7 +140,10 @@ class MpcConfig:
         solver_settings: passed to the solver.
         compact_rows: solve each step's QP on a copy with only as many rows a node as the
             step uses (:class:`~.tree_qp.TreeQp`'s ``compact``): the same problem, fewer
-            inactive rows for the solver.
+            inactive rows for the solver (solve median × 0.6 on highway, roundabout and
+            merge, docs/benchmarks.md). The default since the twenty-eighth session; an
+            interior-point solver's iterates depend on the inactive rows too, so it moves
+            closed-loop episodes at the last bits (the table was rerun with it).
         standing_speed: m/s. A predicted mode slower than this over a step keeps the heading
             the agent has now; faster, its box is laid along the step's displacement. At
             1 m/s standing cars' boxes stay where they stand; the old rule (5 mm/s: 1 mm a
@@ -155,7 +157,7 @@ class MpcConfig:
             conflicting held the ego behind a car standing beside its lane on the branch
             where the car stays (docs/closed_loop.md, the merge deadlock).
         early_drops: for an agent that may stand now (its slowest mode's first step slower
-            than ``EARLY_DROP_SPEED``), the drop budget (``drop_fraction``) goes to the conflicting
+            than ``standing_speed``), the drop budget (``drop_fraction``) goes to the conflicting
             modes that conflict earliest, then the least likely, instead of the least likely:
             a car stopped beside the lane whose 1 % mode creeps in within the shared steps
             held the ego on every branch while a 1 % mode entering later was dropped. For
@@ -196,7 +198,7 @@ class MpcConfig:
     weights: TreeWeights = field(default_factory=TreeWeights)
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
-    compact_rows: bool = False
+    compact_rows: bool = True
     standing_speed: float = 1.0
     lane_conflicts: bool = True
     early_drops: bool = False
@@ -1029,7 +1031,7 @@ class MpcPlanner:
             cfg.drop_fraction,
             cfg.charge_fraction,
             cfg.nested_scenarios,
-            cfg.early_drops & (speed_o[:, :, 0].min(axis=1) < EARLY_DROP_SPEED),
+            cfg.early_drops & (speed_o[:, :, 0].min(axis=1) < cfg.standing_speed),
         )
         normals, bounds, floors, speeds, counts, relieved, detail = self._rows(
             agents, tree, node_state, node_spread, nominals, ego_half, in_lane_ahead
