@@ -19,20 +19,22 @@ import numpy as np
 import envs
 
 SOLVER_PATHS = {
-    "PIQP": {"solver": "PIQP", "compact_rows": False, "solver_settings": {}},
-    "PIQP compact": {"solver": "PIQP", "compact_rows": True, "solver_settings": {}},
+    "PIQP": {"solver": "PIQP", "compact_rows": True, "solver_settings": {}},
+    "PIQP full rows": {"solver": "PIQP", "compact_rows": False, "solver_settings": {}},
     "PIQP sparse_ldlt": {
         "solver": "PIQP",
-        "compact_rows": False,
+        "compact_rows": True,
         "solver_settings": {"kkt_solver": "sparse_ldlt"},
     },
-    "OSQP": {"solver": "OSQP", "compact_rows": False, "solver_settings": {}},
+    "OSQP": {"solver": "OSQP", "compact_rows": True, "solver_settings": {}},
 }
-"""Each path's planner options: PIQP (the default, interior point, its KKT system factored
-with the inequalities condensed), the same on only as many rows a node as the step uses
-(``compact_rows``), PIQP with its own default factorization (``sparse_ldlt``, the planner's
-until the twenty-third session), and OSQP (ADMM, warm-started); all updated in place. The path
-whose options the policy's match is its own; the others plan in its shadow."""
+"""Each path's planner options, each but the default's one change from it: PIQP (the default,
+interior point, its KKT system factored with the inequalities condensed, each step's QP on
+only as many rows a node as the step uses: ``compact_rows``), the same on all ``max_rows``
+rows a node (the default until the twenty-eighth session), PIQP with its own default
+factorization (``sparse_ldlt``, the planner's until the twenty-third session), and OSQP (ADMM,
+warm-started); all updated in place. The path whose options the policy's match is its own;
+the others plan in its shadow."""
 
 
 def bench_solvers(

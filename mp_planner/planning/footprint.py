@@ -63,10 +63,9 @@ def support_over(
     """
     heading = np.asarray(heading, dtype=float)
     spread = np.asarray(spread, dtype=float)
-    ends = np.maximum(
-        support(normal, heading - spread, half_length, half_width),
-        support(normal, heading + spread, half_length, half_width),
-    )
+    ends = support(normal, heading - spread, half_length, half_width)
+    if spread.any():  # with no spread both ends are the same floats: one support is enough
+        ends = np.maximum(ends, support(normal, heading + spread, half_length, half_width))
     theta = np.arctan2(normal[..., 1], normal[..., 0]) - heading  # normal's angle to the box
     phi = np.arctan2(half_width, half_length)
     peak = np.zeros(np.broadcast_shapes(theta.shape, spread.shape), dtype=bool)
