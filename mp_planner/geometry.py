@@ -69,7 +69,8 @@ def project_to_polyline(
         raise ValueError("polyline needs >= 2 vertices and no repeated consecutive vertex")
     unit = seg / seg_len[:, None]
     # per coordinate on [Q, S] arrays: the same floats as the [Q, S, 2] expressions
-    # (a + clip(along)·unit, then the squared distance summed over x and y), twice as fast
+    # (a + clip(along)·unit, then the squared distance summed over x and y), without their
+    # 3-d temporaries (timings: docs/benchmarks.md)
     rx = flat[:, 0:1] - a[:, 0]  # [Q, S]
     ry = flat[:, 1:2] - a[:, 1]
     along = rx * unit[:, 0] + ry * unit[:, 1]  # [Q, S]

@@ -140,10 +140,9 @@ class MpcConfig:
         solver_settings: passed to the solver.
         compact_rows: solve each step's QP on a copy with only as many rows a node as the
             step uses (:class:`~.tree_qp.TreeQp`'s ``compact``): the same problem, fewer
-            inactive rows for the solver (solve median × 0.6 on highway, roundabout and
-            merge, docs/benchmarks.md). The default since the twenty-eighth session; an
-            interior-point solver's iterates depend on the inactive rows too, so it moves
-            closed-loop episodes at the last bits (the table was rerun with it).
+            inactive rows for the solver (timings: docs/benchmarks.md). An interior-point
+            solver's iterates depend on the inactive rows too, so switching it moves
+            closed-loop episodes at the last bits.
         standing_speed: m/s. A predicted mode slower than this over a step keeps the heading
             the agent has now; faster, its box is laid along the step's displacement. At
             1 m/s standing cars' boxes stay where they stand; the old rule (5 mm/s: 1 mm a
