@@ -60,6 +60,12 @@ class Policy(ABC):
     constructor takes ``config=``); None: the policy takes no options."""
 
     @classmethod
+    def config_of(cls, options: dict):
+        """The ``config_type`` settings the policy drives with for a spec's options, checked
+        by the type's constructor (a policy with overrides of its own applies them here)."""
+        return cls.config_type(**options)
+
+    @classmethod
     def checkpoint_file(cls, checkpoint: str | None) -> Path | None:
         """The file the policy loads its network from, given ``NAME@CHECKPOINT``'s checkpoint
         (None: the default one); None for a policy without a network."""
@@ -149,7 +155,8 @@ def parse_policy_spec(spec: str) -> PolicySpec:
         ValueError: an unknown name (the known ones are listed), a checkpoint for a policy
             that takes none, an empty checkpoint path, an option for a policy without
             settings, an unknown or non-scalar option (the settable ones are listed), a
-            value of the wrong type, an option given twice.
+            value of the wrong type, an option given twice, a value out of range or at odds
+            with the others (the ``config_type``'s own check, e.g. ``MpcConfig``'s).
     """
     head, at, checkpoint = spec.partition("@")
     name, *items = head.split("+")
@@ -182,6 +189,10 @@ def parse_policy_spec(spec: str) -> PolicySpec:
             if key in options:
                 raise ValueError(f"option {key!r} is given twice in policy {spec!r}")
             options[key] = _option_value(spec, key, text, settable[key])
+        try:  # range and consistency: the config type's own checks
+            cls.config_of(options)
+        except ValueError as err:
+            raise ValueError(f"{err} (in policy {spec!r})") from None
     return PolicySpec(name, checkpoint if at else None, tuple(sorted(options.items())))
 
 
@@ -200,7 +211,7 @@ def make_policy(spec: str) -> Policy:
     if parsed.checkpoint is not None:
         kwargs["checkpoint"] = parsed.checkpoint
     if parsed.options:
-        kwargs["config"] = cls.config_type(**dict(parsed.options))
+        kwargs["config"] = cls.config_of(dict(parsed.options))
     policy = POLICIES.make(parsed.name, **kwargs)
     policy.name = spec
     return policy

@@ -30,7 +30,7 @@ from typing import ClassVar
 import numpy as np
 
 from mp_planner.geometry import arc_length
-from mp_planner.models.config import MODEL_KINDS
+from mp_planner.models import MODEL_KINDS
 from mp_planner.observation import scene_from_observation
 from mp_planner.planning.mpc import SINGLE, MpcConfig, MpcPlanner, Plan
 from mp_planner.prediction import Prediction
@@ -79,6 +79,17 @@ class MpcPolicy(Policy):
         self.predictor = self._in_range(predictor)
         self.planner = MpcPlanner(self.config)
         self.road_map: RoadMap | None = None
+
+    @classmethod
+    def config_of(cls, options: dict) -> MpcConfig:
+        """The planner settings of a spec's options; the ``-single`` policies' own overrides
+        (:data:`SINGLE`) applied, so that an option they override is refused."""
+        if not cls.single:
+            return MpcConfig(**options)
+        if taken := sorted(set(options) & set(SINGLE)):
+            fixed = ", ".join(f"{k}={SINGLE[k]}" for k in taken)
+            raise ValueError(f"the single-trajectory ablation sets {fixed} itself")
+        return MpcConfig(**options, **SINGLE)
 
     @property
     def prediction_steps(self) -> int:

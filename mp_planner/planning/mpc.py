@@ -25,13 +25,14 @@ ego at the origin) for conditioning; the returned :class:`Plan` is in the world 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from mp_planner.geometry import curvature_at, curve_speed, interpolate_polyline, wrap_angle
 from mp_planner.planning.chance import tightening
 from mp_planner.planning.contingency import (
+    MIN_RISK,
     UNUSED_WEIGHT,
     ScenarioTree,
     build_tree,
@@ -39,7 +40,14 @@ from mp_planner.planning.contingency import (
 )
 from mp_planner.planning.footprint import interval_margin, separating_rows, substep_margin
 from mp_planner.planning.tracking import pure_pursuit_steering
-from mp_planner.planning.tree_qp import TreeData, TreeLimits, TreeQp, TreeShape, TreeWeights
+from mp_planner.planning.tree_qp import (
+    SOLVERS,
+    TreeData,
+    TreeLimits,
+    TreeQp,
+    TreeShape,
+    TreeWeights,
+)
 from mp_planner.planning.vehicle_model import BicycleModel
 from mp_planner.prediction import Prediction
 from mp_planner.types import ArrayRecord, Route, Scene
@@ -203,10 +211,108 @@ class MpcConfig:
     early_drops: bool = False
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.standing_speed) and self.standing_speed >= 0.0):
+        """Every setting checked for type, range and consistency with the others.
+
+        Raises:
+            ValueError: one line naming the setting, its value and what is allowed.
+        """
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(f.default, bool) and not isinstance(value, bool | np.bool_):
+                raise ValueError(f"{f.name} must be true or false, got {value!r}")
+        for name, low in _INTEGERS.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        for name, (allowed, inside) in _NUMBERS.items():
+            value = getattr(self, name)
+            if not (_is_number(value) and np.isfinite(value) and inside(value)):
+                raise ValueError(f"{name} must be {allowed}, got {value!r}")
+        low_high = self.acceleration_range
+        if not (
+            isinstance(low_high, tuple | list)
+            and len(low_high) == 2
+            and all(_is_number(a) and np.isfinite(a) for a in low_high)
+            and low_high[0] < 0 < low_high[1]
+        ):
             raise ValueError(
-                f"standing_speed must be a finite speed >= 0 m/s, got {self.standing_speed!r}"
+                "acceleration_range must be (min, max) in m/s² with min < 0 < max, got "
+                f"{low_high!r}"
             )
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        if not isinstance(self.solver_settings, dict):
+            raise ValueError(f"solver_settings must be a dict, got {self.solver_settings!r}")
+        if not isinstance(self.weights, TreeWeights):
+            raise ValueError(f"weights must be a TreeWeights, got {self.weights!r}")
+        for f in fields(self.weights):
+            value = getattr(self.weights, f.name)
+            if not (_is_number(value) and np.isfinite(value) and value >= 0):
+                raise ValueError(f"weights.{f.name} must be a finite number >= 0, got {value!r}")
+        defaults = {f.name: f.default for f in fields(self)}
+        for name, (other, needed) in _NEEDS.items():
+            if getattr(self, name) != defaults[name] and bool(getattr(self, other)) != needed:
+                raise ValueError(
+                    f"{name}={getattr(self, name)!r} needs {other}={str(needed).lower()}; "
+                    f"with {other}={str(not needed).lower()} {name} is unused"
+                )
+        charged = self.branches > 1 and not self.nested_scenarios
+        least = self.epsilon * (1 - self.drop_fraction) * (1 - self.charge_fraction * charged)
+        if least < MIN_RISK:
+            fractions = "(1 - drop_fraction)" + " * (1 - charge_fraction)" * charged
+            raise ValueError(
+                f"epsilon * {fractions} = {least:.3g} leaves a kept mode less risk than "
+                f"{MIN_RISK:g} (the 3σ relevance test's); raise epsilon (now {self.epsilon!r}) "
+                "or lower the fractions"
+            )
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+
+
+_INTEGERS = {"horizon": 1, "branches": 1, "commit_steps": 1, "max_rows": 1, "terminal_steps": 0}
+"""MpcConfig's integer settings and their least values (commit_steps beyond the horizon is
+the whole horizon shared)."""
+_POSITIVE = ("a finite number > 0", lambda v: v > 0)
+_NON_NEGATIVE = ("a finite number >= 0", lambda v: v >= 0)
+_NUMBERS = {
+    "epsilon": ("in (0, 1)", lambda v: 0 < v < 1),
+    "drop_fraction": ("in [0, 1)", lambda v: 0 <= v < 1),
+    "charge_fraction": ("in [0, 1)", lambda v: 0 <= v < 1),
+    **dict.fromkeys(
+        (
+            "agent_radius",
+            "max_jerk",
+            "max_yaw_rate",
+            "max_lateral_acceleration_planned",
+            "max_steering_rate",
+            "brake_deceleration",
+            "max_lateral_acceleration",
+        ),
+        _POSITIVE,
+    ),
+    **dict.fromkeys(
+        (
+            "lateral_limit",
+            "base_margin",
+            "follower_distance",
+            "yield_clearance",
+            "relief_min_speed",
+        ),
+        _NON_NEGATIVE,
+    ),
+    "standing_speed": ("a finite speed >= 0 m/s", lambda v: v >= 0),
+}
+"""MpcConfig's real-valued settings: (what is allowed, the test)."""
+_NEEDS = {
+    "yield_clearance": ("yield_gate", True),
+    "relief_min_speed": ("passive_relief", True),
+    "charge_fraction": ("nested_scenarios", False),
+}
+"""Settings that act only with another one: a value other than the default needs it so."""
 
 
 SINGLE = {"branches": 1, "commit_steps": 15}
