@@ -14,7 +14,9 @@ in one process, even stepped in turn, behave as in separate processes.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+import json
+import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 from highway_env.envs.highway_env import HighwayEnv
@@ -188,10 +190,12 @@ def get_spec(name: str) -> ScenarioSpec:
 
 
 def sim_config(spec: ScenarioSpec, overrides: dict | None) -> dict:
-    """highway-env config for ``spec`` with user ``overrides`` on top.
+    """highway-env config for ``spec`` with user ``overrides`` on top, every value checked
+    (:func:`check_config`).
 
     Raises:
-        ValueError: an override key that the simulator class does not know.
+        ValueError: an override key that the simulator class does not know, or a value it
+            cannot run with (one line naming the key, the value and what is allowed).
     """
     known = spec.sim_class.default_config()
     overrides = dict(overrides or {})
@@ -201,4 +205,172 @@ def sim_config(spec: ScenarioSpec, overrides: dict | None) -> dict:
             f"unknown highway-env config key(s) {unknown} for scenario {spec.name!r} "
             f"({spec.sim_class.__name__}); known keys: {', '.join(sorted(known))}"
         )
-    return {**_COMMON, **spec.config, **overrides}
+    config = {**_COMMON, **spec.config, **overrides}
+    check_config(spec, config, overrides)
+    return config
+
+
+def _number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _integer(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _pair(value) -> bool:
+    return isinstance(value, list | tuple) and len(value) == 2 and all(map(_number, value))
+
+
+def _vehicle_class(value) -> bool:
+    from highway_env.utils import class_from_path
+
+    try:
+        return isinstance(value, str) and issubclass(class_from_path(value), IDMVehicle)
+    except (ImportError, AttributeError, ValueError, TypeError):
+        return False
+
+
+_CONFIG_RULES: dict[str, tuple[str, Callable[[object], bool]]] = {
+    **dict.fromkeys(
+        (
+            "policy_frequency",
+            "simulation_frequency",
+            "lanes_count",
+            "screen_width",
+            "screen_height",
+        ),
+        ("an integer >= 1", lambda v: _integer(v) and v >= 1),
+    ),
+    **dict.fromkeys(
+        ("vehicles_count", "initial_vehicle_count"),
+        ("an integer >= 0", lambda v: _integer(v) and v >= 0),
+    ),
+    **dict.fromkeys(
+        ("duration", "vehicles_density", "ego_spacing", "scaling"),
+        ("a finite number > 0", lambda v: _number(v) and v > 0),
+    ),
+    "spawn_probability": ("a probability in [0, 1]", lambda v: _number(v) and 0 <= v <= 1),
+    "controlled_vehicles": ("1 (DrivingEnv drives one ego)", lambda v: _integer(v) and v == 1),
+    "manual_control": ("false (the policy drives the ego)", lambda v: v is False),
+    "centering_position": ("two finite numbers [x, y]", _pair),
+    "reward_speed_range": (
+        "two finite numbers [low, high] with low < high",
+        lambda v: _pair(v) and v[0] < v[1],
+    ),
+    "initial_lane_id": (
+        "null or a lane index >= 0",
+        lambda v: v is None or (_integer(v) and v >= 0),
+    ),
+    "destination": ('null or one of "o1", "o2", "o3"', lambda v: v in (None, "o1", "o2", "o3")),
+    "incoming_vehicle_destination": (
+        "null or an exit index 0, 1 or 2",
+        lambda v: v is None or (_integer(v) and 0 <= v <= 2),
+    ),
+    "offscreen_rendering": ("null, true or false", lambda v: v is None or isinstance(v, bool)),
+    "other_vehicles_type": (
+        'the import path of an IDMVehicle class, e.g. "highway_env.vehicle.behavior.IDMVehicle"',
+        _vehicle_class,
+    ),
+    "observation": ('an object with a "type"', lambda v: isinstance(v, dict) and "type" in v),
+}
+"""What a highway-env config value must be, by key (the rest: the JSON type of the simulator's
+default, numbers finite)."""
+
+_FIXED = {
+    "observation": "DrivingEnv builds its own observation",
+    "duration": "DrivingEnv owns the time limit (the episode length is --duration, or "
+    "DrivingEnv's duration=)",
+}
+"""Keys of :data:`_COMMON` that an override would change nothing or break with: why."""
+
+_ACTION_KEYS = {
+    "type": '"ContinuousAction" (the ego\'s action is [acceleration, steering])',
+    "acceleration_range": "[-a, a] with a > 0 (symmetric)",
+    "steering_range": "[-d, d] with d > 0 (symmetric)",
+    "speed_range": "null or two finite numbers [low, high] with low < high",
+    "longitudinal": "true (the ego's action is [acceleration, steering])",
+    "lateral": "true (the ego's action is [acceleration, steering])",
+    "dynamical": "true or false",
+    "clip": "true or false",
+}
+
+
+def _action_ok(key: str, value) -> bool:
+    if key == "type":
+        return value == "ContinuousAction"
+    if key in ("acceleration_range", "steering_range"):
+        return _pair(value) and value[1] > 0 and value[0] == -value[1]
+    if key == "speed_range":
+        return value is None or (_pair(value) and value[0] < value[1])
+    if key in ("longitudinal", "lateral"):
+        return value is True
+    return isinstance(value, bool)
+
+
+def check_config(spec: ScenarioSpec, config: dict, overrides: dict | None = None) -> None:
+    """Checks every value of the highway-env ``config`` a preset runs with (type and range,
+    the simulation frequency a multiple of the policy frequency, the action a symmetric
+    ``ContinuousAction``); ``overrides``: the keys the user set (some keys are fixed).
+
+    Raises:
+        ValueError: one line naming the key, its value and what is allowed.
+    """
+    defaults = spec.sim_class.default_config()
+    where = f"for scenario {spec.name!r}"
+
+    def bad(key: str, value, allowed: str) -> ValueError:
+        return ValueError(
+            f"highway-env config {key}={json.dumps(value, default=repr)} {where}: must be {allowed}"
+        )
+
+    for key in overrides or {}:
+        if key in _FIXED and overrides[key] != _COMMON[key]:
+            raise ValueError(f"highway-env config {key} cannot be set {where}: {_FIXED[key]}")
+    for key, value in config.items():
+        if key in _CONFIG_RULES:
+            allowed, ok = _CONFIG_RULES[key]
+        elif key == "action":
+            if not isinstance(value, dict):
+                raise bad(key, value, 'an object {"type": "ContinuousAction", ...}')
+            for sub, item in value.items():
+                if sub not in _ACTION_KEYS:
+                    raise ValueError(
+                        f"unknown highway-env action key {sub!r} {where}; known keys: "
+                        f"{', '.join(_ACTION_KEYS)}"
+                    )
+                if not _action_ok(sub, item):
+                    raise bad(f"action.{sub}", item, _ACTION_KEYS[sub])
+            if "type" not in value:
+                raise bad(key, value, 'an object with "type": "ContinuousAction"')
+            continue
+        else:
+            default = defaults.get(key)
+            if isinstance(default, bool):
+                allowed, ok = "true or false", lambda v: isinstance(v, bool)
+            elif isinstance(default, int | float):
+                allowed, ok = "a finite number", _number
+            elif isinstance(default, str):
+                allowed, ok = "a string", lambda v: isinstance(v, str)
+            elif isinstance(default, list | dict):
+                what = type(default)
+                allowed, ok = (
+                    f"a JSON {'array' if what is list else 'object'}",
+                    (lambda v, what=what: isinstance(v, what)),
+                )
+            else:
+                continue
+        if not ok(value):
+            raise bad(key, value, allowed)
+    policy_hz, sim_hz = config["policy_frequency"], config["simulation_frequency"]
+    if sim_hz % policy_hz:
+        raise ValueError(
+            f"highway-env config simulation_frequency={sim_hz} {where}: must be a multiple of "
+            f"policy_frequency={policy_hz}"
+        )
+    lane, lanes = (
+        config.get("initial_lane_id"),
+        config.get("lanes_count", defaults.get("lanes_count")),
+    )
+    if lane is not None and lanes is not None and lane >= lanes:
+        raise bad("initial_lane_id", lane, f"null or a lane index below lanes_count={lanes}")
