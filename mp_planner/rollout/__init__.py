@@ -6,9 +6,14 @@ them (:mod:`.store`), what they amount to (:mod:`.summary`), one of them step by
 """
 
 from mp_planner.rollout.cli import build_parser, checkpoint_policy, main
-from mp_planner.rollout.episode import OUTCOMES, TTC_THRESHOLD, EpisodeResult, run_episode
-from mp_planner.rollout.runner import (
+from mp_planner.rollout.episode import (
+    OUTCOMES,
+    TTC_THRESHOLD,
     EpisodeFailure,
+    EpisodeResult,
+    run_episode,
+)
+from mp_planner.rollout.runner import (
     RolloutError,
     RolloutInterrupted,
     rollout,

@@ -23,7 +23,8 @@ from mp_planner.cli import (
     scenario_names,
 )
 from mp_planner.io import write_json_atomic
-from mp_planner.rollout.runner import EpisodeFailure, RolloutInterrupted, episode_task, rollout
+from mp_planner.rollout.episode import EpisodeFailure
+from mp_planner.rollout.runner import RolloutInterrupted, episode_task, rollout
 from mp_planner.rollout.store import ResultStore
 from mp_planner.rollout.summary import format_table, groups_of
 from policies import POLICIES, make_policy, parse_policy_spec

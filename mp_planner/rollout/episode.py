@@ -1,7 +1,8 @@
 """One closed-loop episode: a policy drives an env from a seed, and what it did.
 
 :func:`run_episode` is the unit every runner (:mod:`.runner`), benchmark and test drives;
-:class:`EpisodeResult` is its typed record, the rows of the rollout's JSON.
+:class:`EpisodeResult` is its typed record, the rows of the rollout's JSON, and
+:class:`EpisodeFailure` the record of one that raised instead (the runners make those).
 """
 
 from __future__ import annotations
@@ -87,6 +88,23 @@ class EpisodeResult:
         for name in (*timings, "predict_ms_median"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, float("nan"))
+
+
+@dataclass(frozen=True)
+class EpisodeFailure:
+    """An episode that raised instead of finishing: what ran and the error.
+
+    Attributes:
+        scenario, policy, seed: what ran (``seed`` reproduces it).
+        error: ``"ExceptionType: message"``.
+        traceback: the formatted traceback, from the process that ran the episode.
+    """
+
+    scenario: str
+    policy: str
+    seed: int
+    error: str
+    traceback: str
 
 
 def _scene_safety(scene) -> tuple[float, float]:

@@ -7,35 +7,16 @@ import traceback
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
 import envs
-from mp_planner.rollout import episode
-from mp_planner.rollout.episode import EpisodeResult
+from mp_planner.rollout.episode import EpisodeFailure, EpisodeResult, run_episode
 from policies import make_policy, parse_policy_spec
 
 if TYPE_CHECKING:
     from mp_planner.rollout.store import ResultStore
-
-
-@dataclass(frozen=True)
-class EpisodeFailure:
-    """An episode that raised instead of finishing: what ran and the error.
-
-    Attributes:
-        scenario, policy, seed: what ran (``seed`` reproduces it).
-        error: ``"ExceptionType: message"``.
-        traceback: the formatted traceback, from the process that ran the episode.
-    """
-
-    scenario: str
-    policy: str
-    seed: int
-    error: str
-    traceback: str
 
 
 class RolloutError(RuntimeError):
@@ -71,7 +52,7 @@ def episode_task(
     as in :func:`~.episode.run_episode`."""
     policy, env = _policy_and_env(scenario, policy_name, env_kwargs)
     try:
-        return episode.run_episode(env, policy, seed, frames, trace)
+        return run_episode(env, policy, seed, frames, trace)
     finally:
         env.close()
 
@@ -115,7 +96,7 @@ def serial_episodes(
                     drop()
                     cache[(scenario, name)] = _policy_and_env(scenario, name, env_kwargs)
                 policy, env = cache[(scenario, name)]
-                yield episode.run_episode(env, policy, seed)
+                yield run_episode(env, policy, seed)
             except Exception as err:
                 drop()
                 yield _failure((scenario, name, seed), err)

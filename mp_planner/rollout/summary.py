@@ -11,8 +11,7 @@ import numpy as np
 
 from mp_planner.metrics.failures import FAILURE_CLASSES
 from mp_planner.metrics.summary import mean_interval, wilson_interval
-from mp_planner.rollout.episode import EpisodeResult
-from mp_planner.rollout.runner import EpisodeFailure
+from mp_planner.rollout.episode import EpisodeFailure, EpisodeResult
 
 
 def summarize(results: list[EpisodeResult]) -> dict[str, object]:

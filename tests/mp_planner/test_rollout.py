@@ -143,9 +143,9 @@ FAULT = """
 import os
 
 if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
-    from mp_planner.rollout import episode
+    from mp_planner.rollout import runner
 
-    real = episode.run_episode
+    real = runner.run_episode
 
     def fails_on_seed_2(env, policy, seed, *args, **kwargs):
         # read at each call: a rerun that unsets it must run clean, also in a pool forked
@@ -170,7 +170,7 @@ if os.environ.get("MP_PLANNER_TEST_FAIL_SEED"):
                 raise {"interrupt": KeyboardInterrupt}.get(fault, RuntimeError)("injected fault")
         return real(env, policy, seed, *args, **kwargs)
 
-    episode.run_episode = fails_on_seed_2
+    runner.run_episode = fails_on_seed_2
 """
 
 
@@ -182,7 +182,7 @@ def _plant_fault(monkeypatch, tmp_path, fault: str = "error") -> None:
     monkeypatch.setenv("MP_PLANNER_TEST_FAIL_SEED", "2")
     monkeypatch.setenv("MP_PLANNER_TEST_FAULT", fault)
     # restored afterwards
-    monkeypatch.setattr(rollout.episode, "run_episode", rollout.episode.run_episode)
+    monkeypatch.setattr(rollout.runner, "run_episode", rollout.runner.run_episode)
     exec(FAULT, {})  # the same fault in this process, for the serial path
 
 
