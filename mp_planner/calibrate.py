@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 import envs
 from mp_planner.cli import non_negative_int, positive_int
-from mp_planner.io import write_json_atomic
+from mp_planner.io import recorded_path, write_json_atomic
 from policies import make_policy
 
 
@@ -168,7 +168,7 @@ def calibrate_checkpoint(
         **predictor.meta,
         "sigma_scale": scales,
         "sigma_scale_fit": {
-            "data": str(data),
+            "data": recorded_path(data),
             "split": split,
             "given": given,
             "in_2sigma_raw": raw,

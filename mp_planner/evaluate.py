@@ -22,7 +22,7 @@ from tqdm import tqdm
 from mp_planner.cli import comma_names, metre_pair, positive_int
 from mp_planner.data.windows import samples_by_scene
 from mp_planner.geometry import to_agent_frame
-from mp_planner.io import write_json_atomic
+from mp_planner.io import recorded_path, write_json_atomic
 from mp_planner.metrics.prediction import (
     CATEGORIES,
     NOMINAL_COVERAGE,
@@ -400,7 +400,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         results[name] = report(per_sample, scenarios)
         results[name]["predictor"] = predictor.name  # the registry name
-        results[name]["checkpoint"] = str(getattr(predictor, "checkpoint", "")) or None
+        checkpoint = getattr(predictor, "checkpoint", None)
+        results[name]["checkpoint"] = recorded_path(checkpoint) if checkpoint else None
         results[name]["training"] = training_record(getattr(predictor, "meta", None))
     try:
         results = include_results(args.include, results, args.split, args.max_scenes)
@@ -422,7 +423,7 @@ def main(argv: list[str] | None = None) -> int:
         write_json_atomic(
             args.json,
             {
-                "data": str(args.data),
+                "data": recorded_path(args.data),
                 "split": args.split,
                 "max_scenes": args.max_scenes,
                 "methods": results,

@@ -48,3 +48,25 @@ def write_json_atomic(path: str | Path, data: object) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text + "\n")
     return Path(path)
+
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+"""The checkout (or the installed site) this package runs from."""
+
+
+def recorded_path(path: str | Path) -> str:
+    """How a committed record names ``path`` without naming the machine: relative to the
+    working directory or to the repository where it lies inside one (POSIX separators), else
+    its name and the first 16 hex digits of the sha256 of its content (a file's bytes, a
+    dataset directory's ``meta.json``), e.g. ``v1 (sha256 3f2a...)``."""
+    import hashlib
+
+    resolved = Path(path).resolve()
+    for base in (Path.cwd().resolve(), REPOSITORY):
+        if base != Path(base.anchor) and resolved.is_relative_to(base):
+            return resolved.relative_to(base).as_posix()
+    content = resolved / "meta.json" if resolved.is_dir() else resolved
+    if not content.is_file():
+        return resolved.name
+    digest = hashlib.sha256(content.read_bytes()).hexdigest()[:16]
+    return f"{resolved.name} (sha256 {digest})"

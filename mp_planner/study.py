@@ -217,7 +217,7 @@ def study(
 
     ``keep``: groups of an earlier summary (its ``groups``) to carry over where the store has
     no group of the same (policy, scenario) — a study run in pieces, one store a piece (a
-    machine's ``/work`` may not outlive a session), adds up in the committed summary. Each
+    machine's scratch disk need not keep a store), adds up in the committed summary. Each
     group keeps its own ``code`` and ``provenance``.
     """
     fresh = summarize_store(records)

@@ -31,8 +31,8 @@ SOLVER_PATHS = {
 """Each path's planner options, each but the default's one change from it: PIQP (the default,
 interior point, its KKT system factored with the inequalities condensed, each step's QP on
 only as many rows a node as the step uses: ``compact_rows``), the same on all ``max_rows``
-rows a node (the default until the twenty-eighth session), PIQP with its own default
-factorization (``sparse_ldlt``, the planner's until the twenty-third session), and OSQP (ADMM,
+rows a node (the default before commit ff62adb, 2026-12-23), PIQP with its own default
+factorization (``sparse_ldlt``, the planner's before commit 39085a4, 2026-12-22), and OSQP (ADMM,
 warm-started); all updated in place. The path whose options the policy's match is its own;
 the others plan in its shadow."""
 

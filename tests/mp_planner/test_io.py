@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
 import pytest
 
-from mp_planner.io import atomic_path, write_json_atomic
+from mp_planner.io import REPOSITORY, atomic_path, recorded_path, write_json_atomic
 
 
 def _strict(text: str):
@@ -40,7 +41,9 @@ def test_the_committed_results_are_standard_json():
     from pathlib import Path
 
     docs = Path(__file__).parent.parent.parent / "docs"
-    for path in sorted(docs.glob("*.json")):
+    paths = sorted(docs.rglob("*.json"))  # docs/ and docs/experiments/
+    assert any(p.parent.name == "experiments" for p in paths)
+    for path in paths:
         _strict(path.read_text())  # raises on NaN / Infinity
 
 
@@ -60,3 +63,22 @@ def test_an_episode_record_reads_back_from_its_json_with_its_infinities():
     back = EpisodeResult(**_strict(json.dumps(finite_or_null(asdict(record)), allow_nan=False)))
     assert back.min_ttc_s == float("inf") and np.isnan(back.plan_ms_median)
     assert back.mean_speed_mps == 1.0 and back.outcome == "success"
+
+
+def test_recorded_paths_name_no_machine(tmp_path, monkeypatch):
+    inside = REPOSITORY / "mp_planner" / "checkpoints" / "multipath.pt"
+    monkeypatch.chdir(tmp_path)
+    assert recorded_path(inside) == "mp_planner/checkpoints/multipath.pt"
+    (tmp_path / "data" / "v1").mkdir(parents=True)
+    assert recorded_path("data/v1") == "data/v1"  # relative to the working directory
+    # outside both the working directory and the repository: a name and a content hash
+    monkeypatch.chdir(REPOSITORY)
+    dataset, run = tmp_path / "exp" / "v1", tmp_path / "exp" / "run.pt"
+    assert not dataset.resolve().is_relative_to(REPOSITORY)
+    dataset.mkdir(parents=True)
+    (dataset / "meta.json").write_text('{"horizon": 30}\n')
+    run.write_bytes(b"weights")
+    meta_digest = hashlib.sha256(b'{"horizon": 30}\n').hexdigest()[:16]
+    assert recorded_path(dataset) == f"v1 (sha256 {meta_digest})"
+    assert recorded_path(run) == f"run.pt (sha256 {hashlib.sha256(b'weights').hexdigest()[:16]})"
+    assert recorded_path(tmp_path / "missing.pt") == "missing.pt"
