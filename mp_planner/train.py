@@ -44,13 +44,14 @@ from mp_planner.cli import (
     scenario_names,
 )
 from mp_planner.data.quotas import parse_quotas, quota_batches
+from mp_planner.models import MODEL_KINDS
 from mp_planner.models.checkpoint import (
     CheckpointError,
     float32_weights,
     read_checkpoint,
     save_checkpoint,
 )
-from mp_planner.models.config import MODEL_KINDS, ModelConfig
+from mp_planner.models.config import ModelConfig
 from mp_planner.models.kinds import get_kind
 from mp_planner.models.losses import ASSIGNMENTS
 from mp_planner.models.network import PredictionNet, count_parameters

@@ -1,6 +1,7 @@
 """``ModelConfig``: everything that fixes a prediction network's shape, stored in checkpoints.
 
-The model kinds (:data:`MODEL_KINDS`, registered in :mod:`mp_planner.models.kinds`) share
+The model kinds (:data:`mp_planner.models.MODEL_KINDS`, one module each in
+:mod:`mp_planner.models.kinds`) share
 the scene CNN, the per-agent crop and the agent feature; they differ in the output head and
 the loss:
 
@@ -17,10 +18,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
 
-from mp_planner.models.kinds import MODEL_KINDS, get_kind
+from mp_planner.models.kinds import get_kind
 from mp_planner.raster import RasterConfig
 
-__all__ = ["LOG_SIGMA_RANGE", "MODEL_KINDS", "RHO_LIMIT", "WINDOW_COVERS", "ModelConfig"]
+__all__ = ["LOG_SIGMA_RANGE", "RHO_LIMIT", "WINDOW_COVERS", "ModelConfig"]
 
 LOG_SIGMA_RANGE = (-3.0, 4.0)
 """Clamp of the predicted log σ (σ from 5 cm to 55 m): keeps Σ well conditioned."""
@@ -39,7 +40,7 @@ class ModelConfig:
     """Shape of a prediction network.
 
     Attributes:
-        kind: one of :data:`MODEL_KINDS`.
+        kind: one of :data:`mp_planner.models.MODEL_KINDS`.
         num_modes: K — anchors (multipath), trajectories (min-of-k) or samples (cvae); 1 for
             regression.
         horizon: T, future steps (of the training data's dt; 0.2 s in the presets).

@@ -1,6 +1,6 @@
 """Trained networks as predictors: one forward pass for every agent of a scene.
 
-Every model kind of :data:`~mp_planner.models.config.MODEL_KINDS` is a registered predictor
+Every model kind of :data:`~mp_planner.models.MODEL_KINDS` is a registered predictor
 name (``make_predictor("multipath")``) that loads ``checkpoint`` (default:
 ``mp_planner/checkpoints/<kind>.pt``, where the package ships one — its README lists which;
 train the others with ``python -m mp_planner.train``). The checkpoint's kind must match the
@@ -17,8 +17,9 @@ import numpy as np
 import torch
 
 from mp_planner.data.windows import collate_windows, cover_windows, window_item
+from mp_planner.models import MODEL_KINDS
 from mp_planner.models.checkpoint import load_checkpoint
-from mp_planner.models.kinds import MODEL_KINDS, get_kind
+from mp_planner.models.kinds import get_kind
 from mp_planner.models.network import inference_copy
 from mp_planner.models.outputs import mixture, to_world
 from mp_planner.prediction import Prediction

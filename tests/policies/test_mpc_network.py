@@ -27,7 +27,7 @@ def multipath_ckpt(tmp_path_factory):
 
 
 def test_every_model_kind_is_an_mpc_policy_and_multipath_has_a_map_ablation():
-    from mp_planner.models.config import MODEL_KINDS
+    from mp_planner.models import MODEL_KINDS
 
     for kind in MODEL_KINDS:
         assert POLICIES[f"mpc-{kind}"].takes_checkpoint

@@ -6,6 +6,12 @@ one more module here that registers its kind.
   model), ``multipath-mu`` (Σ = I), ``regression`` / ``regression-mu`` (one trajectory),
   ``min-of-k`` / ``min-of-k-mu`` (K trajectories, no anchors);
 - :mod:`.cvae` — the conditional VAE (K samples from its prior).
+
+This module is the registry only and imports no kind: the kinds import the heads
+(:mod:`mp_planner.models.network`), which read the config, which reads this registry.
+Importing :mod:`mp_planner.models` registers every kind, before any module of the package is
+used; :data:`mp_planner.models.MODEL_KINDS` names them. A new kind is one more module here,
+imported there.
 """
 
 from __future__ import annotations
@@ -15,8 +21,6 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import torch
     from torch import nn
-
-    from mp_planner.models.config import ModelConfig
 
 
 class ModelKind:
@@ -41,8 +45,10 @@ class ModelKind:
         """K when none is given."""
         return 1 if self.one_trajectory else 16
 
-    def make_head(self, config: ModelConfig, anchors: torch.Tensor | None) -> nn.Module:
-        """The head: ``head(feature [A, hidden], speed [A])`` -> the kind's outputs."""
+    def make_head(self, config, anchors: torch.Tensor | None) -> nn.Module:
+        """The head of ``config`` (a :class:`~mp_planner.models.config.ModelConfig`, which
+        reads this registry: hence no import of it here): ``head(feature [A, hidden],
+        speed [A])`` -> the kind's outputs."""
         raise NotImplementedError
 
     def loss(
@@ -80,12 +86,3 @@ def get_kind(name: str) -> ModelKind:
     except KeyError:
         raise ValueError(f"unknown model {name!r}; choose one of {', '.join(KINDS)}") from None
 
-
-# registration order is MODEL_KINDS' order: the mixture kinds, then the CVAE
-from mp_planner.models.kinds import mixture  # noqa: E402, F401
-
-# isort: split
-from mp_planner.models.kinds import cvae  # noqa: E402,F401
-
-MODEL_KINDS: tuple[str, ...] = tuple(KINDS)
-"""Every model kind's name."""

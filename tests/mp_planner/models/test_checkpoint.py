@@ -135,8 +135,8 @@ def test_every_shipped_checkpoint_loads_with_its_digest_and_names_its_kind():
     for the regressions)."""
     from pathlib import Path
 
+    from mp_planner.models import MODEL_KINDS
     from mp_planner.models.checkpoint import checkpoint_kind
-    from mp_planner.models.config import MODEL_KINDS
 
     shipped = sorted((Path(__file__).parents[3] / "mp_planner" / "checkpoints").glob("*.pt"))
     assert shipped

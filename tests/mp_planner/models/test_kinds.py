@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from mp_planner.models.config import MODEL_KINDS
+from mp_planner.models import MODEL_KINDS
 from mp_planner.models.kinds import KINDS, get_kind, register_kind
 from mp_planner.models.kinds.mixture import MixtureKind
 from mp_planner.models.network import PredictionNet

@@ -4,8 +4,8 @@ import torch
 
 from mp_planner.data.storage import load_dataset
 from mp_planner.data.windows import collate_windows, window_item
+from mp_planner.models import MODEL_KINDS
 from mp_planner.models.checkpoint import save_checkpoint
-from mp_planner.models.config import MODEL_KINDS
 from mp_planner.models.network import PredictionNet
 from mp_planner.models.outputs import mixture
 from mp_planner.predictors import make_predictor
