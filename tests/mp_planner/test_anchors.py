@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from mp_planner import anchors
+from mp_planner.anchors import cli as anchors_cli
 
 T = 30
 
@@ -97,14 +98,14 @@ def test_masked_assignment_uses_only_the_observed_steps():
 def test_cli_fits_saves_and_draws(dataset_dir, tmp_path, capsys):
     out, png = tmp_path / "a.pt", tmp_path / "a.png"
     argv = ["--data", str(dataset_dir), "--k", "4", "--out", str(out), "--png", str(png)]
-    assert anchors.main(argv) == 0
+    assert anchors_cli.main(argv) == 0
     saved, info = anchors.load_anchors(str(out))
     assert saved.shape == (4, 5, 2) and info["method"] == "kmeans" and info["dt"] == 0.2
     assert png.read_bytes()[:4] == b"\x89PNG"
     text = capsys.readouterr().out
     assert "ADE to the nearest anchor" in text and "\n   8" in text
     with pytest.raises(SystemExit):
-        anchors.main(["--data", str(tmp_path / "none"), "--out", str(out)])
+        anchors_cli.main(["--data", str(tmp_path / "none"), "--out", str(out)])
     assert "no dataset directory at" in capsys.readouterr().err
 
 
@@ -128,7 +129,7 @@ def test_cli_fits_anchors_per_unit_of_speed_and_train_checks_them(dataset_dir, t
 
     out = tmp_path / "per_speed.pt"
     argv = ["--data", str(dataset_dir), "--k", "4", "--out", str(out), "--speed-scale", "2"]
-    assert anchors.main(argv) == 0
+    assert anchors_cli.main(argv) == 0
     assert anchors.load_anchors(str(out))[1]["speed_scale"] == 2.0
     assert "per unit of speed (>= 2 m/s)" in capsys.readouterr().out
     # a model in metres refuses them

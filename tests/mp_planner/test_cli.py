@@ -12,7 +12,8 @@ import shutil
 import pytest
 import torch
 
-from mp_planner import anchors, calibrate, evaluate, rollout, toy, train
+from mp_planner import calibrate, evaluate, rollout, toy, train
+from mp_planner.anchors.cli import main as anchors_main
 from mp_planner.bench import cli as bench_cli
 from mp_planner.cli import (
     json_object,
@@ -155,8 +156,8 @@ CASES = [
     # the others
     (calibrate.main, ["--checkpoint", SHIPPED], "--checkpoint needs --data DIR and --out PATH"),
     (calibrate.main, ["--episodes", "0"], "--episodes: must be >= 1"),
-    (anchors.main, ["--data", "{data}", "--out", "{root}/a.pt", "--k", "0"], "--k: must be >= 1"),
-    (anchors.main, ["--data", "{data}", "--out", "{root}/a.pt", "--method", "x"], "invalid choice"),
+    (anchors_main, ["--data", "{data}", "--out", "{root}/a.pt", "--k", "0"], "--k: must be >= 1"),
+    (anchors_main, ["--data", "{data}", "--out", "{root}/a.pt", "--method", "x"], "invalid choice"),
     (toy.main, ["--seed", "-1"], "--seed: must be >= 0, got -1"),
     (bench_cli.main, ["--only", "everything"], "invalid choice: 'everything'"),
     (bench_cli.main, ["--memory-duration", "-4"], "must be a finite number > 0, got -4"),
