@@ -85,4 +85,3 @@ def get_kind(name: str) -> ModelKind:
         return KINDS[name]
     except KeyError:
         raise ValueError(f"unknown model {name!r}; choose one of {', '.join(KINDS)}") from None
-
