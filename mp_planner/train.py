@@ -44,6 +44,7 @@ from mp_planner.cli import (
     scenario_names,
 )
 from mp_planner.data.quotas import parse_quotas, quota_batches
+from mp_planner.io import recorded_path
 from mp_planner.models import MODEL_KINDS
 from mp_planner.models.checkpoint import (
     CheckpointError,
@@ -588,7 +589,7 @@ class Trainer:
         args, dataset = self.args, self.dataset
         return {
             "model": self.config.kind,
-            "data": str(args.data) if args.data else None,
+            "data": recorded_path(args.data) if args.data else None,
             "data_meta": {
                 k: dataset.meta[k]
                 for k in ("counts", "seed", "episodes", "dt")
@@ -604,7 +605,7 @@ class Trainer:
             "assignment": args.assignment,
             "quotas": args.quotas,
             "window_jitter": args.window_jitter,
-            "init": args.init,
+            "init": recorded_path(args.init) if args.init else None,
             "validation": self.history,
             "train_seconds": self.train_seconds(),
             "threads": torch.get_num_threads(),
