@@ -24,7 +24,8 @@ def logsumexp(x: np.ndarray, axis: int) -> np.ndarray:
     """log Σ exp(x) along ``axis``, stable for large magnitudes; -inf where all are -inf."""
     m = np.max(x, axis=axis, keepdims=True)
     m_safe = np.where(np.isfinite(m), m, 0.0)
-    out = np.log(np.sum(np.exp(x - m_safe), axis=axis, keepdims=True)) + m_safe
+    with np.errstate(divide="ignore"):  # log 0 = -inf where every term is -inf, as documented
+        out = np.log(np.sum(np.exp(x - m_safe), axis=axis, keepdims=True)) + m_safe
     return np.squeeze(out, axis=axis)
 
 

@@ -17,6 +17,7 @@ import itertools
 import multiprocessing
 import signal
 import time
+import warnings
 from collections import defaultdict
 from pathlib import Path
 
@@ -54,6 +55,19 @@ def road_map_of(scenario: str, env_kwargs: dict, seed: int):
     return road_map
 
 
+def _batches(collector):
+    """The collector's batches. A RayCollector over a policy without weights warns at its first
+    batch that no weights were synchronized (there are none to send): that one warning is
+    silenced, for that one call."""
+    batches = iter(collector)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "RayCollector iteration started before", UserWarning)
+        first = next(batches, None)
+    if first is not None:
+        yield first
+        yield from batches
+
+
 def collect_episodes(
     scenario: str,
     seeds: list[int],
@@ -79,16 +93,20 @@ def collect_episodes(
     if ray_address is not None:
         from torchrl.collectors.distributed import RayCollector
 
-        collector = RayCollector(
-            makers,
-            actor,
-            frames_per_batch=FRAMES_PER_BATCH * len(makers),
-            total_frames=2**62,  # torchrl 0.14's RayCollector yields nothing for -1 (endless)
-            ray_init_config={"address": ray_address},
-            num_collectors=len(makers),
-            sync=True,
-            weight_sync_schemes={},  # the idm policy has no weights to send
-        )
+        with warnings.catch_warnings():
+            # the idm policy is no nn.Module and has no weights: torchrl warns that it will
+            # send none, which is what is meant
+            warnings.filterwarnings("ignore", "The policy is not an nn.Module", UserWarning)
+            collector = RayCollector(
+                makers,
+                actor,
+                frames_per_batch=FRAMES_PER_BATCH * len(makers),
+                total_frames=2**62,  # torchrl 0.14's RayCollector yields nothing for -1 (endless)
+                ray_init_config={"address": ray_address},
+                num_collectors=len(makers),
+                sync=True,
+                weight_sync_schemes={},  # the idm policy has no weights to send
+            )
     elif len(makers) == 1:
         collector = Collector(makers[0], actor, frames_per_batch=FRAMES_PER_BATCH, total_frames=-1)
     else:
@@ -99,7 +117,7 @@ def collect_episodes(
     wanted = set(seeds)
     bar = tqdm(total=len(seeds), desc=f"{scenario} episodes", disable=not progress)
     try:
-        for batch in collector:
+        for batch in _batches(collector):
             flat = batch.reshape(-1)
             seed_col = flat["episode_seed"][:, 0].numpy()
             step_col = flat["episode_step"][:, 0].numpy()

@@ -18,6 +18,9 @@ from mp_planner.types import POSITION, Dynamics, Feature
 ZERO = np.zeros(2, dtype=np.float32)
 
 
+# positions and the route are in metres of an unbounded plane: the agents and route boxes are
+# infinite by design, which gymnasium's checker reports as advice
+@pytest.mark.filterwarnings("ignore:.*A Box observation space (minimum|maximum) value is")
 @pytest.mark.parametrize("scenario", envs.SCENARIOS)
 def test_gymnasium_check_env(scenario):
     env = gym.make(envs.ENV_IDS[scenario])
@@ -165,7 +168,8 @@ def test_the_env_states_its_timing_and_action_scale_and_every_scene_carries_them
     # the observation's columns are the Feature names
     np.testing.assert_allclose(obs["ego"][Feature.SPEED], scene.speed[0, -1], rtol=1e-6)
     np.testing.assert_allclose(obs["ego"][POSITION], scene.current_xy[0], rtol=1e-6)
-    with pytest.raises(ValueError, match="simulation_frequency 20 must be a multiple"):
+    multiple = "simulation_frequency=20 for scenario 'merge': must be a multiple of policy_freq"
+    with pytest.raises(ValueError, match=multiple):
         envs.make("merge", config={"policy_frequency": 3, "simulation_frequency": 20})
 
 

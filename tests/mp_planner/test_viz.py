@@ -17,10 +17,11 @@ def test_frames_and_gif(tmp_path):
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     assert frame.std() > 0  # not a blank image
     out = save_gif([frame, 255 - frame], tmp_path / "a.gif")  # PIL merges equal frames
-    assert Image.open(out).n_frames == 2
+    with Image.open(out) as gif:
+        assert gif.n_frames == 2
     assert not list(tmp_path.glob(".*"))  # no temporary file left behind
     # every 2nd of 4 distinct frames, played at half the rate: the same 0.8 s
     frames = [np.full_like(frame, 60 * i) for i in range(4)]
     out = save_gif(frames, tmp_path / "b.gif", fps=5.0, every=2)
-    gif = Image.open(out)
-    assert gif.n_frames == 2 and gif.info["duration"] == 400
+    with Image.open(out) as gif:
+        assert gif.n_frames == 2 and gif.info["duration"] == 400

@@ -82,7 +82,9 @@ def test_garbage_solutions_are_rejected_not_used():
     assert planner._plausible(data, solution)
     broken = replace(solution, states=solution.states + 1.0)  # breaks the dynamics
     assert not planner._plausible(data, broken)
-    assert not planner._plausible(data, replace(solution, states=solution.states * np.inf))
+    assert not planner._plausible(
+        data, replace(solution, states=np.full_like(solution.states, np.inf))
+    )
 
 
 @pytest.mark.parametrize("speed", [2.0, 10.0, 25.0])
