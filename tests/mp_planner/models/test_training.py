@@ -14,7 +14,6 @@ import torch
 
 from mp_planner.data.storage import load_dataset
 from mp_planner.data.windows import SceneWindows, collate_windows
-from mp_planner.io import recorded_path
 from mp_planner.models.checkpoint import load_checkpoint, save_checkpoint
 from mp_planner.models.network import PredictionNet
 from mp_planner.models.outputs import mixture
@@ -162,7 +161,8 @@ def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
     results = json.loads(out.read_text())["methods"]
     assert set(results) == {"multipath (mp)", "linear", "cv"}
     assert results["multipath (mp)"]["predictor"] == "multipath"
-    assert results["multipath (mp)"]["checkpoint"] == str(tmp_path / "mp.pt")
+    # outside the working directory and the repository: a name and a content hash
+    assert results["multipath (mp)"]["checkpoint"].startswith("mp.pt (sha256 ")
     assert results["cv"]["predictor"] == "cv" and results["cv"]["checkpoint"] is None
     assert results["multipath (mp)"]["training"]["steps"] == 2 and results["cv"]["training"] is None
     assert "multipath (mp) (raw Σ)" not in results  # no fitted scale: nothing to compare
@@ -311,8 +311,7 @@ def test_init_fine_tunes_from_a_model_with_a_fresh_schedule_and_jittered_windows
     assert train_main([*args, *tuned_args]) == 0
     tuned, meta = load_checkpoint(tmp_path / "tuned.pt")
     assert meta["steps"] == 2 and meta["total_steps"] == 2  # its own schedule, from step 0
-    assert meta["init"] == recorded_path(tmp_path / "base.pt") and meta["window_jitter"] == 2.0
-    assert not meta["init"].startswith("/")  # the record names no machine's path
+    assert meta["init"].startswith("base.pt (sha256 ") and meta["window_jitter"] == 2.0
     assert tuned.config == base.config
     assert torch.equal(tuned.state_dict()["head.anchors"], base.state_dict()["head.anchors"])
     moved = [k for k, v in base.state_dict().items() if not torch.equal(tuned.state_dict()[k], v)]
