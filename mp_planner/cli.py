@@ -6,6 +6,7 @@ A value that fails one of these makes argparse print the message and exit with c
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 
@@ -74,12 +75,14 @@ def comma_names(text: str, known, kind: str, everything: str | None = None) -> l
     if everything is not None and text == everything:
         return list(known)
     names = [t.strip() for t in text.split(",")]
-    for name in names:
+    for i, name in enumerate(names):
         if name not in known:
             also = f" or {everything!r}" if everything else ""
             raise argparse.ArgumentTypeError(
                 f"unknown {kind} {name!r}; choose from {', '.join(known)}{also}"
             )
+        if name in names[:i]:
+            raise argparse.ArgumentTypeError(f"{kind} {name!r} is given twice in {text!r}")
     return names
 
 
@@ -99,3 +102,31 @@ def json_object(text: str) -> dict:
     if not isinstance(value, dict):
         raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
     return value
+
+
+class Once(argparse.Action):
+    """``action=Once``: stores the value like the default action, but the option given twice
+    is an error (argparse would let the later silently win)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        given = namespace.__dict__.setdefault("_given_once", set())
+        if self.dest in given:
+            parser.error(
+                f"argument {option_string}: given twice; give it once "
+                "(a comma-separated list where it takes several)"
+            )
+        given.add(self.dest)
+        setattr(namespace, self.dest, values)
+
+
+def missing_extra(module: str, extra: str) -> str | None:
+    """None when ``module`` imports; else one line naming the optional extra that installs it
+    (e.g. ``missing_extra("ray", "distributed")``)."""
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return (
+            f"the {extra!r} extra is not installed (no module named {module!r}): "
+            f"pip install -e '.[{extra}]'"
+        )
+    return None

@@ -52,7 +52,7 @@ from mp_planner.bench.rollouts import bench_rollouts
 from mp_planner.bench.sim import bench_collector, bench_env, bench_policy
 from mp_planner.bench.soak import soak
 from mp_planner.bench.training import bench_training, bench_training_scaling, bench_width
-from mp_planner.cli import positive_float, positive_int
+from mp_planner.cli import missing_extra, positive_float, positive_int
 from mp_planner.io import write_json_atomic
 
 SECTIONS = (
@@ -289,7 +289,9 @@ def format_report(report: dict, policy: str) -> str:
             f"ratio {r['ratio']:.2f}"
         )
     rollouts = report.get("rollouts")
-    if rollouts:
+    if rollouts and "skipped" in rollouts:
+        lines.append(f"\nrollouts: skipped ({rollouts['skipped']})")
+    elif rollouts:
         lines.append(
             f"\nrollouts, {rollouts['episodes']} {rollouts['policy']} {rollouts['scenario']} "
             f"episodes: in process {rollouts['serial']['episodes_per_s']:.3f}/s, 2 workers "
@@ -349,6 +351,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.cvae and not args.data:
         parser.error("--cvae needs --data DIR (the test split it is measured on)")
+    from policies import parse_policy_spec
+
+    try:
+        parse_policy_spec(args.policy)
+    except ValueError as err:
+        parser.error(f"--policy: {err}")
     quick = args.quick
     sections = args.only or list(SECTIONS)
     show = not args.no_progress
@@ -385,7 +393,9 @@ def main(argv: list[str] | None = None) -> int:
         report["collector"][args.collector_scenario] = bench_collector(
             args.collector_scenario, 100 if quick else 2000
         )
-    if "rollouts" in sections:
+    if "rollouts" in sections and (missing := missing_extra("ray", "distributed")):
+        report["rollouts"] = {"skipped": f"Ray: {missing}"}
+    elif "rollouts" in sections:
         episodes, duration = (4, 4.0) if quick else (args.rollout_episodes, None)
         report["rollouts"] = bench_rollouts("intersection", args.policy, episodes, duration)
     if "width" in sections:

@@ -13,7 +13,9 @@ import sys
 import numpy as np
 
 from mp_planner.cli import (
+    Once,
     json_object,
+    missing_extra,
     non_negative_int,
     positive_float,
     positive_int,
@@ -46,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--scenarios",
         type=scenario_names,
+        action=Once,
         default="intersection,roundabout,highway,merge",
         help="comma-separated scenario names, or 'all'",
     )
@@ -58,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--seed", type=non_negative_int, default=0, help="episode i uses seed S + i")
     b.add_argument("--out", required=True, help="dataset directory to write (atomically)")
-    b.add_argument("--policy", default="idm", help="ego policy driving the episodes")
+    b.add_argument("--policy", action=Once, default="idm", help="ego policy driving the episodes")
     b.add_argument(
         "--env-config",
         type=json_object,
@@ -206,6 +209,25 @@ def show(path: str, split: str, index: int, png: str) -> str:
     return png
 
 
+def _check_inputs(parser: argparse.ArgumentParser, args, env_kwargs: dict) -> None:
+    """The ray extra, the policy and every scenario's env settings, checked before anything is
+    written: a bad one ends in ``parser.error`` (one line, exit status 2)."""
+    import envs
+    from policies import make_policy
+
+    if args.ray is not None and (missing := missing_extra("ray", "distributed")):
+        parser.error(f"--ray: {missing}")
+    try:
+        make_policy(args.policy)
+    except (OSError, ValueError) as err:
+        parser.error(f"--policy {args.policy}: {err}")
+    for name in args.scenarios:
+        try:
+            envs.make(name, **env_kwargs).close()
+        except ValueError as err:
+            parser.error(str(err))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -218,6 +240,7 @@ def main(argv: list[str] | None = None) -> int:
             env_kwargs["config"] = args.env_config
         if args.duration is not None:
             env_kwargs["duration"] = args.duration
+        _check_inputs(parser, args, env_kwargs)
         try:
             build(
                 args.out,

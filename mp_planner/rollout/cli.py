@@ -16,7 +16,9 @@ import numpy as np
 
 import envs
 from mp_planner.cli import (
+    Once,
     json_object,
+    missing_extra,
     non_negative_int,
     positive_float,
     positive_int,
@@ -32,7 +34,8 @@ from policies import POLICIES, make_policy, parse_policy_spec
 
 def _policies(text: str) -> list[str]:
     """Comma-separated ``NAME[+KEY=VALUE...][@CHECKPOINT]`` specs, each checked and written
-    canonically (options sorted), so that the same settings key the same stored episodes."""
+    canonically (options sorted), so that the same settings key the same stored episodes; a
+    spec given twice is an error."""
     specs = []
     for spec in (t.strip() for t in text.split(",")):
         try:
@@ -43,6 +46,8 @@ def _policies(text: str) -> list[str]:
             raise argparse.ArgumentTypeError(
                 f"no checkpoint file {parsed.checkpoint!r} (in {spec!r})"
             )
+        if str(parsed) in specs:
+            raise argparse.ArgumentTypeError(f"policy {str(parsed)!r} is given twice in {text!r}")
         specs.append(str(parsed))
     return specs
 
@@ -68,12 +73,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--scenario",
         type=scenario_names,
+        action=Once,
         default="intersection",
         help=f"comma-separated scenario names or 'all' ({scenario_help})",
     )
     parser.add_argument(
         "--policy",
         type=_policies,
+        action=Once,
         default="mpc-multipath",
         help="ego policy (see --list-policies); network policies take NAME@CHECKPOINT; MPC "
         "policies take planner options, scalar fields of MpcConfig, as NAME+KEY=VALUE "
@@ -82,12 +89,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--compare",
         type=_policies,
+        action=Once,
         default=None,
         help="comma-separated policies to run on the same seeds (overrides --policy)",
     )
     parser.add_argument(
         "--checkpoint",
         nargs="+",
+        action=Once,
         default=[],
         metavar="PATH",
         help="also drive the MPC with each of these prediction checkpoints (policy "
@@ -165,17 +174,22 @@ def main(argv: list[str] | None = None) -> int:
             at = "[@CKPT]" if POLICIES[name].takes_checkpoint else ""
             print(f"{name + at:<26}{doc[0] if doc else ''}")
         return 0
+    if args.ray is not None and (missing := missing_extra("ray", "distributed")):
+        parser.error(f"--ray: {missing}")
     scenarios = args.scenario  # argparse runs `type` on string defaults too: always a list
     policies = list(args.compare or args.policy)
     for path in args.checkpoint:
         try:
-            policies.append(checkpoint_policy(path))
-        except (FileNotFoundError, ValueError) as err:  # CheckpointError is a ValueError
+            spec = checkpoint_policy(path)
+        except (OSError, ValueError) as err:  # CheckpointError is a ValueError
             parser.error(f"--checkpoint {path}: {err}")
+        if spec in policies:
+            parser.error(f"--checkpoint {path}: policy {spec!r} is given twice")
+        policies.append(spec)
     for spec in policies:  # a missing default checkpoint fails here, before any episode
         try:
             make_policy(spec)
-        except (FileNotFoundError, ValueError) as err:
+        except (OSError, ValueError) as err:
             parser.error(f"policy {spec}: {err}")
     env_kwargs: dict = {}
     if args.duration is not None:
