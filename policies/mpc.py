@@ -292,8 +292,8 @@ class MpcOracleInteractivePolicy(MpcOraclePolicy):
     the planner plans against that answer (*go*), driven if its own copy has no collision and
     it still travels farther. ``went`` records each step's choice (``"plan"``, ``"free"``,
     ``"commit"`` or ``"go"``). Costs up to three simulator copies a step more than the
-    oracle. Measured against ``mpc-oracle`` in ``docs/closed_loop.md`` (it does not lift the
-    intersection's ceiling).
+    oracle. Measured against ``mpc-oracle`` in ``docs/experiments/interactive_oracle.md`` (it
+    does not lift the intersection's ceiling).
     """
 
     def __init__(self, predictor: Predictor | None = None, config: MpcConfig | None = None):

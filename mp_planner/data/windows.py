@@ -235,7 +235,7 @@ class SceneWindows(TorchDataset):
             highway's windows sit on lane centres and every agent is a whole number of lanes
             (4 px) from the raster centre, and the network learns that phase: a raster moved
             by one pixel across the road spoils its highway predictions (measured in
-            docs/prediction_models.md).
+            docs/experiments/pixel_phase_and_sweep_cover.md).
         seed: the offsets' seed; they are drawn again for each epoch (:meth:`set_epoch`),
             from (seed, epoch), so that a resumed run sees the windows of an uninterrupted one.
         cover: the :func:`cover_windows` method (the model's ``window_cover``).

@@ -72,7 +72,7 @@ class ModelConfig:
             training and at inference alike (:func:`~mp_planner.data.windows.cover_windows`):
             ``"centred"`` (the shipped models') or ``"sweep"`` (fewer windows, so fewer CNN
             passes for spread-out traffic; a model trained with the other cover predicts
-            worse with it, measured in docs/prediction_models.md).
+            worse with it, measured in docs/experiments/pixel_phase_and_sweep_cover.md).
     """
 
     kind: str = "multipath"

@@ -101,12 +101,13 @@ class MpcConfig:
             for an agent that would run into the stopping ego from behind). Without it
             a plan whose end cannot stop before a conflict the horizon does not yet show is
             accepted, and the next step may find no plan (recursive feasibility, measured in
-            docs/closed_loop.md). Predictors built for the policy predict N + E steps.
+            docs/experiments/oracle_on_the_roundabout.md). Predictors built for the policy
+            predict N + E steps.
         interval_rows: each collision row also holds over the interval since the previous
             policy step (:func:`~.footprint.interval_margin`: the opening speed along its
             normal × dt added to its margin), not at the step alone: highway-env checks for
             crashes at every simulation substep, and between two rows the boxes' gap can dip
-            (measured in docs/closed_loop.md).
+            (measured in docs/experiments/oracle_on_the_roundabout.md).
         follower_distance: agents this far behind the ego (metres, along its heading) that
             drive its way are left out: planning cannot avoid a car from behind.
         followers_in_line: a follower must also be behind the ego's box, not beside its
@@ -120,7 +121,7 @@ class MpcConfig:
             one (the route's tangent) and the previous plan's, ± ``HEADING_ALLOWANCE``
             (:func:`~.footprint.support_over`), not for the nominal heading alone: an ego that
             turns less sharply than its route otherwise reaches further along a row's normal
-            than the row allows (measured in docs/closed_loop.md).
+            than the row allows (measured in docs/experiments/heading_mismatch.md).
         plan_heading: lay each nominal's heading (the linearization point and the heading the
             collision rows are built at) on the previous plan's, shifted by the step taken,
             instead of the route's tangent: with it the rows need no heading spread beyond
@@ -139,7 +140,7 @@ class MpcConfig:
             agent than braking would (counted: ``PlanTelemetry.relieved_rows``). Otherwise a
             narrow tube that grazes even the stopped ego makes every plan soft, and a soft
             plan that keeps its speed costs little more than one that stops (measured in
-            docs/closed_loop.md).
+            docs/experiments/passive_relief.md).
         relief_min_speed: the relief applies only while the ego moves at least this fast,
             m/s: from a standstill the quickest stop is standing where the ego is, and
             relieving it makes waiting free wherever the ego stands.
@@ -156,13 +157,15 @@ class MpcConfig:
             1 m/s standing cars' boxes stay where they stand; the old rule (5 mm/s: 1 mm a
             step, ``+standing_speed=0.005``) took a network's centimetre jitter of a standing
             car for motion, and the box of a car standing beside the ego's lane then turned
-            at random across it (docs/closed_loop.md, the merge deadlock).
+            at random across it (the merge deadlock,
+            docs/experiments/standing_and_lane_entering_modes.md).
         lane_conflicts: a mode whose mean is in the ego's lane ahead within the horizon
             conflicts (:mod:`.contingency`) however far ahead it is, not only within the
             ego's reach (``false``: the old rule): its rows hold the ego behind it on every
             branch it is on, so a car's small creeping modes that were not counted as
             conflicting held the ego behind a car standing beside its lane on the branch
-            where the car stays (docs/closed_loop.md, the merge deadlock).
+            where the car stays (the merge deadlock,
+            docs/experiments/standing_and_lane_entering_modes.md).
         early_drops: for an agent that may stand now (its slowest mode's first step slower
             than ``standing_speed``), the drop budget (``drop_fraction``) goes to the conflicting
             modes that conflict earliest, then the least likely, instead of the least likely:
@@ -170,7 +173,8 @@ class MpcConfig:
             held the ego on every branch while a 1 % mode entering later was dropped. For
             moving agents it would drop the modes that arrive soonest — on the roundabout a
             circulating car's crossing the ego's entry, which drove the ego into it
-            (measured in docs/closed_loop.md) — so they keep the least-likely-first rule.
+            (measured in docs/experiments/standing_and_lane_entering_modes.md) — so they keep
+            the least-likely-first rule.
     """
 
     horizon: int = 15
@@ -783,8 +787,9 @@ class MpcPlanner:
         # where travelling further cuts into it (nᵀ direction < 0). Where it does not, the
         # agent would run into the stopping ego from behind or its side, which no stop can
         # prevent (as with followers) and whose slack bent the plan (measured in
-        # docs/closed_loop.md). On the node's variables the row is nᵀp + m v ≥ bound: the
-        # stop's travel is convex in v, the tangent at v̄ exact there and short by
+        # docs/experiments/oracle_on_the_roundabout.md). On the node's variables the row is
+        # nᵀp + m v ≥ bound: the stop's travel is convex in v, the tangent at v̄ exact there and
+        # short by
         # (v − v̄)² / 2a elsewhere; a nominal slower than the floor travels almost nowhere, so
         # there the secant to the fastest last speed, over-estimating the travel for every v
         # up to it, takes over
