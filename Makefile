@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: rollout test lint clean
+.PHONY: rollout test lint notebooks clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,11 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+
+# the notebooks' committed outputs, executed in full (a few minutes)
+notebooks: $(STAMP)
+	cd notebooks && ../$(VENV)/bin/jupyter-execute --inplace --timeout=1800 \
+		compare_planners.ipynb prediction_quality.ipynb
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
