@@ -46,7 +46,7 @@ from mp_planner.prediction import Prediction
 from mp_planner.types import ArrayRecord, Route, Scene
 
 GRID_SPACING = 2.0  # m between the Frenet grid's vertices
-GRID_PAD = 25.0  # m the grid reaches beyond its window's bounding box (wider reach: exact)
+GRID_PAD = 50.0  # m the grid reaches beyond its window's bounding box (wider reach: exact)
 GRID_AHEAD = 150.0  # m a rebuilt grid covers beyond the arc lengths asked for
 _CORNERS = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])  # in box order
 
@@ -211,7 +211,7 @@ def route_occupancy(
     route: Route,
     s0: float,
     *,
-    epsilon_mode: float,
+    epsilon_mode: float | np.ndarray,
     steps: int,
     agent_radius: float = 50.0,
     lateral_reach: float | None = None,
@@ -228,7 +228,9 @@ def route_occupancy(
             for a track it lacks), and the ego's pose, size and speed.
         prediction: the agents' mixture; the ego's own track, if present, is skipped.
         route: the ego's route; s0: the ego's present arc length on it, m.
-        epsilon_mode: per-mode risk ε in (0, 0.5]: boxes grow by Φ⁻¹(1 − ε) σ.
+        epsilon_mode: per-mode risk ε > 0, one for all or [A, K] by the Prediction's agent
+            and mode (:func:`~.chance.allocate_risk`'s): boxes grow by Φ⁻¹(1 − ε) σ; from
+            ε = 0.5 on (a dropped mode's 1.0 too) the mean's box alone.
         steps: T, steps from now (beyond the prediction's horizon: continued).
         agent_radius: m, agents whose every mode's first step is farther from the ego are left
             out.
@@ -236,7 +238,8 @@ def route_occupancy(
             half width).
         standing_speed: m/s, a mode slower than this over a step keeps the present heading.
         follower_distance: m, agents whose every mode starts this far behind the ego (along
-            its heading) and that drive its way are left out: it cannot avoid them.
+            its heading) and in line with it (lateral offset within the two half widths) and
+            that drive its way are left out: it cannot avoid them (one beside it can cut in).
         max_acceleration: m/s², the ego's, for s_reach.
         continuation_sigma: σ_v, m/s, Σ's growth past the prediction's horizon.
         crossing_angle: rad, the mean |heading − route heading| above which a region crosses.
@@ -246,7 +249,7 @@ def route_occupancy(
     band_e = half_e[1] if lateral_reach is None else float(lateral_reach)
     ego_xy, ego_heading = scene.current_xy[ego], scene.heading[ego, -1]
     s_reach = scene.speed[ego, -1] * steps * dt + 0.5 * max_acceleration * (steps * dt) ** 2
-    z = float(normal_quantile(1.0 - epsilon_mode))
+    risk = np.minimum(np.broadcast_to(epsilon_mode, prediction.probs.shape), 0.5)  # [A, K]
     none = _empty(dt, steps)
 
     # agents kept: near, not the ego, not a follower in line behind it driving its way
@@ -270,6 +273,7 @@ def route_occupancy(
     if len(index) == 0:
         return none
     rows, known, half_a, now = rows[index], known[index], half_a[index], now[index]
+    z = normal_quantile(1.0 - risk[index])[:, :, None]  # [A', K, 1]
 
     # the means and Σ over the steps, continued past the horizon
     mu, cov = means[index], prediction.covariances[index]
@@ -305,6 +309,7 @@ def route_occupancy(
         return none
     a, k, t = np.unravel_index(flat, cand.shape)
     p, psi, sig, half = mu[a, k, t], heading[a, k, t], cov[a, k, t], half_a[a]
+    eps = risk[index[a], k]
 
     # the ego-centre arc lengths each box can overlap: its corners' span ± the ego's reach
     c, s = np.cos(psi), np.sin(psi)
@@ -316,8 +321,8 @@ def route_occupancy(
     tangent = np.stack([np.cos(h_a), np.sin(h_a)], axis=-1)
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=-1)
     ego = np.column_stack(
-        [half_e[0] + tightening(epsilon_mode, tangent, sig),
-         band_e + tightening(epsilon_mode, normal, sig)]
+        [half_e[0] + tightening(eps, tangent, sig),
+         band_e + tightening(eps, normal, sig)]
     )  # fmt: skip
     floor = -half_e[0] - 2.0 * half[:, 0]
     reach_e = 1.5 * np.hypot(*ego.T) + 1.0  # arc length within the ego's reach, curves too

@@ -74,6 +74,10 @@ def test_a_perpendicular_crossing_occupies_its_width_while_it_is_in_the_lane(sig
     assert occ.zone_out[0] == pytest.approx(30 + half)
     assert (occ.agent[0], occ.track[0], occ.mode[0], occ.prob[0]) == (0, 1, 0, 1.0)
     assert occ.dt == DT
+    # a mode given risk 1 (dropped by the allocation) keeps the mean's box alone
+    dropped = _occupancy(scene, _prediction(_crossing(), sigma), epsilon_mode=np.ones((1, 1)))
+    np.testing.assert_allclose(dropped.s_in[0, 7:12], 30.0 - 0.9 - 2.5, atol=1e-9)
+    assert np.isfinite(dropped.s_in[0]).sum() == 5
 
 
 def test_a_leader_occupies_the_lane_behind_and_ahead_of_it_at_every_step():
