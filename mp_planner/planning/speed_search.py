@@ -1,0 +1,394 @@
+"""Speed search: decide, for every region of the s–t occupancy, pass before or yield.
+
+Dynamic programming over (t, s, v) along the route (Apollo EM planner's s–t DP). Every
+``stage_steps`` steps a state picks a target acceleration of the set; each step of the stage
+moves to the member nearest the target that the jerk bound allows from the last (a ramp
+through the set), v' = max(v + a·dt, 0), s' = s + (v + v')/2·dt. After a stage the candidates
+merge on an (s, v) grid, standing in a cell of its own: a cell keeps its cheapest arrival's
+continuous state and acceleration, ties to the earlier candidate (parent, then acceleration
+order), so the search is deterministic; a state HARD / 2 costlier than the cheapest is dropped.
+A step's sweep [s_k, s_{k+1}] meets region m when s_in − margin ≤ s_{k+1} and s_out + margin ≥
+s_k at step k + 1 (no tunnelling), read from cumulative per-step tables on a
+``check_resolution`` grid rounded towards overlap. The end state must be able to stop (ramp to
+the hardest braking) short of every hard region there, which brakes as hard.
+
+Risk. A mode with π above the budget (ε · ``entered_share``) is hard: a step touching it costs
+HARD; a smaller one costs ``risk`` · π a step. That over-counts a mode touched at several steps
+and ignores that one agent's modes add up, so the chosen profile's exact per-agent risk (Σ π of
+the modes it enters) is checked: an agent over the budget gets its entered modes hard and the
+search runs again; in the last of ``rounds`` searches all its soft modes are hard. Where no
+clean profile was found, braking at once is tried as well (the merge may have lost it).
+
+Commitment. s_T ∉ (zone_in, zone_out) of every crossing region (HARD · (1 + metres left to the
+zone's end)): s is monotone, so the profile stopped before the zone or has left it. With a
+yield line, each step slower than ``stop_speed`` past the line and short of the last zone's end
+costs HARD.
+
+Why stages of 3 steps, measured on one shared core (60 random junction scenes, T = 30 × 0.2 s,
+up to 50 regions; reference: the same DP with stages of 1 step on a 0.2 m × 0.1 m/s grid, 47
+clean): stages of 1 step on 1 m × 0.5 m/s cost a median 7.7 % above the reference (p90 61 %;
+13 of 43 clean scenes lost before the braking fallback), as one step's accelerations differ by
+0.02 m and 0.2 m/s and merge in one cell, the cheapest (not braking) kept. Stages of 0.6 s
+separate the branches: median 1.8 % (p90 12 %), 2.9 ms median a search (4.6 ms for 1-step
+stages); on 0.5 m × 0.25 m/s 0.6 % (p90 2.5 %) at 4.2 ms.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mp_planner.types import ArrayRecord
+
+if TYPE_CHECKING:
+    from mp_planner.planning.occupancy import Occupancy
+
+HARD = 1e7
+"""Cost of one step touching a hard region, of one broken rule (commitment, yield line)."""
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Settings of :func:`search` (its dt and T are the occupancy's).
+
+    Attributes:
+        accelerations: m/s², increasing, with 0 (the planner's range −4.0 … 2.3); neighbours
+            at most ``max_jerk`` · dt apart (checked by :func:`search`).
+        max_jerk: |Δa| / dt, m/s³. stage_steps: steps between choices of the target.
+        ds, dv: the merge grid, m and m/s. check_resolution: the region tables' grid, m.
+        max_speed: m/s; accelerating beyond it costs HARD a step.
+        margin: metres added to both ends of every region.
+        stop_speed: m/s; slower counts as standing (the yield-line rule).
+        speed, acceleration, jerk: weights of (v − v_ref(s))², a², (Δa/dt)² a step.
+        progress: reward per metre of s_T. risk: cost of a step in soft modes, per unit π.
+        epsilon: the per-agent risk budget ε; entered_share: the share of it that the modes
+            the profile enters may take together. rounds: searches at most.
+    """
+
+    accelerations: tuple[float, ...] = (-4.0, -2.5, -1.0, 0.0, 1.0, 2.3)
+    max_jerk: float = 8.0
+    stage_steps: int = 3
+    ds: float = 1.0
+    dv: float = 0.5
+    check_resolution: float = 0.1
+    max_speed: float = 30.0
+    margin: float = 0.5
+    stop_speed: float = 0.5
+    speed: float = 1.0
+    acceleration: float = 0.5
+    jerk: float = 0.02
+    progress: float = 0.0
+    risk: float = 5000.0
+    epsilon: float = 0.05
+    entered_share: float = 0.5
+    rounds: int = 3
+
+    def __post_init__(self) -> None:
+        acc = self.accelerations
+        if not (
+            isinstance(acc, tuple)
+            and len(acc) >= 2
+            and all(_is_number(a) and np.isfinite(a) for a in acc)
+            and bool(np.all(np.diff(acc) > 0))
+            and 0.0 in acc
+        ):
+            raise ValueError(
+                f"accelerations must be a strictly increasing tuple of finite m/s² holding 0, "
+                f"got {acc!r}"
+            )
+        for name, allowed, inside in _RANGES:
+            value = getattr(self, name)
+            if not (_is_number(value) and np.isfinite(value) and inside(value)):
+                raise ValueError(f"{name} must be {allowed}, got {value!r}")
+        for name in ("stage_steps", "rounds"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+
+    @property
+    def budget(self) -> float:
+        """The most Σ π of one agent's entered modes may reach."""
+        return self.epsilon * self.entered_share
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+
+
+_POSITIVE = ("a finite number > 0", lambda v: v > 0)
+_NON_NEGATIVE = ("a finite number >= 0", lambda v: v >= 0)
+_RANGES = (
+    *((n, *_POSITIVE) for n in ("max_jerk", "ds", "dv", "check_resolution", "max_speed")),
+    *((n, *_NON_NEGATIVE) for n in ("margin", "stop_speed", "speed", "acceleration")),
+    *((n, *_NON_NEGATIVE) for n in ("jerk", "progress", "risk")),
+    ("epsilon", "in (0, 1)", lambda v: 0 < v < 1),
+    ("entered_share", "in (0, 1]", lambda v: 0 < v <= 1),
+)
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedDecision(ArrayRecord):
+    """The chosen profile and its side of every region (T steps, M regions, A agents).
+
+    Attributes:
+        s: [T+1] ego-centre arc length relative to now, m (s[0] = 0, non-decreasing).
+        v: [T+1] speed, m/s (≥ 0; v[0] = v0).
+        a: [T] (v[t+1] − v[t]) / dt, m/s²: a member, or in [min, 0] on a step that ends
+            standing; the jerk bound holds between steps that both end moving (a stop
+            resets a to 0: the car holds on its brake).
+        passed: [M] ahead over every occupied step: s[t−1] > s_out(t) + margin (step t is
+            column t − 1). yielded: [M] behind: s[t] < s_in(t) − margin at every one.
+        entered: [M] occupied somewhere, neither passed nor yielded (its risk accepted).
+        hard: [M] an obstacle in the last search (π over the budget, or its agent went over).
+        agents: [A] agent rows, sorted; risk: [A] Σ π of each one's entered modes.
+        cost: the profile's, HARD terms included. rounds: searches run.
+        feasible: no hard region touched, no rule broken, every agent within the budget.
+        stop_before: the nearest conflict zone start or yield line at or ahead of s_T within
+            the end state's quickest stop (+ ds), m: the stop the profile holds; else None.
+    """
+
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    passed: np.ndarray
+    yielded: np.ndarray
+    entered: np.ndarray
+    hard: np.ndarray
+    agents: np.ndarray
+    risk: np.ndarray
+    cost: float
+    feasible: bool
+    stop_before: float | None
+    rounds: int
+
+
+ReferenceSpeed = float | Callable[[np.ndarray], np.ndarray] | tuple[np.ndarray, np.ndarray]
+"""v_ref(s), m/s: a constant, a function of an array of relative arc lengths (any shape), or
+knots (s [K], v [K]) for :func:`numpy.interp` (held beyond the ends)."""
+
+
+def search(
+    occupancy: Occupancy,
+    v0: float,
+    a0: float,
+    reference_speed: ReferenceSpeed,
+    config: SearchConfig | None = None,
+    yield_arc_length: float | None = None,
+) -> SpeedDecision:
+    """The cheapest profile over the occupancy's T steps, and its side of every region.
+
+    Args:
+        occupancy: s_in, s_out [M, T] (NaN where free), agent, prob, crossing, zone_in,
+            zone_out [M], dt.
+        v0: the ego's speed now, m/s; a0: its acceleration now, m/s² (the jerk bound's start).
+        reference_speed: v_ref(s), see :data:`ReferenceSpeed`.
+        yield_arc_length: the ego-centre relative arc length at which its front reaches the
+            yield line, m (None: no line).
+    """
+    cfg = config or SearchConfig()
+    dt = float(occupancy.dt)
+    acc = np.asarray(cfg.accelerations, float)
+    jerk_step = cfg.max_jerk * dt + 1e-9
+    if np.diff(acc).max() > jerk_step:
+        raise ValueError(
+            f"accelerations {cfg.accelerations!r} must be at most max_jerk * dt = "
+            f"{cfg.max_jerk * dt:.3g} m/s² apart, for a ramp to reach each"
+        )
+    lo = np.asarray(occupancy.s_in, float) - cfg.margin
+    hi = np.asarray(occupancy.s_out, float) + cfg.margin
+    if lo.ndim != 2 or lo.shape[1] < 1 or hi.shape != lo.shape or not dt > 0:
+        raise ValueError(f"occupancy needs T >= 1 steps and dt > 0, got {lo.shape}, dt={dt}")
+    prob, agent = np.asarray(occupancy.prob, float), np.asarray(occupancy.agent)
+    crossing = np.asarray(occupancy.crossing, bool)
+    z_in, z_out = (np.asarray(z, float)[crossing] for z in (occupancy.zone_in, occupancy.zone_out))
+    valid = np.isfinite(z_in) & np.isfinite(z_out)
+    zones = (z_in[valid], z_out[valid])
+    occupied = (np.isfinite(lo) & np.isfinite(hi)).T  # [T, M]
+    seen = occupied.any(0)
+    agents = np.unique(agent)
+    hard = prob > cfg.budget + 1e-12
+    vref = _reference(reference_speed)
+    v0 = max(float(v0), 0.0)
+    for done in range(1, cfg.rounds + 1):
+        weight = np.where(hard, HARD, cfg.risk * prob)
+        args = (lo, hi, weight, zones, v0, float(a0), vref, dt, cfg, yield_arc_length)
+        s, v, cost = _dp(*args)
+        if cost >= HARD / 2:  # nothing clean found: is braking at once clean?
+            brake = _dp(*args, targets=[0])
+            s, v, cost = brake if brake[2] < cost else (s, v, cost)
+        passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
+        yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
+        entered = seen & ~passed & ~yielded
+        risk = np.array([prob[entered & (agent == g)].sum() for g in agents])
+        over = np.isin(agent, agents[risk > cfg.budget + 1e-12])
+        if not over.any() or done == cfg.rounds:
+            break
+        hard = hard | (over & (entered | (done == cfg.rounds - 1)))
+    stops = np.concatenate([zones[0], [] if yield_arc_length is None else [yield_arc_length]])
+    a_end = acc[np.argmin(np.abs(acc - (v[-1] - v[-2]) / dt))]
+    reach = s[-1] + _stop_distance(v[-1], a_end, cfg.accelerations, jerk_step, dt) + cfg.ds
+    stops = stops[(stops >= s[-1] - 1e-9) & (stops <= reach)]
+    feasible = bool(cost < HARD / 2) and not over.any()
+    stop = float(stops.min()) if stops.size else None
+    fields = (passed, yielded, entered, hard, agents, risk, float(cost), feasible, stop, done)
+    return SpeedDecision(s, v, np.diff(v) / dt, *fields)
+
+
+def _reference(reference_speed: ReferenceSpeed) -> Callable[[np.ndarray], np.ndarray] | float:
+    if callable(reference_speed):
+        return reference_speed
+    if isinstance(reference_speed, tuple | list) or np.ndim(reference_speed) == 2:
+        knots_s, knots_v = (np.asarray(x, float) for x in reference_speed)
+        return lambda s: np.interp(s, knots_s, knots_v)
+    return float(reference_speed)
+
+
+@lru_cache(maxsize=256)
+def _ramps(acc: tuple[float, ...], start: float, step: float, length: int) -> np.ndarray:
+    """[K, length] accelerations from ``start`` (m/s²) towards each member j: each step the
+    member nearest j among those within ``step`` of the last."""
+    members = np.asarray(acc)
+    out = np.empty((members.size, length))
+    cur = np.full(members.size, float(start))
+    for n in range(length):
+        far = np.abs(members[None, :] - cur[:, None]) > step  # [K targets, K members]
+        cur = members[np.argmin(np.where(far, np.inf, np.abs(members - members[:, None])), 1)]
+        out[:, n] = cur
+    return out
+
+
+@lru_cache(maxsize=64)
+def _member_ramps(acc: tuple[float, ...], step: float, length: int) -> np.ndarray:
+    return np.stack([_ramps(acc, a, step, length) for a in acc])  # [K from, K to, length]
+
+
+def _comfort(seq: np.ndarray, start: np.ndarray, dt: float, cfg: SearchConfig) -> np.ndarray:
+    """[S, K] Σ w_a·a² + w_j·(Δa/dt)² of ramps ``seq`` [S, K, n] that start from ``start`` [S]."""
+    jumps = np.diff(seq, axis=2, prepend=np.broadcast_to(start[:, None, None], (*seq.shape[:2], 1)))
+    return cfg.acceleration * (seq * seq).sum(2) + cfg.jerk / dt**2 * (jumps * jumps).sum(2)
+
+
+def _tables(bound: np.ndarray, weight: np.ndarray, res: float, sizes: np.ndarray, shift: int):
+    """(table, start): step t's bin b at table[start[t] + b] − table[start[t] − 1] holds Σ
+    weight of the regions with floor(bound / res) + shift ≤ b (NaN, or beyond: never)."""
+    start = np.concatenate([[1], 1 + np.cumsum(sizes[:-1] + 1)])
+    index = np.floor(bound / res) + shift
+    ok = np.isfinite(index) & (index < sizes)
+    flat = (start + np.clip(np.where(ok, index, 0), 0, None).astype(np.int64))[ok]
+    w = np.broadcast_to(weight[:, None], bound.shape)[ok]
+    table = np.cumsum(np.bincount(flat, w, start[-1] + sizes[-1] + 1))
+    table[0] = 0.0
+    return table, start
+
+
+def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.ndarray:
+    """Metres the quickest stop from speeds ``v`` and members ``a`` takes, at most: the ramp
+    to the hardest deceleration b loses v·Σ(1 − |a_k|/b)·dt and gives Δv = Σ|a_k|·dt (over
+    its steps before b), then v²/(2b) (+ Δv²/(2b))."""
+    ramp = _member_ramps(acc, step, len(acc))[:, 0, :]  # [K, K] from each member towards b
+    b = -acc[0]
+    before = ramp > acc[0]
+    lag = np.where(before, 1.0 + ramp / b, 0.0).sum(1) * dt
+    give = np.where(before, -ramp, 0.0).sum(1) * dt
+    cls = np.searchsorted(np.asarray(acc), a)
+    return v * lag[cls] + (v**2 + give[cls] ** 2) / (2 * b)
+
+
+def _dp(lo, hi, weight, zones, v0, a0, vref, dt, cfg, line, targets=None):
+    """The cheapest profile (over the members ``targets`` as targets; None: all):
+    (s [T+1], v [T+1], cost)."""
+    acc = tuple(float(a) for a in cfg.accelerations)
+    members, steps = np.asarray(acc), lo.shape[1]
+    k = len(acc) if targets is None else len(targets)
+    jerk_step = cfg.max_jerk * dt + 1e-9
+    res = cfg.check_resolution
+    time = dt * np.arange(1, steps + 1)
+    sizes = ((v0 * time + 0.5 * acc[-1] * time**2) / res).astype(np.int64) + 2  # reachable
+    w_lo, lo_start = _tables(lo, weight, res, sizes, 0)  # overlap: lo ≤ the top of s'’s bin
+    w_hi, hi_start = _tables(hi, weight, res, sizes, 1)  # cleared: hi < the bottom of s’s bin
+    zone_end = zones[1].max() if zones[1].size else -np.inf
+    rest = acc.index(0.0)
+    brake = 0.5 / -acc[0]  # s = v² · brake at the hardest deceleration
+    a0 = 0.0 if v0 <= 0 else float(np.clip(a0, acc[0], acc[-1]))
+    big = np.iinfo(np.int64).max
+    best, first = np.full(1 << 12, np.inf), np.full(1 << 12, big)
+    s, v, cost = np.zeros(1), np.array([v0]), np.zeros(1)
+    a_now = np.array([a0])  # the acceleration each state ends on
+    history, comfort, t = [], {}, 0
+    while t < steps:
+        n = min(cfg.stage_steps, steps - t)
+        if t == 0:
+            seq = _ramps(acc, a0, jerk_step, n)[None]  # [1, K, n]
+            c = cost[:, None] + _comfort(seq, a_now, dt, cfg)
+        else:
+            if n not in comfort:
+                ramps = _member_ramps(acc, jerk_step, n)
+                comfort[n] = ramps, _comfort(ramps, members, dt, cfg)
+            cls = np.searchsorted(members, a_now)
+            seq, c = comfort[n][0][cls], cost[:, None] + comfort[n][1][cls]
+        if targets is not None:
+            seq, c = seq[:, targets], c[:, targets]
+        sj, vj = s[:, None], v[:, None]  # [N, 1], broadcast to [N, K] by the first step
+        s_path, v_path = [], []
+        for j in range(n):
+            v2 = np.maximum(vj + seq[:, :, j] * dt, 0.0)
+            s2 = sj + (vj + v2) * (0.5 * dt)
+            dv = v2 - (vref if isinstance(vref, float) else vref(s2))
+            c += cfg.speed * dv * dv
+            at_lo, at_hi, last = lo_start[t + j], hi_start[t + j], sizes[t + j] - 1
+            c += w_lo[np.minimum((s2 / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
+            c -= w_hi[np.minimum((sj / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
+            if line is not None:
+                c += HARD * ((v2 < cfg.stop_speed) & (s2 > line) & (s2 < zone_end))
+            if v2.max() > cfg.max_speed:
+                c += HARD * ((v2 > cfg.max_speed) & (v2 > vj))
+            s_path.append(s2)
+            v_path.append(v2)
+            sj, vj = s2, v2
+        ends = np.where(v2 > 0.0, seq[:, :, -1], acc[rest])  # a stop resets a to 0
+        s_low = s2.min()
+        nv = int(v2.max() / cfg.dv) + 2  # a cell of its own for standing
+        speed_cell = np.ceil(v2 / cfg.dv).astype(np.int64)
+        key = ((s2 - s_low) / cfg.ds).astype(np.int64) * nv + speed_cell
+        need = (int((s2.max() - s_low) / cfg.ds) + 1) * nv
+        if need > best.size:
+            best, first = np.full(need, np.inf), np.full(need, big)
+        key, c = key.ravel(), c.ravel()
+        np.minimum.at(best, key, c)
+        win = np.flatnonzero((c == best[key]) & (c < c.min() + HARD / 2))
+        kw = key[win]
+        np.minimum.at(first, kw, win)
+        keep = win[first[kw] == win]
+        best[key], first[kw] = np.inf, big
+        cost, a_now = c[keep], ends.ravel()[keep]
+        s_path = np.stack(s_path, -1).reshape(-1, n)[keep]
+        v_path = np.stack(v_path, -1).reshape(-1, n)[keep]
+        s, v = s_path[:, -1], v_path[:, -1]
+        history.append((keep // k, s_path, v_path))
+        t += n
+    if zones[0].size:
+        inside = (s[:, None] > zones[0]) & (s[:, None] < zones[1])
+        cost = cost + HARD * np.sum(inside * (1.0 + zones[1] - s[:, None]), axis=1)
+    ahead = (weight >= HARD) & np.isfinite(lo[:, -1])  # hard at the end: can the ego stop?
+    if ahead.any():
+        end = lo[ahead, -1]
+        run = np.diff(lo[ahead, -2:], axis=1)[:, 0] / dt if steps > 1 else np.zeros(end.size)
+        room = end + np.nan_to_num(np.maximum(run, 0.0)) ** 2 * brake  # it brakes as hard
+        stop = s + _stop_distance(v, a_now, acc, jerk_step, dt)
+        short = (s[:, None] < end) & (stop[:, None] > room)
+        cost = cost + HARD * short.sum(1)
+    cost = cost - cfg.progress * s
+    i = int(np.argmin(cost))
+    total, out_s, out_v = cost[i], [], []
+    for parent, s_path, v_path in reversed(history):
+        out_s.append(s_path[i])
+        out_v.append(v_path[i])
+        i = parent[i]
+    s, v = np.concatenate([[0.0], *out_s[::-1]]), np.concatenate([[v0], *out_v[::-1]])
+    return s, v, total

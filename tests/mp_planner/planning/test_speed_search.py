@@ -1,0 +1,221 @@
+"""The speed search on closed-form s–t graphs (issue 43's tests) and its properties."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from mp_planner.planning.speed_search import SearchConfig, search
+from mp_planner.types import ArrayRecord
+
+try:
+    from mp_planner.planning.occupancy import Occupancy
+except ImportError:  # the occupancy lands separately; the same record, for these tests
+
+    @dataclass(frozen=True, eq=False)
+    class Occupancy(ArrayRecord):
+        dt: float
+        s_in: np.ndarray
+        s_out: np.ndarray
+        agent: np.ndarray
+        track: np.ndarray
+        mode: np.ndarray
+        prob: np.ndarray
+        crossing: np.ndarray
+        zone_in: np.ndarray
+        zone_out: np.ndarray
+
+
+DT, T = 0.2, 30
+CFG = SearchConfig()
+MARGIN = CFG.margin
+JERK_STEP = CFG.max_jerk * DT + 1e-9
+
+
+def occupancy(s_in, s_out, prob, crossing, agent=None) -> Occupancy:
+    """The record from [M, T] intervals (NaN: free); zones from the crossing ones' extent."""
+    s_in, s_out = np.atleast_2d(s_in).astype(float), np.atleast_2d(s_out).astype(float)
+    m = s_in.shape[0]
+    agent = np.arange(m) if agent is None else np.asarray(agent)
+    crossing = np.broadcast_to(np.asarray(crossing, bool), (m,)).copy()
+    occupied = np.isfinite(s_in).any(1)
+    zone_in = np.full(m, np.nan)
+    zone_out = np.full(m, np.nan)
+    on = crossing & occupied
+    zone_in[on] = np.nanmin(s_in[on], axis=1)
+    zone_out[on] = np.nanmax(s_out[on], axis=1)
+    return Occupancy(
+        dt=DT,
+        s_in=s_in,
+        s_out=s_out,
+        agent=agent,
+        track=agent.astype(np.int64),
+        mode=np.zeros(m, int),
+        prob=np.broadcast_to(np.asarray(prob, float), (m,)).copy(),
+        crossing=crossing,
+        zone_in=zone_in,
+        zone_out=zone_out,
+    )
+
+
+def window(low: float, high: float, first: int, last: int, steps: int = T):
+    """[T] intervals occupying [low, high] at columns first..last (step t is column t − 1)."""
+    s_in, s_out = np.full(steps, np.nan), np.full(steps, np.nan)
+    s_in[first : last + 1], s_out[first : last + 1] = low, high
+    return s_in, s_out
+
+
+def fastest(v0: float, a0: float, steps: int = T, pick=np.max) -> np.ndarray:
+    """[T+1] s of the quickest profile: each step the largest member the jerk bound allows
+    (``pick=np.min``: the quickest stop)."""
+    acc = np.asarray(CFG.accelerations)
+    s, v, a = [0.0], v0, a0
+    for _ in range(steps):
+        a = pick(acc[np.abs(acc - a) <= JERK_STEP])
+        v_next = max(v + a * DT, 0.0)
+        s.append(s[-1] + (v + v_next) / 2 * DT)
+        v = v_next
+    return np.asarray(s)
+
+
+def test_a_crossing_car_is_passed_when_the_ego_clears_it_and_yielded_to_otherwise():
+    # a car occupies [20, 24] for 8 columns from `first`; the ego passes iff, at full
+    # acceleration from 8 m/s, it is past 24 + margin when the car arrives: s(first) > 24.5
+    v0, low, high = 8.0, 20.0, 24.0
+    quickest = fastest(v0, 0.0)
+    threshold = high + MARGIN
+    passes = []
+    for first in range(1, 21):
+        d = search(occupancy(*window(low, high, first, first + 7), 1.0, True), v0, 0.0, 14.0)
+        assert d.feasible and d.passed[0] != d.yielded[0]
+        assert not d.entered[0]
+        passes.append(bool(d.passed[0]))
+        clear = quickest[first] - threshold
+        if clear <= 0:
+            assert d.yielded[0], first  # kinematically impossible to pass
+        elif clear > 1.0:
+            assert d.passed[0], first  # passes with a metre to spare: it must
+    switch = passes.index(True) + 1
+    assert all(passes[switch - 1 :]) and not any(passes[: switch - 1])  # one switch
+    computed = int(np.argmax(quickest > threshold))  # the first column it can clear
+    assert computed <= switch <= computed + 1
+
+
+def test_a_car_standing_inside_the_junction_is_never_entered():
+    s_in, s_out = np.full(T, 15.0), np.full(T, 22.0)
+    for line in (None, 13.0):  # braking at once stops at 12.1 m
+        d = search(occupancy(s_in, s_out, 1.0, True), 9.0, 0.0, 12.0, yield_arc_length=line)
+        assert d.feasible and d.yielded[0] and not d.entered[0]
+        assert d.s.max() < 15.0 - MARGIN
+        stop = d.s[-1] + d.v[-1] * DT + d.v[-1] ** 2 / 8.0
+        assert stop <= 15.0 - MARGIN + 1e-9  # it can still stop short of the car
+        assert d.stop_before == (15.0 if line is None or d.s[-1] > line else line)
+        if line is not None:  # never stands between the line and the car
+            assert not np.any((d.v[1:] < CFG.stop_speed) & (d.s[1:] > line))
+
+
+@pytest.mark.parametrize("small", [0.02, 0.04])
+def test_a_small_mode_turning_into_the_path_is_within_the_budget_or_hard(small):
+    # one car: its likely mode crosses [20, 25] late, its small mode early, when the ego
+    # at its speed would be inside
+    late, early = window(20.0, 25.0, 24, 29), window(20.0, 25.0, 6, 12)
+    occ = occupancy(
+        np.stack([late[0], early[0]]),
+        np.stack([late[1], early[1]]),
+        [1.0 - small, small],
+        True,
+        agent=[0, 0],
+    )
+    d = search(occ, 10.0, 0.0, 12.0)
+    assert d.feasible
+    assert d.risk[0] <= CFG.budget + 1e-12
+    assert d.s[-1] <= 20.0 or d.s[-1] >= 25.0  # stopped before the zone or out of it
+    if small > CFG.budget:
+        assert d.hard[1] and not d.entered[1]
+    else:
+        assert not d.hard[1]
+        assert d.risk[0] == pytest.approx(small if d.entered[1] else 0.0)
+        assert d.s[-1] <= 20.0 or d.entered[1] or d.passed[1]
+
+
+def test_a_leader_at_constant_speed_is_followed_behind():
+    centre = 20.0 + 8.0 * DT * np.arange(1, T + 1)  # 8 m/s, 20 m ahead
+    d = search(occupancy(centre - 5.0, centre + 5.0, 1.0, False), 12.0, 0.0, 15.0)
+    assert d.feasible and d.yielded[0] and not d.entered[0]
+    assert np.all(d.s[1:] < centre - 5.0 - MARGIN)
+
+
+def test_config_is_checked():
+    with pytest.raises(ValueError, match="epsilon must be in"):
+        SearchConfig(epsilon=1.5)
+    with pytest.raises(ValueError, match="accelerations must be"):
+        SearchConfig(accelerations=(1.0, -1.0))
+    with pytest.raises(ValueError, match="stage_steps must be an integer"):
+        SearchConfig(stage_steps=0)
+    with pytest.raises(ValueError, match="max_jerk"):
+        search(
+            occupancy(*window(5.0, 9.0, 0, 3), 1.0, True),
+            5.0,
+            0.0,
+            10.0,
+            SearchConfig(accelerations=(-4.0, 0.0, 2.0)),
+        )
+
+
+@st.composite
+def scenes(draw):
+    """Up to 4 agents × 3 modes (crossings, standing cars, leaders) all starting beyond the
+    ego's stopping distance, so that braking at once is always clean."""
+    steps = draw(st.sampled_from([10, 20, 30]))
+    v0 = draw(st.floats(0.0, 14.0))
+    a0 = draw(st.sampled_from(CFG.accelerations))
+    clear = fastest(v0, a0, 40, np.min)[-1] + MARGIN + 1.0
+    rows, agents, probs, crossing = [], [], [], []
+    for agent in range(draw(st.integers(0, 4))):
+        cross = draw(st.booleans())
+        weights = draw(st.lists(st.floats(0.005, 1.0), min_size=1, max_size=3))
+        for p in np.asarray(weights) / sum(weights) * draw(st.floats(0.5, 1.0)):
+            low = clear + draw(st.floats(0.0, 50.0))
+            if cross:
+                first = draw(st.integers(0, steps - 1))
+                last = draw(st.integers(first, steps - 1))
+                row = window(low, low + draw(st.floats(2.0, 10.0)), first, last, steps)
+            else:
+                run = low + draw(st.floats(0.0, 12.0)) * DT * np.arange(steps)
+                row = (run, run + 10.0)
+            rows.append(row)
+            agents.append(agent)
+            probs.append(p)
+            crossing.append(cross)
+    if rows:
+        occ = occupancy([r[0] for r in rows], [r[1] for r in rows], probs, crossing, agent=agents)
+    else:
+        occ = occupancy(np.zeros((0, steps)), np.zeros((0, steps)), [], [])
+    line = draw(st.one_of(st.none(), st.floats(clear, clear + 30.0)))  # braking stops short
+    return occ, v0, a0, draw(st.floats(0, 15)), line
+
+
+@given(scenes())
+def test_search_properties(scene):
+    occ, v0, a0, reference, line = scene
+    d = search(occ, v0, a0, reference, yield_arc_length=line)
+    assert d == search(occ, v0, a0, reference, yield_arc_length=line)  # deterministic
+    assert d.feasible  # braking at once is clean here
+    assert np.all(d.risk <= CFG.budget + 1e-12)  # the mixture bound, per agent
+    zones = occ.crossing & np.isfinite(occ.zone_in)
+    inside = (d.s[-1] > occ.zone_in[zones]) & (d.s[-1] < occ.zone_out[zones])
+    assert not inside.any()  # commitment: no profile ends inside a zone, standing or not
+    assert np.all(d.v >= 0) and d.v[0] == v0 and d.s[0] == 0 and np.all(np.diff(d.s) >= 0)
+    acc = np.asarray(CFG.accelerations)
+    member = np.isclose(d.a[:, None], acc, atol=1e-9).any(1)
+    stops = d.v[1:] == 0
+    assert np.all(member | (stops & (d.a >= acc[0] - 1e-9) & (d.a <= 1e-9)))
+    moving = (d.v[1:-1] > 0) & (d.v[2:] > 0)  # the jerk bound between steps that end moving
+    assert np.all(np.abs(np.diff(d.a))[moving] <= JERK_STEP)
+    if v0 > 0 and d.v[1] > 0:
+        assert abs(d.a[0] - a0) <= JERK_STEP
+    assert np.all(d.passed + d.yielded + d.entered <= 1)
