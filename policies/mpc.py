@@ -95,8 +95,9 @@ class MpcPolicy(Policy):
     def prediction_steps(self) -> int:
         """Steps a predictor built for this policy predicts: the planning horizon and the
         terminal condition's steps beyond it (a network predicts its own T; the planner
-        uses as many as it has)."""
-        return self.config.horizon + self.config.terminal_steps
+        uses as many as it has), or the speed search's look-ahead where it decides."""
+        cfg = self.config
+        return max(cfg.horizon + cfg.terminal_steps, cfg.search_steps if cfg.decide else 0)
 
     def _in_range(self, predictor: Predictor | None) -> Predictor | None:
         """The predictor, set to predict only the agents the planner can meet (within its

@@ -39,6 +39,9 @@ from mp_planner.planning.contingency import (
     mode_geometry,
 )
 from mp_planner.planning.footprint import interval_margin, separating_rows, substep_margin
+from mp_planner.planning.homotopy import decision_rows
+from mp_planner.planning.occupancy import Occupancy, route_occupancy
+from mp_planner.planning.speed_search import SearchConfig, SpeedDecision, search
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.planning.tree_qp import (
     SOLVERS,
@@ -175,6 +178,15 @@ class MpcConfig:
             circulating car's crossing the ego's entry, which drove the ego into it
             (measured in docs/experiments/standing_and_lane_entering_modes.md) — so they keep
             the least-likely-first rule.
+        decide: decide the crossing first, then optimize inside the decision: the speed
+            search (:mod:`.speed_search`) over the route's s–t occupancy (:mod:`.occupancy`)
+            ``search_steps`` ahead chooses, for every predicted mode, pass-before or yield
+            within the per-agent risk budget and the commitment rule (no profile ends standing
+            inside a conflict zone); the QP then tracks the decided speeds with rows on the
+            decided side of each mode (:mod:`.homotopy`). One trajectory: ``branches`` and
+            ``commit_steps`` are set to 1 and the horizon, and the tree's rows are not built.
+        search_steps: steps of ``dt`` the search looks ahead (default 30 = 6 s, MultiPath's
+            horizon); predictors built for the policy predict at least as many.
     """
 
     horizon: int = 15
@@ -213,6 +225,8 @@ class MpcConfig:
     standing_speed: float = 1.0
     lane_conflicts: bool = True
     early_drops: bool = False
+    decide: bool = False
+    search_steps: int = 30
 
     def __post_init__(self) -> None:
         """Every setting checked for type, range and consistency with the others.
@@ -277,7 +291,14 @@ def _is_number(value) -> bool:
     )
 
 
-_INTEGERS = {"horizon": 1, "branches": 1, "commit_steps": 1, "max_rows": 1, "terminal_steps": 0}
+_INTEGERS = {
+    "horizon": 1,
+    "branches": 1,
+    "commit_steps": 1,
+    "max_rows": 1,
+    "terminal_steps": 0,
+    "search_steps": 1,
+}
 """MpcConfig's integer settings and their least values (commit_steps beyond the horizon is
 the whole horizon shared)."""
 _POSITIVE = ("a finite number > 0", lambda v: v > 0)
@@ -315,6 +336,7 @@ _NEEDS = {
     "yield_clearance": ("yield_gate", True),
     "relief_min_speed": ("passive_relief", True),
     "charge_fraction": ("nested_scenarios", False),
+    "search_steps": ("decide", True),
 }
 """Settings that act only with another one: a value other than the default needs it so."""
 
@@ -475,7 +497,10 @@ class MpcPlanner:
     """
 
     def __init__(self, config: MpcConfig | None = None, model: BicycleModel | None = None):
-        self.config = config or MpcConfig()
+        config = config or MpcConfig()
+        if config.decide:  # the decision replaces the tree's scenarios: one trajectory
+            config = replace(config, branches=1, commit_steps=config.horizon)
+        self.config = config
         self._build(model or BicycleModel())
 
     def _build(self, model: BicycleModel) -> None:
@@ -507,6 +532,8 @@ class MpcPlanner:
         as a new planner would)."""
         self.previous: Plan | None = None
         self.u_applied = np.zeros(2)
+        self.last_decision: SpeedDecision | None = None
+        self.last_occupancy: Occupancy | None = None
         self.qp.reset()
 
     # -- nominals and reference --------------------------------------------------------------
@@ -517,8 +544,11 @@ class MpcPlanner:
         kappa = curvature_at(route.points, s)
         return np.minimum(v_route, curve_speed(kappa, self.config.max_lateral_acceleration))
 
-    def _nominals(self, route: Route, x0: np.ndarray, s0: float) -> _Nominals:
-        """One nominal per branch path, laid on the route at that path's speeds."""
+    def _nominals(
+        self, route: Route, x0: np.ndarray, s0: float, decided: np.ndarray | None = None
+    ) -> _Nominals:
+        """One nominal per branch path, laid on the route at that path's speeds (``decided``
+        [N + 1]: the speed search's, for every path)."""
         cfg, model, n = self.config, self.model, self.config.horizon
         dt, v0 = model.dt, float(x0[3])
         ramp = np.arange(n + 1)
@@ -526,7 +556,9 @@ class MpcPlanner:
         prev = self.previous
         speeds = np.empty((cfg.branches, n + 1))
         for b in range(cfg.branches):
-            if prev is not None and prev.branch_states is not None:
+            if decided is not None:
+                speeds[b] = decided
+            elif prev is not None and prev.branch_states is not None:
                 v = prev.branch_states[b, 1:, 3]
                 speeds[b] = np.concatenate([[v0], v[1:], v[-1:]])
             elif b == 0:
@@ -958,7 +990,10 @@ class MpcPlanner:
         route = scene.route
         s0, d0, h0 = route.project(x0[:2])
         s0 = float(s0)
-        nominals = self._nominals(route, x0, s0)
+        decided = None
+        if cfg.decide and prediction is not None and prediction.num_agents:
+            decided = self._decide(scene, prediction, x0, s0, ego_half)
+        nominals = self._nominals(route, x0, s0, decided)
         node_state, lin_state, lin_control, node_s, node_spread = self._node_values(nominals)
         # slack may take the centre past the lane limit only as far as the ego already is, plus
         # the drift it cannot stop at once (its sideways speed for 3 steps): enough that the
@@ -966,11 +1001,14 @@ class MpcPlanner:
         drift = 3 * model.dt * abs(float(x0[3]) * np.sin(wrap_angle(float(x0[2]) - float(h0))))
         lateral_cap = max(abs(float(d0)) - cfg.lateral_limit, 0.0) + 0.1 + drift
 
-        agents = self._agents(scene, prediction, x0)
+        agents = None if cfg.decide else self._agents(scene, prediction, x0)
         v_count, r_count = self.shape.nodes, cfg.max_rows
         telemetry = PlanTelemetry()
         tree = None
-        if agents is not None:
+        if decided is not None:
+            normals, bounds, telemetry = self._decided_rows(route, x0, s0, node_state)
+            floors, speeds = bounds.copy(), np.zeros((v_count, r_count))
+        elif agents is not None:
             tree, normals, bounds, floors, speeds, telemetry, detail = self._collision(
                 agents,
                 route,
@@ -1011,7 +1049,9 @@ class MpcPlanner:
             lane_normal=lane_normal,
             lane_offset=np.sum(lane_normal * (p_ref - x0[:2]), axis=1),
             heading_ref=psi + wrap_angle(h_ref - psi),
-            speed_ref=self._speed_profile(route, node_s),
+            speed_ref=self._speed_profile(route, node_s)
+            if decided is None
+            else decided[self._node_step],
             steering_limit=steering_limit,
             row_normals=normals,
             row_bounds=bounds,
@@ -1075,6 +1115,79 @@ class MpcPlanner:
         self.previous = plan if not plan.fallback else None
         self.u_applied = plan.controls[0].copy()
         return plan
+
+    def _decide(self, scene: Scene, prediction: Prediction, x0, s0: float, ego_half) -> np.ndarray:
+        """The speed search over the route's occupancy (``decide``): the decided speeds
+        [N + 1], m/s; the occupancy and the decision are kept for the rows and telemetry."""
+        cfg = self.config
+        share = SearchConfig.entered_share
+        occupancy = route_occupancy(
+            scene,
+            prediction,
+            scene.route,
+            s0,
+            epsilon_mode=cfg.epsilon * (1.0 - share),  # Σ_k π_k ε_k + Σ_entered π ≤ ε
+            steps=cfg.search_steps,
+            agent_radius=cfg.agent_radius,
+            standing_speed=cfg.standing_speed,
+            follower_distance=cfg.follower_distance,
+            max_acceleration=cfg.acceleration_range[1],
+        )
+        line = scene.route.yield_arc_length
+        decision = search(
+            occupancy,
+            float(x0[3]),
+            float(self.u_applied[0]),
+            lambda s: self._speed_profile(scene.route, s0 + s),
+            SearchConfig(
+                max_jerk=cfg.max_jerk,
+                margin=self._decision_margin(float(x0[3])),
+                epsilon=cfg.epsilon,
+                entered_share=share,
+            ),
+            yield_arc_length=None if line is None else float(line) - ego_half[0] - s0,
+        )
+        self.last_occupancy, self.last_decision = occupancy, decision
+        speeds = np.interp(
+            np.arange(cfg.horizon + 1), np.arange(len(decision.v)), decision.v
+        )  # a search shorter than the horizon holds its last speed
+        speeds[0] = float(x0[3])
+        return speeds
+
+    def _decision_margin(self, v0: float) -> float:
+        """Metres beyond each region's ends: the base margin and highway-env's substep
+        margin at the closing speed of the ego at its reachable speed and an agent at the
+        same (a crossing's worst case the occupancy cannot see per row)."""
+        cfg, model = self.config, self.model
+        v_max = v0 + cfg.acceleration_range[1] * model.dt * cfg.horizon
+        return cfg.base_margin + model.h * 2.0 * v_max
+
+    def _decided_rows(self, route: Route, x0: np.ndarray, s0: float, node_state: np.ndarray):
+        """Rows [V, R, 2], bounds [V, R] on the decided side of every region, and the
+        step's telemetry."""
+        cfg = self.config
+        occupancy, decision = self.last_occupancy, self.last_decision
+        rows = decision_rows(
+            occupancy,
+            decision,
+            route,
+            x0[:2],
+            s0,
+            self._node_step,
+            node_state[:, :2],
+            cfg.max_rows,
+            self._decision_margin(float(x0[3])),
+        )
+        risk = float(decision.risk.max()) if len(decision.risk) else 0.0
+        telemetry = PlanTelemetry(
+            agents=len(np.unique(occupancy.agent)),
+            modes=occupancy.num_regions,
+            conflicting_modes=int(occupancy.crossing.sum()),
+            rows=rows.active,
+            overflow=rows.overflow,
+            risk_bound=cfg.epsilon * (1.0 - SearchConfig.entered_share) + risk,
+        )
+        return rows.normals, rows.bounds, telemetry
 
     def _hold_row(self, route: Route, x0: np.ndarray, s0: float, ego_half) -> tuple | None:
         """The row that keeps the ego's centre behind the hold point before the yield line,

@@ -69,7 +69,8 @@ class Occupancy(ArrayRecord):
             it crosses or joins the route from the side, or comes against it) rather than a
             car driving along the route (a leader).
         zone_in, zone_out: [M] m, for a crossing the smallest s_in and the largest s_out over
-            its steps (the conflict zone along the route); NaN otherwise.
+            its steps at a crossing heading (the conflict zone along the route: not where the
+            mode, having joined the route, drives along it); NaN otherwise.
     """
 
     dt: float
@@ -344,9 +345,15 @@ def route_occupancy(
     crossing = mean_phi > crossing_angle
     s_in_m, s_out_m = s_in_all[used], s_out_all[used]
     ra, rk = np.divmod(used, mu.shape[1])
-    with np.errstate(all="ignore"):
-        zone_in = np.where(crossing, np.nanmin(s_in_m, axis=1), np.nan)
-        zone_out = np.where(crossing, np.nanmax(s_out_m, axis=1), np.nan)
+    # the zone is where the mode's path crosses the route: its steps at a crossing heading
+    # only, not those after it has joined the route and drives along it (a leader then)
+    across = np.zeros(shape, dtype=bool)
+    across[region, t[hit]] = phi > crossing_angle
+    across = across[used]
+    first = np.min(np.where(across, s_in_m, np.inf), axis=1)
+    last = np.max(np.where(across, s_out_m, -np.inf), axis=1)
+    zone_in = np.where(crossing & np.isfinite(first), first, np.nan)
+    zone_out = np.where(crossing & np.isfinite(last), last, np.nan)
     return Occupancy(
         dt=dt,
         s_in=s_in_m,
