@@ -116,6 +116,7 @@ def bench_block(root: Path = ROOT) -> str:
     """Two markdown tables of ``docs/bench.json``: the default planner's plan and solve times
     per scenario, and one predict call's time per agent count."""
     bench = json.loads((root / "docs" / "bench.json").read_text())
+    made_by = bench["provenance"]
     planner = bench["planner"]
     scenarios = [s for s in SCENARIO_NAMES if s in planner]
     lines = [
@@ -160,6 +161,12 @@ def bench_block(root: Path = ROOT) -> str:
             f"{prediction['in_range']['radius_m']:g} m, one raster, as the MPC policy calls it): "
             f"{options[shipped]['ms_per_scene']:.1f} ms median.",
         ]
+    lines += [
+        "",
+        f"Every figure of `docs/bench.json` is of one run: commit {made_by['commit'][:7]}, "
+        f"{made_by['date']}, {made_by['cpu']} (torch {made_by['torch_cpu']}, "
+        f"{made_by['torch_threads']} thread), `{made_by['command']}`.",
+    ]
     return "\n".join(lines)
 
 

@@ -346,6 +346,27 @@ def format_report(report: dict, policy: str) -> str:
     return "\n".join(lines)
 
 
+def _provenance(argv: list[str] | None) -> dict:
+    """What made this run, for every section of its JSON alike: the commit and versions
+    (:func:`mp_planner.rollout.summary.provenance`, taken before any section runs), the
+    command line, the date and torch's thread count."""
+    import datetime
+    import shlex
+    import sys
+
+    import torch
+
+    from mp_planner.rollout.summary import provenance
+
+    words = sys.argv[1:] if argv is None else argv
+    return {
+        **provenance(),
+        "command": shlex.join(["python", "-m", "mp_planner.bench", *words]),
+        "date": datetime.date.today().isoformat(),
+        "torch_threads": torch.get_num_threads(),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -359,6 +380,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--policy: {err}")
     quick = args.quick
     sections = args.only or list(SECTIONS)
+    made_by = _provenance(argv)
     show = not args.no_progress
     report: dict[str, dict] = {name: {} for name in sections}
     steps = 30 if quick else 400
@@ -428,6 +450,6 @@ def main(argv: list[str] | None = None) -> int:
         )
     print(format_report(report, args.policy))
     if args.json:
-        write_json_atomic(args.json, report)
+        write_json_atomic(args.json, {**report, "provenance": made_by})
         print(f"wrote {args.json}")
     return 0

@@ -1134,11 +1134,16 @@ class MpcPlanner:
             max_acceleration=cfg.acceleration_range[1],
         )
         line = scene.route.yield_arc_length
+        # the reference speed as knots a metre apart over what the ego can reach: the search
+        # interpolates them (the curvature at every candidate would cost more than it)
+        reach = float(x0[3]) * cfg.search_steps * self.model.dt
+        reach += 0.5 * cfg.acceleration_range[1] * (cfg.search_steps * self.model.dt) ** 2
+        knots = np.arange(0.0, reach + 2.0, 1.0)
         decision = search(
             occupancy,
             float(x0[3]),
             float(self.u_applied[0]),
-            lambda s: self._speed_profile(scene.route, s0 + s),
+            (knots, self._speed_profile(scene.route, s0 + knots)),
             SearchConfig(
                 max_jerk=cfg.max_jerk,
                 margin=self._decision_margin(float(x0[3])),

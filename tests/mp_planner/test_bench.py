@@ -141,7 +141,10 @@ def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset
     assert options["fp32"]["max_mean_diff_m"] == 0 and options["fp32"]["ratio_to_fp32"] == 1
     assert all(o["ms_per_scene"] > 0 and o["max_mean_diff_m"] < 1.0 for o in options.values())
     assert bench.main([*common, "--checkpoint", str(mp), "--only", "width"]) == 0
-    widths = json.loads(out.read_text())["width"]
+    widths, made_by = (json.loads(out.read_text())[key] for key in ("width", "provenance"))
+    # one run, one record of what made it: every section of the JSON shares it
+    assert made_by["command"].startswith("python -m mp_planner.bench --quick --json")
+    assert made_by["torch"] and made_by["torch_cpu"] and made_by["date"][:2] == "20"
     assert set(widths) == {"16", "32"}
     assert widths["32"]["parameters"] > widths["16"]["parameters"]
     assert all(r["train_agent_samples_per_s"] > 0 for r in widths.values())

@@ -100,7 +100,10 @@ def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
         "| `linear` | 2.00 | – |",
     ]
     piqp = {"plan_ms_median": 5.25, "plan_ms_p99": 9.6, "solve_ms_median": 2.5}
+    made_by = {"commit": "0123456789abcdef", "date": "2026-12-24", "cpu": "AMD EPYC"}
+    made_by |= {"torch_cpu": "AVX2", "torch_threads": 1, "command": "python -m mp_planner.bench"}
     bench = {
+        "provenance": made_by,
         "planner": {"merge": {"PIQP": piqp, "OSQP": {}}},
         "prediction": {
             "10": {"ms_per_scene": 16.5},
@@ -118,9 +121,13 @@ def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
     assert "| plan median / p99 | 5.2 / 10 |" in lines and "| solve median | 2.50 |" in lines
     assert "| MultiPath predict, agents | 5 | 10 |" in lines  # ordered by count, not as text
     assert "| ms a scene | 12.2 | 16.5 |" in lines
-    assert lines[-1] == (
+    assert lines[-3] == (
         "Closed-loop predict (only the 20 agents within 50 m, one raster, as the MPC policy "
         "calls it): 8.6 ms median."
+    )
+    assert lines[-1] == (  # one run made every figure, and the block says which
+        "Every figure of `docs/bench.json` is of one run: commit 0123456, 2026-12-24, AMD EPYC "
+        "(torch AVX2, 1 thread), `python -m mp_planner.bench`."
     )
     # what the predictors run (the folded channels-last copy) wins over the plain module, and
     # a second checkpoint timed beside the first gets its own row
@@ -134,7 +141,7 @@ def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
     (tmp_path / "docs" / "bench.json").write_text(json.dumps(bench))
     lines = report.bench_block(tmp_path).splitlines()
     assert "| ms a scene, `swept.pt` (sweep cover) | – | 9.2 |" in lines
-    assert lines[-1].endswith("calls it): 7.5 ms median.")
+    assert lines[-3].endswith("calls it): 7.5 ms median.")
 
 
 def _episode(policy: str, scenario: str, seed: int, outcome: str, progress: float) -> dict:
