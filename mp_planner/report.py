@@ -9,7 +9,8 @@ method and scenario of ``docs/eval_all.json`` (the test split); ``bench`` — th
 the predictor's times of ``docs/bench.json``; in ``docs/closed_loop.md``,
 ``closed-loop-intervals`` (the rates with Wilson intervals and mean speed) and
 ``closed-loop-planner`` (fallbacks, slack, chance violations, plan times, failure classes) of
-``docs/closed_loop.json``; in ``docs/results.md``, the study's blocks.
+``docs/closed_loop.json``; in ``docs/results.md``, the study's blocks; in
+``docs/benchmarks.md``, ``benchmarks`` — every section of ``docs/bench.json``, one run.
 """
 
 from __future__ import annotations
@@ -161,12 +162,137 @@ def bench_block(root: Path = ROOT) -> str:
             f"{prediction['in_range']['radius_m']:g} m, one raster, as the MPC policy calls it): "
             f"{options[shipped]['ms_per_scene']:.1f} ms median.",
         ]
-    lines += [
-        "",
+    lines += ["", _made_by(made_by)]
+    return "\n".join(lines)
+
+
+def _made_by(made_by: dict) -> str:
+    return (
         f"Every figure of `docs/bench.json` is of one run: commit {made_by['commit'][:7]}, "
         f"{made_by['date']}, {made_by['cpu']} (torch {made_by['torch_cpu']}, "
-        f"{made_by['torch_threads']} thread), `{made_by['command']}`.",
+        f"{made_by['torch_threads']} thread), `{made_by['command']}`."
+    )
+
+
+def benchmarks_block(root: Path = ROOT) -> str:
+    """Every section of ``docs/bench.json`` as markdown, for ``docs/benchmarks.md``: the env
+    and policy steps, the planner's solver paths, prediction, throughput, memory; sections the
+    run skipped say so (a skipped section shows no older figure as current)."""
+    bench = json.loads((root / "docs" / "bench.json").read_text())
+    scen = [s for s in SCENARIO_NAMES if s in bench.get("policy", {})]
+    lines = [_made_by(bench["provenance"]), ""]
+    env, policy = bench.get("env", {}), bench.get("policy", {})
+    lines += [
+        "| scenario | policy step ms | predict ms | plan ms | solve ms median / p99 "
+        "| bare highway-env step ms | step / bare | DrivingEnv / bare step ms |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    for s in scen:
+        r, e = policy[s], env.get(s, {})
+        bare = f"{e['driving_env_ms']:.1f} / {e['highway_env_ms']:.1f}" if e else "–"
+        lines.append(
+            f"| {s} | {r['policy_ms']:.1f} | {r['predict_ms_median']:.1f} | "
+            f"{r['plan_ms_median']:.1f} | {r['solve_ms_median']:.2f} / {r['solve_ms_p99']:.1f} | "
+            f"{r['highway_env_ms']:.1f} | {r['ratio']:.2f} | {bare} |"
+        )
+    planner = bench.get("planner", {})
+    lines += [
+        "",
+        "| scenario | solver path | plan ms median / p99 | solve ms median / p99 | failed steps "
+        "| gap p99 m | agents (max) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for s in (s for s in SCENARIO_NAMES if s in planner):
+        for path, r in planner[s].items():
+            gap = r.get("position_gap_m_p99")
+            lines.append(
+                f"| {s} | {path} | {r['plan_ms_median']:.1f} / {r['plan_ms_p99']:.1f} | "
+                f"{r['solve_ms_median']:.2f} / {r['solve_ms_p99']:.1f} | {r['failed_steps']} | "
+                f"{'–' if gap is None else f'{gap:.3f}'} | {r['agents_max']} |"
+            )
+    prediction = bench.get("prediction", {})
+    counts = sorted((k for k in prediction if k.isdigit()), key=int)
+    lines += [
+        "",
+        "| MultiPath, every agent of a scene | " + " | ".join(counts) + " |",
+        "|---" * (len(counts) + 1) + "|",
+        "| ms a scene / windows | "
+        + " | ".join(
+            f"{prediction[c]['ms_per_scene']:.1f} / {prediction[c]['windows']:.1f}" for c in counts
+        )
+        + " |",
+    ]
+    in_range = prediction.get("in_range", {})
+    if in_range:
+        lines += [
+            "",
+            f"| closed-loop predict, {in_range['agents']} agents within {in_range['radius_m']:g} m "
+            "| ms median | × fp32 | max abs. Δ mean, m | max abs. Δ π |",
+            "|---|---|---|---|---|",
+        ]
+        for name, r in in_range["options"].items():
+            lines.append(
+                f"| {name} | {r['ms_per_scene']:.1f} | {r['ratio_to_fp32']:.2f} | "
+                f"{r['max_mean_diff_m']:.1e} | {r['max_prob_diff']:.1e} |"
+            )
+    lines += ["", "| measure | figure |", "|---|---|"]
+    raster = bench.get("raster", {})
+    if raster:
+        lines.append(
+            "| raster, highway scene (10 / 20 agents) | "
+            + " / ".join(f"{raster[k]['ms_per_scene']:.2f}" for k in sorted(raster, key=int))
+            + " ms |"
+        )
+    for name, c in bench.get("collector", {}).items():
+        lines.append(
+            f"| TorchRL collection on {name}, frames/s: `Collector` / `MultiSyncCollector` (2) | "
+            f"{c['collector_1_worker_frames_per_s']:.0f} / "
+            f"{c['multisync_2_workers_frames_per_s']:.0f} (× {c['ratio']:.2f}) |"
+        )
+    roll = bench.get("rollouts", {})
+    if "skipped" in roll:
+        lines.append(f"| rollouts | skipped: {roll['skipped']} |")
+    elif roll:
+        lines.append(
+            f"| {roll['episodes']} `{roll['policy']}` {roll['scenario']} episodes, episodes/s: "
+            f"one process / 2 workers / Ray on 2 CPUs | {roll['serial']['episodes_per_s']:.3f} / "
+            f"{roll['local_2_workers']['episodes_per_s']:.3f} (× {roll['ratio_2_workers']:.2f}) "
+            f"/ {roll['ray_2_cpus']['episodes_per_s']:.3f} (× {roll['ray_over_local']:.2f} of "
+            f"local; same outcomes: {roll['same_outcomes']}) |"
+        )
+    training = bench.get("training", {})
+    if "in_process" in training:
+        lines.append(
+            "| training, agent samples/s in process (batch "
+            f"{training['in_process']['batch_windows']} windows) | "
+            f"{training['in_process']['agent_samples_per_s']:.0f} |"
+        )
+    if "skipped" in training:
+        lines.append(f"| training from data (one process against `torchrun`) | skipped: "
+                     f"{training['skipped']} |")  # fmt: skip
+    for width, r in sorted(bench.get("width", {}).items(), key=lambda kv: int(kv[0])):
+        lines.append(
+            f"| width {width}: parameters, training agent samples/s, predict ms (20 in range) | "
+            f"{r['parameters']:,} / {r['train_agent_samples_per_s']:.0f} / "
+            f"{r['predict_ms_20_in_range']:.1f} |"
+        )
+    memory = bench.get("memory", {}).get("rollout")
+    if memory:
+        lines.append(
+            f"| peak resident memory, {memory['episodes']} `mpc-multipath` episodes of "
+            f"{memory['duration_s']:g} s | {memory['peak_rss_mb']:.0f} MB "
+            f"({memory['wall_s']:.0f} s) |"
+        )
+    soak = bench.get("soak")
+    if soak:
+        lines.append(
+            f"| soak, {soak['episodes']} episodes of {soak['duration_s']:g} s in one process | "
+            f"{soak['rss_before_mb']:.0f} → {soak['rss_end_mb']:.0f} MB "
+            f"({soak['growth_mb']:+.1f} MB) |"
+        )
+    sampling = bench.get("sampling", {})
+    if "skipped" in sampling:
+        lines.append(f"| CVAE samples for MultiPath's minADE | skipped: {sampling['skipped']} |")
     return "\n".join(lines)
 
 
@@ -210,9 +336,10 @@ BLOCKS = {
     **closed_loop_doc_blocks(),
     "prediction": prediction_block,
     "bench": bench_block,
+    "benchmarks": benchmarks_block,
     **results_blocks(),
 }
-DOCUMENTS = ("README.md", "docs/closed_loop.md", "docs/results.md")
+DOCUMENTS = ("README.md", "docs/closed_loop.md", "docs/results.md", "docs/benchmarks.md")
 """The files with generated blocks (those that exist)."""
 
 

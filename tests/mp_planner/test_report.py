@@ -358,3 +358,30 @@ def test_the_summary_names_two_policies_of_one_predictor_by_policy():
     assert "| `mpc-multipath` | 10 / – · 0.50 |" in text
     assert "| `mpc-multipath@runs/b.pt` | 20 / – · 0.50 |" in text
     assert text.splitlines()[-1] == "| `cv` | 30 / – · 2.00 |"  # the worst displacement last
+
+
+def test_the_benchmarks_block_shows_one_run_and_says_what_it_skipped(tmp_path):
+    (tmp_path / "docs").mkdir()
+    made_by = {"commit": "89abcdef01234567", "date": "2026-12-24", "cpu": "AMD EPYC"}
+    made_by |= {"torch_cpu": "AVX2", "torch_threads": 1, "command": "python -m mp_planner.bench"}
+    step = {"policy_ms": 15.8, "predict_ms_median": 8.5, "plan_ms_median": 6.7, "ratio": 0.97}
+    step |= {"solve_ms_median": 2.09, "solve_ms_p99": 14.1, "highway_env_ms": 16.4}
+    piqp = {"plan_ms_median": 7.2, "plan_ms_p99": 18.2, "solve_ms_median": 2.12}
+    piqp |= {"solve_ms_p99": 8.1, "failed_steps": 0, "agents_max": 3}
+    bench = {
+        "provenance": made_by,
+        "policy": {"highway": step},
+        "env": {"highway": {"driving_env_ms": 18.5, "highway_env_ms": 17.5}},
+        "planner": {"highway": {"PIQP": piqp}},
+        "prediction": {"20": {"ms_per_scene": 51.4, "windows": 6.5}},
+        "rollouts": {"skipped": "Ray: not installed"},
+        "training": {"skipped": "training from data needs --data DIR"},
+    }
+    (tmp_path / "docs" / "bench.json").write_text(json.dumps(bench))
+    lines = report.benchmarks_block(tmp_path).splitlines()
+    assert lines[0].startswith("Every figure of `docs/bench.json` is of one run: commit 89abcde")
+    assert "| highway | 15.8 | 8.5 | 6.7 | 2.09 / 14.1 | 16.4 | 0.97 | 18.5 / 17.5 |" in lines
+    assert "| highway | PIQP | 7.2 / 18.2 | 2.12 / 8.1 | 0 | – | 3 |" in lines
+    assert "| ms a scene / windows | 51.4 / 6.5 |" in lines
+    assert "| rollouts | skipped: Ray: not installed |" in lines
+    assert any(line.endswith("skipped: training from data needs --data DIR |") for line in lines)
