@@ -349,7 +349,8 @@ def format_report(report: dict, policy: str) -> str:
 def _provenance(argv: list[str] | None) -> dict:
     """What made this run, for every section of its JSON alike: the commit and versions
     (:func:`mp_planner.rollout.summary.provenance`, taken before any section runs), the
-    command line, the date and torch's thread count."""
+    command line (``--json OUT``: the file's own path is no part of it), the date and torch's
+    thread count."""
     import datetime
     import shlex
     import sys
@@ -358,7 +359,10 @@ def _provenance(argv: list[str] | None) -> dict:
 
     from mp_planner.rollout.summary import provenance
 
-    words = sys.argv[1:] if argv is None else argv
+    words = list(sys.argv[1:] if argv is None else argv)
+    for i, word in enumerate(words[:-1]):  # where the JSON went is no property of the run
+        if word == "--json":
+            words[i + 1] = "OUT"
     return {
         **provenance(),
         "command": shlex.join(["python", "-m", "mp_planner.bench", *words]),

@@ -143,7 +143,7 @@ def test_prediction_sampling_and_training_benches_on_a_dataset(tmp_path, dataset
     assert bench.main([*common, "--checkpoint", str(mp), "--only", "width"]) == 0
     widths, made_by = (json.loads(out.read_text())[key] for key in ("width", "provenance"))
     # one run, one record of what made it: every section of the JSON shares it
-    assert made_by["command"].startswith("python -m mp_planner.bench --quick --json")
+    assert made_by["command"].startswith("python -m mp_planner.bench --quick --json OUT")
     assert made_by["torch"] and made_by["torch_cpu"] and made_by["date"][:2] == "20"
     assert set(widths) == {"16", "32"}
     assert widths["32"]["parameters"] > widths["16"]["parameters"]
