@@ -2,33 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from mp_planner.planning.occupancy import Occupancy
 from mp_planner.planning.speed_search import SearchConfig, search
-from mp_planner.types import ArrayRecord
-
-try:
-    from mp_planner.planning.occupancy import Occupancy
-except ImportError:  # the occupancy lands separately; the same record, for these tests
-
-    @dataclass(frozen=True, eq=False)
-    class Occupancy(ArrayRecord):
-        dt: float
-        s_in: np.ndarray
-        s_out: np.ndarray
-        agent: np.ndarray
-        track: np.ndarray
-        mode: np.ndarray
-        prob: np.ndarray
-        crossing: np.ndarray
-        zone_in: np.ndarray
-        zone_out: np.ndarray
-
 
 DT, T = 0.2, 30
 CFG = SearchConfig()
