@@ -15,6 +15,7 @@ them.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from enum import IntEnum
 from functools import cached_property
@@ -22,6 +23,38 @@ from functools import cached_property
 import numpy as np
 
 from mp_planner.geometry import arc_length, interpolate_polyline, project_to_polyline
+
+
+def is_finite_number(value) -> bool:
+    """A finite int or float (numpy's included), not a bool."""
+    return (
+        isinstance(value, int | float | np.integer | np.floating)
+        and not isinstance(value, bool | np.bool_)
+        and bool(np.isfinite(value))
+    )
+
+
+POSITIVE = ("a finite number > 0", lambda v: v > 0)
+NON_NEGATIVE = ("a finite number >= 0", lambda v: v >= 0)
+"""(what is allowed, the test) of the ranges settings records check most often."""
+
+
+def check_numbers(record: object, allowed: dict[str, tuple[str, Callable]]) -> None:
+    """Raises ValueError naming the first field of ``record`` in ``allowed`` that is no finite
+    number passing its test (``allowed``: field -> (what is allowed, the test))."""
+    for name, (what, inside) in allowed.items():
+        value = getattr(record, name)
+        if not (is_finite_number(value) and inside(value)):
+            raise ValueError(f"{name} must be {what}, got {value!r}")
+
+
+def check_integers(record: object, least: dict[str, int]) -> None:
+    """Raises ValueError naming the first field of ``record`` in ``least`` that is no integer
+    (bools refused) of at least its value."""
+    for name, low in least.items():
+        value = getattr(record, name)
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
 def _fields_equal(a: object, b: object) -> bool:

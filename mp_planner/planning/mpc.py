@@ -53,7 +53,16 @@ from mp_planner.planning.tree_qp import (
 )
 from mp_planner.planning.vehicle_model import BicycleModel
 from mp_planner.prediction import Prediction
-from mp_planner.types import ArrayRecord, Route, Scene
+from mp_planner.types import (
+    NON_NEGATIVE,
+    POSITIVE,
+    ArrayRecord,
+    Route,
+    Scene,
+    check_integers,
+    check_numbers,
+    is_finite_number,
+)
 
 SLACK_TOLERANCE = 1e-3  # [m] summed slack below this counts as a hard-feasible solution
 HEADING_ALLOWANCE = 0.02  # [rad] added to every step's heading spread but the current one
@@ -238,19 +247,13 @@ class MpcConfig:
             value = getattr(self, f.name)
             if isinstance(f.default, bool) and not isinstance(value, bool | np.bool_):
                 raise ValueError(f"{f.name} must be true or false, got {value!r}")
-        for name, low in _INTEGERS.items():
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-        for name, (allowed, inside) in _NUMBERS.items():
-            value = getattr(self, name)
-            if not (_is_number(value) and np.isfinite(value) and inside(value)):
-                raise ValueError(f"{name} must be {allowed}, got {value!r}")
+        check_integers(self, _INTEGERS)
+        check_numbers(self, _NUMBERS)
         low_high = self.acceleration_range
         if not (
             isinstance(low_high, tuple | list)
             and len(low_high) == 2
-            and all(_is_number(a) and np.isfinite(a) for a in low_high)
+            and all(is_finite_number(a) for a in low_high)
             and low_high[0] < 0 < low_high[1]
         ):
             raise ValueError(
@@ -265,7 +268,7 @@ class MpcConfig:
             raise ValueError(f"weights must be a TreeWeights, got {self.weights!r}")
         for f in fields(self.weights):
             value = getattr(self.weights, f.name)
-            if not (_is_number(value) and np.isfinite(value) and value >= 0):
+            if not (is_finite_number(value) and value >= 0):
                 raise ValueError(f"weights.{f.name} must be a finite number >= 0, got {value!r}")
         defaults = {f.name: f.default for f in fields(self)}
         for name, (other, needed) in _NEEDS.items():
@@ -285,12 +288,6 @@ class MpcConfig:
             )
 
 
-def _is_number(value) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
-        value, bool | np.bool_
-    )
-
-
 _INTEGERS = {
     "horizon": 1,
     "branches": 1,
@@ -301,8 +298,6 @@ _INTEGERS = {
 }
 """MpcConfig's integer settings and their least values (commit_steps beyond the horizon is
 the whole horizon shared)."""
-_POSITIVE = ("a finite number > 0", lambda v: v > 0)
-_NON_NEGATIVE = ("a finite number >= 0", lambda v: v >= 0)
 _NUMBERS = {
     "epsilon": ("in (0, 1)", lambda v: 0 < v < 1),
     "drop_fraction": ("in [0, 1)", lambda v: 0 <= v < 1),
@@ -317,7 +312,7 @@ _NUMBERS = {
             "brake_deceleration",
             "max_lateral_acceleration",
         ),
-        _POSITIVE,
+        POSITIVE,
     ),
     **dict.fromkeys(
         (
@@ -327,7 +322,7 @@ _NUMBERS = {
             "yield_clearance",
             "relief_min_speed",
         ),
-        _NON_NEGATIVE,
+        NON_NEGATIVE,
     ),
     "standing_speed": ("a finite speed >= 0 m/s", lambda v: v >= 0),
 }

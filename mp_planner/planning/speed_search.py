@@ -42,7 +42,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mp_planner.types import ArrayRecord
+from mp_planner.types import (
+    NON_NEGATIVE,
+    POSITIVE,
+    ArrayRecord,
+    check_integers,
+    check_numbers,
+    is_finite_number,
+)
 
 if TYPE_CHECKING:
     from mp_planner.planning.occupancy import Occupancy
@@ -92,7 +99,7 @@ class SearchConfig:
         if not (
             isinstance(acc, tuple)
             and len(acc) >= 2
-            and all(_is_number(a) and np.isfinite(a) for a in acc)
+            and all(is_finite_number(a) for a in acc)
             and bool(np.all(np.diff(acc) > 0))
             and 0.0 in acc
         ):
@@ -100,14 +107,8 @@ class SearchConfig:
                 f"accelerations must be a strictly increasing tuple of finite m/s² holding 0, "
                 f"got {acc!r}"
             )
-        for name, allowed, inside in _RANGES:
-            value = getattr(self, name)
-            if not (_is_number(value) and np.isfinite(value) and inside(value)):
-                raise ValueError(f"{name} must be {allowed}, got {value!r}")
-        for name in ("stage_steps", "rounds"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        check_numbers(self, _RANGES)
+        check_integers(self, {"stage_steps": 1, "rounds": 1})
 
     @property
     def budget(self) -> float:
@@ -115,21 +116,14 @@ class SearchConfig:
         return self.epsilon * self.entered_share
 
 
-def _is_number(value) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
-        value, bool | np.bool_
-    )
-
-
-_POSITIVE = ("a finite number > 0", lambda v: v > 0)
-_NON_NEGATIVE = ("a finite number >= 0", lambda v: v >= 0)
-_RANGES = (
-    *((n, *_POSITIVE) for n in ("max_jerk", "ds", "dv", "check_resolution", "max_speed")),
-    *((n, *_NON_NEGATIVE) for n in ("margin", "stop_speed", "speed", "acceleration")),
-    *((n, *_NON_NEGATIVE) for n in ("jerk", "progress", "risk")),
-    ("epsilon", "in (0, 1)", lambda v: 0 < v < 1),
-    ("entered_share", "in (0, 1]", lambda v: 0 < v <= 1),
-)
+_RANGES = {
+    **dict.fromkeys(("max_jerk", "ds", "dv", "check_resolution", "max_speed"), POSITIVE),
+    **dict.fromkeys(
+        ("margin", "stop_speed", "speed", "acceleration", "jerk", "progress", "risk"), NON_NEGATIVE
+    ),
+    "epsilon": ("in (0, 1)", lambda v: 0 < v < 1),
+    "entered_share": ("in (0, 1]", lambda v: 0 < v <= 1),
+}
 
 
 @dataclass(frozen=True, eq=False)
