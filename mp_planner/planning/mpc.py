@@ -987,7 +987,8 @@ class MpcPlanner:
         s0 = float(s0)
         decided = None
         if cfg.decide and prediction is not None and prediction.num_agents:
-            decided = self._decide(scene, prediction, x0, s0, ego_half)
+            margin = self._decision_margin(float(x0[3]))
+            decided = self._decide(scene, prediction, x0, s0, ego_half, margin)
         nominals = self._nominals(route, x0, s0, decided)
         node_state, lin_state, lin_control, node_s, node_spread = self._node_values(nominals)
         # slack may take the centre past the lane limit only as far as the ego already is, plus
@@ -1001,7 +1002,7 @@ class MpcPlanner:
         telemetry = PlanTelemetry()
         tree = None
         if decided is not None:
-            normals, bounds, telemetry = self._decided_rows(route, x0, s0, node_state)
+            normals, bounds, telemetry = self._decided_rows(route, x0, s0, node_state, margin)
             floors, speeds = bounds.copy(), np.zeros((v_count, r_count))
         elif agents is not None:
             tree, normals, bounds, floors, speeds, telemetry, detail = self._collision(
@@ -1111,9 +1112,12 @@ class MpcPlanner:
         self.u_applied = plan.controls[0].copy()
         return plan
 
-    def _decide(self, scene: Scene, prediction: Prediction, x0, s0: float, ego_half) -> np.ndarray:
-        """The speed search over the route's occupancy (``decide``): the decided speeds
-        [N + 1], m/s; the occupancy and the decision are kept for the rows and telemetry."""
+    def _decide(
+        self, scene: Scene, prediction: Prediction, x0, s0: float, ego_half, margin: float
+    ) -> np.ndarray:
+        """The speed search over the route's occupancy (``decide``), regions widened by
+        ``margin`` metres: the decided speeds [N + 1], m/s; the occupancy and the decision
+        are kept (``last_occupancy``, ``last_decision``) for the rows and telemetry."""
         cfg = self.config
         share = SearchConfig.entered_share
         occupancy = route_occupancy(
@@ -1141,7 +1145,7 @@ class MpcPlanner:
             (knots, self._speed_profile(scene.route, s0 + knots)),
             SearchConfig(
                 max_jerk=cfg.max_jerk,
-                margin=self._decision_margin(float(x0[3])),
+                margin=margin,
                 epsilon=cfg.epsilon,
                 entered_share=share,
             ),
@@ -1162,9 +1166,11 @@ class MpcPlanner:
         v_max = v0 + cfg.acceleration_range[1] * model.dt * cfg.horizon
         return cfg.base_margin + model.h * 2.0 * v_max
 
-    def _decided_rows(self, route: Route, x0: np.ndarray, s0: float, node_state: np.ndarray):
-        """Rows [V, R, 2], bounds [V, R] on the decided side of every region, and the
-        step's telemetry."""
+    def _decided_rows(
+        self, route: Route, x0: np.ndarray, s0: float, node_state: np.ndarray, margin: float
+    ):
+        """Rows [V, R, 2], bounds [V, R] on the decided side of every region of this step's
+        decision (``_decide``), ``margin`` metres beyond it, and the step's telemetry."""
         cfg = self.config
         occupancy, decision = self.last_occupancy, self.last_decision
         rows = decision_rows(
@@ -1176,7 +1182,7 @@ class MpcPlanner:
             self._node_step,
             node_state[:, :2],
             cfg.max_rows,
-            self._decision_margin(float(x0[3])),
+            margin,
         )
         risk = float(decision.risk.max()) if len(decision.risk) else 0.0
         telemetry = PlanTelemetry(
