@@ -45,7 +45,7 @@ def build_small_dataset(out, **overrides):
 
 @pytest.fixture(scope="session")
 def dataset_dir(tmp_path_factory):
-    """The tiny merge dataset of :func:`build_small_dataset`, built once per session."""
+    """The tiny merge dataset of :func:`build_small_dataset`, built once per pytest run."""
     return build_small_dataset(tmp_path_factory.mktemp("data") / "merge")
 
 

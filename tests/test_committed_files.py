@@ -2,7 +2,7 @@
 home, a scratch directory or an interpreter's site-packages in any text file, notebook output
 or checkpoint's metadata (records name paths relative to the repository, or a name and a
 content hash: :func:`mp_planner.io.recorded_path`), and no time named by an ordinal of the
-team's work sessions (a commit and a date say when)."""
+team's work log (a commit and a date say when)."""
 
 from __future__ import annotations
 
