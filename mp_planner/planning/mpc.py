@@ -1131,6 +1131,7 @@ class MpcPlanner:
             standing_speed=cfg.standing_speed,
             follower_distance=cfg.follower_distance,
             max_acceleration=cfg.acceleration_range[1],
+            sigma_steps=cfg.horizon,
         )
         line = scene.route.yield_arc_length
         # the reference speed as knots a metre apart over what the ego can reach: the search

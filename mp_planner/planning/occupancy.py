@@ -22,6 +22,14 @@ Continuation. Past the prediction's last step T_p a mode goes on at its last vel
 v = (μ_{T_p} − μ_{T_p−1}) / dt in a straight line with Σ(τ) = Σ_{T_p} + (σ_v τ)² I, τ the time
 past T_p and σ_v = ``continuation_sigma`` (m/s): a velocity error of σ_v per axis.
 
+Against the route. A step at which a mode drives against the route (|heading − route
+heading| ≥ π − ``crossing_angle``) occupies nothing: no speed passes or yields a car coming
+the other way (its box reaches the corridor only through Σ across the lane, or head-on, which
+no speed profile avoids); the QP's lane rows keep the ego on its side. Measured: at the
+intersection an oncoming car on the exit lane beside the ego's approach, its Σ across the lane
+tightened at ε/2, covered the standing ego at 4 s, and every profile was infeasible (seed
+20000, step 75, 94f078f).
+
 Reach. Arc lengths count only within [−L_e/2 − L_a, s_reach] of the ego's present s0, s_reach =
 v0 τ_T + a_max τ_T² / 2 (τ_T = steps · dt) the most the ego can travel in the steps; a region
 that overlaps at no step is left out.
@@ -66,8 +74,8 @@ class Occupancy(ArrayRecord):
         prob: [M] mode probability π_k.
         crossing: [M] bool, the region is a crossing (the mode's heading differs from the
             route's by more than ``crossing_angle`` on average over its overlapping steps:
-            it crosses or joins the route from the side, or comes against it) rather than a
-            car driving along the route (a leader).
+            it crosses or joins the route from the side) rather than a car driving along the
+            route (a leader); steps against the route occupy nothing (module docstring).
         zone_in, zone_out: [M] m, for a crossing the smallest s_in and the largest s_out over
             its steps at a crossing heading (the conflict zone along the route: not where the
             mode, having joined the route, drives along it); NaN otherwise.
@@ -221,6 +229,7 @@ def route_occupancy(
     max_acceleration: float = 2.3,
     continuation_sigma: float = 1.0,
     crossing_angle: float = np.pi / 6,
+    sigma_steps: int | None = None,
 ) -> Occupancy:
     """The s–t occupancy of ``route`` over ``steps`` steps (module docstring).
 
@@ -244,6 +253,7 @@ def route_occupancy(
         max_acceleration: m/s², the ego's, for s_reach.
         continuation_sigma: σ_v, m/s, Σ's growth past the prediction's horizon.
         crossing_angle: rad, the mean |heading − route heading| above which a region crosses.
+        sigma_steps: Σ held at this step's value after it (None: Σ as predicted).
     """
     ego, dt = scene.ego_index, prediction.dt
     half_e = np.array([scene.length[ego], scene.width[ego]]) / 2.0
@@ -288,6 +298,9 @@ def route_occupancy(
         grow = (continuation_sigma * tau) ** 2
         cov = np.concatenate([cov, cov[:, :, -1:] + grow[:, None, None] * np.eye(2)], axis=2)
     mu, cov = mu[:, :, :steps], cov[:, :, :steps]
+    if sigma_steps is not None and sigma_steps < steps:
+        cov = cov.copy()
+        cov[:, :, sigma_steps:] = cov[:, :, sigma_steps - 1 : sigma_steps]
     step = np.diff(mu, axis=2, prepend=mu[:, :, :1])
     if steps > 1:
         step[:, :, 0] = step[:, :, 1]
@@ -331,14 +344,15 @@ def route_occupancy(
     hi = np.minimum(cs.max(axis=1) + reach_e, s0 + s_reach)
     q_lo, q_hi = _overlap(grid, p, c, s, half, ego, lo, hi)
     s_in, s_out = np.maximum(q_lo - s0, floor), np.minimum(q_hi - s0, s_reach)
-    hit = s_in <= s_out
+    phi = np.abs(wrap_angle(psi - h_a))  # [C] the box's heading against the route's
+    hit = (s_in <= s_out) & (phi < np.pi - crossing_angle)  # against the route: no decision
 
     # regions: (agent, mode) pairs with at least one overlapping step
     shape = (len(index) * mu.shape[1], steps)
     region = (a * mu.shape[1] + k)[hit]
     s_in_all, s_out_all = np.full(shape, np.nan), np.full(shape, np.nan)
     s_in_all[region, t[hit]], s_out_all[region, t[hit]] = s_in[hit], s_out[hit]
-    phi = np.abs(wrap_angle(psi - h_a))[hit]
+    phi = phi[hit]
     counts = np.bincount(region, minlength=shape[0])
     used = np.flatnonzero(counts)
     mean_phi = np.bincount(region, weights=phi, minlength=shape[0])[used] / counts[used]

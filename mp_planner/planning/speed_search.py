@@ -19,7 +19,7 @@ the modes it enters) is checked: an agent over the budget gets its entered modes
 search runs again; in the last of ``rounds`` searches all its soft modes are hard. Where no
 clean profile was found, braking at once is tried as well (the merge may have lost it).
 
-Commitment. s_T ∉ (zone_in, zone_out) of every crossing region (HARD · (1 + metres left to the
+Commitment. s_T ∉ (zone_in, zone_out) of every hard crossing region (HARD · (1 + metres left to the
 zone's end)): s is monotone, so the profile stopped before the zone or has left it. With a
 yield line, each step slower than ``stop_speed`` past the line and short of the last zone's end
 costs HARD.
@@ -200,9 +200,8 @@ def search(
         raise ValueError(f"occupancy needs T >= 1 steps and dt > 0, got {lo.shape}, dt={dt}")
     prob, agent = np.asarray(occupancy.prob, float), np.asarray(occupancy.agent)
     crossing = np.asarray(occupancy.crossing, bool)
-    z_in, z_out = (np.asarray(z, float)[crossing] for z in (occupancy.zone_in, occupancy.zone_out))
-    valid = np.isfinite(z_in) & np.isfinite(z_out)
-    zones = (z_in[valid], z_out[valid])
+    z_in, z_out = (np.asarray(z, float) for z in (occupancy.zone_in, occupancy.zone_out))
+    zoned = crossing & np.isfinite(z_in) & np.isfinite(z_out)
     occupied = (np.isfinite(lo) & np.isfinite(hi)).T  # [T, M]
     seen = occupied.any(0)
     agents = np.unique(agent)
@@ -211,6 +210,7 @@ def search(
     v0 = max(float(v0), 0.0)
     for done in range(1, cfg.rounds + 1):
         weight = np.where(hard, HARD, cfg.risk * prob)
+        zones = (z_in[zoned & hard], z_out[zoned & hard])  # a soft mode's zone: risk accepted
         args = (lo, hi, weight, zones, v0, float(a0), vref, dt, cfg, yield_arc_length)
         s, v, cost = _dp(*args)
         if cost >= HARD / 2:  # nothing clean found: is braking at once clean?

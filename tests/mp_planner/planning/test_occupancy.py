@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import envs
-from mp_planner.geometry import interpolate_polyline
+from mp_planner.geometry import interpolate_polyline, wrap_angle
 from mp_planner.planning.chance import normal_quantile
 from mp_planner.planning.footprint import separating_rows
 from mp_planner.planning.occupancy import route_occupancy
@@ -170,7 +170,7 @@ def test_the_intervals_on_the_intersections_left_turn_match_an_oriented_box_test
     moving = np.hypot(step[..., 0], step[..., 1]) > DT
     heading = np.where(moving, np.arctan2(step[..., 1], step[..., 0]), heading_now[:, None])
     region = {int(a): m for m, a in enumerate(occ.agent)}
-    checked = 0
+    checked = against = 0
     for a in range(len(means)):
         if a == 7:  # the car behind the ego in its lane (x = 2, going −y): a follower
             assert a not in region
@@ -179,12 +179,17 @@ def test_the_intervals_on_the_intersections_left_turn_match_an_oriented_box_test
             exact = _exact(route, s0 - 7.5, s0 + reach, means[a, k], heading[a, k], (2.5, 1.0))
             m = region.get(a)
             got = (np.nan, np.nan) if m is None else (occ.s_in[m, k], occ.s_out[m, k])
+            route_heading = route.project(means[a, k][None])[2][0]
+            if abs(wrap_angle(heading[a, k] - route_heading)) >= np.pi * 5 / 6:
+                assert np.isnan(got[0])  # against the route: no region
+                against += 1
+                continue
             if exact is None:
                 assert np.isnan(got[0]) or got[1] - got[0] < 0.1  # at most a grazing touch
                 continue
             assert np.abs(np.subtract(got, np.subtract(exact, s0))).max() <= 0.1, (a, k)
             checked += 1
-    assert checked > 200
+    assert checked > 150 and against > 20  # the cars coming the other way: 40 steps each
     # the car joining the exit lane (y = −2, going −x) and the two on the route lead; the rest
     # cross the turn or come against the route
     leads = [2, 8, 9]
