@@ -106,6 +106,34 @@ def test_a_car_standing_beside_the_route_and_a_follower_are_not_in_the_record():
     assert np.nanmin(kept.s_in) == pytest.approx(-2.5 - 5.0)  # clipped to −L_e/2 − L_a
 
 
+def test_a_car_coming_the_other_way_occupies_nothing_whatever_its_spread():
+    t = DT * np.arange(1, 31)
+    oncoming = np.stack([60.0 - 8.0 * t, np.full(30, 4.0)], axis=-1)[None]  # the next lane
+    scene = _scene(STRAIGHT, [0, 0], 0.0, [60, 4], [np.pi], [5, 2])
+    # Σ across the lane (σ = 2 m) widens its box into the corridor; it still occupies nothing
+    assert _occupancy(scene, _prediction(oncoming, sigma=2.0)).num_regions == 0
+    same_way = np.stack([20.0 + 8.0 * t, np.full(30, 4.0)], axis=-1)[None]  # the route's way
+    scene = _scene(STRAIGHT, [0, 0], 0.0, [20, 4], [0.0], [5, 2])
+    assert _occupancy(scene, _prediction(same_way, sigma=2.0)).num_regions == 1
+
+
+def test_sigma_is_held_past_sigma_steps():
+    scene = _scene(STRAIGHT, [0, 0], 0.0, [30, 12.3], [-np.pi / 2], [4.4, 1.8])
+    a, steps = 1, 30
+    grow = (0.2 * np.arange(1, steps + 1)) ** 2  # σ = 0.2 m · step
+    cov = (grow[:, None, None] * np.eye(2))[None, None]
+    prediction = Prediction(np.arange(1, a + 1), np.ones((a, 1)), _crossing()[:, None], cov, DT)
+    free = _occupancy(scene, prediction)
+    held = _occupancy(scene, prediction, sigma_steps=5)
+    width = lambda occ: np.nan_to_num(occ.s_out[0] - occ.s_in[0])  # noqa: E731
+    assert np.all(width(held) <= width(free) + 1e-9) and width(held).sum() < width(free).sum()
+    at_five = Prediction(
+        np.arange(1, a + 1), np.ones((a, 1)), _crossing()[:, None],
+        np.broadcast_to(cov[:, :, 4:5], cov.shape).copy(), DT,
+    )  # fmt: skip
+    np.testing.assert_allclose(held.s_in[0, 5:], _occupancy(scene, at_five).s_in[0, 5:])
+
+
 @pytest.mark.parametrize("sigma_v", [0.0, 0.5])
 def test_a_mode_that_ends_before_the_crossing_is_continued_at_its_last_velocity(sigma_v):
     scene = _scene(STRAIGHT, [0, 0], 0.0, [30, 20.3], [-np.pi / 2], [4.4, 1.8])

@@ -122,6 +122,18 @@ def test_a_small_mode_turning_into_the_path_is_within_the_budget_or_hard(small):
         assert d.s[-1] <= 20.0 or d.entered[1] or d.passed[1]
 
 
+def test_only_a_hard_modes_zone_binds_the_commitment():
+    # a zone [-3, 60] that starts behind the ego (a wide box reaching back along its lane)
+    # and ends beyond its reach (41 m in 6 s from standing): every profile ends inside it,
+    # which breaks the commitment only if its mode is hard
+    s_in, s_out = window(-3.0, 60.0, 20, 29)
+    for prob, feasible in ((CFG.budget / 2, True), (1.0, False)):
+        d = search(occupancy(s_in, s_out, prob, True), 0.0, 0.0, 10.0)
+        assert d.feasible is feasible
+    soft = search(occupancy(s_in, s_out, CFG.budget / 2, True), 0.0, 0.0, 10.0)
+    assert soft.s[-1] > 5.0  # it drives on, the soft mode's risk accepted
+
+
 def test_a_leader_at_constant_speed_is_followed_behind():
     centre = 20.0 + 8.0 * DT * np.arange(1, T + 1)  # 8 m/s, 20 m ahead
     d = search(occupancy(centre - 5.0, centre + 5.0, 1.0, False), 12.0, 0.0, 15.0)
@@ -186,9 +198,9 @@ def test_search_properties(scene):
     assert d == search(occ, v0, a0, reference, yield_arc_length=line)  # deterministic
     assert d.feasible  # braking at once is clean here
     assert np.all(d.risk <= CFG.budget + 1e-12)  # the mixture bound, per agent
-    zones = occ.crossing & np.isfinite(occ.zone_in)
+    zones = occ.crossing & np.isfinite(occ.zone_in) & d.hard  # a soft mode's risk is accepted
     inside = (d.s[-1] > occ.zone_in[zones]) & (d.s[-1] < occ.zone_out[zones])
-    assert not inside.any()  # commitment: no profile ends inside a zone, standing or not
+    assert not inside.any()  # commitment: no profile ends inside a hard zone, standing or not
     assert np.all(d.v >= 0) and d.v[0] == v0 and d.s[0] == 0 and np.all(np.diff(d.s) >= 0)
     acc = np.asarray(CFG.accelerations)
     member = np.isclose(d.a[:, None], acc, atol=1e-9).any(1)
