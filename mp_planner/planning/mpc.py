@@ -1139,6 +1139,9 @@ class MpcPlanner:
         reach = float(x0[3]) * cfg.search_steps * self.model.dt
         reach += 0.5 * cfg.acceleration_range[1] * (cfg.search_steps * self.model.dt) ** 2
         knots = np.arange(0.0, reach + 2.0, 1.0)
+        curve = curve_speed(
+            curvature_at(scene.route.points, s0 + knots), cfg.max_lateral_acceleration
+        )
         decision = search(
             occupancy,
             float(x0[3]),
@@ -1151,6 +1154,7 @@ class MpcPlanner:
                 entered_share=share,
             ),
             yield_arc_length=None if line is None else float(line) - ego_half[0] - s0,
+            speed_limit=(knots, curve),
         )
         self.last_occupancy, self.last_decision = occupancy, decision
         speeds = np.interp(

@@ -67,7 +67,7 @@ class SearchConfig:
             at most ``max_jerk`` · dt apart (checked by :func:`search`).
         max_jerk: |Δa| / dt, m/s³. stage_steps: steps between choices of the target.
         ds, dv: the merge grid, m and m/s. check_resolution: the region tables' grid, m.
-        max_speed: m/s; accelerating beyond it costs HARD a step.
+        overspeed: weight of (v − v_max(s))² a step above the speed limit.
         margin: metres added to both ends of every region.
         stop_speed: m/s; slower counts as standing (the yield-line rule).
         speed, acceleration, jerk: weights of (v − v_ref(s))², a², (Δa/dt)² a step.
@@ -82,7 +82,7 @@ class SearchConfig:
     ds: float = 1.0
     dv: float = 0.5
     check_resolution: float = 0.1
-    max_speed: float = 30.0
+    overspeed: float = 1.0e4
     margin: float = 0.5
     stop_speed: float = 0.5
     speed: float = 1.0
@@ -117,9 +117,10 @@ class SearchConfig:
 
 
 _RANGES = {
-    **dict.fromkeys(("max_jerk", "ds", "dv", "check_resolution", "max_speed"), POSITIVE),
+    **dict.fromkeys(("max_jerk", "ds", "dv", "check_resolution"), POSITIVE),
     **dict.fromkeys(
-        ("margin", "stop_speed", "speed", "acceleration", "jerk", "progress", "risk"), NON_NEGATIVE
+        ("margin", "stop_speed", "speed", "acceleration", "jerk", "progress", "risk", "overspeed"),
+        NON_NEGATIVE,
     ),
     "epsilon": ("in (0, 1)", lambda v: 0 < v < 1),
     "entered_share": ("in (0, 1]", lambda v: 0 < v <= 1),
@@ -174,6 +175,7 @@ def search(
     reference_speed: ReferenceSpeed,
     config: SearchConfig | None = None,
     yield_arc_length: float | None = None,
+    speed_limit: ReferenceSpeed | None = None,
 ) -> SpeedDecision:
     """The cheapest profile over the occupancy's T steps, and its side of every region.
 
@@ -184,6 +186,11 @@ def search(
         reference_speed: v_ref(s), see :data:`ReferenceSpeed`.
         yield_arc_length: the ego-centre relative arc length at which its front reaches the
             yield line, m (None: no line).
+        speed_limit: v_max(s), m/s, as ``reference_speed`` (None: none): a step that
+            accelerates to above it costs HARD, one that ends above it otherwise
+            ``overspeed`` · (v − v_max)² (the ego that is too fast brakes to it). The
+            planner's is the curve's speed: a profile faster than it is one the QP's lane
+            bound cannot follow.
     """
     cfg = config or SearchConfig()
     dt = float(occupancy.dt)
@@ -207,11 +214,12 @@ def search(
     agents = np.unique(agent)
     hard = prob > cfg.budget + 1e-12
     vref = _reference(reference_speed)
+    vmax = None if speed_limit is None else _reference(speed_limit)
     v0 = max(float(v0), 0.0)
     for done in range(1, cfg.rounds + 1):
         weight = np.where(hard, HARD, cfg.risk * prob)
         zones = (z_in[zoned & hard], z_out[zoned & hard])  # a soft mode's zone: risk accepted
-        args = (lo, hi, weight, zones, v0, float(a0), vref, dt, cfg, yield_arc_length)
+        args = (lo, hi, weight, zones, v0, float(a0), vref, vmax, dt, cfg, yield_arc_length)
         s, v, cost = _dp(*args)
         if cost >= HARD / 2:  # nothing clean found: is braking at once clean?
             brake = _dp(*args, targets=[0])
@@ -294,7 +302,7 @@ def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.n
     return v * lag[cls] + (v**2 + give[cls] ** 2) / (2 * b)
 
 
-def _dp(lo, hi, weight, zones, v0, a0, vref, dt, cfg, line, targets=None):
+def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
     """The cheapest profile (over the members ``targets`` as targets; None: all):
     (s [T+1], v [T+1], cost)."""
     acc = tuple(float(a) for a in cfg.accelerations)
@@ -340,8 +348,9 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, dt, cfg, line, targets=None):
             c -= w_hi[np.minimum((sj / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
             if line is not None:
                 c += HARD * ((v2 < cfg.stop_speed) & (s2 > line) & (s2 < zone_end))
-            if v2.max() > cfg.max_speed:
-                c += HARD * ((v2 > cfg.max_speed) & (v2 > vj))
+            if vmax is not None:
+                over = np.maximum(v2 - (vmax if isinstance(vmax, float) else vmax(s2)), 0.0)
+                c += np.where((over > 0) & (v2 > vj), HARD, cfg.overspeed * over * over)
             s_path.append(s2)
             v_path.append(v2)
             sj, vj = s2, v2

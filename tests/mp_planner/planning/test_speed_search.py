@@ -134,6 +134,21 @@ def test_only_a_hard_modes_zone_binds_the_commitment():
     assert soft.s[-1] > 5.0  # it drives on, the soft mode's risk accepted
 
 
+def test_a_car_passed_only_above_the_speed_limit_is_yielded_to():
+    # the car occupies [20, 24] from column 12 (2.6 s): accelerating from 10 m/s the ego is
+    # past 24.5 by then (30 m); held to 10 m/s (a curve's speed), at 24 m: it must yield
+    occ = occupancy(*window(20.0, 24.0, 12, 19), 1.0, True)
+    free = search(occ, 10.0, 0.0, 16.0)
+    assert free.passed[0] and free.v.max() > 10.5
+    limit = (np.array([0.0, 100.0]), np.array([10.0, 10.0]))
+    d = search(occ, 10.0, 0.0, 16.0, speed_limit=limit)
+    assert d.feasible and d.yielded[0]
+    assert np.all(d.v <= 10.0 + 1e-9)
+    too_fast = search(occupancy(np.zeros((0, T)), np.zeros((0, T)), [], []), 14.0, 0.0, 16.0,
+                      speed_limit=10.0)  # fmt: skip
+    assert too_fast.feasible and np.all(np.diff(too_fast.v)[:5] < 0) and too_fast.v[-1] <= 10.5
+
+
 def test_a_leader_at_constant_speed_is_followed_behind():
     centre = 20.0 + 8.0 * DT * np.arange(1, T + 1)  # 8 m/s, 20 m ahead
     d = search(occupancy(centre - 5.0, centre + 5.0, 1.0, False), 12.0, 0.0, 15.0)
