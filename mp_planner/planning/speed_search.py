@@ -19,10 +19,12 @@ the modes it enters) is checked: an agent over the budget gets its entered modes
 search runs again; in the last of ``rounds`` searches all its soft modes are hard. Where no
 clean profile was found, braking at once is tried as well (the merge may have lost it).
 
-Commitment. s_T ∉ (zone_in, zone_out) of every hard crossing region (HARD · (1 + metres left to the
-zone's end)): s is monotone, so the profile stopped before the zone or has left it. With a
-yield line, each step slower than ``stop_speed`` past the line and short of the last zone's end
-costs HARD.
+Commitment. s_T ∉ (zone_in, zone_out) of every hard crossing region (RULE · (1 + metres left
+to the zone's end)): s is monotone, so the profile stopped before the zone or has left it. With
+a yield line, each step slower than ``stop_speed`` past the line and short of the last hard
+zone's end costs RULE. The rules are a tier below contact: traced on the oracle at the
+intersection (seed 20007, b050515), the ego that had crept past the line with a car standing
+in the junction ahead drove into a crossing car when the rules cost as much as contact.
 
 Why stages of 3 steps, measured on one shared core (60 random junction scenes, T = 30 × 0.2 s,
 up to 50 regions; reference: the same DP with stages of 1 step on a 0.2 m × 0.1 m/s grid, 47
@@ -54,8 +56,12 @@ from mp_planner.types import (
 if TYPE_CHECKING:
     from mp_planner.planning.occupancy import Occupancy
 
-HARD = 1e7
-"""Cost of one step touching a hard region, of one broken rule (commitment, yield line)."""
+HARD = 1e9
+"""Cost of one step touching a hard region (or ending unable to stop short of one)."""
+RULE = 1e6
+"""Cost of one broken rule (a step standing past the yield line, a metre of the commitment):
+a tier below contact (the ego that stands past the line waits there rather than drive into a
+car) and above every other term (below RULE / 2 on the profiles the search compares)."""
 
 
 @dataclass(frozen=True)
@@ -82,7 +88,7 @@ class SearchConfig:
     ds: float = 1.0
     dv: float = 0.5
     check_resolution: float = 0.1
-    overspeed: float = 1.0e4
+    overspeed: float = 1.0e3
     margin: float = 0.5
     stop_speed: float = 0.5
     speed: float = 1.0
@@ -142,7 +148,7 @@ class SpeedDecision(ArrayRecord):
         entered: [M] occupied somewhere, neither passed nor yielded (its risk accepted).
         hard: [M] an obstacle in the last search (π over the budget, or its agent went over).
         agents: [A] agent rows, sorted; risk: [A] Σ π of each one's entered modes.
-        cost: the profile's, HARD terms included. rounds: searches run.
+        cost: the profile's, HARD and RULE terms included. rounds: searches run.
         feasible: no hard region touched, no rule broken, every agent within the budget.
         stop_before: the nearest conflict zone start or yield line at or ahead of s_T within
             the end state's quickest stop (+ ds), m: the stop the profile holds; else None.
@@ -221,7 +227,7 @@ def search(
         zones = (z_in[zoned & hard], z_out[zoned & hard])  # a soft mode's zone: risk accepted
         args = (lo, hi, weight, zones, v0, float(a0), vref, vmax, dt, cfg, yield_arc_length)
         s, v, cost = _dp(*args)
-        if cost >= HARD / 2:  # nothing clean found: is braking at once clean?
+        if cost >= RULE / 2:  # nothing clean found: is braking at once clean?
             brake = _dp(*args, targets=[0])
             s, v, cost = brake if brake[2] < cost else (s, v, cost)
         passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
@@ -236,7 +242,7 @@ def search(
     a_end = acc[np.argmin(np.abs(acc - (v[-1] - v[-2]) / dt))]
     reach = s[-1] + _stop_distance(v[-1], a_end, cfg.accelerations, jerk_step, dt) + cfg.ds
     stops = stops[(stops >= s[-1] - 1e-9) & (stops <= reach)]
-    feasible = bool(cost < HARD / 2) and not over.any()
+    feasible = bool(cost < RULE / 2) and not over.any()
     stop = float(stops.min()) if stops.size else None
     fields = (passed, yielded, entered, hard, agents, risk, float(cost), feasible, stop, done)
     return SpeedDecision(s, v, np.diff(v) / dt, *fields)
@@ -347,7 +353,7 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
             c += w_lo[np.minimum((s2 / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
             c -= w_hi[np.minimum((sj / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
             if line is not None:
-                c += HARD * ((v2 < cfg.stop_speed) & (s2 > line) & (s2 < zone_end))
+                c += RULE * ((v2 < cfg.stop_speed) & (s2 > line) & (s2 < zone_end))
             if vmax is not None:
                 over = np.maximum(v2 - (vmax if isinstance(vmax, float) else vmax(s2)), 0.0)
                 c += np.where((over > 0) & (v2 > vj), HARD, cfg.overspeed * over * over)
@@ -377,7 +383,7 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
         t += n
     if zones[0].size:
         inside = (s[:, None] > zones[0]) & (s[:, None] < zones[1])
-        cost = cost + HARD * np.sum(inside * (1.0 + zones[1] - s[:, None]), axis=1)
+        cost = cost + RULE * np.sum(inside * (1.0 + zones[1] - s[:, None]), axis=1)
     ahead = (weight >= HARD) & np.isfinite(lo[:, -1])  # hard at the end: can the ego stop?
     if ahead.any():
         end = lo[ahead, -1]

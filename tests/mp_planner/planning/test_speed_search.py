@@ -149,6 +149,16 @@ def test_a_car_passed_only_above_the_speed_limit_is_yielded_to():
     assert too_fast.feasible and np.all(np.diff(too_fast.v)[:5] < 0) and too_fast.v[-1] <= 10.5
 
 
+def test_past_the_line_with_the_junction_blocked_the_ego_waits_rather_than_hit():
+    # standing past the yield line breaks a rule; touching a car costs a tier more: the ego
+    # that crept past the line stands short of a car standing in the junction 3 m ahead (it
+    # cannot creep the 6 s at 0.5 m/s in the 2.5 m it has)
+    s_in, s_out = np.full(T, 3.0), np.full(T, 15.0)
+    d = search(occupancy(s_in, s_out, 1.0, True), 0.5, 0.0, 10.0, yield_arc_length=-2.0)
+    assert not d.feasible and not d.entered[0] and d.yielded[0]
+    assert d.s[-1] < 3.0 - MARGIN
+
+
 def test_a_leader_at_constant_speed_is_followed_behind():
     centre = 20.0 + 8.0 * DT * np.arange(1, T + 1)  # 8 m/s, 20 m ahead
     d = search(occupancy(centre - 5.0, centre + 5.0, 1.0, False), 12.0, 0.0, 15.0)
