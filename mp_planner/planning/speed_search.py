@@ -21,8 +21,10 @@ clean profile was found, braking at once is tried as well (the merge may have lo
 
 Commitment. s_T ∉ (zone_in, zone_out) of every hard crossing region (RULE · (1 + metres left
 to the zone's end)): s is monotone, so the profile stopped before the zone or has left it. With
-a yield line, each step slower than ``stop_speed`` past the line and short of the last hard
-zone's end costs RULE. The rules are a tier below contact: traced on the oracle at the
+a yield line ahead, each step slower than ``stop_speed`` past the line and short of the last
+hard zone's end costs RULE (the ego past the line already may stand short of a zone: the
+commitment keeps it out of them; traced on the oracle at 20012, ba59601, the ego a few
+centimetres past the line drove into a gridlocked junction to avoid standing). The rules are a tier below contact: traced on the oracle at the
 intersection (seed 20007, b050515), the ego that had crept past the line with a car standing
 in the junction ahead drove into a crossing car when the rules cost as much as contact.
 
@@ -352,7 +354,7 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
             at_lo, at_hi, last = lo_start[t + j], hi_start[t + j], sizes[t + j] - 1
             c += w_lo[np.minimum((s2 / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
             c -= w_hi[np.minimum((sj / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
-            if line is not None:
+            if line is not None and line > 0.0:  # the line ahead: stop at it or clear the zones
                 c += RULE * ((v2 < cfg.stop_speed) & (s2 > line) & (s2 < zone_end))
             if vmax is not None:
                 over = np.maximum(v2 - (vmax if isinstance(vmax, float) else vmax(s2)), 0.0)
