@@ -22,11 +22,12 @@ clean profile was found, braking at once is tried as well (the merge may have lo
 Commitment. s_T ∉ (zone_in, zone_out) of every hard crossing region (RULE · (1 + metres left
 to the zone's end)): s is monotone, so the profile stopped before the zone or has left it. With
 a yield line ahead, each step slower than ``stop_speed`` past the line and short of the last
-hard zone's end costs RULE (the ego past the line already may stand short of a zone: the
-commitment keeps it out of them; traced on the oracle at 20012, ba59601, the ego a few
-centimetres past the line drove into a gridlocked junction to avoid standing). The rules are a tier below contact: traced on the oracle at the
-intersection (seed 20007, b050515), the ego that had crept past the line with a car standing
-in the junction ahead drove into a crossing car when the rules cost as much as contact.
+hard zone's end costs RULE; the ego already past the line may stand short of a zone (the
+commitment keeps it out of them). Traced on the oracle at the intersection: the ego a few
+centimetres past the line drove into a gridlocked junction to avoid standing (seed 20012,
+ba59601). The rules are a tier below contact: the ego that had crept past the line with a car
+standing in the junction ahead drove into a crossing car when they cost as much (20007,
+b050515).
 
 Why stages of 3 steps, measured on one shared core (60 random junction scenes, T = 30 × 0.2 s,
 up to 50 regions; reference: the same DP with stages of 1 step on a 0.2 m × 0.1 m/s grid, 47
