@@ -42,7 +42,7 @@ def decision_rows(
     node_step: np.ndarray,
     node_xy: np.ndarray,
     max_rows: int,
-    margin: float,
+    margin: float | np.ndarray,
 ) -> DecisionRows:
     """The rows of the decided side of every region at every node.
 
@@ -54,7 +54,8 @@ def decision_rows(
         node_xy: [V, 2] the nodes' nominal positions in the rows' frame, m (which rows of a
             node are kept when more than ``max_rows`` would be: the most binding there).
         max_rows: R, rows a node.
-        margin: metres beyond each region's end (the substep margin and the base margin).
+        margin: metres beyond each region's end (the substep margin and the base margin):
+            one, or [M, 1] per region.
     """
     v_count = len(node_step)
     normals = np.zeros((v_count, max_rows, 2))

@@ -529,6 +529,7 @@ class MpcPlanner:
         self.u_applied = np.zeros(2)
         self.last_decision: SpeedDecision | None = None
         self.last_occupancy: Occupancy | None = None
+        self.last_margins: np.ndarray | None = None
         self.qp.reset()
 
     # -- nominals and reference --------------------------------------------------------------
@@ -987,8 +988,7 @@ class MpcPlanner:
         s0 = float(s0)
         decided = None
         if cfg.decide and prediction is not None and prediction.num_agents:
-            margin = self._decision_margin(float(x0[3]))
-            decided = self._decide(scene, prediction, x0, s0, ego_half, margin)
+            decided = self._decide(scene, prediction, x0, s0, ego_half)
         nominals = self._nominals(route, x0, s0, decided)
         node_state, lin_state, lin_control, node_s, node_spread = self._node_values(nominals)
         # slack may take the centre past the lane limit only as far as the ego already is, plus
@@ -1002,7 +1002,7 @@ class MpcPlanner:
         telemetry = PlanTelemetry()
         tree = None
         if decided is not None:
-            normals, bounds, telemetry = self._decided_rows(route, x0, s0, node_state, margin)
+            normals, bounds, telemetry = self._decided_rows(route, x0, s0, node_state)
             floors, speeds = bounds.copy(), np.zeros((v_count, r_count))
         elif agents is not None:
             tree, normals, bounds, floors, speeds, telemetry, detail = self._collision(
@@ -1112,12 +1112,11 @@ class MpcPlanner:
         self.u_applied = plan.controls[0].copy()
         return plan
 
-    def _decide(
-        self, scene: Scene, prediction: Prediction, x0, s0: float, ego_half, margin: float
-    ) -> np.ndarray:
-        """The speed search over the route's occupancy (``decide``), regions widened by
-        ``margin`` metres: the decided speeds [N + 1], m/s; the occupancy and the decision
-        are kept (``last_occupancy``, ``last_decision``) for the rows and telemetry."""
+    def _decide(self, scene: Scene, prediction: Prediction, x0, s0: float, ego_half) -> np.ndarray:
+        """The speed search over the route's occupancy (``decide``), each region widened by
+        its margin (``_decision_margins``): the decided speeds [N + 1], m/s; the occupancy,
+        the margins and the decision are kept (``last_occupancy``, ``last_margins``,
+        ``last_decision``) for the rows and telemetry."""
         cfg = self.config
         share = SearchConfig.entered_share
         occupancy = route_occupancy(
@@ -1133,6 +1132,7 @@ class MpcPlanner:
             max_acceleration=cfg.acceleration_range[1],
             sigma_steps=cfg.horizon,
         )
+        margins = self._decision_margins(occupancy, float(x0[3]))
         line = scene.route.yield_arc_length
         # the reference speed as knots a metre apart over what the ego can reach: the search
         # interpolates them (the curvature at every candidate would cost more than it)
@@ -1149,33 +1149,41 @@ class MpcPlanner:
             (knots, self._speed_profile(scene.route, s0 + knots)),
             SearchConfig(
                 max_jerk=cfg.max_jerk,
-                margin=margin,
+                margin=0.0,
                 epsilon=cfg.epsilon,
                 entered_share=share,
             ),
             yield_arc_length=None if line is None else float(line) - ego_half[0] - s0,
             speed_limit=(knots, curve),
+            margins=margins,
         )
         self.last_occupancy, self.last_decision = occupancy, decision
+        self.last_margins = margins
         speeds = np.interp(
             np.arange(cfg.horizon + 1), np.arange(len(decision.v)), decision.v
         )  # a search shorter than the horizon holds its last speed
         speeds[0] = float(x0[3])
         return speeds
 
-    def _decision_margin(self, v0: float) -> float:
-        """Metres beyond each region's ends: the base margin and highway-env's substep
-        margin at the closing speed of the ego at its reachable speed and an agent at the
-        same (a crossing's worst case the occupancy cannot see per row)."""
+    def _decision_margins(self, occupancy: Occupancy, v0: float) -> np.ndarray:
+        """Metres beyond each region's ends [M]: the base margin and highway-env's substep
+        margin at the closing speed along the route of the ego at its reachable speed v_max
+        and the region. A crossing's motion is across the route, which the occupancy does not
+        see: it closes at v_max + the agent at the same (the worst case); a region moving
+        along the route (a leader, a car joining it) at its own speed v_m there: v_max − v_m.
+        Traced at the merge (seed 20016, 28406d5): one worst-case margin for all, 4.1 m at
+        20 m/s, made braking behind a car cutting in as unclean as driving into it."""
         cfg, model = self.config, self.model
         v_max = v0 + cfg.acceleration_range[1] * model.dt * cfg.horizon
-        return cfg.base_margin + model.h * 2.0 * v_max
+        step = np.diff(0.5 * (occupancy.s_in + occupancy.s_out), axis=1)  # [M, T − 1]
+        seen = np.isfinite(step)
+        along = np.where(seen, step, 0.0).sum(1) / np.maximum(seen.sum(1), 1) / model.dt
+        closing = np.where(occupancy.crossing, 2.0 * v_max, np.maximum(v_max - along, 0.0))
+        return cfg.base_margin + model.h * closing
 
-    def _decided_rows(
-        self, route: Route, x0: np.ndarray, s0: float, node_state: np.ndarray, margin: float
-    ):
+    def _decided_rows(self, route: Route, x0: np.ndarray, s0: float, node_state: np.ndarray):
         """Rows [V, R, 2], bounds [V, R] on the decided side of every region of this step's
-        decision (``_decide``), ``margin`` metres beyond it, and the step's telemetry."""
+        decision (``_decide``), its margin beyond it, and the step's telemetry."""
         cfg = self.config
         occupancy, decision = self.last_occupancy, self.last_decision
         rows = decision_rows(
@@ -1187,7 +1195,7 @@ class MpcPlanner:
             self._node_step,
             node_state[:, :2],
             cfg.max_rows,
-            margin,
+            self.last_margins[:, None],
         )
         risk = float(decision.risk.max()) if len(decision.risk) else 0.0
         telemetry = PlanTelemetry(

@@ -185,6 +185,7 @@ def search(
     config: SearchConfig | None = None,
     yield_arc_length: float | None = None,
     speed_limit: ReferenceSpeed | None = None,
+    margins: np.ndarray | float = 0.0,
 ) -> SpeedDecision:
     """The cheapest profile over the occupancy's T steps, and its side of every region.
 
@@ -200,6 +201,7 @@ def search(
             ``overspeed`` · (v − v_max)² (the ego that is too fast brakes to it). The
             planner's is the curve's speed: a profile faster than it is one the QP's lane
             bound cannot follow.
+        margins: [M] (or one) metres beyond each region's ends on top of ``config.margin``.
     """
     cfg = config or SearchConfig()
     dt = float(occupancy.dt)
@@ -210,8 +212,9 @@ def search(
             f"accelerations {cfg.accelerations!r} must be at most max_jerk * dt = "
             f"{cfg.max_jerk * dt:.3g} m/s² apart, for a ramp to reach each"
         )
-    lo = np.asarray(occupancy.s_in, float) - cfg.margin
-    hi = np.asarray(occupancy.s_out, float) + cfg.margin
+    extra = cfg.margin + np.broadcast_to(np.asarray(margins, float), occupancy.agent.shape)
+    lo = np.asarray(occupancy.s_in, float) - extra[:, None]
+    hi = np.asarray(occupancy.s_out, float) + extra[:, None]
     if lo.ndim != 2 or lo.shape[1] < 1 or hi.shape != lo.shape or not dt > 0:
         raise ValueError(f"occupancy needs T >= 1 steps and dt > 0, got {lo.shape}, dt={dt}")
     prob, agent = np.asarray(occupancy.prob, float), np.asarray(occupancy.agent)
@@ -233,6 +236,9 @@ def search(
         if cost >= RULE / 2:  # nothing clean found: is braking at once clean?
             brake = _dp(*args, targets=[0])
             s, v, cost = brake if brake[2] < cost else (s, v, cost)
+        if cost >= HARD / 2:  # contact everywhere: the profile that goes least deep
+            s, v, cost = min(_dp(*args, depth=True), _dp(*args, targets=[0], depth=True),
+                             key=lambda found: found[2])  # fmt: skip
         passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
         yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
         entered = seen & ~passed & ~yielded
@@ -292,10 +298,15 @@ def _tables(bound: np.ndarray, weight: np.ndarray, res: float, sizes: np.ndarray
     index = np.floor(bound / res) + shift
     ok = np.isfinite(index) & (index < sizes)
     flat = (start + np.clip(np.where(ok, index, 0), 0, None).astype(np.int64))[ok]
-    w = np.broadcast_to(weight[:, None], bound.shape)[ok]
+    w = np.broadcast_to(weight if np.ndim(weight) == 2 else weight[:, None], bound.shape)[ok]
     table = np.cumsum(np.bincount(flat, w, start[-1] + sizes[-1] + 1))
     table[0] = 0.0
     return table, start
+
+
+def _at(table: np.ndarray, start: int, bins: np.ndarray) -> np.ndarray:
+    """One step's cumulative sums of a :func:`_tables` table at ``bins``."""
+    return table[bins + start] - table[start - 1]
 
 
 def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.ndarray:
@@ -311,9 +322,10 @@ def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.n
     return v * lag[cls] + (v**2 + give[cls] ** 2) / (2 * b)
 
 
-def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
+def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None, depth=False):
     """The cheapest profile (over the members ``targets`` as targets; None: all):
-    (s [T+1], v [T+1], cost)."""
+    (s [T+1], v [T+1], cost). ``depth``: a step touching a hard region costs HARD · (1 +
+    metres the sweep reaches into it, min(s', hi) − lo) instead of HARD."""
     acc = tuple(float(a) for a in cfg.accelerations)
     members, steps = np.asarray(acc), lo.shape[1]
     k = len(acc) if targets is None else len(targets)
@@ -323,6 +335,10 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
     sizes = ((v0 * time + 0.5 * acc[-1] * time**2) / res).astype(np.int64) + 2  # reachable
     w_lo, lo_start = _tables(lo, weight, res, sizes, 0)  # overlap: lo ≤ the top of s'’s bin
     w_hi, hi_start = _tables(hi, weight, res, sizes, 1)  # cleared: hi < the bottom of s’s bin
+    if depth:  # Σ over touched hard regions of min(s', hi) − lo, from five cumulative tables
+        wd = np.where(weight >= HARD, HARD, 0.0)[:, None]
+        lo0, lo_l = (_tables(lo, w, res, sizes, 0)[0] for w in (wd, wd * lo))
+        hi0, hi_l, hi_h = (_tables(hi, w, res, sizes, 1)[0] for w in (wd, wd * lo, wd * hi))
     zone_end = zones[1].max() if zones[1].size else -np.inf
     rest = acc.index(0.0)
     brake = 0.5 / -acc[0]  # s = v² · brake at the hardest deceleration
@@ -353,8 +369,14 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
             dv = v2 - (vref if isinstance(vref, float) else vref(s2))
             c += cfg.speed * dv * dv
             at_lo, at_hi, last = lo_start[t + j], hi_start[t + j], sizes[t + j] - 1
-            c += w_lo[np.minimum((s2 / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
-            c -= w_hi[np.minimum((sj / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
+            b2 = np.minimum((s2 / res).astype(np.int64), last)
+            bj = np.minimum((sj / res).astype(np.int64), last)
+            c += w_lo[b2 + at_lo] - w_lo[at_lo - 1]
+            c -= w_hi[bj + at_hi] - w_hi[at_hi - 1]
+            if depth:
+                inside = _at(lo0, at_lo, b2) - _at(hi0, at_hi, b2)  # touched, hi ≥ s'
+                c += s2 * inside + _at(hi_h, at_hi, b2) - _at(hi_h, at_hi, bj)
+                c -= _at(lo_l, at_lo, b2) - _at(hi_l, at_hi, bj)
             if line is not None and line > 0.0:  # the line ahead: stop at it or clear the zones
                 c += RULE * ((v2 < cfg.stop_speed) & (s2 > line) & (s2 < zone_end))
             if vmax is not None:

@@ -122,3 +122,18 @@ def test_the_deciding_planner_never_plans_into_the_crossing_car(t_cross):
         at = occupied & np.isfinite(s)
         side = s[at] < s_in[at] if decision.yielded[0] else s[at] > s_out[at]
         assert side.all()
+
+
+def test_a_leaders_margin_is_its_closing_speed_a_crossings_the_worst_case():
+    planner = MpcPlanner(MpcConfig(decide=True))
+    cfg, model = planner.config, planner.model
+    t = 0.2 * np.arange(1, T + 1)
+    leader = 20.0 + 10.0 * t  # moving along the route at 10 m/s
+    crossing = _band(30.0, 36.0, range(5, 12))
+    occupancy = _occupancy(np.stack([leader, crossing[0]]), np.stack([leader + 9.0, crossing[1]]))
+    occupancy = Occupancy(**{**vars(occupancy), "crossing": np.array([False, True])})
+    margins = planner._decision_margins(occupancy, 12.0)
+    v_max = 12.0 + cfg.acceleration_range[1] * model.dt * cfg.horizon
+    np.testing.assert_allclose(
+        margins, cfg.base_margin + model.h * np.array([v_max - 10.0, 2.0 * v_max])
+    )
