@@ -973,6 +973,49 @@ class MpcPlanner:
             ego_half=np.asarray(ego_half, dtype=float),
         )
 
+    def _decided_plan_rows(
+        self, scene: Scene, prediction: Prediction, states: np.ndarray, ego_half
+    ) -> PlanRows | None:
+        """The rows the deciding plan keeps, as the chance metric reads them: for every region
+        the decision passes or yields and every planning step it occupies, the separating axis
+        of the planned ego box (``states`` [N + 1, 4], world) and the mode's mean box, with the
+        region's margin; None when there is none."""
+        occupancy, decision = self.last_occupancy, self.last_decision
+        n = self.config.horizon
+        sided = decision.passed | decision.yielded
+        occupied = np.isfinite(occupancy.s_in[:, :n]) & sided[:, None]
+        region, column = np.nonzero(occupied)
+        if len(region) == 0:
+            return None
+        agent, mode, step = occupancy.agent[region], occupancy.mode[region], column + 1
+        means = prediction.means[agent, mode]  # [P, L, 2]
+        xy = means[np.arange(len(region)), column]
+        before = means[np.arange(len(region)), np.maximum(column - 1, 0)]
+        after = means[np.arange(len(region)), np.maximum(column, 1)]
+        motion = np.where((column > 0)[:, None], xy - before, after - means[:, 0])
+        row_of = {int(tr): i for i, tr in enumerate(scene.track_ids)}
+        rows = np.array([row_of.get(int(tr), -1) for tr in prediction.track_ids[agent]])
+        now = np.where(rows >= 0, scene.heading[np.maximum(rows, 0), -1], 0.0)
+        moving = np.hypot(*motion.T) > self.config.standing_speed * self.model.dt
+        heading = np.where(moving, np.arctan2(motion[:, 1], motion[:, 0]), now)
+        size = np.column_stack([scene.length, scene.width])[np.maximum(rows, 0)]
+        half = np.where((rows >= 0)[:, None], size, [5.0, 2.0]) / 2.0
+        ego = states[step]
+        normal, reach, _ = separating_rows(ego[:, :2], ego[:, 2], ego_half, xy, heading, half)
+        margin = self.last_margins[region]
+        return PlanRows(
+            normal=normal,
+            bound=np.einsum("pi,pi->p", normal, xy - states[0, :2]) + reach + margin,
+            margin=margin,
+            step=step,
+            branch=np.zeros(len(region), dtype=int),
+            track_id=prediction.track_ids[agent],
+            mode=mode,
+            weight=occupancy.prob[region],
+            agent_half=half,
+            ego_half=np.asarray(ego_half, dtype=float),
+        )
+
     # -- planning ----------------------------------------------------------------------------
 
     def plan(self, scene: Scene, prediction: Prediction | None) -> Plan:
@@ -1093,6 +1136,8 @@ class MpcPlanner:
             rows = None
             if tree is not None and len(detail["pair"]):
                 rows = self._plan_rows(detail, agents, tree, prediction, best, ego_half)
+            elif decided is not None:
+                rows = self._decided_plan_rows(scene, prediction, states[best], ego_half)
             plan = Plan(
                 states=states[best],
                 controls=controls[best],

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mp_planner.metrics.chance import chance_violations
 from mp_planner.planning.homotopy import decision_rows
 from mp_planner.planning.mpc import MpcConfig, MpcPlanner
 from mp_planner.planning.occupancy import Occupancy
@@ -122,6 +123,16 @@ def test_the_deciding_planner_never_plans_into_the_crossing_car(t_cross):
         at = occupied & np.isfinite(s)
         side = s[at] < s_in[at] if decision.yielded[0] else s[at] > s_out[at]
         assert side.all()
+    # the rows the chance metric reads: each occupied step of the horizon once, and the car
+    # where it was predicted keeps every one of them
+    rows = plan.rows
+    if not occupied[:15].any():  # the car crosses after the QP's horizon
+        assert rows is None
+        return
+    assert rows.step.tolist() == (np.flatnonzero(occupied[:15]) + 1).tolist()
+    realized = [{1: (prediction.means[0, 0, t], np.pi / 2)} for t in range(15)]
+    violated, total = chance_violations(plan, realized)
+    assert violated == 0.0 and total == pytest.approx(len(rows.step))
 
 
 def test_a_leaders_margin_is_its_closing_speed_a_crossings_the_worst_case():
