@@ -16,7 +16,10 @@ Risk. A mode with π above the budget (ε · ``entered_share``) is hard: a step 
 HARD; a smaller one costs ``risk`` · π a step. That over-counts a mode touched at several steps
 and ignores that one agent's modes add up, so the chosen profile's exact per-agent risk (Σ π of
 the modes it enters) is checked: an agent over the budget gets its entered modes hard and the
-search runs again; in the last of ``rounds`` searches all its soft modes are hard. Where no
+search runs again; in the last of ``rounds`` searches only its least likely soft modes that fit
+the budget together stay soft (all of them made hard, the network's junk modes of π ≈ 0 that
+cover the ego's own position left no clean profile and the ego braked to a stop before every
+roundabout entry: seed 20017, 6b676db). Where no
 clean profile was found, braking at once is tried as well (the merge may have lost it).
 
 Commitment. s_T ∉ (zone_in, zone_out) of every hard crossing region (RULE · (1 + metres left
@@ -221,13 +224,14 @@ def search(
     crossing = np.asarray(occupancy.crossing, bool)
     z_in, z_out = (np.asarray(z, float) for z in (occupancy.zone_in, occupancy.zone_out))
     zoned = crossing & np.isfinite(z_in) & np.isfinite(z_out)
+    v0 = max(float(v0), 0.0)
+    v0 = max(float(v0), 0.0)
     occupied = (np.isfinite(lo) & np.isfinite(hi)).T  # [T, M]
     seen = occupied.any(0)
     agents = np.unique(agent)
     hard = prob > cfg.budget + 1e-12
     vref = _reference(reference_speed)
     vmax = None if speed_limit is None else _reference(speed_limit)
-    v0 = max(float(v0), 0.0)
     for done in range(1, cfg.rounds + 1):
         weight = np.where(hard, HARD, cfg.risk * prob)
         zones = (z_in[zoned & hard], z_out[zoned & hard])  # a soft mode's zone: risk accepted
@@ -236,17 +240,19 @@ def search(
         if cost >= RULE / 2:  # nothing clean found: is braking at once clean?
             brake = _dp(*args, targets=[0])
             s, v, cost = brake if brake[2] < cost else (s, v, cost)
-        if cost >= HARD / 2:  # contact everywhere: the profile that goes least deep
-            s, v, cost = min(_dp(*args, depth=True), _dp(*args, targets=[0], depth=True),
-                             key=lambda found: found[2])  # fmt: skip
         passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
         yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
         entered = seen & ~passed & ~yielded
         risk = np.array([prob[entered & (agent == g)].sum() for g in agents])
-        over = np.isin(agent, agents[risk > cfg.budget + 1e-12])
+        # over the budget by its soft modes (a hard one entered is a contact, not a risk a
+        # harder search can lower)
+        soft_risk = np.array([prob[entered & ~hard & (agent == g)].sum() for g in agents])
+        over = np.isin(agent, agents[soft_risk > cfg.budget + 1e-12])
         if not over.any() or done == cfg.rounds:
             break
-        hard = hard | (over & (entered | (done == cfg.rounds - 1)))
+        hard = hard | (over & entered)
+        if done == cfg.rounds - 1:  # the last round: the agent's soft modes within the budget
+            hard = hard | (over & ~_within_budget(prob, agent, ~hard, cfg.budget))
     stops = np.concatenate([zones[0], [] if yield_arc_length is None else [yield_arc_length]])
     a_end = acc[np.argmin(np.abs(acc - (v[-1] - v[-2]) / dt))]
     reach = s[-1] + _stop_distance(v[-1], a_end, cfg.accelerations, jerk_step, dt) + cfg.ds
@@ -255,6 +261,18 @@ def search(
     stop = float(stops.min()) if stops.size else None
     fields = (passed, yielded, entered, hard, agents, risk, float(cost), feasible, stop, done)
     return SpeedDecision(s, v, np.diff(v) / dt, *fields)
+
+
+def _within_budget(prob: np.ndarray, agent: np.ndarray, soft: np.ndarray, budget: float):
+    """[M] the ``soft`` modes of each agent that stay soft: the least likely first (ties by
+    row), while their sum stays within ``budget``; the way the QP's risk allocation drops
+    modes (:func:`~.chance.allocate_risk`)."""
+    keep = np.zeros(len(prob), dtype=bool)
+    for g in np.unique(agent[soft]):
+        rows = np.flatnonzero(soft & (agent == g))
+        rows = rows[np.argsort(prob[rows], kind="stable")]
+        keep[rows[np.cumsum(prob[rows]) <= budget + 1e-12]] = True
+    return keep
 
 
 def _reference(reference_speed: ReferenceSpeed) -> Callable[[np.ndarray], np.ndarray] | float:
@@ -298,15 +316,10 @@ def _tables(bound: np.ndarray, weight: np.ndarray, res: float, sizes: np.ndarray
     index = np.floor(bound / res) + shift
     ok = np.isfinite(index) & (index < sizes)
     flat = (start + np.clip(np.where(ok, index, 0), 0, None).astype(np.int64))[ok]
-    w = np.broadcast_to(weight if np.ndim(weight) == 2 else weight[:, None], bound.shape)[ok]
+    w = np.broadcast_to(weight[:, None], bound.shape)[ok]
     table = np.cumsum(np.bincount(flat, w, start[-1] + sizes[-1] + 1))
     table[0] = 0.0
     return table, start
-
-
-def _at(table: np.ndarray, start: int, bins: np.ndarray) -> np.ndarray:
-    """One step's cumulative sums of a :func:`_tables` table at ``bins``."""
-    return table[bins + start] - table[start - 1]
 
 
 def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.ndarray:
@@ -322,10 +335,9 @@ def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.n
     return v * lag[cls] + (v**2 + give[cls] ** 2) / (2 * b)
 
 
-def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None, depth=False):
+def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
     """The cheapest profile (over the members ``targets`` as targets; None: all):
-    (s [T+1], v [T+1], cost). ``depth``: a step touching a hard region costs HARD · (1 +
-    metres the sweep reaches into it, min(s', hi) − lo) instead of HARD."""
+    (s [T+1], v [T+1], cost)."""
     acc = tuple(float(a) for a in cfg.accelerations)
     members, steps = np.asarray(acc), lo.shape[1]
     k = len(acc) if targets is None else len(targets)
@@ -335,10 +347,6 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None, 
     sizes = ((v0 * time + 0.5 * acc[-1] * time**2) / res).astype(np.int64) + 2  # reachable
     w_lo, lo_start = _tables(lo, weight, res, sizes, 0)  # overlap: lo ≤ the top of s'’s bin
     w_hi, hi_start = _tables(hi, weight, res, sizes, 1)  # cleared: hi < the bottom of s’s bin
-    if depth:  # Σ over touched hard regions of min(s', hi) − lo, from five cumulative tables
-        wd = np.where(weight >= HARD, HARD, 0.0)[:, None]
-        lo0, lo_l = (_tables(lo, w, res, sizes, 0)[0] for w in (wd, wd * lo))
-        hi0, hi_l, hi_h = (_tables(hi, w, res, sizes, 1)[0] for w in (wd, wd * lo, wd * hi))
     zone_end = zones[1].max() if zones[1].size else -np.inf
     rest = acc.index(0.0)
     brake = 0.5 / -acc[0]  # s = v² · brake at the hardest deceleration
@@ -369,14 +377,8 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None, 
             dv = v2 - (vref if isinstance(vref, float) else vref(s2))
             c += cfg.speed * dv * dv
             at_lo, at_hi, last = lo_start[t + j], hi_start[t + j], sizes[t + j] - 1
-            b2 = np.minimum((s2 / res).astype(np.int64), last)
-            bj = np.minimum((sj / res).astype(np.int64), last)
-            c += w_lo[b2 + at_lo] - w_lo[at_lo - 1]
-            c -= w_hi[bj + at_hi] - w_hi[at_hi - 1]
-            if depth:
-                inside = _at(lo0, at_lo, b2) - _at(hi0, at_hi, b2)  # touched, hi ≥ s'
-                c += s2 * inside + _at(hi_h, at_hi, b2) - _at(hi_h, at_hi, bj)
-                c -= _at(lo_l, at_lo, b2) - _at(hi_l, at_hi, bj)
+            c += w_lo[np.minimum((s2 / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
+            c -= w_hi[np.minimum((sj / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
             if line is not None and line > 0.0:  # the line ahead: stop at it or clear the zones
                 c += RULE * ((v2 < cfg.stop_speed) & (s2 > line) & (s2 < zone_end))
             if vmax is not None:

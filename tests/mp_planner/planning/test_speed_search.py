@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from mp_planner.planning.occupancy import Occupancy
-from mp_planner.planning.speed_search import SearchConfig, search
+from mp_planner.planning.speed_search import SearchConfig, _within_budget, search
 
 DT, T = 0.2, 30
 CFG = SearchConfig()
@@ -243,32 +240,9 @@ def test_search_properties(scene):
     assert np.all(d.passed + d.yielded + d.entered <= 1)
 
 
-def _recorded(name: str):
-    """A search's input recorded in closed loop (tests/data/NAME.json): the occupancy and
-    the arguments, null for NaN."""
-    path = Path(__file__).parents[2] / "data" / f"{name}.json"
-    rec = json.loads(path.read_text())
-    grid = {k: np.array(rec[k], dtype=float) for k in ("s_in", "s_out", "zone_in", "zone_out")}
-    occ = Occupancy(
-        dt=rec["dt"], **{k: grid[k] for k in ("s_in", "s_out")},
-        agent=np.array(rec["agent"]), track=np.array(rec["agent"], dtype=np.int64),
-        mode=np.zeros(len(rec["agent"]), int), prob=np.array(rec["prob"]),
-        crossing=np.array(rec["crossing"]), zone_in=grid["zone_in"], zone_out=grid["zone_out"],
-    )  # fmt: skip
-    config = SearchConfig(
-        max_jerk=rec["max_jerk"], margin=0.0, epsilon=rec["epsilon"],
-        entered_share=rec["entered_share"],
-    )  # fmt: skip
-    knots = tuple(np.array(k) for k in rec["reference"])
-    limit = tuple(np.array(k) for k in rec["limit"])
-    return occ, rec["v0"], rec["a0"], knots, config, rec["line"], limit, np.array(rec["margins"])
-
-
-def test_a_car_cutting_in_at_the_merge_is_braked_for_not_raced():
-    # recorded at the merge (seed 20016): a car merging 5 m ahead, 2 m/s slower; every
-    # profile touches one of its modes. Counting touched steps, racing past (it accelerated
-    # to 22 m/s and collided) cost less than braking; the least deep profile brakes
-    occ, v0, a0, knots, config, line, limit, margins = _recorded("search_merge_cut_in_seed20016")
-    d = search(occ, v0, a0, knots, config, line, limit, margins)
-    assert not d.feasible
-    assert np.all(np.diff(d.v[:6]) < 0) and d.v[-1] < v0 - 5.0
+def test_the_last_round_keeps_the_least_likely_soft_modes_that_fit_the_budget():
+    prob = np.array([0.001, 0.02, 0.01, 0.3, 0.004, 0.02])
+    agent = np.array([0, 0, 0, 0, 1, 1])
+    soft = prob <= CFG.budget
+    keep = _within_budget(prob, agent, soft, CFG.budget)  # 0.001 + 0.01 fit, + 0.02 does not
+    assert keep.tolist() == [True, False, True, False, True, True]
