@@ -24,13 +24,14 @@ clean profile was found, braking at once is tried as well (the merge may have lo
 
 Commitment. s_T ∉ (zone_in, zone_out) of every hard crossing region (RULE · (1 + metres left
 to the zone's end)): s is monotone, so the profile stopped before the zone or has left it. With
-a yield line ahead, each step slower than ``stop_speed`` past the line and short of the last
-hard zone's end costs RULE; the ego already past the line may stand short of a zone (the
-commitment keeps it out of them). Traced on the oracle at the intersection: the ego a few
-centimetres past the line drove into a gridlocked junction to avoid standing (seed 20012,
-ba59601). The rules are a tier below contact: the ego that had crept past the line with a car
-standing in the junction ahead drove into a crossing car when they cost as much (20007,
-b050515).
+a yield line, each step slower than ``stop_speed`` beyond the hold point and short of the last
+hard zone's end costs RULE; the hold point is the line, or for the ego already past it the
+quickest stop from where it is. Traced on the oracle at the intersection (seed 20012): a few
+centimetres past the line, every standing profile broke a rule bound to the line itself, and
+the ego drove into a gridlocked junction (ba59601); with the rule off past the line, it crept
+in towards the jam and a car behind ran into it (c122c15). The rules are a tier below contact:
+the ego that had crept past the line with a car standing in the junction ahead drove into a
+crossing car when they cost as much (20007, b050515).
 
 Why stages of 3 steps, measured on one shared core (60 random junction scenes, T = 30 × 0.2 s,
 up to 50 regions; reference: the same DP with stages of 1 step on a 0.2 m × 0.1 m/s grid, 47
@@ -351,6 +352,8 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
     rest = acc.index(0.0)
     brake = 0.5 / -acc[0]  # s = v² · brake at the hardest deceleration
     a0 = 0.0 if v0 <= 0 else float(np.clip(a0, acc[0], acc[-1]))
+    # past the line, the nearest stop is the quickest one from here: no creeping further in
+    hold = None if line is None else max(line, float(_stop_distance(v0, a0, acc, jerk_step, dt)))
     big = np.iinfo(np.int64).max
     best, first = np.full(1 << 12, np.inf), np.full(1 << 12, big)
     s, v, cost = np.zeros(1), np.array([v0]), np.zeros(1)
@@ -379,8 +382,8 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
             at_lo, at_hi, last = lo_start[t + j], hi_start[t + j], sizes[t + j] - 1
             c += w_lo[np.minimum((s2 / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
             c -= w_hi[np.minimum((sj / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
-            if line is not None and line > 0.0:  # the line ahead: stop at it or clear the zones
-                c += RULE * ((v2 < cfg.stop_speed) & (s2 > line) & (s2 < zone_end))
+            if line is not None:  # stop at the line (or, past it, at once) or clear the zones
+                c += RULE * ((v2 < cfg.stop_speed) & (s2 > hold) & (s2 < zone_end))
             if vmax is not None:
                 over = np.maximum(v2 - (vmax if isinstance(vmax, float) else vmax(s2)), 0.0)
                 c += np.where((over > 0) & (v2 > vj), HARD, cfg.overspeed * over * over)

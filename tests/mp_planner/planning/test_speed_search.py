@@ -149,16 +149,18 @@ def test_a_car_passed_only_above_the_speed_limit_is_yielded_to():
     assert too_fast.feasible and np.all(np.diff(too_fast.v)[:5] < 0) and too_fast.v[-1] <= 10.5
 
 
-def test_with_the_junction_blocked_the_ego_stands_past_the_line_rather_than_hit():
+def test_past_the_line_the_ego_stops_at_once_and_creeps_no_further():
     # a car stands in the junction at [4, 15]; at 3 m/s the ego cannot stop before the line
-    # 1 m ahead: standing past it breaks a rule, touching the car costs a tier more
+    # 1 m ahead: it stops within its quickest stop's bound, short of the car, breaking no rule
     s_in, s_out = np.full(T, 4.0), np.full(T, 15.0)
     d = search(occupancy(s_in, s_out, 1.0, True), 3.0, 0.0, 10.0, yield_arc_length=1.0)
-    assert not d.feasible and not d.entered[0] and d.yielded[0]
-    assert 1.0 < d.s[-1] < 4.0 - MARGIN
-    # once past the line (the next steps), standing short of the zone is no broken rule
+    assert d.feasible and not d.entered[0] and d.yielded[0]
+    assert d.s.max() < 4.0 - MARGIN
+    # standing past the line (the next steps), it stays where it is: creeping on towards the
+    # car and standing again breaks the rule
     d = search(occupancy(s_in - 2.0, s_out - 2.0, 1.0, True), 0.0, 0.0, 10.0, yield_arc_length=-1.0)
-    assert d.feasible and d.yielded[0] and d.s[-1] < 2.0 - MARGIN
+    assert d.feasible and d.yielded[0]
+    assert not np.any((d.v[1:] < CFG.stop_speed) & (d.s[1:] > 0.1))  # its quickest stop
 
 
 def test_a_leader_at_constant_speed_is_followed_behind():
