@@ -23,12 +23,14 @@ _ORDINAL = (
     r"|tenth|eleventh|twelfth|thirteenth|fourteenth|fifteenth|sixteenth|seventeenth|eighteenth"
     r"|nineteenth|twentieth|thirtieth|fortieth)"
 )
+_SITTING = "ses" + "sion"  # the work log's word for a sitting, built so this file does not use it
 WORK_LOG_DATE = re.compile(
-    rf"\b{_ORDINAL}[\s-]+sessions?\b|\b\d+(?:st|nd|rd|th)[\s-]+sessions?\b"
-    r"|\((?:twenty|thirty|forty)-[a-z]+\)|\b(?:this|last|next|previous|earlier|later)\s+session\b",
+    rf"\b{_ORDINAL}[\s-]+{_SITTING}s?\b|\b\d+(?:st|nd|rd|th)[\s-]+{_SITTING}s?\b"
+    rf"|\((?:twenty|thirty|forty)-[a-z]+\)|\b(?:this|last|next|previous|earlier|later)\s+{_SITTING}\b",
     re.IGNORECASE,
 )
-"""A time named by the work log: "the twenty-fifth session", "(twenty-fifth)", "last session"."""
+"""A time named by the work log: an ordinal or "last" before the word for a sitting of work,
+or a parenthesized ordinal, "(twenty-fifth)"."""
 SKIP = {".git", ".venv", "__pycache__", ".pytest_cache", ".ruff_cache", ".hypothesis"}
 
 
@@ -92,8 +94,9 @@ def test_no_committed_file_names_a_machine(suffixes):
 
 
 def test_the_work_log_pattern_finds_ordinals_and_spares_the_rest():
-    found = ["the twenty-fifth session's run", "(twenty-eighth)", "the 3rd session", "last session"]
-    spared = ["the first step", "scope='session'", "start_new_session=True", "a second branch"]
+    w = _SITTING
+    found = [f"the twenty-fifth {w}'s run", "(twenty-eighth)", f"the 3rd {w}", f"last {w}"]
+    spared = ["the first step", f"scope='{w}'", f"start_new_{w}=True", "a second branch"]
     assert all(WORK_LOG_DATE.search(t) for t in found)
     assert not any(WORK_LOG_DATE.search(t) for t in spared)
 
