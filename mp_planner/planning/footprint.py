@@ -27,7 +27,26 @@ normal). Between policy steps the rows hold only with :func:`interval_margin` (t
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from mp_planner.types import Scene
+
+DEFAULT_SIZE = (5.0, 2.0)
+"""Length and width, metres, of a predicted track the scene does not hold."""
+
+
+def agent_boxes(scene: Scene, track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each track's row in ``scene`` [A] (−1: not there), its half length and width [A, 2]
+    (:data:`DEFAULT_SIZE` where the scene lacks it) and its present heading [A] (0 there)."""
+    row_of = {int(t): i for i, t in enumerate(scene.track_ids)}
+    rows = np.array([row_of.get(int(t), -1) for t in track_ids], dtype=int)
+    known, at = rows >= 0, np.maximum(rows, 0)
+    size = np.column_stack([scene.length, scene.width])[at]
+    half = np.where(known[:, None], size, DEFAULT_SIZE) / 2.0
+    return rows, half, np.where(known, scene.heading[at, -1], 0.0)
 
 
 def axes(heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -38,7 +38,12 @@ from mp_planner.planning.contingency import (
     build_tree,
     mode_geometry,
 )
-from mp_planner.planning.footprint import interval_margin, separating_rows, substep_margin
+from mp_planner.planning.footprint import (
+    agent_boxes,
+    interval_margin,
+    separating_rows,
+    substep_margin,
+)
 from mp_planner.planning.homotopy import decision_rows
 from mp_planner.planning.occupancy import Occupancy, route_occupancy
 from mp_planner.planning.speed_search import SearchConfig, SpeedDecision, search
@@ -681,10 +686,9 @@ class MpcPlanner:
         # followers: behind the ego and driving its way; it cannot avoid them by planning
         forward = np.array([np.cos(x0[2]), np.sin(x0[2])])
         behind = (means[:, :, 0] @ forward < -cfg.follower_distance).all(axis=1)
-        # each predicted track's row in the scene (−1: a track the scene does not hold)
-        row_of = {int(t): i for i, t in enumerate(scene.track_ids)}
-        scene_rows = np.array([row_of.get(int(t), -1) for t in prediction.track_ids], dtype=int)
-        widths = np.where(scene_rows >= 0, scene.width[np.maximum(scene_rows, 0)], 2.0)
+        # each predicted track's box and present heading (a default box where the scene lacks it)
+        _, halves, headings_now = agent_boxes(scene, prediction.track_ids)
+        widths = 2.0 * halves[:, 1]
         if cfg.followers_in_line:
             left = np.array([-np.sin(x0[2]), np.cos(x0[2])])
             beside = (
@@ -705,18 +709,14 @@ class MpcPlanner:
         moving = np.linalg.norm(steps, axis=-1) > cfg.standing_speed * self.model.dt
         heading = np.arctan2(steps[..., 1], steps[..., 0])
         # a standing mode keeps the heading the agent has now
-        rows = scene_rows[index]
-        now = np.where(rows >= 0, scene.heading[np.maximum(rows, 0), -1], 0.0)
-        heading = np.where(moving, heading, now[:, None, None])
-        length = np.where(rows >= 0, scene.length[np.maximum(rows, 0)], 5.0)
-        width = widths[index]
+        heading = np.where(moving, heading, headings_now[index][:, None, None])
         return _Agents(
             index=index,
             means=means,
             cov=prediction.covariances[index][:, :, :steps_kept],
             heading=heading,
             velocity=steps / self.model.dt,
-            half=np.column_stack([length, width]) / 2.0,
+            half=halves[index],
         )
 
     def _rows(
@@ -993,13 +993,9 @@ class MpcPlanner:
         before = means[np.arange(len(region)), np.maximum(column - 1, 0)]
         after = means[np.arange(len(region)), np.maximum(column, 1)]
         motion = np.where((column > 0)[:, None], xy - before, after - means[:, 0])
-        row_of = {int(tr): i for i, tr in enumerate(scene.track_ids)}
-        rows = np.array([row_of.get(int(tr), -1) for tr in prediction.track_ids[agent]])
-        now = np.where(rows >= 0, scene.heading[np.maximum(rows, 0), -1], 0.0)
+        _, half, now = agent_boxes(scene, prediction.track_ids[agent])
         moving = np.hypot(*motion.T) > self.config.standing_speed * self.model.dt
         heading = np.where(moving, np.arctan2(motion[:, 1], motion[:, 0]), now)
-        size = np.column_stack([scene.length, scene.width])[np.maximum(rows, 0)]
-        half = np.where((rows >= 0)[:, None], size, [5.0, 2.0]) / 2.0
         ego = states[step]
         normal, reach, _ = separating_rows(ego[:, :2], ego[:, 2], ego_half, xy, heading, half)
         margin = self.last_margins[region]

@@ -50,6 +50,7 @@ from mp_planner.geometry import (
     wrap_angle,
 )
 from mp_planner.planning.chance import normal_quantile, tightening
+from mp_planner.planning.footprint import agent_boxes
 from mp_planner.prediction import Prediction
 from mp_planner.types import ArrayRecord, Route, Scene
 
@@ -264,12 +265,8 @@ def route_occupancy(
     none = _empty(dt, steps)
 
     # agents kept: near, not the ego, not a follower in line behind it driving its way
-    row_of = {int(tr): i for i, tr in enumerate(scene.track_ids)}
-    rows = np.array([row_of.get(int(tr), -1) for tr in prediction.track_ids], dtype=int)
+    rows, half_a, now = agent_boxes(scene, prediction.track_ids)  # [A], [A, 2], [A]
     known = rows >= 0
-    size = np.column_stack([scene.length, scene.width])[np.maximum(rows, 0)]
-    half_a = np.where(known[:, None], size, [5.0, 2.0]) / 2.0  # [A, 2]
-    now = np.where(known, scene.heading[np.maximum(rows, 0), -1], 0.0)
     means = prediction.means
     forward = np.array([np.cos(ego_heading), np.sin(ego_heading)])
     rel = means[:, :, 0] - ego_xy
