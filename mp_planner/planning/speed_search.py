@@ -226,7 +226,6 @@ def search(
     z_in, z_out = (np.asarray(z, float) for z in (occupancy.zone_in, occupancy.zone_out))
     zoned = crossing & np.isfinite(z_in) & np.isfinite(z_out)
     v0 = max(float(v0), 0.0)
-    v0 = max(float(v0), 0.0)
     occupied = (np.isfinite(lo) & np.isfinite(hi)).T  # [T, M]
     seen = occupied.any(0)
     agents = np.unique(agent)
