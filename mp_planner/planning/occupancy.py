@@ -105,7 +105,9 @@ class Occupancy(ArrayRecord):
 @dataclass(frozen=True, eq=False)
 class _FrenetGrid:
     """Route arc length ``s`` and offset ``d`` [ny, nx] at grid vertices ``origin`` +
-    spacing · (ix, iy), projected onto the route's window ``points`` [P, 2] (from ``start``)."""
+    spacing · (ix, iy), projected onto the route's window ``points`` [P, 2] (from ``start``).
+    A vertex is projected when a lookup first needs it (NaN until then): the boxes of one
+    step touch a few hundred of the grid's thousands of vertices."""
 
     points: np.ndarray
     start: float
@@ -121,18 +123,31 @@ class _FrenetGrid:
         inside = (i[..., 0] >= 0) & (i[..., 0] < nx) & (i[..., 1] >= 0) & (i[..., 1] < ny)
         return f - i, np.clip(i[..., 0], 0, nx - 1), np.clip(i[..., 1], 0, ny - 1), inside
 
+    def _project(self, iy: np.ndarray, ix: np.ndarray) -> None:
+        """Projects the vertices (iy, ix) [...] not projected yet."""
+        todo = np.isnan(self.s[iy, ix])
+        if not todo.any():
+            return
+        nx = self.s.shape[1]
+        jy, jx = np.divmod(np.unique(iy[todo] * nx + ix[todo]), nx)
+        xy = np.column_stack([self.origin[0] + GRID_SPACING * jx,
+                              self.origin[1] + GRID_SPACING * jy])  # fmt: skip
+        s, d, _ = project_to_polyline(self.points, xy)
+        self.s[jy, jx], self.d[jy, jx] = s + self.start, d
+
     def nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(s, |d|) [...] of the nearest vertex to each point [..., 2]; |d| = inf off the grid."""
         _, ix, iy, inside = self._cells(xy, nearest=True)
+        self._project(iy, ix)
         return self.s[iy, ix], np.where(inside, np.abs(self.d[iy, ix]), np.inf)
 
     def arc(self, xy: np.ndarray) -> np.ndarray:
         """Route arc length s [...] of points [..., 2]: bilinear inside the grid, exact off it
         (and across the medial axis of a curve, where s jumps)."""
         t, ix, iy, ok = self._cells(xy, nearest=False)
-        s4 = np.stack(
-            [self.s[iy, ix], self.s[iy, ix + 1], self.s[iy + 1, ix], self.s[iy + 1, ix + 1]]
-        )
+        corner_y, corner_x = np.stack([iy, iy, iy + 1, iy + 1]), np.stack([ix, ix + 1, ix, ix + 1])
+        self._project(corner_y, corner_x)
+        s4 = self.s[corner_y, corner_x]
         ok &= s4.max(axis=0) - s4.min(axis=0) < 4.0 * GRID_SPACING
         tx, ty = t[..., 0], t[..., 1]
         s = (1 - tx) * (s4[0] * (1 - ty) + s4[2] * ty) + tx * (s4[1] * (1 - ty) + s4[3] * ty)
@@ -157,10 +172,8 @@ def _grid(route: Route, lo: float, hi: float) -> _FrenetGrid:
     points = points[distinct_vertex_mask(points)]
     origin = points.min(axis=0) - GRID_PAD
     nx, ny = np.ceil((points.max(axis=0) + GRID_PAD - origin) / GRID_SPACING).astype(int) + 1
-    xs, ys = origin[0] + GRID_SPACING * np.arange(nx), origin[1] + GRID_SPACING * np.arange(ny)
-    vertices = np.stack(np.meshgrid(xs, ys), axis=-1)  # [ny, nx, 2]
-    s, d, _ = project_to_polyline(points, vertices)
-    grid = _FrenetGrid(points, lo, hi, origin, s + lo, d)
+    unknown = np.full((ny, nx), np.nan)
+    grid = _FrenetGrid(points, lo, hi, origin, unknown, unknown.copy())
     _GRIDS[route] = grid
     return grid
 
