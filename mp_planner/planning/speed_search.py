@@ -371,24 +371,41 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
             seq, c = comfort[n][0][cls], cost[:, None] + comfort[n][1][cls]
         if targets is not None:
             seq, c = seq[:, targets], c[:, targets]
+        # the stage's states [N, K, n] first, then its costs in one pass a term; each term is
+        # added step by step in the order of a step-by-step loop (the same floats)
+        shape = (*c.shape, n)
+        s_from, v_from = np.empty(shape), np.empty(shape)
+        s_path, v_path = np.empty(shape), np.empty(shape)
         sj, vj = s[:, None], v[:, None]  # [N, 1], broadcast to [N, K] by the first step
-        s_path, v_path = [], []
         for j in range(n):
-            v2 = np.maximum(vj + seq[:, :, j] * dt, 0.0)
-            s2 = sj + (vj + v2) * (0.5 * dt)
-            dv = v2 - (vref if isinstance(vref, float) else vref(s2))
-            c += cfg.speed * dv * dv
-            at_lo, at_hi, last = lo_start[t + j], hi_start[t + j], sizes[t + j] - 1
-            c += w_lo[np.minimum((s2 / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
-            c -= w_hi[np.minimum((sj / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
-            if line is not None:  # stop at the line (or, past it, at once) or clear the zones
-                c += RULE * ((v2 < cfg.stop_speed) & (s2 > hold) & (s2 < zone_end))
-            if vmax is not None:
-                over = np.maximum(v2 - (vmax if isinstance(vmax, float) else vmax(s2)), 0.0)
-                c += np.where((over > 0) & (v2 > vj), HARD, cfg.overspeed * over * over)
-            s_path.append(s2)
-            v_path.append(v2)
-            sj, vj = s2, v2
+            s_from[..., j], v_from[..., j] = sj, vj
+            vj = np.maximum(vj + seq[:, :, j] * dt, 0.0)
+            sj = s_from[..., j] + (v_from[..., j] + vj) * (0.5 * dt)
+            s_path[..., j], v_path[..., j] = sj, vj
+        dv = v_path - (vref if isinstance(vref, float) else vref(s_path))
+        terms = [cfg.speed * dv * dv]
+        at_lo, at_hi, last = lo_start[t : t + n], hi_start[t : t + n], sizes[t : t + n] - 1
+        terms.append(
+            w_lo[np.minimum((s_path / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
+        )
+        terms.append(
+            w_hi[np.minimum((s_from / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
+        )
+        if line is not None:  # stop at the line (or, past it, at once) or clear the zones
+            stand = (v_path < cfg.stop_speed) & (s_path > hold) & (s_path < zone_end)
+            terms.append(RULE * stand)
+        if vmax is not None:
+            over = np.maximum(v_path - (vmax if isinstance(vmax, float) else vmax(s_path)), 0.0)
+            terms.append(
+                np.where((over > 0) & (v_path > v_from), HARD, cfg.overspeed * over * over)
+            )
+        for j in range(n):
+            c += terms[0][..., j]
+            c += terms[1][..., j]
+            c -= terms[2][..., j]
+            for term in terms[3:]:
+                c += term[..., j]
+        s2, v2 = s_path[..., -1], v_path[..., -1]
         ends = np.where(v2 > 0.0, seq[:, :, -1], acc[rest])  # a stop resets a to 0
         s_low = s2.min()
         nv = int(v2.max() / cfg.dv) + 2  # a cell of its own for standing
@@ -405,8 +422,7 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
         keep = win[first[kw] == win]
         best[key], first[kw] = np.inf, big
         cost, a_now = c[keep], ends.ravel()[keep]
-        s_path = np.stack(s_path, -1).reshape(-1, n)[keep]
-        v_path = np.stack(v_path, -1).reshape(-1, n)[keep]
+        s_path, v_path = s_path.reshape(-1, n)[keep], v_path.reshape(-1, n)[keep]
         s, v = s_path[:, -1], v_path[:, -1]
         history.append((keep // k, s_path, v_path))
         t += n
