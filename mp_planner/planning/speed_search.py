@@ -236,10 +236,9 @@ def search(
         weight = np.where(hard, HARD, cfg.risk * prob)
         zones = (z_in[zoned & hard], z_out[zoned & hard])  # a soft mode's zone: risk accepted
         args = (lo, hi, weight, zones, v0, float(a0), vref, vmax, dt, cfg, yield_arc_length)
-        s, v, cost = _dp(*args)
-        if cost >= RULE / 2:  # nothing clean found: is braking at once clean?
-            brake = _dp(*args, targets=[0])
-            s, v, cost = brake if brake[2] < cost else (s, v, cost)
+        (s, v, cost), brake = _dp(*args)
+        if cost >= RULE / 2 and brake[2] < cost:  # nothing clean found: braking at once?
+            s, v, cost = brake
         passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
         yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
         entered = seen & ~passed & ~yielded
@@ -335,12 +334,15 @@ def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.n
     return v * lag[cls] + (v**2 + give[cls] ** 2) / (2 * b)
 
 
-def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
-    """The cheapest profile (over the members ``targets`` as targets; None: all):
-    (s [T+1], v [T+1], cost)."""
+def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
+    """The cheapest profile and the one that brakes at once, each (s [T+1], v [T+1], cost).
+
+    The braking profile is one more state, the last, outside the merge: each stage it takes
+    the hardest deceleration as its target (its other candidates are not kept), so the merge
+    cannot lose it and the states it merges are those of the search without it."""
     acc = tuple(float(a) for a in cfg.accelerations)
     members, steps = np.asarray(acc), lo.shape[1]
-    k = len(acc) if targets is None else len(targets)
+    k = len(acc)
     jerk_step = cfg.max_jerk * dt + 1e-9
     res = cfg.check_resolution
     time = dt * np.arange(1, steps + 1)
@@ -369,8 +371,6 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
                 comfort[n] = ramps, _comfort(ramps, members, dt, cfg)
             cls = np.searchsorted(members, a_now)
             seq, c = comfort[n][0][cls], cost[:, None] + comfort[n][1][cls]
-        if targets is not None:
-            seq, c = seq[:, targets], c[:, targets]
         # the stage's states [N, K, n] first, then its costs in one pass a term; each term is
         # added step by step in the order of a step-by-step loop (the same floats)
         shape = (*c.shape, n)
@@ -405,21 +405,23 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
             c -= terms[2][..., j]
             for term in terms[3:]:
                 c += term[..., j]
-        s2, v2 = s_path[..., -1], v_path[..., -1]
-        ends = np.where(v2 > 0.0, seq[:, :, -1], acc[rest])  # a stop resets a to 0
+        merged = c.shape[0] - (t > 0)  # the states but the braking one (the root is both)
+        braking = merged * k if t > 0 else 0  # its candidate that brakes hardest
+        ends = np.where(v_path[..., -1] > 0.0, seq[:, :, -1], acc[rest])  # a stop resets a
+        s2, v2, c = s_path[:merged, :, -1], v_path[:merged, :, -1], c.ravel()
         s_low = s2.min()
         nv = int(v2.max() / cfg.dv) + 2  # a cell of its own for standing
         speed_cell = np.ceil(v2 / cfg.dv).astype(np.int64)
-        key = ((s2 - s_low) / cfg.ds).astype(np.int64) * nv + speed_cell
+        key = (((s2 - s_low) / cfg.ds).astype(np.int64) * nv + speed_cell).ravel()
         need = (int((s2.max() - s_low) / cfg.ds) + 1) * nv
         if need > best.size:
             best, first = np.full(need, np.inf), np.full(need, big)
-        key, c = key.ravel(), c.ravel()
-        np.minimum.at(best, key, c)
-        win = np.flatnonzero((c == best[key]) & (c < c.min() + HARD / 2))
+        c_merged = c[: key.size]
+        np.minimum.at(best, key, c_merged)
+        win = np.flatnonzero((c_merged == best[key]) & (c_merged < c_merged.min() + HARD / 2))
         kw = key[win]
         np.minimum.at(first, kw, win)
-        keep = win[first[kw] == win]
+        keep = np.append(win[first[kw] == win], braking)
         best[key], first[kw] = np.inf, big
         cost, a_now = c[keep], ends.ravel()[keep]
         s_path, v_path = s_path.reshape(-1, n)[keep], v_path.reshape(-1, n)[keep]
@@ -438,11 +440,15 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line, targets=None):
         short = (s[:, None] < end) & (stop[:, None] > room)
         cost = cost + HARD * short.sum(1)
     cost = cost - cfg.progress * s
-    i = int(np.argmin(cost))
-    total, out_s, out_v = cost[i], [], []
+    return tuple(_backtrack(history, i, v0, cost[i]) for i in (np.argmin(cost[:-1]), -1))
+
+
+def _backtrack(history: list, i: int, v0: float, total: float):
+    """(s [T+1], v [T+1], cost) of the last stage's state ``i``, from its parents."""
+    out_s, out_v, i = [], [], int(i)
     for parent, s_path, v_path in reversed(history):
         out_s.append(s_path[i])
         out_v.append(v_path[i])
         i = parent[i]
     s, v = np.concatenate([[0.0], *out_s[::-1]]), np.concatenate([[v0], *out_v[::-1]])
-    return s, v, total
+    return s, v, float(total)
