@@ -302,6 +302,13 @@ def _member_ramps(acc: tuple[float, ...], step: float, length: int) -> np.ndarra
     return np.stack([_ramps(acc, a, step, length) for a in acc])  # [K from, K to, length]
 
 
+@lru_cache(maxsize=64)
+def _member_comfort(acc: tuple[float, ...], step: float, length: int, dt: float, cfg):
+    """(ramps [K from, K to, length], their comfort cost [K, K]) from each member."""
+    ramps = _member_ramps(acc, step, length)
+    return ramps, _comfort(ramps, np.asarray(acc), dt, cfg)
+
+
 def _comfort(seq: np.ndarray, start: np.ndarray, dt: float, cfg: SearchConfig) -> np.ndarray:
     """[S, K] Σ w_a·a² + w_j·(Δa/dt)² of ramps ``seq`` [S, K, n] that start from ``start`` [S]."""
     jumps = np.diff(seq, axis=2, prepend=np.broadcast_to(start[:, None, None], (*seq.shape[:2], 1)))
@@ -359,18 +366,16 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     best, first = np.full(1 << 12, np.inf), np.full(1 << 12, big)
     s, v, cost = np.zeros(1), np.array([v0]), np.zeros(1)
     a_now = np.array([a0])  # the acceleration each state ends on
-    history, comfort, t = [], {}, 0
+    history, t = [], 0
     while t < steps:
         n = min(cfg.stage_steps, steps - t)
         if t == 0:
             seq = _ramps(acc, a0, jerk_step, n)[None]  # [1, K, n]
             c = cost[:, None] + _comfort(seq, a_now, dt, cfg)
         else:
-            if n not in comfort:
-                ramps = _member_ramps(acc, jerk_step, n)
-                comfort[n] = ramps, _comfort(ramps, members, dt, cfg)
+            ramps, comfort = _member_comfort(acc, jerk_step, n, dt, cfg)
             cls = np.searchsorted(members, a_now)
-            seq, c = comfort[n][0][cls], cost[:, None] + comfort[n][1][cls]
+            seq, c = ramps[cls], cost[:, None] + comfort[cls]
         # the stage's states [N, K, n] first, then its costs in one pass a term; each term is
         # added step by step in the order of a step-by-step loop (the same floats)
         shape = (*c.shape, n)
