@@ -12,8 +12,12 @@ s_k at step k + 1 (no tunnelling), read from cumulative per-step tables on a
 ``check_resolution`` grid rounded towards overlap. The end state must be able to stop (ramp to
 the hardest braking) short of every hard region there, which brakes as hard.
 
-Risk. A mode with π above the budget (ε · ``entered_share``) is hard: a step touching it costs
-HARD; a smaller one costs ``risk`` · π a step. That over-counts a mode touched at several steps
+Risk. A mode with π above the budget (ε · ``entered_share``) is hard: a step in its core
+[s_in, s_out] costs HARD, a step only in its margin HARD / (T + 1), so that standing within a
+car's margin at every step costs less than one step of contact (traced on the oracle at the
+intersection, 084d94c: with both at HARD, the ego standing within the margin of a car stopped
+in a gridlocked junction found driving through the car cheaper than waiting, and hit it); a
+smaller mode costs ``risk`` · π a step. That over-counts a mode touched at several steps
 and ignores that one agent's modes add up, so the chosen profile's exact per-agent risk (Σ π of
 the modes it enters) is checked: an agent over the budget gets its entered modes hard and the
 search runs again; in the last of ``rounds`` searches only its least likely soft modes that fit
@@ -232,10 +236,19 @@ def search(
     hard = prob > cfg.budget + 1e-12
     vref = _reference(reference_speed)
     vmax = None if speed_limit is None else _reference(speed_limit)
+    core_lo, core_hi = (np.asarray(x, float) for x in (occupancy.s_in, occupancy.s_out))
+    touch = HARD / (lo.shape[1] + 1)  # a step in a hard region's margin: T of them < contact
     for done in range(1, cfg.rounds + 1):
-        weight = np.where(hard, HARD, cfg.risk * prob)
+        # a hard region twice: with its margin at ``touch``, and its core [s_in, s_out] at the
+        # rest of HARD (the tables add the rows a step meets)
+        rows_lo, rows_hi = np.vstack([lo, core_lo[hard]]), np.vstack([hi, core_hi[hard]])
+        weight = np.concatenate(
+            [np.where(hard, touch, cfg.risk * prob), [HARD - touch] * hard.sum()]
+        )
+        ends_hard = np.concatenate([hard, np.zeros(hard.sum(), dtype=bool)])
         zones = (z_in[zoned & hard], z_out[zoned & hard])  # a soft mode's zone: risk accepted
-        args = (lo, hi, weight, zones, v0, float(a0), vref, vmax, dt, cfg, yield_arc_length)
+        args = (rows_lo, rows_hi, weight, ends_hard, zones, v0, float(a0), vref, vmax, dt, cfg,
+                yield_arc_length)  # fmt: skip
         (s, v, cost), brake = _dp(*args)
         if cost >= RULE / 2 and brake[2] < cost:  # nothing clean found: braking at once?
             s, v, cost = brake
@@ -341,7 +354,7 @@ def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.n
     return v * lag[cls] + (v**2 + give[cls] ** 2) / (2 * b)
 
 
-def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
+def _dp(lo, hi, weight, hard, zones, v0, a0, vref, vmax, dt, cfg, line):
     """The cheapest profile and the one that brakes at once, each (s [T+1], v [T+1], cost).
 
     The braking profile is one more state, the last, outside the merge: each stage it takes
@@ -436,7 +449,7 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     if zones[0].size:
         inside = (s[:, None] > zones[0]) & (s[:, None] < zones[1])
         cost = cost + RULE * np.sum(inside * (1.0 + zones[1] - s[:, None]), axis=1)
-    ahead = (weight >= HARD) & np.isfinite(lo[:, -1])  # hard at the end: can the ego stop?
+    ahead = hard & np.isfinite(lo[:, -1])  # hard at the end: can the ego stop?
     if ahead.any():
         end = lo[ahead, -1]
         run = np.diff(lo[ahead, -2:], axis=1)[:, 0] / dt if steps > 1 else np.zeros(end.size)
