@@ -75,8 +75,6 @@ HEADING_ALLOWANCE = 0.02  # [rad] added to every step's heading spread but the c
 # stop's travel up to the fastest last speed the ego can reach, not the tangent: a branch
 # whose nominal stands (its stop travels nowhere, the tangent is flat) may still plan to go
 TERMINAL_SPEED_FLOOR = 5.0
-RELIEF_TOLERANCE = 0.01  # [m] a relieved row lies this far behind the braking nominal: the
-# linearized QP follows the route's braking profile only to within centimetres
 
 
 @dataclass(frozen=True)
@@ -149,18 +147,6 @@ class MpcConfig:
             ``yield_clearance`` metres short of the line, as long as it can still stop there
             at ``brake_deceleration``. Entering on a soft plan left the ego standing inside the
             junction, in the lane of crossing traffic that does not yield to it.
-        passive_relief: no collision row asks more than braking does: a row (at a step, not
-            a terminal one) that the quickest stop the QP can plan — from where the ego
-            stands, along the route, within the acceleration range and the jerk bound —
-            violates is moved back to that stop's side of it (in both tiers), so that
-            braking never needs slack and slack is paid only for going further towards an
-            agent than braking would (counted: ``PlanTelemetry.relieved_rows``). Otherwise a
-            narrow tube that grazes even the stopped ego makes every plan soft, and a soft
-            plan that keeps its speed costs little more than one that stops (measured in
-            docs/experiments/passive_relief.md).
-        relief_min_speed: the relief applies only while the ego moves at least this fast,
-            m/s: from a standstill the quickest stop is standing where the ego is, and
-            relieving it makes waiting free wherever the ego stands.
         weights: cost weights and slack penalties.
         solver: ``"OSQP"`` (warm-started in place) or ``"PIQP"``.
         solver_settings: passed to the solver.
@@ -230,8 +216,6 @@ class MpcConfig:
     plan_heading: bool = False
     yield_gate: bool = False
     yield_clearance: float = 1.0
-    passive_relief: bool = False
-    relief_min_speed: float = 0.0
     weights: TreeWeights = field(default_factory=TreeWeights)
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
@@ -325,7 +309,6 @@ _NUMBERS = {
             "base_margin",
             "follower_distance",
             "yield_clearance",
-            "relief_min_speed",
         ),
         NON_NEGATIVE,
     ),
@@ -334,7 +317,6 @@ _NUMBERS = {
 """MpcConfig's real-valued settings: (what is allowed, the test)."""
 _NEEDS = {
     "yield_clearance": ("yield_gate", True),
-    "relief_min_speed": ("passive_relief", True),
     "charge_fraction": ("nested_scenarios", False),
     "search_steps": ("decide", True),
 }
@@ -384,8 +366,6 @@ class PlanTelemetry:
         rows: active collision rows in the QP; overflow: rows beyond ``max_rows`` a node.
         terminal_rows: of the active rows, those of the terminal condition (the stop beyond
             the horizon, ``MpcConfig.terminal_steps``).
-        relieved_rows: of the active rows, those moved back to the braking nominal
-            (``MpcConfig.passive_relief``).
         critical: [B] track id of each branch's critical agent (−1 none).
         risk_bound: largest per-agent bound Σ_k π_k ε_k + c_j (≤ ε).
         solver_status: the QP solver's status word.
@@ -397,7 +377,6 @@ class PlanTelemetry:
     conflicting_modes: int = 0
     rows: int = 0
     terminal_rows: int = 0
-    relieved_rows: int = 0
     overflow: int = 0
     critical: tuple[int, ...] = ()
     risk_bound: float = 0.0
@@ -458,11 +437,7 @@ class _Nominals:
     previous plan's heading was from the nominal one, |Δψ| [B, N + 1] radians (0 without one),
     and the terminal stops: [B, E, 4] states of braking at ``brake_deceleration`` along the
     route from each branch's last nominal state (``stop``) and from the fastest last speed
-    the ego can reach (``stop_high``; the secant's end), E = ``terminal_steps``; and the
-    quickest stop the QP can plan (``relief_xy`` [N + 1, 2]: from the current speed and the
-    last applied acceleration, within the acceleration range and the jerk bound, integrated
-    as the model does, along the route from where the ego stands: displacements from it;
-    None where the relief is off or the ego slower than ``relief_min_speed``)."""
+    the ego can reach (``stop_high``; the secant's end), E = ``terminal_steps``."""
 
     states: np.ndarray
     controls: np.ndarray
@@ -471,7 +446,6 @@ class _Nominals:
     heading_spread: np.ndarray
     stop: np.ndarray
     stop_high: np.ndarray
-    relief_xy: np.ndarray | None
 
 
 @dataclass(frozen=True)
@@ -597,28 +571,7 @@ class MpcPlanner:
                 states[:, 1:, 2] = planned[:, 1:]
             spread = np.abs(wrap_angle(planned - states[..., 2]))
             spread[:, 0] = 0.0  # the current heading is exact
-        relief = None  # only the relief reads it: no work on the default path
-        if cfg.passive_relief and v0 >= cfg.relief_min_speed:
-            ends, _ = interpolate_polyline(
-                route.points, s0 + self._quickest_stop(v0, float(self.u_applied[0]))
-            )
-            relief = ends - ends[0]
-        return _Nominals(states, controls, s, brake_xy - x0[:2], spread, stop, stop_high, relief)
-
-    def _quickest_stop(self, v0: float, a_prev: float) -> np.ndarray:
-        """[N + 1] distance travelled by the quickest stop the QP can plan from speed ``v0``
-        [m/s] after acceleration ``a_prev`` [m/s²]: each step's acceleration as low as the
-        range, the jerk bound and v ≥ 0 allow, travelled as the model integrates a held
-        input (``substeps`` Euler steps: v·dt + a·dt²·(m − 1)/(2m) per step of m substeps)."""
-        cfg, model = self.config, self.model
-        dt, m = model.dt, model.substeps
-        a_min = cfg.acceleration_range[0]
-        travel, v, a = np.zeros(cfg.horizon + 1), v0, a_prev
-        for k in range(cfg.horizon):
-            a = max(a - cfg.max_jerk * dt, a_min, -v / dt)
-            travel[k + 1] = travel[k] + v * dt + a * dt * dt * (m - 1) / (2 * m)
-            v = max(v + a * dt, 0.0)
-        return travel
+        return _Nominals(states, controls, s, brake_xy - x0[:2], spread, stop, stop_high)
 
     def _secant_speed(self, v0: float, states: np.ndarray) -> np.ndarray:
         """[B] the speed the terminal secant runs to: the fastest last speed (the nominal's
@@ -730,8 +683,8 @@ class MpcPlanner:
         in_lane_ahead: np.ndarray,
     ):
         """Rows per node [V, R] (normals, bounds, the bounds without tightening, speed
-        coefficients), the counts (dropped, active, active terminal), how many active rows
-        were relieved (``passive_relief``) and the record of the non-terminal ones.
+        coefficients), the counts (dropped, active, active terminal) and the record of the
+        non-terminal ones.
 
         Only the (node, agent, mode, step) tuples that constrain a node are built: every node
         against its modes at its own step, and each branch's last node also against them at
@@ -771,7 +724,6 @@ class MpcPlanner:
                 np.full((v_count, r_count), -np.inf),
                 np.zeros((v_count, r_count)),
                 (0, 0, 0),
-                0,
                 detail,
             )
         c = agents.means[agent, mode, t]  # [P, 2]
@@ -800,17 +752,10 @@ class MpcPlanner:
         agent_vel = agents.velocity[agent, mode, t]
         risk = np.minimum(tree.risks[agent, mode], 0.5)
 
-        def margin_and_tightening(normal, pick=slice(None)):
-            margin = cfg.base_margin + substep_margin(
-                normal, ego_vel[pick], agent_vel[pick], self.model.h
-            )
-            if cfg.interval_rows:
-                margin = margin + interval_margin(
-                    normal, ego_vel[pick], agent_vel[pick], self.model.dt
-                )
-            return margin, tightening(risk[pick], normal, agents.cov[agent, mode, t][pick])
-
-        margin, tight = margin_and_tightening(normal)
+        margin = cfg.base_margin + substep_margin(normal, ego_vel, agent_vel, self.model.h)
+        if cfg.interval_rows:
+            margin = margin + interval_margin(normal, ego_vel, agent_vel, self.model.dt)
+        tight = tightening(risk, normal, agents.cov[agent, mode, t])
         # A terminal row asks that braking not drive the ego into the agent: it is kept only
         # where travelling further cuts into it (nᵀ direction < 0). Where it does not, the
         # agent would run into the stopping ego from behind or its side, which no stop can
@@ -833,30 +778,6 @@ class MpcPlanner:
         offset = np.where(use_secant, 0.0, np.einsum("pi,pi->p", normal, shift) - gain * v_nom)
         bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight - offset
         floor = bound - tight
-        relieved = np.zeros(len(node), dtype=bool)
-        if nominals.relief_xy is not None:
-            # where the quickest stop violates a row, the row is built again about the stop
-            # (its separating line from there: at the nominal's it may be one that going on
-            # satisfies), then capped at the stop's side of that line; where the stop itself
-            # overlaps the agent no line separates them, and the row becomes "no further
-            # along the ego's heading than the stop"
-            stop = nominals.relief_xy[np.minimum(t + 1, n)]
-            relieved = ~terminal & (np.einsum("pi,pi->p", normal, stop) < bound)
-            if relieved.any():
-                r = np.flatnonzero(relieved)
-                n_s, reach_s, gap_s = separating_rows(
-                    stop[r], psi_e[r], ego_half, c[r], psi_o[r], half[r], spread[r]
-                )
-                back = gap_s < 0.0
-                n_s[back] = -np.column_stack([np.cos(psi_e[r][back]), np.sin(psi_e[r][back])])
-                margin_s, tight_s = margin_and_tightening(n_s, r)
-                bound_s = np.einsum("pi,pi->p", n_s, c[r]) + reach_s + margin_s
-                at_stop = np.einsum("pi,pi->p", n_s, stop[r]) - RELIEF_TOLERANCE
-                bound_s[back] = np.inf  # capped at the stop below
-                normal[r], margin[r] = n_s, margin_s
-                bound[r] = np.minimum(bound_s + tight_s, at_stop)
-                floor[r] = np.minimum(bound_s, at_stop)
-                relieved[r] = at_stop < bound_s + tight_s
         slack_nom = np.einsum("pi,pi->p", normal, p_nom - shift) + gain * v_nom - bound
         # the R most binding pairs of each node: sort by (node, slack), rank within the node
         order = np.lexsort((slack_nom, node))
@@ -883,7 +804,7 @@ class MpcPlanner:
             "margin": margin[record],
         }
         counts = (int(candidate.sum() - len(keep)), len(keep), int(terminal[keep].sum()))
-        return normals, bounds, floors, speeds, counts, int(relieved[keep].sum()), detail
+        return normals, bounds, floors, speeds, counts, detail
 
     def _with_terminal(self, mask, agents: _Agents, nominals: _Nominals, node_state, pairs):
         """``pairs`` (node, agent, mode, step, ego position, heading, speed, shift, tangent,
@@ -1316,7 +1237,7 @@ class MpcPlanner:
             cfg.nested_scenarios,
             cfg.early_drops & (speed_o[:, :, 0].min(axis=1) < cfg.standing_speed),
         )
-        normals, bounds, floors, speeds, counts, relieved, detail = self._rows(
+        normals, bounds, floors, speeds, counts, detail = self._rows(
             agents, tree, node_state, node_spread, nominals, ego_half, in_lane_ahead
         )
         overflow, active, terminal = counts
@@ -1328,7 +1249,6 @@ class MpcPlanner:
             conflicting_modes=int(geometry.conflict.sum()),
             rows=active,
             terminal_rows=terminal,
-            relieved_rows=relieved,
             overflow=overflow,
             critical=crit,
             risk_bound=float(tree.bound(probs).max()),

@@ -405,54 +405,6 @@ def test_a_car_coming_up_in_the_next_lane_is_a_follower_only_without_followers_i
     assert beside == (1 if in_line else 0)
 
 
-def test_with_passive_relief_braking_needs_no_slack_and_is_still_what_the_ego_does():
-    """At 15 m/s the quickest stop the QP can plan (jerk-limited from a = 0) travels 29.2 m;
-    a car stands with its rear 0.1 m beyond where that stop puts the ego's front, inside the
-    rows' margin. By default every plan is soft; with the relief the rows sit at the quickest
-    stop, which then needs no slack and is what every branch does."""
-    planner = MpcPlanner(MpcConfig(passive_relief=True))
-    travel = planner._quickest_stop(15.0, 0.0)
-    car = travel[-1] + 2.5 + 2.5 + 0.1
-    scene, prediction = _scene(speed=15.0), _static_agent(car)
-    default = MpcPlanner().plan(scene, prediction)
-    assert default.variant == "soft" and default.slack_used > 0.0
-    plan = planner.plan(scene, prediction)
-    assert plan.telemetry.relieved_rows > 0
-    assert plan.slack_used < 1e-3 and plan.variant == "plan"
-    step = planner.config.max_jerk * planner.model.dt
-    np.testing.assert_allclose(plan.controls[0, 0], -step, atol=1e-3)  # brakes from the start
-    assert (plan.branch_states[:, :, 0] - plan.states[0, 0] <= travel + 0.02).all()
-    assert _min_gap(plan, (car, 0.0)) > 0.0
-    # below relief_min_speed the rows are the default's
-    slow = MpcPlanner(MpcConfig(passive_relief=True, relief_min_speed=16.0))
-    held = slow.plan(scene, prediction)
-    assert held.telemetry.relieved_rows == 0 and held.slack_used == default.slack_used
-
-
-def test_passive_relief_leaves_rows_that_braking_meets_as_they_are():
-    scene, prediction = _scene(), _static_agent(40.0)
-    plain = MpcPlanner().plan(scene, prediction)
-    relieved = MpcPlanner(MpcConfig(passive_relief=True)).plan(scene, prediction)
-    assert relieved.telemetry.relieved_rows == 0 and plain.rows is not None
-    np.testing.assert_allclose(relieved.branch_states, plain.branch_states, atol=1e-9)
-    np.testing.assert_allclose(relieved.rows.bound, plain.rows.bound, atol=1e-12)
-
-
-def test_the_quickest_stop_is_what_the_model_integrates():
-    """Held inputs as the QP's model steps them: the jerk-limited stop from 10 m/s after
-    +2 m/s², integrated by the bicycle model on a straight road, travels the distances
-    ``_quickest_stop`` gives."""
-    planner = MpcPlanner()
-    travel = planner._quickest_stop(10.0, 2.0)
-    model, cfg = planner.model, planner.config
-    x, a = np.array([0.0, 0.0, 0.0, 10.0]), 2.0
-    for k in range(cfg.horizon):
-        a = max(a - cfg.max_jerk * model.dt, cfg.acceleration_range[0], -x[3] / model.dt)
-        x = model.step(x, np.array([a, 0.0]))
-        assert x[0] == pytest.approx(travel[k + 1], abs=1e-9)
-    assert x[3] == pytest.approx(0.0, abs=1e-9)
-
-
 def _beside_the_lane(jitter: float, seed: int = 0):
     """The ego on a straight route and a car standing 3.6 m to its left, 12 m ahead, whose
     predicted mean jitters by ``jitter`` metres a step in random directions (a network's

@@ -17,7 +17,7 @@ from mp_planner.planning.tree_qp import TreeWeights
 def test_defaults_and_the_single_ablation_are_valid():
     MpcConfig()
     MpcConfig(**SINGLE)
-    MpcConfig(yield_gate=True, yield_clearance=2.0, passive_relief=True, relief_min_speed=2.0)
+    MpcConfig(yield_gate=True, yield_clearance=2.0)
     MpcConfig(nested_scenarios=True, epsilon=0.003)  # no charge: half of 0.003 is enough
 
 
@@ -43,7 +43,6 @@ def test_defaults_and_the_single_ablation_are_valid():
         ({"solver": "osqp"}, "solver must be one of OSQP, PIQP, got 'osqp'"),
         ({"weights": TreeWeights(slack=-1.0)}, "weights.slack must be a finite number >= 0"),
         ({"yield_clearance": 2.0}, "yield_clearance=2.0 needs yield_gate=true"),
-        ({"relief_min_speed": 2.0}, "relief_min_speed=2.0 needs passive_relief=true"),
         (
             {"charge_fraction": 0.3, "nested_scenarios": True},
             "charge_fraction=0.3 needs nested_scenarios=false",
