@@ -12,11 +12,8 @@ Each policy step, the planner
    into separating-line rows between oriented boxes (:mod:`.footprint`), tightened by
    Φ⁻¹(1 − ε_k)·√(nᵀΣn) (:mod:`.chance`);
 3. solves the whole tree as one always-feasible QP (:mod:`.tree_qp`: exact L1 penalty on the
-   collision and lane slack; with ``overlap_tier`` a costlier one on the same rows untightened,
-   so that the mean footprints stay apart when no tightened plan exists), its matrices updated
-   in place; only a failed solve falls back to emergency braking along the route;
-4. with ``yield_gate``, before a yield line, enters only on a plan without slack: otherwise it
-   solves once more with the ego held short of the line.
+   collision and lane slack), its matrices updated in place; only a failed solve falls back
+   to emergency braking along the route.
 
 ``branches = 1`` is the single-trajectory ablation: one trajectory that satisfies every kept
 mode of every agent over the whole horizon. The problem lives in an ego-centred frame (the
@@ -129,9 +126,6 @@ class MpcConfig:
             line (lateral offset ≤ the two half widths): a car coming up in the next lane
             is one the ego can avoid by not cutting in (on the roundabout the oracle exited
             across the outer lane into a car it had left out as a follower).
-        overlap_tier: give the QP the overlap tier (:mod:`.tree_qp`): the same rows
-            untightened with a costlier slack of their own, so that where no tightened plan
-            exists the mean footprints still stay apart.
         robust_heading: build each collision row for every ego heading between the nominal
             one (the route's tangent) and the previous plan's, ± ``HEADING_ALLOWANCE``
             (:func:`~.footprint.support_over`), not for the nominal heading alone: an ego that
@@ -141,12 +135,6 @@ class MpcConfig:
             collision rows are built at) on the previous plan's, shifted by the step taken,
             instead of the route's tangent: with it the rows need no heading spread beyond
             ``HEADING_ALLOWANCE`` where the ego turns less sharply than its route.
-        yield_gate: before the route's yield line, enter only on a plan that needs no slack
-            on any branch: a plan whose likeliest path would cross the line while some node
-            needs slack is solved again with a row (in both tiers) that holds the ego's front
-            ``yield_clearance`` metres short of the line, as long as it can still stop there
-            at ``brake_deceleration``. Entering on a soft plan left the ego standing inside the
-            junction, in the lane of crossing traffic that does not yield to it.
         weights: cost weights and slack penalties.
         solver: ``"OSQP"`` (warm-started in place) or ``"PIQP"``.
         solver_settings: passed to the solver.
@@ -211,11 +199,8 @@ class MpcConfig:
     interval_rows: bool = False
     follower_distance: float = 3.0
     followers_in_line: bool = False
-    overlap_tier: bool = False
     robust_heading: bool = False
     plan_heading: bool = False
-    yield_gate: bool = False
-    yield_clearance: float = 1.0
     weights: TreeWeights = field(default_factory=TreeWeights)
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
@@ -308,7 +293,6 @@ _NUMBERS = {
             "lateral_limit",
             "base_margin",
             "follower_distance",
-            "yield_clearance",
         ),
         NON_NEGATIVE,
     ),
@@ -316,7 +300,6 @@ _NUMBERS = {
 }
 """MpcConfig's real-valued settings: (what is allowed, the test)."""
 _NEEDS = {
-    "yield_clearance": ("yield_gate", True),
     "charge_fraction": ("nested_scenarios", False),
     "search_steps": ("decide", True),
 }
@@ -489,7 +472,6 @@ class MpcPlanner:
             TreeLimits(cfg.acceleration_range, cfg.max_jerk, cfg.max_steering_rate, self.model.dt),
             cfg.solver,
             cfg.solver_settings,
-            cfg.overlap_tier,
             speed_rows=cfg.terminal_steps > 0,
             compact=cfg.compact_rows,
         )
@@ -682,9 +664,8 @@ class MpcPlanner:
         ego_half: tuple[float, float],
         in_lane_ahead: np.ndarray,
     ):
-        """Rows per node [V, R] (normals, bounds, the bounds without tightening, speed
-        coefficients), the counts (dropped, active, active terminal) and the record of the
-        non-terminal ones.
+        """Rows per node [V, R] (normals, bounds, speed coefficients), the counts (dropped,
+        active, active terminal) and the record of the non-terminal ones.
 
         Only the (node, agent, mode, step) tuples that constrain a node are built: every node
         against its modes at its own step, and each branch's last node also against them at
@@ -720,7 +701,6 @@ class MpcPlanner:
             }
             return (
                 np.zeros((v_count, r_count, 2)),
-                np.full((v_count, r_count), -np.inf),
                 np.full((v_count, r_count), -np.inf),
                 np.zeros((v_count, r_count)),
                 (0, 0, 0),
@@ -777,7 +757,6 @@ class MpcPlanner:
         )
         offset = np.where(use_secant, 0.0, np.einsum("pi,pi->p", normal, shift) - gain * v_nom)
         bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight - offset
-        floor = bound - tight
         slack_nom = np.einsum("pi,pi->p", normal, p_nom - shift) + gain * v_nom - bound
         # the R most binding pairs of each node: sort by (node, slack), rank within the node
         order = np.lexsort((slack_nom, node))
@@ -789,12 +768,10 @@ class MpcPlanner:
         slot = rank[rank < r_count]
         normals = np.zeros((v_count, r_count, 2))
         bounds = np.full((v_count, r_count), -np.inf)
-        floors = np.full((v_count, r_count), -np.inf)
         speeds = np.zeros((v_count, r_count))
         speeds[node[keep], slot] = gain[keep]
         normals[node[keep], slot] = normal[keep]
         bounds[node[keep], slot] = bound[keep]
-        floors[node[keep], slot] = floor[keep]
         record = keep[~terminal[keep]]  # the terminal rows are no chance constraint at a step
         detail = {
             "node": node[record],
@@ -804,7 +781,7 @@ class MpcPlanner:
             "margin": margin[record],
         }
         counts = (int(candidate.sum() - len(keep)), len(keep), int(terminal[keep].sum()))
-        return normals, bounds, floors, speeds, counts, detail
+        return normals, bounds, speeds, counts, detail
 
     def _with_terminal(self, mask, agents: _Agents, nominals: _Nominals, node_state, pairs):
         """``pairs`` (node, agent, mode, step, ego position, heading, speed, shift, tangent,
@@ -963,9 +940,9 @@ class MpcPlanner:
         tree = None
         if decided is not None:
             normals, bounds, telemetry = self._decided_rows(route, x0, s0, node_state)
-            floors, speeds = bounds.copy(), np.zeros((v_count, r_count))
+            speeds = np.zeros((v_count, r_count))
         elif agents is not None:
-            tree, normals, bounds, floors, speeds, telemetry, detail = self._collision(
+            tree, normals, bounds, speeds, telemetry, detail = self._collision(
                 agents,
                 route,
                 x0,
@@ -982,7 +959,6 @@ class MpcPlanner:
         else:
             normals = np.zeros((v_count, r_count, 2))
             bounds = np.full((v_count, r_count), -np.inf)
-            floors = bounds.copy()
             speeds = np.zeros((v_count, r_count))
         weights = tree.weight if tree is not None else self._default_weights()
         node_weight = np.zeros(v_count)
@@ -1011,7 +987,6 @@ class MpcPlanner:
             steering_limit=steering_limit,
             row_normals=normals,
             row_bounds=bounds,
-            row_floors=floors,
             # the last control, inside this step's steering bound (an emergency brake or a
             # faster nominal can leave it outside, and the rate bound would then be infeasible)
             u_prev=np.array([self.u_applied[0], np.clip(self.u_applied[1], -lim0, lim0)]),
@@ -1020,23 +995,6 @@ class MpcPlanner:
             row_speed=speeds if cfg.terminal_steps > 0 else None,
         )
         solution = self.qp.solve(data)
-        hold = self._hold_row(route, x0, s0, ego_half)
-        if hold is not None and solution.status.startswith("solved"):
-            best = int(np.argmax(weights))
-            on_path = np.union1d(self._paths[best], np.arange(self.shape.commit))
-            crosses = float(node_s[on_path].max()) > hold[2]
-            slack = _slack(solution, np.arange(v_count))
-            if crosses and slack > SLACK_TOLERANCE:
-                normals, bounds, floors = normals.copy(), bounds.copy(), floors.copy()
-                # in both tiers: the overlap tier's own slack keeps the line from being
-                # crossed for free where the node's collision slack is spent already
-                normals[:, -1], bounds[:, -1], floors[:, -1] = hold[0], hold[1], hold[1]
-                data = replace(data, row_normals=normals, row_bounds=bounds, row_floors=floors)
-                if data.row_speed is not None:
-                    speeds = data.row_speed.copy()
-                    speeds[:, -1] = 0.0
-                    data = replace(data, row_speed=speeds)
-                solution = self.qp.solve(data)
         self.last_data = data  # the QP of this step, for benchmarks and reference checks
         telemetry = _with_status(telemetry, solution.status)
         if not solution.status.startswith("solved") or not self._plausible(data, solution):
@@ -1170,21 +1128,6 @@ class MpcPlanner:
         )
         return rows.normals, rows.bounds, telemetry
 
-    def _hold_row(self, route: Route, x0: np.ndarray, s0: float, ego_half) -> tuple | None:
-        """The row that keeps the ego's centre behind the hold point before the yield line,
-        ``(normal [2], bound, s_hold)`` in the ego-centred frame; None when there is no line
-        ahead or the ego can no longer stop before it."""
-        cfg = self.config
-        if not cfg.yield_gate or route.yield_arc_length is None:
-            return None
-        s_hold = float(route.yield_arc_length) - ego_half[0] - cfg.yield_clearance
-        v = max(float(x0[3]), 0.0)
-        if s_hold - s0 < v * v / (2.0 * cfg.brake_deceleration) - 0.5:
-            return None  # past the point of no return (or the line): go on
-        xy, heading = interpolate_polyline(route.points, np.array([s_hold]))
-        tangent = np.array([np.cos(heading[0]), np.sin(heading[0])])
-        return -tangent, float(-tangent @ (xy[0] - x0[:2])), s_hold
-
     def _default_weights(self) -> np.ndarray:
         w = np.full(self.config.branches, UNUSED_WEIGHT)
         w[0] = 1.0
@@ -1237,7 +1180,7 @@ class MpcPlanner:
             cfg.nested_scenarios,
             cfg.early_drops & (speed_o[:, :, 0].min(axis=1) < cfg.standing_speed),
         )
-        normals, bounds, floors, speeds, counts, detail = self._rows(
+        normals, bounds, speeds, counts, detail = self._rows(
             agents, tree, node_state, node_spread, nominals, ego_half, in_lane_ahead
         )
         overflow, active, terminal = counts
@@ -1253,7 +1196,7 @@ class MpcPlanner:
             critical=crit,
             risk_bound=float(tree.bound(probs).max()),
         )
-        return tree, normals, bounds, floors, speeds, telemetry, detail
+        return tree, normals, bounds, speeds, telemetry, detail
 
     def _plausible(self, data: TreeData, solution) -> bool:
         """Finite, bounded (|x| <= 1e4 in the ego-centred frame) and dynamically consistent."""
@@ -1299,6 +1242,5 @@ def _with_status(telemetry: PlanTelemetry, status: str) -> PlanTelemetry:
 
 
 def _slack(solution, nodes: np.ndarray) -> float:
-    """Collision and lane slack summed over ``nodes``, metres (the overlap slack of a node is
-    never more than its collision slack: the same rows, less tightened)."""
+    """Collision and lane slack summed over ``nodes``, metres."""
     return float(solution.slack[nodes].sum() + solution.lateral_slack[nodes].sum())

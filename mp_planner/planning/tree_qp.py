@@ -8,15 +8,14 @@ the control that leads *into* node v has the same index v (edge v), so V = C + B
 nodes and as many edges. With B = 1 the tree is one trajectory (the single-trajectory
 ablation).
 
-Variables z = [X (V × 4: x, y, ψ, v), U (V × 2: a, δ), s_col (V), s_lat (V), s_ovl (V)];
+Variables z = [X (V × 4: x, y, ψ, v), U (V × 2: a, δ), s_col (V), s_lat (V)];
 the current state x₀ is data. Cost ½ zᵀPz + qᵀz; constraints
 
     dynamics   X_v − A_v X_parent(v) − B_v U_v = c_v                (x₀ folded into c)
     collision  n_vrᵀ (x, y)_v + m_vr v_v + s_col,v ≥ b_vr,   r = 1..R   (R fixed rows a node)
-    overlap    n_vrᵀ (x, y)_v + m_vr v_v + s_ovl,v ≥ f_vr           (the same rows untightened)
     lane       |n_vᵀ(x, y)_v − o_v| ≤ L + s_lat,v
     rates      a_v − a_parent ≥ −j dt,  |δ_v − δ_parent| ≤ δ̇ dt       (u_prev at the root)
-    bounds     a ∈ [a_min, a_max],  |δ_v| ≤ δ_max,v,  v ≥ 0,  s_col, s_ovl ≥ 0,  0 ≤ s_lat ≤ cap
+    bounds     a ∈ [a_min, a_max],  |δ_v| ≤ δ_max,v,  v ≥ 0,  s_col ≥ 0,  0 ≤ s_lat ≤ cap
 
 The speed coefficient m (``speed_rows=True``; else m = 0 and the pattern has no such entries)
 lets a row depend on the node's speed: a terminal row asks that the ego, braking from node v,
@@ -30,13 +29,6 @@ Slack enters linearly: an exact L1 penalty, so the QP is always feasible and, on
 exceeds the constraints' multipliers, its solution is the hard problem's whenever that one
 is feasible. One slack per node (not per row) keeps the problem small; it bounds the worst
 row of the node (an L∞ penalty over the node's rows, exact for the same reason).
-
-Two tiers (``overlap=True``). The collision rows b carry the chance-constraint tightening;
-the overlap rows f are the same separating lines at the mean footprints (margins, no
-tightening) with their own, costlier slack. When wide covariances make every tightened plan
-infeasible, the solution then still keeps the boxes apart at the mean before it trades metres
-of tightening for progress: with one tier a metre of tightening and a metre of overlap cost
-the same, and the ego drove into a car ahead whose tube covered the whole road.
 
 The pattern (which entries of P and of the constraint matrix may be non-zero) never changes:
 inactive collision rows keep their entries with value 0 and bound −∞. Each step fills one
@@ -201,8 +193,6 @@ class TreeData:
         heading_ref, speed_ref: [V] rad, m/s.
         steering_limit: [V] |δ| bound of edge v, rad.
         row_normals: [V, R, 2]; row_bounds: [V, R] (−inf: inactive).
-        row_floors: [V, R] the same rows without tightening (−inf: inactive; None: no overlap
-            tier).
         row_speed: [V, R] each row's coefficient m of the node's speed, metres per m/s (None:
             0; needs a QP built with ``speed_rows``).
         u_prev: [2] control applied last step.
@@ -225,7 +215,6 @@ class TreeData:
     u_prev: np.ndarray
     lateral_limit: float
     lateral_cap: float
-    row_floors: np.ndarray | None = None
     row_speed: np.ndarray | None = None
 
 
@@ -242,7 +231,6 @@ class TreeWeights:
     steering_rate: float = 5.0
     slack: float = 300.0  # [1/m] per node, on its worst collision row
     lateral_slack: float = 1000.0  # [1/m] leaving the lane costs more than a collision row
-    overlap_slack: float = 3000.0  # [1/m] per node, on its worst untightened row: boxes overlap
 
 
 @dataclass(frozen=True)
@@ -257,14 +245,13 @@ class TreeLimits:
 
 @dataclass
 class TreeSolution:
-    """states [V, 4], controls [V, 2], collision, lane and overlap slack [V] (metres); status;
-    solve seconds."""
+    """states [V, 4], controls [V, 2], collision and lane slack [V] (metres); status; solve
+    seconds."""
 
     states: np.ndarray
     controls: np.ndarray
     slack: np.ndarray
     lateral_slack: np.ndarray
-    overlap_slack: np.ndarray
     status: str
     seconds: float
     cost: float
@@ -279,8 +266,6 @@ class TreeQp:
         solver: one of :data:`SOLVERS`.
         settings: solver settings (OSQP: eps_abs, eps_rel, max_iter, ...; PIQP: over
             :data:`PIQP_DEFAULTS`, ``kkt_solver`` by name).
-        overlap: build the overlap tier (its rows and slack); without it ``row_floors`` is
-            ignored and the QP is the one-tier problem.
         speed_rows: give every collision row an entry for its node's speed (``row_speed``);
             without it a ``row_speed`` is refused.
         compact: solve each step on the smallest copy of this QP whose rows a node hold the
@@ -294,7 +279,6 @@ class TreeQp:
         limits: TreeLimits,
         solver: str = "PIQP",
         settings: dict | None = None,
-        overlap: bool = False,
         speed_rows: bool = False,
         compact: bool = False,
     ) -> None:
@@ -304,19 +288,16 @@ class TreeQp:
         self.settings = dict(settings or {})
         # resolved once (an unknown kkt_solver is refused here, before any solve)
         self._piqp_settings = piqp_settings(self.settings) if solver == "PIQP" else None
-        self.overlap = overlap
         self.speed_rows = speed_rows
         self.compact = compact
         self._smaller: dict[int, TreeQp] = {}  # rows a node -> the copy solved on (compact)
         v, r = shape.nodes, shape.rows
-        self.tiers = 2 if overlap else 1
         self.parent = shape.parents()
-        self.n_var = (8 + overlap) * v
+        self.n_var = 8 * v
         self.ix = np.arange(4 * v).reshape(v, 4)  # state variables of node v
         self.iu = 4 * v + np.arange(2 * v).reshape(v, 2)  # control of edge v
         self.isc = 6 * v + np.arange(v)  # collision slack of node v
         self.isl = 7 * v + np.arange(v)  # lane slack of node v
-        self.iso = 8 * v + np.arange(v if overlap else 0)  # overlap slack of node v
         self._build_cost_pattern()
         self._build_constraint_pattern(v, r)
         self.reset()
@@ -379,13 +360,12 @@ class TreeQp:
         # inequalities
         rows, cols = [], []
         col_rows = np.arange(v * r).reshape(v, r)
-        for offset, slack in ((0, self.isc), (v * r, self.iso))[: self.tiers]:  # then overlap
-            rows += [offset + col_rows.ravel()] * 3
-            cols += [np.repeat(ix[:, 0], r), np.repeat(ix[:, 1], r), np.repeat(slack, r)]
-            if self.speed_rows:
-                rows.append(offset + col_rows.ravel())
-                cols.append(np.repeat(ix[:, 3], r))
-        base = self.tiers * v * r
+        rows += [col_rows.ravel()] * 3
+        cols += [np.repeat(ix[:, 0], r), np.repeat(ix[:, 1], r), np.repeat(self.isc, r)]
+        if self.speed_rows:
+            rows.append(col_rows.ravel())
+            cols.append(np.repeat(ix[:, 3], r))
+        base = v * r
         lane_hi = base + np.arange(v)  # nᵀp − s_lat ≤ o + L
         lane_lo = base + v + np.arange(v)  # nᵀp + s_lat ≥ o − L
         rows += [lane_hi, lane_hi, lane_hi, lane_lo, lane_lo, lane_lo]
@@ -433,7 +413,6 @@ class TreeQp:
         # junction on the likely branch and stood in the way when the unlikely one happened)
         q[self.isc] = w.slack
         q[self.isl] = w.lateral_slack
-        q[self.iso] = w.overlap_slack
         return np.concatenate(vals), q
 
     def _constraints(self, d: TreeData):
@@ -459,15 +438,13 @@ class TreeQp:
         if self.speed_rows:
             speed = d.row_speed if d.row_speed is not None else np.zeros((v, r))
             row_vals.append(speed.reshape(v * r))
-        ineq_vals = row_vals * self.tiers
-        floors = d.row_floors if d.row_floors is not None else np.full((v, r), -INF)
-        tiers = [d.row_bounds, floors][: self.tiers]
+        ineq_vals = row_vals
         ineq_vals += [ln[:, 0], ln[:, 1], -np.ones(v), ln[:, 0], ln[:, 1], np.ones(v)]
         for _ in (0, 1):
             ineq_vals += [np.ones(v), -np.ones(int(has.sum()))]
         lower = np.concatenate(
             [
-                *[np.maximum(b.reshape(v * r), INACTIVE_BOUND) for b in tiers],
+                np.maximum(d.row_bounds.reshape(v * r), INACTIVE_BOUND),
                 np.full(v, -INF),
                 d.lane_offset - d.lateral_limit,
                 self._rate_bound(-jerk, d.u_prev[0], root),
@@ -476,7 +453,7 @@ class TreeQp:
         )
         upper = np.concatenate(
             [
-                np.full(self.tiers * v * r, INF),
+                np.full(v * r, INF),
                 d.lane_offset + d.lateral_limit,
                 np.full(v, INF),
                 np.full(v, INF),
@@ -484,7 +461,7 @@ class TreeQp:
             ]
         )
         # rate rows are interleaved (a, δ) per edge in the pattern: reorder the bounds
-        k = self.tiers * v * r + 2 * v
+        k = v * r + 2 * v
         lower[k:] = np.column_stack([lower[k : k + v], lower[k + v :]]).ravel()
         upper[k:] = np.column_stack([upper[k : k + v], upper[k + v :]]).ravel()
         a_min, a_max = lim.acceleration_range
@@ -494,7 +471,6 @@ class TreeQp:
         x_lo[self.iu[:, 0]], x_hi[self.iu[:, 0]] = a_min, a_max
         x_lo[self.iu[:, 1]], x_hi[self.iu[:, 1]] = -d.steering_limit, d.steering_limit
         x_lo[self.isc] = 0.0
-        x_lo[self.iso] = 0.0
         x_lo[self.isl], x_hi[self.isl] = 0.0, d.lateral_cap
         return b_eq.ravel(), eq_vals, np.concatenate(ineq_vals), lower, upper, x_lo, x_hi
 
@@ -534,9 +510,6 @@ class TreeQp:
                 raise ValueError("row_speed given to a TreeQp built without speed_rows")
             if not np.all(np.isfinite(data.row_speed)):
                 raise ValueError(f"MPC data row_speed is not finite: {data.row_speed}")
-        floors = data.row_floors
-        if floors is not None and (np.isnan(floors).any() or np.isposinf(floors).any()):
-            raise ValueError("MPC overlap bounds hold NaN or +inf")
         if self.compact:
             packed, rows = self._packed(data)
             if rows < self.shape.rows:  # the packed copy holds rows checked above
@@ -570,7 +543,6 @@ class TreeQp:
             controls=z[4 * v : 6 * v].reshape(v, 2),
             slack=z[self.isc],
             lateral_slack=z[self.isl],
-            overlap_slack=z[self.iso] if self.overlap else np.zeros(v),
             status=status,
             seconds=seconds,
             cost=cost,
@@ -578,12 +550,10 @@ class TreeQp:
         return self.last
 
     def _packed(self, d: TreeData) -> tuple[TreeData, int]:
-        """``d`` with each node's active rows (a finite bound in either tier) first, cut to
+        """``d`` with each node's active rows (a finite bound) first, cut to
         the smallest capacity that holds the busiest node's; and that capacity (R: none
         smaller holds them)."""
         active = d.row_bounds > INACTIVE_BOUND
-        if d.row_floors is not None and self.overlap:
-            active |= d.row_floors > INACTIVE_BOUND
         busiest = int(active.sum(axis=1).max())
         fits = [c for c in ROW_CAPACITIES if busiest <= c < self.shape.rows]
         if not fits:
@@ -600,7 +570,6 @@ class TreeQp:
             d,
             row_normals=cut(d.row_normals),
             row_bounds=cut(d.row_bounds),
-            row_floors=cut(d.row_floors),
             row_speed=cut(d.row_speed),
         )
         return packed, rows
@@ -614,7 +583,6 @@ class TreeQp:
                 self.limits,
                 self.solver_name,
                 self.settings,
-                self.overlap,
                 self.speed_rows,
             )
         return self._smaller[rows]

@@ -209,36 +209,6 @@ def _uncertain_crossing(sigma: float, horizon: int = 30) -> Prediction:
     return Prediction(np.array([4]), np.ones((1, 1)), cross[None, None], cov)
 
 
-@pytest.mark.parametrize("gate", [True, False])
-def test_the_ego_enters_past_the_yield_line_only_on_a_plan_without_slack(gate):
-    scene = _scene(speed=8.0)  # stops within 8 m at 4 m/s²: 20 m before the line is enough
-    scene = replace(scene, route=replace(scene.route, yield_arc_length=20.0))
-    config = MpcConfig(yield_gate=gate, overlap_tier=True)
-    hold = 20.0 - 2.5 - config.yield_clearance  # the ego's centre holds here
-    clear = MpcPlanner(config).plan(scene, _uncertain_crossing(0.0))
-    assert clear.variant == "plan" and clear.branch_states[0, -1, 0] > 30.0  # a gap: go
-    for sigma in (1.0, 3.0):  # no tightened plan exists: going would need slack
-        plan = MpcPlanner(config).plan(scene, _uncertain_crossing(sigma))
-        assert plan.variant == "soft"
-        reach = plan.branch_states[..., 0].max()
-        if gate:  # every branch holds short of the line, slack spent elsewhere or not
-            assert reach <= hold + 1e-2
-        else:  # the ablation trades the tightening for progress and enters
-            assert reach > hold + 1.0
-
-
-def test_past_the_point_of_no_return_the_gate_lets_the_ego_go_on():
-    scene = _scene(speed=12.0)  # needs 18 m to stop at 4 m/s²; the line is 10 m ahead
-    scene = replace(scene, route=replace(scene.route, yield_arc_length=10.0))
-    planner = MpcPlanner(MpcConfig(yield_gate=True))
-    assert planner._hold_row(scene.route, np.array([0.0, 0.0, 0.0, 12.0]), 0.0, (2.5, 1.0)) is None
-    slow = planner._hold_row(scene.route, np.array([0.0, 0.0, 0.0, 3.0]), 0.0, (2.5, 1.0))
-    normal, bound, s_hold = slow
-    assert s_hold == pytest.approx(10.0 - 2.5 - planner.config.yield_clearance)
-    # the row −xᵀ·p ≥ bound holds exactly up to the hold point
-    assert normal @ np.array([s_hold, 0.0]) == pytest.approx(bound)
-
-
 def test_the_planner_takes_the_timing_and_action_scale_of_the_scene():
     fast = Dynamics(dt=0.1, substeps=2, max_acceleration=4.0, max_steering=0.5)
     scene = _scene(speed=10.0)

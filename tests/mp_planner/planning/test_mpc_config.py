@@ -17,7 +17,7 @@ from mp_planner.planning.tree_qp import TreeWeights
 def test_defaults_and_the_single_ablation_are_valid():
     MpcConfig()
     MpcConfig(**SINGLE)
-    MpcConfig(yield_gate=True, yield_clearance=2.0)
+    MpcConfig(decide=True, search_steps=20)
     MpcConfig(nested_scenarios=True, epsilon=0.003)  # no charge: half of 0.003 is enough
 
 
@@ -42,7 +42,7 @@ def test_defaults_and_the_single_ablation_are_valid():
         ({"acceleration_range": (1.0, 2.0)}, "acceleration_range must be (min, max)"),
         ({"solver": "osqp"}, "solver must be one of OSQP, PIQP, got 'osqp'"),
         ({"weights": TreeWeights(slack=-1.0)}, "weights.slack must be a finite number >= 0"),
-        ({"yield_clearance": 2.0}, "yield_clearance=2.0 needs yield_gate=true"),
+        ({"search_steps": 20}, "search_steps=20 needs decide=true"),
         (
             {"charge_fraction": 0.3, "nested_scenarios": True},
             "charge_fraction=0.3 needs nested_scenarios=false",

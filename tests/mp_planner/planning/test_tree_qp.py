@@ -19,7 +19,6 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
     parent = qp.parent
     x, u = cp.Variable((v, 4)), cp.Variable((v, 2))
     sc, sl = cp.Variable(v, nonneg=True), cp.Variable(v, nonneg=True)
-    so = cp.Variable(v, nonneg=True)
     cons, cost = [sl <= d.lateral_cap, x[:, 3] >= MIN_PLANNED_SPEED], 0
     a_min, a_max = lim.acceleration_range
     cons += [u[:, 0] >= a_min, u[:, 0] <= a_max, cp.abs(u[:, 1]) <= d.steering_limit]
@@ -36,10 +35,6 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
         if rows.any():
             lhs = d.row_normals[i][rows] @ x[i, :2] + speed[rows] * x[i, 3]
             cons.append(lhs + sc[i] >= d.row_bounds[i][rows])
-        floors = np.isfinite(d.row_floors[i]) & qp.overlap
-        if floors.any():
-            lhs = d.row_normals[i][floors] @ x[i, :2] + speed[floors] * x[i, 3]
-            cons.append(lhs + so[i] >= d.row_floors[i][floors])
         om = d.weight[i]
         cost += om * (
             w.lateral * cp.square(lateral)
@@ -50,11 +45,11 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
             + w.acceleration_rate * cp.square(u[i, 0] - u_prev[0])
             + w.steering_rate * cp.square(u[i, 1] - u_prev[1])
         )
-        cost += w.slack * sc[i] + w.lateral_slack * sl[i] + w.overlap_slack * so[i]
+        cost += w.slack * sc[i] + w.lateral_slack * sl[i]
     problem = cp.Problem(cp.Minimize(cost), cons)
     problem.solve(solver=cp.CLARABEL)
     assert problem.status == "optimal"
-    return x.value, u.value, (sc.value, so.value), float(problem.value)
+    return x.value, u.value, sc.value, float(problem.value)
 
 
 def _recorded(steps: int = 12):
@@ -89,37 +84,32 @@ def _assert_agrees_with_cvxpy(qp: TreeQp, d):
     np.testing.assert_allclose(got.states[on, :2], x[on, :2], atol=0.05)
     np.testing.assert_allclose(got.states[on, 3], x[on, 3], atol=0.05)
     np.testing.assert_allclose(got.controls[0], u[0], atol=0.05)
-    np.testing.assert_allclose(got.slack[on], slack[0][on], atol=0.05)
-    np.testing.assert_allclose(got.overlap_slack[on], slack[1][on], atol=0.05)
+    np.testing.assert_allclose(got.slack[on], slack[on], atol=0.05)
     return got
 
 
 @pytest.mark.parametrize(
-    "solver, overlap, compact, kkt",
+    "solver, compact, kkt",
     [
-        ("PIQP", False, False, None),
-        ("PIQP", True, False, None),
-        ("PIQP", True, False, "sparse_ldlt"),  # PIQP's own default factorization
-        ("OSQP", True, False, None),
-        ("PIQP", True, True, None),
+        ("PIQP", False, None),
+        ("PIQP", False, "sparse_ldlt"),  # PIQP's own default factorization
+        ("OSQP", False, None),
+        ("PIQP", True, None),
     ],
 )
-def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(
-    recorded, solver, overlap, compact, kkt
-):
+def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver, compact, kkt):
     planner, problems = recorded
     settings = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 100000} if solver == "OSQP" else {}
     if kkt is not None:
         settings["kkt_solver"] = kkt
     weights, limits = planner.qp.weights, planner.qp.limits
-    qp = TreeQp(planner.shape, weights, limits, solver, settings, overlap, compact=compact)
+    qp = TreeQp(planner.shape, weights, limits, solver, settings, compact=compact)
     assert any(np.isfinite(d.row_bounds).any() for d in problems)  # agents were in the rows
     for d in problems[::3]:  # one solver instance, updated in place from problem to problem
         _assert_agrees_with_cvxpy(qp, d)
 
 
-@pytest.mark.parametrize("overlap", [False, True])
-def test_rows_with_a_speed_coefficient_agree_with_cvxpy(recorded, overlap):
+def test_rows_with_a_speed_coefficient_agree_with_cvxpy(recorded):
     """A terminal row's coefficient of the node's speed (``speed_rows``): a wall 2 m past
     where the ego stands at the end of every branch, that the ego must also stop before
     (−forwardᵀ p − v²/2a, linearized as v / a at the nominal), against cvxpy."""
@@ -131,7 +121,6 @@ def test_rows_with_a_speed_coefficient_agree_with_cvxpy(recorded, overlap):
         planner.qp.weights,
         planner.qp.limits,
         "PIQP",
-        overlap=overlap,
         speed_rows=True,
     )
     ends = planner._paths[:, -1]
@@ -139,14 +128,11 @@ def test_rows_with_a_speed_coefficient_agree_with_cvxpy(recorded, overlap):
     for d in problems[::4]:
         forward = np.array([np.cos(d.x0[2]), np.sin(d.x0[2])])
         normals, bounds = d.row_normals.copy(), d.row_bounds.copy()
-        floors = d.row_floors.copy()
         speeds = np.zeros(bounds.shape)
         normals[ends, -1] = -forward
-        bounds[ends, -1] = floors[ends, -1] = -(forward @ d.x0[:2] + 2.0 + d.x0[3] * 3.0)
+        bounds[ends, -1] = -(forward @ d.x0[:2] + 2.0 + d.x0[3] * 3.0)
         speeds[ends, -1] = -max(d.x0[3], 1.0) / 4.0
-        walled = replace(
-            d, row_normals=normals, row_bounds=bounds, row_floors=floors, row_speed=speeds
-        )
+        walled = replace(d, row_normals=normals, row_bounds=bounds, row_speed=speeds)
         got = _assert_agrees_with_cvxpy(qp, walled)
         without = qp.solve(replace(walled, row_speed=np.zeros(bounds.shape)))
         effect = max(effect, float(np.abs(without.states[ends, 3] - got.states[ends, 3]).max()))
@@ -164,12 +150,12 @@ def test_a_compact_qp_solves_the_same_problem_on_as_few_rows_as_the_step_uses(re
     planner, problems = recorded
     full = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
     compact = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP", compact=True)
-    # one step with an active row in the last slot only (as the hold row is placed)
+    # one step with an active row in the last slot only: packing must move it to the front
     d = problems[-1]
     normals, bounds = np.zeros_like(d.row_normals), np.full(d.row_bounds.shape, -np.inf)
     normals[:, -1] = -np.array([np.cos(d.x0[2]), np.sin(d.x0[2])])
     bounds[:, -1] = -(d.x0[3] * 1.5 + 2.0)  # a wall the ego reaches within the horizon
-    walled = replace(d, row_normals=normals, row_bounds=bounds, row_floors=bounds.copy())
+    walled = replace(d, row_normals=normals, row_bounds=bounds)
     for d in [*problems, walled]:
         a, b = full.solve(d), compact.solve(d)
         assert a.status == b.status == "solved"
@@ -222,30 +208,6 @@ def test_the_tree_has_one_fixed_sparsity_pattern():
     assert (steps[parent[parent >= 0]] == steps[parent >= 0] - 1).all()
     # R collision rows a node, two lane and two rate rows; 8 variables a node
     assert qp.ineq_pattern.shape == (v * planner_cfg.max_rows + 4 * v, 8 * v)
-    # the overlap tier adds R rows and a slack a node
-    two = MpcPlanner(MpcConfig(overlap_tier=True)).qp
-    assert two.ineq_pattern.shape == (2 * v * planner_cfg.max_rows + 4 * v, 9 * v)
-
-
-def test_when_the_tightened_rows_cannot_hold_the_untightened_ones_still_do(recorded):
-    planner, problems = recorded
-    d = problems[-1]
-    qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP", overlap=True)
-    forward = np.array([np.cos(d.x0[2]), np.sin(d.x0[2])])
-    stop = d.x0[3] ** 2 / (2.0 * 4.0) + 2.0  # braking at 4 m/s² stops within this, metres
-    normals = np.zeros_like(d.row_normals)
-    normals[:, 0] = -forward
-    bounds = np.full(d.row_bounds.shape, -np.inf)
-    floors = bounds.copy()
-    bounds[:, 0] = 1.0  # tightened: behind the start, which no plan reaches
-    floors[:, 0] = -stop  # untightened: short of a wall the ego can stop before
-    from dataclasses import replace
-
-    got = qp.solve(replace(d, row_normals=normals, row_bounds=bounds, row_floors=floors))
-    assert got.status == "solved"
-    assert got.slack.max() > 0.5  # the tightened row is given up ...
-    assert got.overlap_slack.max() < 1e-3  # ... the boxes stay apart at the mean
-    assert (got.states[:, :2] @ forward <= stop + 1e-3).all()
 
 
 def test_piqp_runs_its_portable_build_whatever_the_cpu(recorded):
