@@ -105,7 +105,7 @@ class PolicySpec:
         name: the registered policy name.
         checkpoint: the network file given after ``@`` (None: the policy's default one).
         options: (key, value) settings of the policy's ``config_type`` (e.g.
-            ``mpc-oracle+interval_rows=true+terminal_steps=15``), sorted by key.
+            ``mpc-oracle+compact_rows=false+horizon=20``), sorted by key.
     """
 
     name: str
@@ -199,7 +199,7 @@ def parse_policy_spec(spec: str) -> PolicySpec:
 def make_policy(spec: str) -> Policy:
     """A new policy from ``NAME[+KEY=VALUE...][@CHECKPOINT]`` (network policies, e.g.
     ``mpc-regression@runs/regression.pt``; planner options, e.g.
-    ``mpc-cv+terminal_steps=15``); its ``name`` is the whole spec, so results keep which
+    ``mpc-cv+horizon=20``); its ``name`` is the whole spec, so results keep which
     checkpoint and settings drove.
 
     Raises:

@@ -17,7 +17,7 @@ over the whole horizon.
 Network policies take ``checkpoint=PATH`` (``make_policy("mpc-regression@runs/reg.pt")``);
 without it they load the package's ``mp_planner/checkpoints/<model>.pt``. Every MPC policy
 takes planner options in its spec, scalar fields of :class:`MpcConfig`
-(``mpc-cv+terminal_steps=15+interval_rows=true``).
+(``mpc-cv+horizon=20+compact_rows=false``).
 """
 
 from __future__ import annotations
@@ -93,11 +93,11 @@ class MpcPolicy(Policy):
 
     @property
     def prediction_steps(self) -> int:
-        """Steps a predictor built for this policy predicts: the planning horizon and the
-        terminal condition's steps beyond it (a network predicts its own T; the planner
-        uses as many as it has), or the speed search's look-ahead where it decides."""
+        """Steps a predictor built for this policy predicts: the planning horizon, or the
+        speed search's look-ahead where it decides (a network predicts its own T; the planner
+        reads the steps it needs)."""
         cfg = self.config
-        return max(cfg.horizon + cfg.terminal_steps, cfg.search_steps if cfg.decide else 0)
+        return max(cfg.horizon, cfg.search_steps if cfg.decide else 0)
 
     def _in_range(self, predictor: Predictor | None) -> Predictor | None:
         """The predictor, set to predict only the agents the planner can meet (within its

@@ -4,9 +4,7 @@ Relevance. A mode whose 3σ tube never comes within reach of the ego over the ho
 from the ego's current centre than it can drive by step t (v₀ t + ½ a_max t²), or farther
 from its route than the lane limit lets the ego's centre go — gets no rows: every reachable
 ego position satisfies its rows at any risk ε_k ≥ 1.35e-3 (Φ⁻¹(1 − 1.35e-3) = 3), so dropping
-them changes neither the plan nor the bound below. With the planner's terminal condition the
-means go on beyond the horizon N, and there the reach is the ego's at N plus the distance its
-stop can still travel (from the fastest speed it can have at N).
+them changes neither the plan nor the bound below.
 
 Conflict. A relevant mode *conflicts* when its mean footprint enters the ego's lane band ahead
 of the ego within the distance the ego can reach: it may take the space the ego drives into.
@@ -98,46 +96,38 @@ def mode_geometry(
     max_acceleration: float,
     dt: float,
     margin: np.ndarray,
-    horizon: int | None = None,
-    stop_distance: float = 0.0,
     lane_ahead: np.ndarray | None = None,
 ) -> ModeGeometry:
     """Relevance and conflict of every mode (see the module docstring).
 
     Args:
-        means: [A, K, L, 2] predicted centres relative to the ego's current centre, metres
-            (L ≥ N: the steps beyond the horizon are the terminal condition's).
-        covariances: [A, K, L, 2, 2] m².
+        means: [A, K, N, 2] predicted centres relative to the ego's current centre, metres,
+            over the horizon N.
+        covariances: [A, K, N, 2, 2] m².
         agent_radius: [A] circumradius of each agent's box; agent_half_width: [A], metres.
-        route_s, route_d: [A, K, L] arc length and lateral offset of each mean on the route.
+        route_s, route_d: [A, K, N] arc length and lateral offset of each mean on the route.
         ego_s: the ego's arc length now; ego_speed: m/s.
         ego_radius, ego_half_length, ego_half_width: the ego's box, metres.
         band: how far the ego's centre may leave the route (lane limit + slack cap), metres.
         max_acceleration: m/s²; dt: s.
-        margin: [A, K, L] base margin + substep margin bound, metres.
-        horizon: N, the steps conflicts are looked for in (None: all L).
-        stop_distance: how far the ego's stop from step N can travel beyond it, metres.
-        lane_ahead: [A, K, ≥ N] bool, the mean in the ego's lane ahead (None: not used).
+        margin: [A, K, N] base margin + substep margin bound, metres.
+        lane_ahead: [A, K, N] bool, the mean in the ego's lane ahead (None: not used).
     """
-    n = means.shape[2] if horizon is None else horizon
-    t = dt * np.arange(1, means.shape[2] + 1)
-    t_plan = np.minimum(t, dt * n)
-    reach = ego_speed * t_plan + 0.5 * max_acceleration * t_plan**2  # [L] how far it can get
-    reach = reach + np.where(t > dt * n, stop_distance, 0.0)
+    n = means.shape[2]
+    t = dt * np.arange(1, n + 1)
+    reach = ego_speed * t + 0.5 * max_acceleration * t**2  # [N] how far it can get
     sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(covariances)[..., -1], 0.0))  # [A, K, N]
     clearance = ego_radius + agent_radius[:, None, None] + margin + RELEVANCE_SIGMAS * sigma
     near_ego = np.linalg.norm(means, axis=-1) <= reach + clearance
     near_route = np.abs(route_d) <= band + clearance
     relevant = (near_ego & near_route).any(axis=-1)
-    reach, near_ego = reach[:n], near_ego[..., :n]
-    route_s, route_d = route_s[..., :n], route_d[..., :n]
     ahead = (route_s >= ego_s - ego_half_length) & (
         route_s <= ego_s + reach + ego_half_length + agent_radius[:, None, None]
     )
     in_band = np.abs(route_d) <= band + ego_half_width + agent_half_width[:, None, None]
     enters = ahead & in_band & near_ego
     if lane_ahead is not None:
-        enters = enters | lane_ahead[..., :n]
+        enters = enters | lane_ahead
     conflict = relevant & enters.any(axis=-1)
     first = np.where(enters.any(axis=-1), np.argmax(enters, axis=-1) + 1, n + 1)
     return ModeGeometry(relevant=relevant, conflict=conflict, first_conflict=first)

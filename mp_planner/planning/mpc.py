@@ -68,10 +68,6 @@ from mp_planner.types import (
 
 SLACK_TOLERANCE = 1e-3  # [m] summed slack below this counts as a hard-feasible solution
 HEADING_ALLOWANCE = 0.02  # [rad] added to every step's heading spread but the current one
-# [m/s] below this last nominal speed the terminal condition's rows take the secant of the
-# stop's travel up to the fastest last speed the ego can reach, not the tangent: a branch
-# whose nominal stands (its stop travels nowhere, the tangent is flat) may still plan to go
-TERMINAL_SPEED_FLOOR = 5.0
 
 
 @dataclass(frozen=True)
@@ -106,15 +102,6 @@ class MpcConfig:
         lateral_limit: |offset| of the ego centre from the route, metres (exceeding it costs
             the lane slack penalty).
         base_margin: metres added to every collision row.
-        terminal_steps: E, the terminal condition (0: off): each branch's last state must be
-            able to stop at ``brake_deceleration`` along the route without running into any
-            mode the branch carries, checked against the prediction over up to E steps beyond
-            the horizon (rows on the last node, one per mode and step until the stop; none
-            for an agent that would run into the stopping ego from behind). Without it
-            a plan whose end cannot stop before a conflict the horizon does not yet show is
-            accepted, and the next step may find no plan (recursive feasibility, measured in
-            docs/experiments/oracle_on_the_roundabout.md). Predictors built for the policy
-            predict N + E steps.
         interval_rows: each collision row also holds over the interval since the previous
             policy step (:func:`~.footprint.interval_margin`: the opening speed along its
             normal × dt added to its margin), not at the step alone: highway-env checks for
@@ -195,7 +182,6 @@ class MpcConfig:
     max_lateral_acceleration: float = 3.0
     lateral_limit: float = 0.8
     base_margin: float = 0.3
-    terminal_steps: int = 0
     interval_rows: bool = False
     follower_distance: float = 3.0
     followers_in_line: bool = False
@@ -267,7 +253,6 @@ _INTEGERS = {
     "branches": 1,
     "commit_steps": 1,
     "max_rows": 1,
-    "terminal_steps": 0,
     "search_steps": 1,
 }
 """MpcConfig's integer settings and their least values (commit_steps beyond the horizon is
@@ -347,8 +332,6 @@ class PlanTelemetry:
         irrelevant_modes: of those, modes beyond the ego's reach (no rows).
         conflicting_modes: relevant modes entering the ego's band ahead.
         rows: active collision rows in the QP; overflow: rows beyond ``max_rows`` a node.
-        terminal_rows: of the active rows, those of the terminal condition (the stop beyond
-            the horizon, ``MpcConfig.terminal_steps``).
         critical: [B] track id of each branch's critical agent (−1 none).
         risk_bound: largest per-agent bound Σ_k π_k ε_k + c_j (≤ ε).
         solver_status: the QP solver's status word.
@@ -359,7 +342,6 @@ class PlanTelemetry:
     irrelevant_modes: int = 0
     conflicting_modes: int = 0
     rows: int = 0
-    terminal_rows: int = 0
     overflow: int = 0
     critical: tuple[int, ...] = ()
     risk_bound: float = 0.0
@@ -417,18 +399,14 @@ class Plan(ArrayRecord):
 class _Nominals:
     """Per branch path b: states [B, N + 1, 4] (ego-centred), controls [B, N, 2], arc lengths
     [B, N + 1] on the route, the braking nominal's positions [N + 1, 2], how far the
-    previous plan's heading was from the nominal one, |Δψ| [B, N + 1] radians (0 without one),
-    and the terminal stops: [B, E, 4] states of braking at ``brake_deceleration`` along the
-    route from each branch's last nominal state (``stop``) and from the fastest last speed
-    the ego can reach (``stop_high``; the secant's end), E = ``terminal_steps``."""
+    previous plan's heading was from the nominal one, |Δψ| [B, N + 1] radians (0 without
+    one)."""
 
     states: np.ndarray
     controls: np.ndarray
     s: np.ndarray
     brake_xy: np.ndarray
     heading_spread: np.ndarray
-    stop: np.ndarray
-    stop_high: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -436,10 +414,10 @@ class _Agents:
     """The predicted agents the rows are built from (ego-centred), M = A·K flattened modes."""
 
     index: np.ndarray  # [A] into the prediction
-    means: np.ndarray  # [A, K, L, 2], L = N + the terminal steps the prediction covers
-    cov: np.ndarray  # [A, K, L, 2, 2]
-    heading: np.ndarray  # [A, K, L]
-    velocity: np.ndarray  # [A, K, L, 2]
+    means: np.ndarray  # [A, K, N, 2]
+    cov: np.ndarray  # [A, K, N, 2, 2]
+    heading: np.ndarray  # [A, K, N]
+    velocity: np.ndarray  # [A, K, N, 2]
     half: np.ndarray  # [A, 2]
 
 
@@ -472,7 +450,6 @@ class MpcPlanner:
             TreeLimits(cfg.acceleration_range, cfg.max_jerk, cfg.max_steering_rate, self.model.dt),
             cfg.solver,
             cfg.solver_settings,
-            speed_rows=cfg.terminal_steps > 0,
             compact=cfg.compact_rows,
         )
         self._paths = np.stack([self.shape.path(b) for b in range(cfg.branches)])  # [B, N]
@@ -541,8 +518,6 @@ class MpcPlanner:
         controls = np.stack([np.diff(speeds, axis=1) / dt, steer], axis=-1)
         s_brake = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (brake[1:] + brake[:-1]) * dt)])
         brake_xy, _ = interpolate_polyline(route.points, s_brake)
-        stop = self._stop_extension(route, x0, states[:, -1, 3], s[:, -1])
-        stop_high = self._stop_extension(route, x0, self._secant_speed(v0, states), s[:, -1])
         spread = np.zeros((cfg.branches, n + 1))
         if prev is not None and prev.branch_states is not None:  # shifted by the step taken
             planned = np.concatenate(
@@ -553,30 +528,7 @@ class MpcPlanner:
                 states[:, 1:, 2] = planned[:, 1:]
             spread = np.abs(wrap_angle(planned - states[..., 2]))
             spread[:, 0] = 0.0  # the current heading is exact
-        return _Nominals(states, controls, s, brake_xy - x0[:2], spread, stop, stop_high)
-
-    def _secant_speed(self, v0: float, states: np.ndarray) -> np.ndarray:
-        """[B] the speed the terminal secant runs to: the fastest last speed (the nominal's
-        or the current speed accelerated at the limit over the horizon), m/s."""
-        cfg = self.config
-        fastest = v0 + cfg.acceleration_range[1] * self.model.dt * cfg.horizon
-        return np.maximum(states[:, -1, 3], fastest)
-
-    def _stop_extension(
-        self, route: Route, x0: np.ndarray, v_end: np.ndarray, s_end: np.ndarray
-    ) -> np.ndarray:
-        """[B, E, 4] ego-centred states of braking at ``brake_deceleration`` along the route
-        from speeds ``v_end`` [B] at arc lengths ``s_end`` [B] (standing once stopped)."""
-        cfg, dt = self.config, self.model.dt
-        if cfg.terminal_steps == 0:
-            return np.zeros((len(v_end), 0, 4))
-        tau = np.arange(1, cfg.terminal_steps + 1)
-        speed = np.maximum(v_end[:, None] - cfg.brake_deceleration * dt * tau, 0.0)  # [B, E]
-        before = np.concatenate([v_end[:, None], speed[:, :-1]], axis=1)
-        s = s_end[:, None] + np.cumsum(0.5 * (before + speed) * dt, axis=1)
-        xy, heading = interpolate_polyline(route.points, s)
-        heading = x0[2] + np.unwrap(wrap_angle(heading - x0[2]), axis=1)
-        return np.concatenate([xy - x0[:2], heading[..., None], speed[..., None]], axis=-1)
+        return _Nominals(states, controls, s, brake_xy - x0[:2], spread)
 
     def _steering_limit(self, speeds: np.ndarray) -> np.ndarray:
         """|δ| [rad] that keeps yaw rate and lateral acceleration comfortable at ``speeds``."""
@@ -615,8 +567,7 @@ class MpcPlanner:
             raise ValueError(
                 f"prediction step {prediction.dt} s differs from the planner's {self.model.dt} s"
             )
-        steps_kept = n + min(cfg.terminal_steps, prediction.horizon - n)
-        means = prediction.means[:, :, :steps_kept] - x0[:2]
+        means = prediction.means[:, :, :n] - x0[:2]
         near = np.linalg.norm(means[:, :, 0], axis=-1).min(axis=1) <= cfg.agent_radius
         # followers: behind the ego and driving its way; it cannot avoid them by planning
         forward = np.array([np.cos(x0[2]), np.sin(x0[2])])
@@ -648,7 +599,7 @@ class MpcPlanner:
         return _Agents(
             index=index,
             means=means,
-            cov=prediction.covariances[index][:, :, :steps_kept],
+            cov=prediction.covariances[index][:, :, :n],
             heading=heading,
             velocity=steps / self.model.dt,
             half=halves[index],
@@ -664,14 +615,13 @@ class MpcPlanner:
         ego_half: tuple[float, float],
         in_lane_ahead: np.ndarray,
     ):
-        """Rows per node [V, R] (normals, bounds, speed coefficients), the counts (dropped,
-        active, active terminal) and the record of the non-terminal ones.
+        """Rows per node [V, R] (normals, bounds), the counts (dropped, active) and the record
+        of the active ones.
 
         Only the (node, agent, mode, step) tuples that constrain a node are built: every node
-        against its modes at its own step, and each branch's last node also against them at
-        the steps of its terminal stop (the ego's box shifted by the stop's travel). Each
-        node keeps the R most binding of them (smallest slack at its nominal)."""
-        cfg, n = self.config, self.config.horizon
+        against its modes at its own step. Each node keeps the R most binding of them
+        (smallest slack at its nominal)."""
+        cfg = self.config
         v_count, r_count = self.shape.nodes, cfg.max_rows
         k_count = tree.risks.shape[1]
         branch = self._node_branch
@@ -684,12 +634,6 @@ class MpcPlanner:
         p_nom = node_state[node, :2]
         psi_e = node_state[node, 2]
         speed = node_state[node, 3]
-        # the terminal rows' ego position − the node's, as a function of the node's speed v:
-        # shift at the nominal speed v̄ with slope tangent, and a secant through (0, 0)
-        shift, tangent, secant = (np.zeros((len(node), 2)) for _ in range(3))
-        pairs = (node, agent, mode, t, p_nom, psi_e, speed, shift, tangent, secant)
-        pairs = self._with_terminal(mask, agents, nominals, node_state, pairs)
-        node, agent, mode, t, p_nom, psi_e, speed, shift, tangent, secant, terminal = pairs
         if len(node) == 0:
             empty = np.zeros(0, dtype=int)
             detail = {
@@ -702,8 +646,7 @@ class MpcPlanner:
             return (
                 np.zeros((v_count, r_count, 2)),
                 np.full((v_count, r_count), -np.inf),
-                np.zeros((v_count, r_count)),
-                (0, 0, 0),
+                (0, 0),
                 detail,
             )
         c = agents.means[agent, mode, t]  # [P, 2]
@@ -717,7 +660,7 @@ class MpcPlanner:
         redo = (gap < 0.0) | in_lane_ahead[agent, mode, t]
         if redo.any():
             n_b, reach_b, gap_b = separating_rows(
-                nominals.brake_xy[np.minimum(t[redo], n)],
+                nominals.brake_xy[t[redo]],
                 psi_e[redo],
                 ego_half,
                 c[redo],
@@ -736,31 +679,10 @@ class MpcPlanner:
         if cfg.interval_rows:
             margin = margin + interval_margin(normal, ego_vel, agent_vel, self.model.dt)
         tight = tightening(risk, normal, agents.cov[agent, mode, t])
-        # A terminal row asks that braking not drive the ego into the agent: it is kept only
-        # where travelling further cuts into it (nᵀ direction < 0). Where it does not, the
-        # agent would run into the stopping ego from behind or its side, which no stop can
-        # prevent (as with followers) and whose slack bent the plan (measured in
-        # docs/experiments/oracle_on_the_roundabout.md). On the node's variables the row is
-        # nᵀp + m v ≥ bound: the stop's travel is convex in v, the tangent at v̄ exact there and
-        # short by
-        # (v − v̄)² / 2a elsewhere; a nominal slower than the floor travels almost nowhere, so
-        # there the secant to the fastest last speed, over-estimating the travel for every v
-        # up to it, takes over
-        v_nom = node_state[node, 3]
-        along = np.einsum("pi,pi->p", normal, np.column_stack([np.cos(psi_e), np.sin(psi_e)]))
-        candidate = ~terminal | (along < 0.0)
-        use_secant = terminal & (v_nom < TERMINAL_SPEED_FLOOR)
-        gain = np.where(
-            use_secant,
-            np.einsum("pi,pi->p", normal, secant),
-            np.einsum("pi,pi->p", normal, tangent),
-        )
-        offset = np.where(use_secant, 0.0, np.einsum("pi,pi->p", normal, shift) - gain * v_nom)
-        bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight - offset
-        slack_nom = np.einsum("pi,pi->p", normal, p_nom - shift) + gain * v_nom - bound
+        bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight
+        slack_nom = np.einsum("pi,pi->p", normal, p_nom) - bound
         # the R most binding pairs of each node: sort by (node, slack), rank within the node
         order = np.lexsort((slack_nom, node))
-        order = order[candidate[order]]
         sorted_node = node[order]
         first = np.searchsorted(sorted_node, sorted_node, side="left")
         rank = np.arange(len(order)) - first
@@ -768,78 +690,16 @@ class MpcPlanner:
         slot = rank[rank < r_count]
         normals = np.zeros((v_count, r_count, 2))
         bounds = np.full((v_count, r_count), -np.inf)
-        speeds = np.zeros((v_count, r_count))
-        speeds[node[keep], slot] = gain[keep]
         normals[node[keep], slot] = normal[keep]
         bounds[node[keep], slot] = bound[keep]
-        record = keep[~terminal[keep]]  # the terminal rows are no chance constraint at a step
         detail = {
-            "node": node[record],
-            "pair": agent[record] * k_count + mode[record],
-            "normal": normal[record],
-            "bound": bound[record],
-            "margin": margin[record],
+            "node": node[keep],
+            "pair": agent[keep] * k_count + mode[keep],
+            "normal": normal[keep],
+            "bound": bound[keep],
+            "margin": margin[keep],
         }
-        counts = (int(candidate.sum() - len(keep)), len(keep), int(terminal[keep].sum()))
-        return normals, bounds, speeds, counts, detail
-
-    def _with_terminal(self, mask, agents: _Agents, nominals: _Nominals, node_state, pairs):
-        """``pairs`` (node, agent, mode, step, ego position, heading, speed, shift, tangent,
-        secant) with the terminal condition's tuples appended, and a flag [P] marking those:
-        each branch's last node against its modes at every step of its stop that the
-        prediction covers and the stop from the secant's speed still moves into (only modes
-        whose first predicted position is ahead of the ego's centre).
-
-        The stop from speed v travels d(τ) = v τ − ½ a τ² until it stands (then v² / 2a):
-        ``shift`` is the ego's position on the nominal's stop (last speed v̄) minus the
-        node's, ``tangent`` the route's direction there × ∂d/∂v = min(τ, v̄ / a), and
-        ``secant`` the stop from the fastest last speed v_s minus the node's position,
-        divided by v_s (the ego's position ≈ node + secant · v, used below
-        ``TERMINAL_SPEED_FLOOR``)."""
-        n = self.config.horizon
-        extra = agents.means.shape[2] - n
-        if extra <= 0:
-            return (*pairs, np.zeros(len(pairs[0]), dtype=bool))
-        stop, high = nominals.stop[:, :extra], nominals.stop_high[:, :extra]  # [B, E', 4]
-        v_end = nominals.states[:, -1, 3]  # [B]
-        v_high = self._secant_speed(float(nominals.states[0, 0, 3]), nominals.states)
-        before = np.concatenate([v_high[:, None], high[:, :-1, 3]], axis=1)
-        moving = before > 1e-6  # [B, E']
-        elapsed = self.model.dt * np.arange(1, extra + 1)
-        d_dv = np.minimum(elapsed[None], v_end[:, None] / self.config.brake_deceleration)
-        # only agents ahead of the ego's centre now: one coming from behind (a car overtaking
-        # on the outer lane of the roundabout) meets a braking ego sooner, not later
-        heading = nominals.states[0, 0, 2]
-        ahead = agents.means[:, :, 0] @ np.array([np.cos(heading), np.sin(heading)]) > 0.0
-        parts = [list(pairs)]
-        for b in range(len(self._paths)):
-            last = int(self._paths[b][-1])
-            a_idx, k_idx = np.nonzero(mask[last] & ahead)
-            taus = np.flatnonzero(moving[b])
-            if len(a_idx) == 0 or len(taus) == 0:
-                continue
-            tau = np.tile(taus, len(a_idx))
-            ego, p_last = stop[b, tau], node_state[last, :2]
-            direction = np.column_stack([np.cos(ego[:, 2]), np.sin(ego[:, 2])])
-            parts.append(
-                [
-                    np.full(len(tau), last),
-                    np.repeat(a_idx, len(taus)),
-                    np.repeat(k_idx, len(taus)),
-                    n + tau,  # 0-based prediction step N + τ + 1
-                    ego[:, :2],
-                    ego[:, 2],
-                    ego[:, 3],
-                    ego[:, :2] - p_last,
-                    d_dv[b, tau, None] * direction,
-                    (high[b, tau, :2] - p_last) / v_high[b],
-                ]
-            )
-        flags = [np.zeros(len(pairs[0]), dtype=bool)] + [
-            np.ones(len(part[0]), dtype=bool) for part in parts[1:]
-        ]
-        merged = [np.concatenate([part[i] for part in parts]) for i in range(len(pairs))]
-        return (*merged, np.concatenate(flags))
+        return normals, bounds, (len(node) - len(keep), len(keep)), detail
 
     def _plan_rows(
         self, detail, agents: _Agents, tree: ScenarioTree, prediction, best: int, ego_half
@@ -940,9 +800,8 @@ class MpcPlanner:
         tree = None
         if decided is not None:
             normals, bounds, telemetry = self._decided_rows(route, x0, s0, node_state)
-            speeds = np.zeros((v_count, r_count))
         elif agents is not None:
-            tree, normals, bounds, speeds, telemetry, detail = self._collision(
+            tree, normals, bounds, telemetry, detail = self._collision(
                 agents,
                 route,
                 x0,
@@ -959,7 +818,6 @@ class MpcPlanner:
         else:
             normals = np.zeros((v_count, r_count, 2))
             bounds = np.full((v_count, r_count), -np.inf)
-            speeds = np.zeros((v_count, r_count))
         weights = tree.weight if tree is not None else self._default_weights()
         node_weight = np.zeros(v_count)
         for b in range(cfg.branches):
@@ -992,7 +850,6 @@ class MpcPlanner:
             u_prev=np.array([self.u_applied[0], np.clip(self.u_applied[1], -lim0, lim0)]),
             lateral_limit=cfg.lateral_limit,
             lateral_cap=lateral_cap,
-            row_speed=speeds if cfg.terminal_steps > 0 else None,
         )
         solution = self.qp.solve(data)
         self.last_data = data  # the QP of this step, for benchmarks and reference checks
@@ -1139,7 +996,7 @@ class MpcPlanner:
         cfg, model = self.config, self.model
         a_count, k_count = agents.means.shape[:2]
         n = cfg.horizon
-        rs, rd, _ = route.project(agents.means + x0[:2])  # [A, K, L] the terminal steps too
+        rs, rd, _ = route.project(agents.means + x0[:2])  # [A, K, N]
         agent_radius = np.hypot(agents.half[:, 0], agents.half[:, 1])
         speed_o = np.linalg.norm(agents.velocity, axis=-1)
         v_max = float(x0[3]) + cfg.acceleration_range[1] * model.dt * n
@@ -1148,7 +1005,7 @@ class MpcPlanner:
             margin_bound = margin_bound + model.dt * (v_max + speed_o)
         in_lane_ahead = (rs > s0) & (
             np.abs(rd) <= cfg.lateral_limit + ego_half[1] + agents.half[:, None, None, 1]
-        )  # [A, K, L] the rows' "stay behind it" case
+        )  # [A, K, N] the rows' "stay behind it" case
         geometry = mode_geometry(
             agents.means,
             agents.cov,
@@ -1165,8 +1022,6 @@ class MpcPlanner:
             cfg.acceleration_range[1],
             model.dt,
             margin_bound,
-            horizon=n,
-            stop_distance=v_max**2 / (2.0 * cfg.brake_deceleration),
             lane_ahead=in_lane_ahead if cfg.lane_conflicts else None,
         )
         probs = pred.probs[agents.index]
@@ -1180,10 +1035,10 @@ class MpcPlanner:
             cfg.nested_scenarios,
             cfg.early_drops & (speed_o[:, :, 0].min(axis=1) < cfg.standing_speed),
         )
-        normals, bounds, speeds, counts, detail = self._rows(
+        normals, bounds, counts, detail = self._rows(
             agents, tree, node_state, node_spread, nominals, ego_half, in_lane_ahead
         )
-        overflow, active, terminal = counts
+        overflow, active = counts
         crit = tuple(int(pred.track_ids[agents.index[j]]) if j >= 0 else -1 for j in tree.critical)
         telemetry = PlanTelemetry(
             agents=a_count,
@@ -1191,12 +1046,11 @@ class MpcPlanner:
             irrelevant_modes=int((~geometry.relevant).sum()),
             conflicting_modes=int(geometry.conflict.sum()),
             rows=active,
-            terminal_rows=terminal,
             overflow=overflow,
             critical=crit,
             risk_bound=float(tree.bound(probs).max()),
         )
-        return tree, normals, bounds, speeds, telemetry, detail
+        return tree, normals, bounds, telemetry, detail
 
     def _plausible(self, data: TreeData, solution) -> bool:
         """Finite, bounded (|x| <= 1e4 in the ego-centred frame) and dynamically consistent."""

@@ -12,14 +12,10 @@ Variables z = [X (V × 4: x, y, ψ, v), U (V × 2: a, δ), s_col (V), s_lat (V)]
 the current state x₀ is data. Cost ½ zᵀPz + qᵀz; constraints
 
     dynamics   X_v − A_v X_parent(v) − B_v U_v = c_v                (x₀ folded into c)
-    collision  n_vrᵀ (x, y)_v + m_vr v_v + s_col,v ≥ b_vr,   r = 1..R   (R fixed rows a node)
+    collision  n_vrᵀ (x, y)_v + s_col,v ≥ b_vr,   r = 1..R   (R fixed rows a node)
     lane       |n_vᵀ(x, y)_v − o_v| ≤ L + s_lat,v
     rates      a_v − a_parent ≥ −j dt,  |δ_v − δ_parent| ≤ δ̇ dt       (u_prev at the root)
     bounds     a ∈ [a_min, a_max],  |δ_v| ≤ δ_max,v,  v ≥ 0,  s_col ≥ 0,  0 ≤ s_lat ≤ cap
-
-The speed coefficient m (``speed_rows=True``; else m = 0 and the pattern has no such entries)
-lets a row depend on the node's speed: a terminal row asks that the ego, braking from node v,
-stops clear of an agent, and how far it travels grows with v (linearized about the nominal).
 
 The jerk bound limits how fast braking sets in, not how fast it is released: with both sides,
 a stop (a jumps back to 0 as v reaches 0) made v ≥ 0 infeasible; acceleration ramps are
@@ -193,8 +189,6 @@ class TreeData:
         heading_ref, speed_ref: [V] rad, m/s.
         steering_limit: [V] |δ| bound of edge v, rad.
         row_normals: [V, R, 2]; row_bounds: [V, R] (−inf: inactive).
-        row_speed: [V, R] each row's coefficient m of the node's speed, metres per m/s (None:
-            0; needs a QP built with ``speed_rows``).
         u_prev: [2] control applied last step.
         lateral_limit, lateral_cap: metres (how far off the reference the centre may be, and
             how much further with slack).
@@ -215,7 +209,6 @@ class TreeData:
     u_prev: np.ndarray
     lateral_limit: float
     lateral_cap: float
-    row_speed: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -266,8 +259,6 @@ class TreeQp:
         solver: one of :data:`SOLVERS`.
         settings: solver settings (OSQP: eps_abs, eps_rel, max_iter, ...; PIQP: over
             :data:`PIQP_DEFAULTS`, ``kkt_solver`` by name).
-        speed_rows: give every collision row an entry for its node's speed (``row_speed``);
-            without it a ``row_speed`` is refused.
         compact: solve each step on the smallest copy of this QP whose rows a node hold the
             step's active rows (see the module docstring).
     """
@@ -279,7 +270,6 @@ class TreeQp:
         limits: TreeLimits,
         solver: str = "PIQP",
         settings: dict | None = None,
-        speed_rows: bool = False,
         compact: bool = False,
     ) -> None:
         if solver not in SOLVERS:
@@ -288,7 +278,6 @@ class TreeQp:
         self.settings = dict(settings or {})
         # resolved once (an unknown kkt_solver is refused here, before any solve)
         self._piqp_settings = piqp_settings(self.settings) if solver == "PIQP" else None
-        self.speed_rows = speed_rows
         self.compact = compact
         self._smaller: dict[int, TreeQp] = {}  # rows a node -> the copy solved on (compact)
         v, r = shape.nodes, shape.rows
@@ -362,9 +351,6 @@ class TreeQp:
         col_rows = np.arange(v * r).reshape(v, r)
         rows += [col_rows.ravel()] * 3
         cols += [np.repeat(ix[:, 0], r), np.repeat(ix[:, 1], r), np.repeat(self.isc, r)]
-        if self.speed_rows:
-            rows.append(col_rows.ravel())
-            cols.append(np.repeat(ix[:, 3], r))
         base = v * r
         lane_hi = base + np.arange(v)  # nᵀp − s_lat ≤ o + L
         lane_lo = base + v + np.arange(v)  # nᵀp + s_lat ≥ o − L
@@ -434,11 +420,7 @@ class TreeQp:
         ln = d.lane_normal
         jerk, steer_rate = lim.max_jerk * lim.dt, lim.max_steering_rate * lim.dt
         has = parent >= 0
-        row_vals = [n_rows[:, 0], n_rows[:, 1], ones]
-        if self.speed_rows:
-            speed = d.row_speed if d.row_speed is not None else np.zeros((v, r))
-            row_vals.append(speed.reshape(v * r))
-        ineq_vals = row_vals
+        ineq_vals = [n_rows[:, 0], n_rows[:, 1], ones]
         ineq_vals += [ln[:, 0], ln[:, 1], -np.ones(v), ln[:, 0], ln[:, 1], np.ones(v)]
         for _ in (0, 1):
             ineq_vals += [np.ones(v), -np.ones(int(has.sum()))]
@@ -505,11 +487,6 @@ class TreeQp:
                 raise ValueError(f"MPC data {name} is not finite: {value}")
         if np.isnan(data.row_bounds).any() or np.isposinf(data.row_bounds).any():
             raise ValueError("MPC collision bounds hold NaN or +inf")
-        if data.row_speed is not None:
-            if not self.speed_rows:
-                raise ValueError("row_speed given to a TreeQp built without speed_rows")
-            if not np.all(np.isfinite(data.row_speed)):
-                raise ValueError(f"MPC data row_speed is not finite: {data.row_speed}")
         if self.compact:
             packed, rows = self._packed(data)
             if rows < self.shape.rows:  # the packed copy holds rows checked above
@@ -562,15 +539,12 @@ class TreeQp:
         order = np.argsort(~active, axis=1, kind="stable")[:, :rows]  # active first, in order
 
         def cut(values):
-            if values is None:
-                return None
             return np.take_along_axis(values, order[..., None] if values.ndim == 3 else order, 1)
 
         packed = replace(
             d,
             row_normals=cut(d.row_normals),
             row_bounds=cut(d.row_bounds),
-            row_speed=cut(d.row_speed),
         )
         return packed, rows
 
@@ -583,7 +557,6 @@ class TreeQp:
                 self.limits,
                 self.solver_name,
                 self.settings,
-                self.speed_rows,
             )
         return self._smaller[rows]
 

@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="mpc-multipath",
         help="ego policy (see --list-policies); network policies take NAME@CHECKPOINT; MPC "
         "policies take planner options, scalar fields of MpcConfig, as NAME+KEY=VALUE "
-        "(e.g. mpc-cv+terminal_steps=15+interval_rows=true)",
+        "(e.g. mpc-cv+horizon=20+compact_rows=false)",
     )
     parser.add_argument(
         "--compare",

@@ -261,8 +261,8 @@ def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp
     assert report.main(["--root", str(tmp_path), "--check"]) == 0
     assert study.predictor_of("mpc-multipath-map") == "multipath-map"
     assert study.predictor_of("mpc-regression@runs/r.pt") == "regression"
-    assert study.predictor_of("mpc-cv+interval_rows=true") == "cv"
-    assert study.predictor_of("mpc-multipath+terminal_steps=15@m.pt") == "multipath"
+    assert study.predictor_of("mpc-cv+compact_rows=false") == "cv"
+    assert study.predictor_of("mpc-multipath+horizon=20@m.pt") == "multipath"
     assert study.predictor_of("mpc-oracle") is None and study.predictor_of("idm") is None
 
 

@@ -420,28 +420,28 @@ def test_ray_tasks_give_the_same_episodes_as_local_workers(ray_cluster, tmp_path
 def test_planner_options_key_their_own_stored_episodes_under_the_canonical_spec(tmp_path):
     store = tmp_path / "store"
     argv = ["--scenario", "merge", "--episodes", "1", "--duration", "1", "--no-progress"]
-    for policy in ("mpc-none", "mpc-none+terminal_steps=5+interval_rows=1"):
+    for policy in ("mpc-none", "mpc-none+max_rows=5+compact_rows=0"):
         assert rollout.main([*argv, "--policy", policy, "--results", str(store)]) == 0
     policies = sorted(r["key"]["policy"] for r in rollout.ResultStore(store).records())
-    assert policies == ["mpc-none", "mpc-none+interval_rows=true+terminal_steps=5"]
+    assert policies == ["mpc-none", "mpc-none+compact_rows=false+max_rows=5"]
 
 
 def test_a_library_caller_gets_the_canonical_spec_however_it_orders_the_options(tmp_path):
     store = rollout.ResultStore(tmp_path / "store")
     for spec in (
-        "mpc-none+terminal_steps=5+interval_rows=1",
-        "mpc-none+interval_rows=true+terminal_steps=5",
+        "mpc-none+max_rows=5+compact_rows=0",
+        "mpc-none+compact_rows=false+max_rows=5",
     ):
         (result,) = rollout.rollout(
             ["merge"], [spec], 1, 0, {"duration": 1.0}, progress=False, store=store
         )
-        assert result.policy == "mpc-none+interval_rows=true+terminal_steps=5"
+        assert result.policy == "mpc-none+compact_rows=false+max_rows=5"
     assert len(store) == 1  # the second ordering found the first one's episode
 
 
 def test_a_library_caller_with_a_bad_spec_is_told_before_anything_runs():
-    with pytest.raises(ValueError, match="terminal_steps"):
-        rollout.rollout(["merge"], ["mpc-none+terminal_steps=x"], 1, 0, progress=False)
+    with pytest.raises(ValueError, match="max_rows"):
+        rollout.rollout(["merge"], ["mpc-none+max_rows=x"], 1, 0, progress=False)
 
 
 def test_a_trace_records_every_policy_step_and_constant_velocity_modes_in_closed_form():

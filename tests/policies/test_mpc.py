@@ -84,24 +84,24 @@ def test_the_policy_predicts_only_the_agents_its_planner_can_meet():
 def test_planner_options_in_the_spec_set_the_config_and_keep_the_spec_as_name():
     from policies import make_policy
 
-    spec = "mpc-cv-single+terminal_steps=15+interval_rows=true+epsilon=0.1"
+    spec = "mpc-cv-single+horizon=20+compact_rows=false+epsilon=0.1"
     policy = make_policy(spec)
     assert policy.name == spec
     config = policy.config
-    assert (config.terminal_steps, config.interval_rows, config.epsilon) == (15, True, 0.1)
+    assert (config.horizon, config.compact_rows, config.epsilon) == (20, False, 0.1)
     assert config.branches == 1  # the -single overrides still apply on top
-    assert policy.predictor.horizon == config.horizon + 15  # built for the terminal steps
-    assert make_policy("mpc-cv").config.terminal_steps == 0
+    assert policy.predictor.horizon == 20  # built for the planner's horizon
+    assert make_policy("mpc-cv").config.horizon == 15
 
 
 def test_a_spec_is_written_canonically_whatever_the_order_and_spelling_of_its_options():
     from policies import parse_policy_spec
 
-    a = parse_policy_spec("mpc-multipath+terminal_steps=15+interval_rows=1@x.pt")
-    b = parse_policy_spec("mpc-multipath+interval_rows=TRUE+terminal_steps=15@x.pt")
+    a = parse_policy_spec("mpc-multipath+max_rows=15+compact_rows=1@x.pt")
+    b = parse_policy_spec("mpc-multipath+compact_rows=TRUE+max_rows=15@x.pt")
     assert a == b
-    assert str(a) == "mpc-multipath+interval_rows=true+terminal_steps=15@x.pt"
-    assert a.options == (("interval_rows", True), ("terminal_steps", 15))
+    assert str(a) == "mpc-multipath+compact_rows=true+max_rows=15@x.pt"
+    assert a.options == (("compact_rows", True), ("max_rows", 15))
     assert str(parse_policy_spec("idm")) == "idm"
 
 
@@ -113,10 +113,10 @@ def test_a_spec_is_written_canonically_whatever_the_order_and_spelling_of_its_op
         ("mpc-cv+epsilon", "write KEY=VALUE"),
         ("mpc-cv+acceleration_range=1", "KEY one of"),  # a tuple: not settable from a spec
         (
-            "mpc-cv+terminal_steps=1.5",
-            "terminal_steps='1.5' in policy 'mpc-cv+terminal_steps=1.5' is not an integer",
+            "mpc-cv+max_rows=1.5",
+            "max_rows='1.5' in policy 'mpc-cv+max_rows=1.5' is not an integer",
         ),
-        ("mpc-cv+interval_rows=yes", "is not a boolean (true or false)"),
+        ("mpc-cv+compact_rows=yes", "is not a boolean (true or false)"),
         ("mpc-cv+epsilon=nan", "is not a finite number"),
         ("mpc-cv+epsilon=0.1+epsilon=0.2", "given twice"),
     ],

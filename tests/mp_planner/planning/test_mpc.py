@@ -305,59 +305,6 @@ def test_interval_rows_widen_only_the_rows_whose_gap_is_opening():
     assert extra.max() <= 0.2 * 20.0  # at most the ego's speed limit × dt here
 
 
-@pytest.mark.parametrize("branches", [1, 3])
-def test_with_the_terminal_condition_every_branch_ends_able_to_stop_before_the_car(branches):
-    """A car stands 48 m ahead, further than the ego at 12 m/s sees itself needing to brake:
-    without the condition the plan ends close to the car at a speed it cannot stop from,
-    with it every branch's last state stops (at brake_deceleration) short of the car."""
-    car = 48.0
-
-    def stop_front(plan, decel):
-        end = plan.branch_states[:, -1]  # [B, 4] x, y, ψ, v
-        return end[:, 0] + end[:, 3] ** 2 / (2.0 * decel) + 2.5  # the ego's front at rest
-
-    fronts = {}
-    for steps in (0, 15):
-        cfg = MpcConfig(branches=branches, terminal_steps=steps)
-        planner = MpcPlanner(cfg)
-        scene = _scene(speed=12.0)
-        for _ in range(4):  # receding steps from the same state: the nominal settles
-            plan = planner.plan(scene, _static_agent(car))
-        fronts[steps] = stop_front(plan, cfg.brake_deceleration)
-        if plan.rows is not None:  # terminal rows are not chance rows at a step
-            assert (plan.rows.step <= cfg.horizon).all()
-        assert (plan.telemetry.terminal_rows > 0) == (steps > 0)
-    assert fronts[0].max() > car - 2.5 + 1.0  # the plain plan cannot stop in time ...
-    assert fronts[15].max() <= car - 2.5 + 0.05  # ... the terminal one can, on every branch
-
-
-@pytest.mark.parametrize("car", [8.0, 20.0])
-def test_from_a_standing_start_the_terminal_condition_still_holds(car):
-    """A standing nominal's stop travels nowhere (a flat tangent): the secant to
-    TERMINAL_SPEED_FLOOR keeps the rows, so a start from rest behind a car (3 m or 15 m
-    between bumpers) ends every branch able to stop short of it, on a plan without slack."""
-    cfg = MpcConfig(terminal_steps=15)
-    planner = MpcPlanner(cfg)
-    for _ in range(3):
-        plan = planner.plan(_scene(speed=0.0), _static_agent(car))
-        end = plan.branch_states[:, -1]
-        front = end[:, 0] + end[:, 3] ** 2 / (2.0 * cfg.brake_deceleration) + 2.5
-        assert plan.variant == "plan" and plan.slack_used < 1e-3
-        assert plan.telemetry.terminal_rows > 0
-        assert front.max() <= car - 2.5 + 0.05
-
-
-def test_the_terminal_condition_asks_nothing_about_a_car_behind():
-    """Braking cannot keep a car behind from running into the ego: a car standing 6 m behind
-    (not a follower: it does not drive the ego's way) gives rows at the steps of the horizon
-    but no terminal rows, while the same car 30 m ahead gives both."""
-    planner = MpcPlanner(MpcConfig(terminal_steps=15))
-    behind = planner.plan(_scene(speed=8.0), _static_agent(-6.0))
-    assert behind.telemetry.agents == 1 and behind.telemetry.terminal_rows == 0
-    ahead = MpcPlanner(MpcConfig(terminal_steps=15)).plan(_scene(speed=8.0), _static_agent(30.0))
-    assert ahead.telemetry.terminal_rows > 0
-
-
 @pytest.mark.parametrize("in_line", [False, True])
 def test_a_car_coming_up_in_the_next_lane_is_a_follower_only_without_followers_in_line(in_line):
     """Two cars 8 m behind the ego at 12 m/s, one in its line and one a lane (3.5 m) to the

@@ -30,10 +30,9 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
         cons += [cp.abs(u[i, 1] - u_prev[1]) <= lim.max_steering_rate * lim.dt]
         lateral = d.lane_normal[i] @ x[i, :2] - d.lane_offset[i]
         cons.append(cp.abs(lateral) <= d.lateral_limit + sl[i])
-        speed = np.zeros(qp.shape.rows) if d.row_speed is None else d.row_speed[i]
         rows = np.isfinite(d.row_bounds[i])
         if rows.any():
-            lhs = d.row_normals[i][rows] @ x[i, :2] + speed[rows] * x[i, 3]
+            lhs = d.row_normals[i][rows] @ x[i, :2]
             cons.append(lhs + sc[i] >= d.row_bounds[i][rows])
         om = d.weight[i]
         cost += om * (
@@ -107,39 +106,6 @@ def test_the_in_place_qp_agrees_with_cvxpy_on_recorded_problems(recorded, solver
     assert any(np.isfinite(d.row_bounds).any() for d in problems)  # agents were in the rows
     for d in problems[::3]:  # one solver instance, updated in place from problem to problem
         _assert_agrees_with_cvxpy(qp, d)
-
-
-def test_rows_with_a_speed_coefficient_agree_with_cvxpy(recorded):
-    """A terminal row's coefficient of the node's speed (``speed_rows``): a wall 2 m past
-    where the ego stands at the end of every branch, that the ego must also stop before
-    (−forwardᵀ p − v²/2a, linearized as v / a at the nominal), against cvxpy."""
-    from dataclasses import replace
-
-    planner, problems = recorded
-    qp = TreeQp(
-        planner.shape,
-        planner.qp.weights,
-        planner.qp.limits,
-        "PIQP",
-        speed_rows=True,
-    )
-    ends = planner._paths[:, -1]
-    effect = 0.0
-    for d in problems[::4]:
-        forward = np.array([np.cos(d.x0[2]), np.sin(d.x0[2])])
-        normals, bounds = d.row_normals.copy(), d.row_bounds.copy()
-        speeds = np.zeros(bounds.shape)
-        normals[ends, -1] = -forward
-        bounds[ends, -1] = -(forward @ d.x0[:2] + 2.0 + d.x0[3] * 3.0)
-        speeds[ends, -1] = -max(d.x0[3], 1.0) / 4.0
-        walled = replace(d, row_normals=normals, row_bounds=bounds, row_speed=speeds)
-        got = _assert_agrees_with_cvxpy(qp, walled)
-        without = qp.solve(replace(walled, row_speed=np.zeros(bounds.shape)))
-        effect = max(effect, float(np.abs(without.states[ends, 3] - got.states[ends, 3]).max()))
-    assert effect > 0.1  # the coefficient binds: without it the branches end faster
-    plain = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
-    with pytest.raises(ValueError, match="speed_rows"):
-        plain.solve(walled)
 
 
 def test_a_compact_qp_solves_the_same_problem_on_as_few_rows_as_the_step_uses(recorded):
