@@ -21,8 +21,7 @@ and was hit by a crossing car on a plan without slack.
 The margin covers highway-env's crash test, which fires when the boxes would overlap within
 one simulation substep h (1/15 s in the presets): closing speed *along the row's normal* × h,
 not the whole relative speed (two cars passing side by side close nothing along the lateral
-normal). Between policy steps the rows hold only with :func:`interval_margin` (the
-``interval_rows`` option of the planner).
+normal).
 """
 
 from __future__ import annotations
@@ -161,21 +160,3 @@ def substep_margin(
         substep: the simulation step h over which the crash test looks ahead, seconds.
     """
     return substep * np.maximum(-_opening_rate(normal, ego_velocity, agent_velocity), 0.0)
-
-
-def interval_margin(
-    normal: np.ndarray, ego_velocity: np.ndarray, agent_velocity: np.ndarray, step: float
-):
-    """Opening speed along ``normal`` × one policy step, metres (0 when closing).
-
-    Two boxes that translate at constant velocities keep their supports along a fixed
-    ``normal``, so the gap along it changes linearly in time: a row at t whose margin includes
-    this term holds, with the rest of its margin, over the whole interval [t − step, t] — the
-    gap was smaller before t only when it is opening. Rows at the policy steps alone let the
-    gap dip between them where the separating axis switches (a car passing the ego's nose).
-
-    Args:
-        normal: [..., 2] from agent to ego; velocities [..., 2] m/s over the interval.
-        step: the policy step, seconds.
-    """
-    return step * np.maximum(_opening_rate(normal, ego_velocity, agent_velocity), 0.0)

@@ -37,7 +37,6 @@ from mp_planner.planning.contingency import (
 )
 from mp_planner.planning.footprint import (
     agent_boxes,
-    interval_margin,
     separating_rows,
     substep_margin,
 )
@@ -102,11 +101,6 @@ class MpcConfig:
         lateral_limit: |offset| of the ego centre from the route, metres (exceeding it costs
             the lane slack penalty).
         base_margin: metres added to every collision row.
-        interval_rows: each collision row also holds over the interval since the previous
-            policy step (:func:`~.footprint.interval_margin`: the opening speed along its
-            normal × dt added to its margin), not at the step alone: highway-env checks for
-            crashes at every simulation substep, and between two rows the boxes' gap can dip
-            (measured in docs/experiments/oracle_on_the_roundabout.md).
         follower_distance: agents this far behind the ego (metres, along its heading) that
             drive its way are left out: planning cannot avoid a car from behind.
         followers_in_line: a follower must also be behind the ego's box, not beside its
@@ -182,7 +176,6 @@ class MpcConfig:
     max_lateral_acceleration: float = 3.0
     lateral_limit: float = 0.8
     base_margin: float = 0.3
-    interval_rows: bool = False
     follower_distance: float = 3.0
     followers_in_line: bool = False
     robust_heading: bool = False
@@ -676,8 +669,6 @@ class MpcPlanner:
         risk = np.minimum(tree.risks[agent, mode], 0.5)
 
         margin = cfg.base_margin + substep_margin(normal, ego_vel, agent_vel, self.model.h)
-        if cfg.interval_rows:
-            margin = margin + interval_margin(normal, ego_vel, agent_vel, self.model.dt)
         tight = tightening(risk, normal, agents.cov[agent, mode, t])
         bound = np.einsum("pi,pi->p", normal, c) + reach + margin + tight
         slack_nom = np.einsum("pi,pi->p", normal, p_nom) - bound
@@ -1001,8 +992,6 @@ class MpcPlanner:
         speed_o = np.linalg.norm(agents.velocity, axis=-1)
         v_max = float(x0[3]) + cfg.acceleration_range[1] * model.dt * n
         margin_bound = cfg.base_margin + model.h * (v_max + speed_o)
-        if cfg.interval_rows:
-            margin_bound = margin_bound + model.dt * (v_max + speed_o)
         in_lane_ahead = (rs > s0) & (
             np.abs(rd) <= cfg.lateral_limit + ego_half[1] + agents.half[:, None, None, 1]
         )  # [A, K, N] the rows' "stay behind it" case

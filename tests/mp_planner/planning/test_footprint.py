@@ -2,11 +2,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mp_planner.planning.footprint import (
-    interval_margin,
     separating_rows,
     substep_margin,
     support,
@@ -73,39 +72,6 @@ def test_substep_margin_counts_only_the_closing_speed_along_the_normal():
     got = substep_margin(normal, np.array([10.0, -1.0]), np.array([-10.0, 2.0]), SUBSTEP)
     assert got == pytest.approx(3.0 * SUBSTEP)
     assert substep_margin(normal, np.array([0.0, 2.0]), np.zeros(2), SUBSTEP) == 0.0  # opening
-
-
-def test_interval_margin_counts_only_the_opening_speed_along_the_normal():
-    normal = np.array([1.0, 0.0])  # the ego on the agent's +x side
-    # the agent drives away from the ego at 10 m/s: 0.2 s earlier the gap was 2 m smaller
-    assert interval_margin(normal, np.zeros(2), np.array([-10.0, 0.0]), 0.2) == pytest.approx(2.0)
-    # closing head-on: the gap was larger before, the row at the step bounds the interval
-    assert interval_margin(normal, np.array([-5.0, 0.0]), np.array([5.0, 0.0]), 0.2) == 0.0
-    # sliding past along the other axis changes nothing along this normal
-    assert interval_margin(normal, np.array([0.0, 8.0]), np.array([0.0, -8.0]), 0.2) == 0.0
-
-
-@settings(max_examples=200)
-@given(
-    ego=st.tuples(st.floats(-15, 15), st.floats(-15, 15), st.floats(-4, 4)),
-    agent_psi=st.floats(-4, 4),
-    ego_velocity=st.tuples(st.floats(-20, 20), st.floats(-20, 20)),
-    agent_velocity=st.tuples(st.floats(-20, 20), st.floats(-20, 20)),
-)
-def test_a_row_with_the_interval_margin_holds_over_the_whole_step(
-    ego, agent_psi, ego_velocity, agent_velocity
-):
-    """Translating boxes: if the row at t holds with margin m + interval_margin, the gap along
-    its normal is at least m at every time of [t - dt, t] (and the boxes are apart)."""
-    dt, margin = 0.2, 0.3
-    ego_xy, ego_psi = np.array(ego[:2]), np.float64(ego[2])
-    normal, reach, gap = _row(ego_xy, ego_psi, (0.0, 0.0), agent_psi)
-    u = np.array(ego_velocity) - np.array(agent_velocity)
-    needed = margin + interval_margin(normal, np.array(ego_velocity), np.array(agent_velocity), dt)
-    assume(gap >= needed)  # the row holds at t (otherwise nothing is claimed)
-    for back in np.linspace(0.0, dt, 21):  # the relative position at t - back
-        rel = ego_xy - u * back
-        assert normal @ rel - reach >= margin - 1e-9
 
 
 boxes = st.tuples(

@@ -281,30 +281,6 @@ def test_the_nominal_heading_follows_the_previous_plan_only_with_plan_heading(pl
     assert nominals.states[0, 0, 2] == 0.0  # the current heading is the scene's
 
 
-def test_interval_rows_widen_only_the_rows_whose_gap_is_opening():
-    """A car crosses the ego's lane 30 m ahead (Σ = 0, one mode): while the ego approaches it
-    (normal against the ego's travel) nothing is added; once the ego's nominal is past it
-    along +x, the gap opens at the ego's speed and the row's margin grows by v·dt."""
-    scene, prediction = _scene(speed=12.0), _crossing(1.0)
-    plain = MpcPlanner(MpcConfig(**SINGLE)).plan(scene, prediction).rows
-    held = MpcPlanner(MpcConfig(**SINGLE, interval_rows=True)).plan(scene, prediction).rows
-    # the same row of both plans: same step and the same right-hand side net of its margin
-    plain_margin = {
-        (int(s), round(float(b), 9)): m
-        for s, b, m in zip(plain.step, plain.bound - plain.margin, plain.margin, strict=True)
-    }
-    net = held.bound - held.margin
-    keys = [(int(s), round(float(b), 9)) for s, b in zip(held.step, net, strict=True)]
-    assert all(k in plain_margin for k in keys)
-    extra = held.margin - np.array([plain_margin[k] for k in keys])
-    assert (extra >= -1e-12).all()
-    closing = held.normal[:, 0] < 0.0  # the ego short of the car along its travel
-    assert closing.any() and np.allclose(extra[closing], 0.0)
-    opening = extra > 1e-9
-    assert opening.any() and (held.normal[opening, 0] > 0.0).all()
-    assert extra.max() <= 0.2 * 20.0  # at most the ego's speed limit × dt here
-
-
 @pytest.mark.parametrize("in_line", [False, True])
 def test_a_car_coming_up_in_the_next_lane_is_a_follower_only_without_followers_in_line(in_line):
     """Two cars 8 m behind the ego at 12 m/s, one in its line and one a lane (3.5 m) to the
