@@ -11,13 +11,6 @@ positive when they are apart, negative when they overlap. The planner fixes n (a
 headings) at the nominal trajectory, so ``nᵀ p ≥ nᵀ c + h_e(n) + h_o(n) + margin`` is linear in
 the ego position p; it is tight exactly when the boxes touch (for the axis chosen there).
 
-The ego's heading at a step is only known to lie near the nominal one (the route's tangent) and
-near where its previous plan had it: with ``ego_heading_spread`` Δ the ego's support is the
-largest over headings within ψ_e ± Δ (:func:`support_over`), so a row holds for any ego heading
-in that interval. Without it an ego that turns less sharply than its route (11° behind it, in an
-oracle intersection episode) reached 0.45 m further along the row's normal than its row allowed,
-and was hit by a crossing car on a plan without slack.
-
 The margin covers highway-env's crash test, which fires when the boxes would overlap within
 one simulation substep h (1/15 s in the presets): closing speed *along the row's normal* × h,
 not the whole relative speed (two cars passing side by side close nothing along the lateral
@@ -68,32 +61,6 @@ def support(normal: np.ndarray, heading: np.ndarray, half_length, half_width) ->
     )
 
 
-def support_over(
-    normal: np.ndarray, heading: np.ndarray, spread: np.ndarray, half_length, half_width
-) -> np.ndarray:
-    """max over ψ in [heading − spread, heading + spread] of :func:`support`, the reach of a
-    box whose heading is known only to that interval.
-
-    h(θ) = l |cos θ| + w |sin θ| in the angle θ between ``normal`` and the box's direction
-    peaks at √(l² + w²) where θ = ±φ or π ± φ (φ = atan2(w, l)) and is monotone in between,
-    so the maximum over an interval is at one of its ends or that peak, if the interval holds
-    one. Args as :func:`support`, with ``spread`` [...] ≥ 0 radians.
-    """
-    heading = np.asarray(heading, dtype=float)
-    spread = np.asarray(spread, dtype=float)
-    ends = support(normal, heading - spread, half_length, half_width)
-    if spread.any():  # with no spread both ends are the same floats: one support is enough
-        ends = np.maximum(ends, support(normal, heading + spread, half_length, half_width))
-    theta = np.arctan2(normal[..., 1], normal[..., 0]) - heading  # normal's angle to the box
-    phi = np.arctan2(half_width, half_length)
-    peak = np.zeros(np.broadcast_shapes(theta.shape, spread.shape), dtype=bool)
-    for corner in (phi, -phi, np.pi - phi, np.pi + phi):
-        offset = np.abs((theta - corner + np.pi) % (2.0 * np.pi) - np.pi)
-        peak |= offset <= spread
-    diagonal = np.hypot(half_length, half_width) * np.ones_like(ends)
-    return np.where(peak, diagonal, ends)
-
-
 def separating_rows(
     ego_xy: np.ndarray,
     ego_heading: np.ndarray,
@@ -101,7 +68,6 @@ def separating_rows(
     agent_xy: np.ndarray,
     agent_heading: np.ndarray,
     agent_half: np.ndarray,
-    ego_heading_spread: np.ndarray | float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The best separating axis of each (ego box, agent box) pair, at the given poses.
 
@@ -110,8 +76,6 @@ def separating_rows(
         ego_half: (half length, half width) of the ego, metres.
         agent_xy: [..., 2] agent centres; agent_heading: [...] radians.
         agent_half: [..., 2] (half length, half width) of each agent, metres.
-        ego_heading_spread: [...] Δ ≥ 0, radians: the ego's reach is the largest over the
-            headings ego_heading ± Δ (0: the heading is exact).
 
     Returns:
         normal: [..., 2] unit normal pointing from the agent towards the ego;
@@ -129,8 +93,7 @@ def separating_rows(
     cands = np.concatenate([cands, -cands], axis=-2)  # [..., 8, 2]
     e_heading = np.asarray(ego_heading, float)[..., None]
     o_heading = np.asarray(agent_heading, float)[..., None]
-    e_spread = np.asarray(ego_heading_spread, float)[..., None]
-    reach = support_over(cands, e_heading, e_spread, ego_half[0], ego_half[1]) + support(
+    reach = support(cands, e_heading, ego_half[0], ego_half[1]) + support(
         cands, o_heading, agent_half[..., None, 0], agent_half[..., None, 1]
     )
     rel = ego_xy - agent_xy  # [..., 2]

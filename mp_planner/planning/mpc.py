@@ -66,7 +66,6 @@ from mp_planner.types import (
 )
 
 SLACK_TOLERANCE = 1e-3  # [m] summed slack below this counts as a hard-feasible solution
-HEADING_ALLOWANCE = 0.02  # [rad] added to every step's heading spread but the current one
 
 
 @dataclass(frozen=True)
@@ -107,15 +106,6 @@ class MpcConfig:
             line (lateral offset ≤ the two half widths): a car coming up in the next lane
             is one the ego can avoid by not cutting in (on the roundabout the oracle exited
             across the outer lane into a car it had left out as a follower).
-        robust_heading: build each collision row for every ego heading between the nominal
-            one (the route's tangent) and the previous plan's, ± ``HEADING_ALLOWANCE``
-            (:func:`~.footprint.support_over`), not for the nominal heading alone: an ego that
-            turns less sharply than its route otherwise reaches further along a row's normal
-            than the row allows (measured in docs/experiments/heading_mismatch.md).
-        plan_heading: lay each nominal's heading (the linearization point and the heading the
-            collision rows are built at) on the previous plan's, shifted by the step taken,
-            instead of the route's tangent: with it the rows need no heading spread beyond
-            ``HEADING_ALLOWANCE`` where the ego turns less sharply than its route.
         weights: cost weights and slack penalties.
         solver: ``"OSQP"`` (warm-started in place) or ``"PIQP"``.
         solver_settings: passed to the solver.
@@ -178,8 +168,6 @@ class MpcConfig:
     base_margin: float = 0.3
     follower_distance: float = 3.0
     followers_in_line: bool = False
-    robust_heading: bool = False
-    plan_heading: bool = False
     weights: TreeWeights = field(default_factory=TreeWeights)
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
@@ -391,15 +379,12 @@ class Plan(ArrayRecord):
 @dataclass(frozen=True)
 class _Nominals:
     """Per branch path b: states [B, N + 1, 4] (ego-centred), controls [B, N, 2], arc lengths
-    [B, N + 1] on the route, the braking nominal's positions [N + 1, 2], how far the
-    previous plan's heading was from the nominal one, |Δψ| [B, N + 1] radians (0 without
-    one)."""
+    [B, N + 1] on the route and the braking nominal's positions [N + 1, 2]."""
 
     states: np.ndarray
     controls: np.ndarray
     s: np.ndarray
     brake_xy: np.ndarray
-    heading_spread: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -511,17 +496,7 @@ class MpcPlanner:
         controls = np.stack([np.diff(speeds, axis=1) / dt, steer], axis=-1)
         s_brake = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (brake[1:] + brake[:-1]) * dt)])
         brake_xy, _ = interpolate_polyline(route.points, s_brake)
-        spread = np.zeros((cfg.branches, n + 1))
-        if prev is not None and prev.branch_states is not None:  # shifted by the step taken
-            planned = np.concatenate(
-                [prev.branch_states[:, 1:, 2], prev.branch_states[:, -1:, 2]], axis=1
-            )
-            if cfg.plan_heading:  # linearize about the heading the ego is planned to have
-                planned = states[..., 2] + wrap_angle(planned - states[..., 2])
-                states[:, 1:, 2] = planned[:, 1:]
-            spread = np.abs(wrap_angle(planned - states[..., 2]))
-            spread[:, 0] = 0.0  # the current heading is exact
-        return _Nominals(states, controls, s, brake_xy - x0[:2], spread)
+        return _Nominals(states, controls, s, brake_xy - x0[:2])
 
     def _steering_limit(self, speeds: np.ndarray) -> np.ndarray:
         """|δ| [rad] that keeps yaw rate and lateral acceleration comfortable at ``speeds``."""
@@ -532,20 +507,16 @@ class MpcPlanner:
         return np.minimum(np.arctan(2.0 * np.tan(beta)), model.max_steering)
 
     def _node_values(self, nominals: _Nominals) -> tuple[np.ndarray, ...]:
-        """Per node: the nominal state [V, 4], the edge's linearization point (state, control),
-        the arc length [V] and the heading spread [V], each taken from the node's own branch
-        path (trunk: the largest spread over the paths, whose nodes it shares)."""
+        """Per node: the nominal state [V, 4], the edge's linearization point (state, control)
+        and the arc length [V], each taken from the node's own branch path (trunk: branch 0's,
+        whose nodes every path shares)."""
         branch = np.maximum(self._node_branch, 0)
         step = self._node_step
-        spread = nominals.heading_spread[branch, step]
-        trunk = self._node_branch < 0
-        spread[trunk] = nominals.heading_spread[:, step[trunk]].max(axis=0)
         return (
             nominals.states[branch, step],
             nominals.states[branch, step - 1],
             nominals.controls[branch, step - 1],
             nominals.s[branch, step],
-            spread,
         )
 
     # -- agents and rows ---------------------------------------------------------------------
@@ -603,7 +574,6 @@ class MpcPlanner:
         agents: _Agents,
         tree: ScenarioTree,
         node_state: np.ndarray,
-        node_spread: np.ndarray,
         nominals: _Nominals,
         ego_half: tuple[float, float],
         in_lane_ahead: np.ndarray,
@@ -645,8 +615,7 @@ class MpcPlanner:
         c = agents.means[agent, mode, t]  # [P, 2]
         psi_o = agents.heading[agent, mode, t]
         half = agents.half[agent]
-        spread = node_spread[node]
-        normal, reach, gap = separating_rows(p_nom, psi_e, ego_half, c, psi_o, half, spread)
+        normal, reach, gap = separating_rows(p_nom, psi_e, ego_half, c, psi_o, half)
         # a nominal that runs into the agent picks its side badly, and one that jumps past a
         # car ahead in the ego's lane would plan to drive through it: take the braking
         # nominal's axis there (stay on this side of the agent, as a yielding driver does)
@@ -659,7 +628,6 @@ class MpcPlanner:
                 c[redo],
                 psi_o[redo],
                 half[redo],
-                spread[redo],
             )
             use = (gap[redo] < 0.0) & (gap_b > gap[redo]) | in_lane_ahead[agent, mode, t][redo]
             idx = np.flatnonzero(redo)[use]
@@ -778,7 +746,7 @@ class MpcPlanner:
         if cfg.decide and prediction is not None and prediction.num_agents:
             decided = self._decide(scene, prediction, x0, s0, ego_half)
         nominals = self._nominals(route, x0, s0, decided)
-        node_state, lin_state, lin_control, node_s, node_spread = self._node_values(nominals)
+        node_state, lin_state, lin_control, node_s = self._node_values(nominals)
         # slack may take the centre past the lane limit only as far as the ego already is, plus
         # the drift it cannot stop at once (its sideways speed for 3 steps): enough that the
         # QP stays feasible, too little to swerve out of the lane around traffic
@@ -801,9 +769,6 @@ class MpcPlanner:
                 ego_half,
                 nominals,
                 node_state,
-                node_spread + HEADING_ALLOWANCE
-                if cfg.robust_heading
-                else np.zeros_like(node_spread),
                 prediction,
             )
         else:
@@ -981,9 +946,7 @@ class MpcPlanner:
         w[0] = 1.0
         return w / w.sum()
 
-    def _collision(
-        self, agents, route, x0, s0, lateral_cap, ego_half, nominals, node_state, node_spread, pred
-    ):
+    def _collision(self, agents, route, x0, s0, lateral_cap, ego_half, nominals, node_state, pred):
         cfg, model = self.config, self.model
         a_count, k_count = agents.means.shape[:2]
         n = cfg.horizon
@@ -1025,7 +988,7 @@ class MpcPlanner:
             cfg.early_drops & (speed_o[:, :, 0].min(axis=1) < cfg.standing_speed),
         )
         normals, bounds, counts, detail = self._rows(
-            agents, tree, node_state, node_spread, nominals, ego_half, in_lane_ahead
+            agents, tree, node_state, nominals, ego_half, in_lane_ahead
         )
         overflow, active = counts
         crit = tuple(int(pred.track_ids[agents.index[j]]) if j >= 0 else -1 for j in tree.critical)

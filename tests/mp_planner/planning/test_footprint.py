@@ -2,14 +2,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from mp_planner.planning.footprint import (
     separating_rows,
     substep_margin,
     support,
-    support_over,
 )
 
 SUBSTEP = 1.0 / 15.0  # [s] the presets' simulation step
@@ -118,56 +117,3 @@ def test_a_positive_gap_means_the_boxes_are_apart(a, b):
         assert not _overlap(a, b)
     if gap < -0.2:  # a clear overlap along every axis (the grid resolves 5 % of a side)
         assert _overlap(a, b)
-
-
-@settings(max_examples=200)
-@given(
-    normal_angle=st.floats(-np.pi, np.pi),
-    heading=st.floats(-np.pi, np.pi),
-    spread=st.floats(0.0, 0.6),
-    half_length=st.floats(0.5, 3.0),
-    half_width=st.floats(0.3, 1.5),
-)
-def test_support_over_a_heading_interval_is_the_largest_support_within_it(
-    normal_angle, heading, spread, half_length, half_width
-):
-    normal = np.array([np.cos(normal_angle), np.sin(normal_angle)])
-    grid = heading + np.linspace(-spread, spread, 4001)
-    brute = support(np.broadcast_to(normal, (len(grid), 2)), grid, half_length, half_width).max()
-    robust = support_over(normal, np.float64(heading), np.float64(spread), half_length, half_width)
-    assert brute - 1e-9 <= robust <= brute + 1e-3  # the grid misses the peak by < 1e-3 m
-    exact = support(normal, np.float64(heading), half_length, half_width)
-    assert support_over(normal, np.float64(heading), np.float64(0.0), half_length, half_width) == (
-        pytest.approx(exact)
-    )
-
-
-@settings(max_examples=200)
-@given(
-    offset=st.tuples(st.floats(-9.0, 9.0), st.floats(-9.0, 9.0)),
-    ego_heading=st.floats(-np.pi, np.pi),
-    agent_heading=st.floats(-np.pi, np.pi),
-    spread=st.floats(0.0, 0.5),
-    turn=st.floats(-1.0, 1.0),
-)
-def test_a_row_built_for_a_heading_interval_holds_for_every_heading_in_it(
-    offset, ego_heading, agent_heading, spread, turn
-):
-    """The robust row's gap is at most the exact gap along the same normal at any ego heading
-    ψ_e + turn · Δ: a row satisfied by the robust reach is satisfied by the real box."""
-    ego_half, agent_half = (2.5, 1.0), np.array([2.4, 0.9])
-    normal, reach, gap = separating_rows(
-        np.array(offset),
-        np.float64(ego_heading),
-        ego_half,
-        np.zeros(2),
-        np.float64(agent_heading),
-        agent_half,
-        np.float64(spread),
-    )
-    actual = ego_heading + turn * spread
-    exact_reach = support(normal, np.float64(actual), *ego_half) + support(
-        normal, np.float64(agent_heading), *agent_half
-    )
-    assert reach >= exact_reach - 1e-9
-    assert gap <= normal @ np.array(offset) - exact_reach + 1e-9

@@ -258,12 +258,10 @@ def test_a_reset_planner_plans_a_new_episode_exactly_as_a_fresh_one():
         )
 
 
-@pytest.mark.parametrize("plan_heading", [False, True])
-def test_the_nominal_heading_follows_the_previous_plan_only_with_plan_heading(plan_heading):
-    """A previous plan that heads 0.1 rad off the straight route: by default the nominal keeps
-    the route's tangent and the rows carry the 0.1 rad as heading spread; with
-    ``plan_heading`` the nominal takes the plan's heading and needs no spread."""
-    planner = MpcPlanner(MpcConfig(plan_heading=plan_heading))
+def test_the_nominal_heading_is_the_routes_tangent_whatever_the_previous_plan():
+    """A previous plan that heads 0.1 rad off the straight route: the nominal (the
+    linearization point and the heading the rows are built at) keeps the route's tangent."""
+    planner = MpcPlanner()
     scene = _scene()
     first = planner.plan(scene, None)
     states = first.branch_states.copy()
@@ -271,13 +269,7 @@ def test_the_nominal_heading_follows_the_previous_plan_only_with_plan_heading(pl
     planner.previous = replace(first, branch_states=states)
     x0 = np.array([0.0, 0.0, 0.0, 10.0])
     nominals = planner._nominals(scene.route, x0, float(scene.route.project(x0[:2])[0]))
-    shifted = np.concatenate([states[:, 1:, 2], states[:, -1:, 2]], axis=1)
-    if plan_heading:
-        np.testing.assert_allclose(nominals.states[:, 1:, 2], shifted[:, 1:], atol=1e-12)
-        np.testing.assert_allclose(nominals.heading_spread, 0.0, atol=1e-12)
-    else:
-        np.testing.assert_allclose(nominals.states[:, 1:, 2], 0.0, atol=1e-9)
-        np.testing.assert_allclose(nominals.heading_spread[:, 1:], shifted[:, 1:], atol=1e-9)
+    np.testing.assert_allclose(nominals.states[:, 1:, 2], 0.0, atol=1e-9)
     assert nominals.states[0, 0, 2] == 0.0  # the current heading is the scene's
 
 
