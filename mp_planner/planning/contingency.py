@@ -38,18 +38,6 @@ c_j = q_j Σ_{h≠j} q_h (``allocate_risk`` keeps Σ_k π_jk ε_k ≤ ε − c_j
 critical set is only accepted while every c_j ≤ ``charge_fraction`` · ε. Hence every agent's
 bound is Σ_k π_jk ε_k + c_j ≤ ε, the mixture bound of the single trajectory. (q_j counts the
 dropped conflicting modes too, so it bounds the conflicting mass whatever is dropped.)
-
-Nested scenarios (``nested=True``): a partition of the critical agents' joint outcomes instead,
-which needs no charge. With the critical agents ordered j_1, j_2, …, branch g ≥ 1 is the
-scenario "j_1 … j_{g−1} do not conflict, j_g does, the later ones either way", branch 0 "none
-of them conflicts". Branch g carries j_g's conflicting modes (only those), the clear modes of
-j_h for h < g, every kept mode of j_h for h > g (they may or may not conflict there) and every
-mode of the other agents; branch 0 the clear modes of every critical agent. Whatever happens,
-the branch the ego follows carries every mode that can happen in it, so under the same
-observation assumption every agent's bound is Σ_k π_jk ε_k ≤ ε, without the agents'
-independence (only the weights w₀ = Π_g (1 − q_g), w_g = q_g Π_{h<g} (1 − q_h) use it; they
-sum to 1). Any agent with q_j in (0, 1) may be split; the price is that the early branches
-carry the later critical agents' conflicting modes.
 """
 
 from __future__ import annotations
@@ -171,7 +159,6 @@ def build_tree(
     epsilon: float,
     drop_fraction: float,
     charge_fraction: float = 0.5,
-    nested: bool = False,
     early_drops: bool | np.ndarray = False,
 ) -> ScenarioTree:
     """Scenario branches over the most critical agents (module docstring).
@@ -181,7 +168,6 @@ def build_tree(
         branches: B ≥ 1 (1: the single trajectory, every mode on it).
         epsilon: per-agent risk budget; drop_fraction: share of it dropped modes may use.
         charge_fraction: largest share of ε a critical agent's charge may take.
-        nested: the nested scenarios of the module docstring (no charge) instead.
         early_drops: the drop budget goes to the conflicting modes that conflict earliest
             (then the least likely) instead of the least likely: those hold the shared steps,
             which no branch can free. True, or [A] bool: for these agents only. The bound is
@@ -197,14 +183,11 @@ def build_tree(
             if not 0.0 < q[j] < 1.0 or len(critical) == branches - 1:
                 continue
             trial = [*critical, int(j)]
-            if nested:
-                critical = trial
-                continue
             charges = [q[g] * (q[trial].sum() - q[g]) for g in trial]
             if max(charges) <= charge_fraction * epsilon:
                 critical = trial
     charge = np.zeros(a)
-    for g in critical if not nested else ():
+    for g in critical:
         charge[g] = q[g] * (q[critical].sum() - q[g])
     risks = (
         np.stack(
@@ -235,12 +218,7 @@ def build_tree(
     weight[0] = stay
     for g, j in enumerate(critical, start=1):
         member[g, j] |= trunk[j] & conflict[j]
-        if nested:  # on its own branch j_g conflicts; before it, it may or may not
-            member[g, j] = trunk[j] & conflict[j]
-            member[1:g, j] = trunk[j]
-            weight[g] = q[j] * np.prod(1.0 - q[critical[: g - 1]])
-        else:
-            weight[g] = q[j] * stay / (1.0 - q[j])
+        weight[g] = q[j] * stay / (1.0 - q[j])
         crit[g] = j
     weight = weight / weight.sum()
     return ScenarioTree(member, trunk, weight, risks, charge, crit, q)

@@ -84,9 +84,6 @@ class MpcConfig:
         epsilon: per-agent collision-risk budget ε.
         drop_fraction: share of ε that dropped modes may use (conflicting modes first).
         charge_fraction: largest share of ε the contingency charge of one agent may take.
-        nested_scenarios: branch over the nested partition of the critical agents' outcomes
-            (:mod:`.contingency`: no charge, so any agent with a conflicting mass in (0, 1)
-            can be split) instead of one branch per agent with the union-bound charge.
         agent_radius: agents farther than this from the ego now are ignored, metres.
         acceleration_range: (min, max) planned acceleration, m/s², inside nuPlan's comfort
             limits (−4.05…2.40); the emergency brake uses the vehicle's −5.
@@ -155,7 +152,6 @@ class MpcConfig:
     epsilon: float = 0.05
     drop_fraction: float = 0.5
     charge_fraction: float = 0.5
-    nested_scenarios: bool = False
     agent_radius: float = 50.0
     acceleration_range: tuple[float, float] = (-4.0, 2.3)
     max_jerk: float = 8.0
@@ -218,7 +214,7 @@ class MpcConfig:
                     f"{name}={getattr(self, name)!r} needs {other}={str(needed).lower()}; "
                     f"with {other}={str(not needed).lower()} {name} is unused"
                 )
-        charged = self.branches > 1 and not self.nested_scenarios
+        charged = self.branches > 1
         least = self.epsilon * (1 - self.drop_fraction) * (1 - self.charge_fraction * charged)
         if least < MIN_RISK:
             fractions = "(1 - drop_fraction)" + " * (1 - charge_fraction)" * charged
@@ -266,7 +262,6 @@ _NUMBERS = {
 }
 """MpcConfig's real-valued settings: (what is allowed, the test)."""
 _NEEDS = {
-    "charge_fraction": ("nested_scenarios", False),
     "search_steps": ("decide", True),
 }
 """Settings that act only with another one: a value other than the default needs it so."""
@@ -984,7 +979,6 @@ class MpcPlanner:
             cfg.epsilon,
             cfg.drop_fraction,
             cfg.charge_fraction,
-            cfg.nested_scenarios,
             cfg.early_drops & (speed_o[:, :, 0].min(axis=1) < cfg.standing_speed),
         )
         normals, bounds, counts, detail = self._rows(

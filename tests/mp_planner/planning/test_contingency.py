@@ -130,33 +130,3 @@ def test_lane_ahead_makes_a_mode_beyond_reach_conflict():
     assert with_lane.first_conflict[0, 0] == 10  # in the lane from t = 2.0 s
     assert with_lane.first_conflict[0, 1] == n + 1
     np.testing.assert_array_equal(with_lane.relevant, np.ones((1, 2), dtype=bool))
-
-
-@given(pred=predictions(), branches=st.integers(2, 5), epsilon=st.floats(0.01, 0.2))
-def test_nested_scenarios_carry_every_mode_that_can_happen_on_the_branch_followed(
-    pred, branches, epsilon
-):
-    probs, conflict = pred
-    tree = build_tree(probs, _geometry(conflict), branches, epsilon, 0.5, nested=True)
-    assert np.all(tree.bound(probs) <= epsilon * (1 + 1e-9)) and not tree.charge.any()
-    critical = [int(j) for j in tree.critical if j >= 0]
-    q = np.sum(np.where(conflict, probs, 0.0), axis=1)
-    # every agent with q in (0, 1) is split while branches last, most likely to conflict first
-    splittable = [j for j in np.argsort(-q, kind="stable") if 0.0 < q[j] < 1.0]
-    assert critical == splittable[: branches - 1]
-    expected_weight = np.zeros(branches)
-    # each joint outcome of the critical agents: the branch the ego follows is 0 if none
-    # conflicts, else that of the first one (in branch order) that does
-    for outcome in range(2 ** len(critical)):
-        conflicts = [bool(outcome >> i & 1) for i in range(len(critical))]
-        followed = 1 + conflicts.index(True) if any(conflicts) else 0
-        p = np.prod([q[j] if c else 1.0 - q[j] for j, c in zip(critical, conflicts, strict=True)])
-        expected_weight[followed] += p
-        can_happen = tree.trunk.copy()
-        for j, c in zip(critical, conflicts, strict=True):
-            can_happen[j] &= conflict[j] if c else ~conflict[j]
-        assert not (can_happen & ~tree.member[followed]).any()
-    used = expected_weight > 0
-    np.testing.assert_allclose(
-        tree.weight[used] / tree.weight[used].sum(), expected_weight[used] / expected_weight.sum()
-    )

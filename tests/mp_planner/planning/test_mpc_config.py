@@ -18,7 +18,7 @@ def test_defaults_and_the_single_ablation_are_valid():
     MpcConfig()
     MpcConfig(**SINGLE)
     MpcConfig(decide=True, search_steps=20)
-    MpcConfig(nested_scenarios=True, epsilon=0.003)  # no charge: half of 0.003 is enough
+    MpcConfig(branches=1, epsilon=0.003)  # one branch, no charge: half of 0.003 is enough
 
 
 @pytest.mark.parametrize(
@@ -43,10 +43,6 @@ def test_defaults_and_the_single_ablation_are_valid():
         ({"solver": "osqp"}, "solver must be one of OSQP, PIQP, got 'osqp'"),
         ({"weights": TreeWeights(slack=-1.0)}, "weights.slack must be a finite number >= 0"),
         ({"search_steps": 20}, "search_steps=20 needs decide=true"),
-        (
-            {"charge_fraction": 0.3, "nested_scenarios": True},
-            "charge_fraction=0.3 needs nested_scenarios=false",
-        ),
         ({"epsilon": 0.001}, "= 0.00025 leaves a kept mode less risk than 0.00135"),
     ],
 )
@@ -60,23 +56,25 @@ def test_a_bad_setting_is_named_with_what_is_allowed(settings, message):
     epsilon=st.floats(1e-4, 0.999),
     drop_fraction=st.floats(0.0, 0.999),
     charge_fraction=st.floats(0.0, 0.999),
-    nested=st.booleans(),
+    branches=st.sampled_from([1, 3]),
     probs=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=6).filter(lambda p: sum(p) > 0),
 )
 def test_an_accepted_budget_never_gives_a_kept_mode_less_than_the_relevance_risk(
-    epsilon, drop_fraction, charge_fraction, nested, probs
+    epsilon, drop_fraction, charge_fraction, branches, probs
 ):
     """The consistency rule of epsilon and the fractions is the planner's own: whatever the
     modes and the contingency charge (at most charge_fraction * epsilon), allocate_risk then
     gives each kept mode at least MIN_RISK, so build_tree's assertion cannot fire."""
-    kwargs = {"epsilon": epsilon, "drop_fraction": drop_fraction, "nested_scenarios": nested}
-    if not nested:
-        kwargs["charge_fraction"] = charge_fraction
     try:
-        config = MpcConfig(**kwargs)
+        config = MpcConfig(
+            epsilon=epsilon,
+            drop_fraction=drop_fraction,
+            charge_fraction=charge_fraction,
+            branches=branches,
+        )
     except ValueError:
         return
-    charge = 0.0 if nested else config.charge_fraction * config.epsilon
+    charge = 0.0 if branches == 1 else config.charge_fraction * config.epsilon
     p = np.asarray(probs) / np.sum(probs)
     risks = allocate_risk(p, config.epsilon - charge, config.drop_fraction)
     assert (risks >= MIN_RISK).all()
