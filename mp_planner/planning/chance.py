@@ -13,11 +13,10 @@ Risk allocation (per agent, over its K modes): the mixture's collision probabili
 Σ_k π_k P_k, so the per-mode risks must satisfy Σ_k π_k ε_k ≤ ε. Modes are dropped (ε_k = 1)
 while their summed probability stays within ``drop_fraction`` · ε — first the modes that
 block the nominal plan (``drop_first``: dropping a mode nobody drives through buys nothing),
-least likely first (or by ``drop_order`` first, then least likely), then the least likely of
-the rest; the rest of the budget is spread so that
-every kept mode gets the same ε_k = ε_rest / Σ_kept π_k (capped at 0.5, where the tightening
-reaches 0). A mode is never dropped unless its whole probability fits inside the budget, so
-the bound holds whichever modes are dropped.
+least likely first, then the least likely of the rest; the rest of the budget is spread so
+that every kept mode gets the same ε_k = ε_rest / Σ_kept π_k (capped at 0.5, where the
+tightening reaches 0). A mode is never dropped unless its whole probability fits inside the
+budget, so the bound holds whichever modes are dropped.
 """
 
 from __future__ import annotations
@@ -39,7 +38,6 @@ def allocate_risk(
     epsilon: float,
     drop_fraction: float = 0.5,
     drop_first: np.ndarray | None = None,
-    drop_order: np.ndarray | None = None,
 ) -> np.ndarray:
     """Per-mode risks ε_k [K] of one agent with Σ_k π_k ε_k ≤ ε (see the module docstring).
 
@@ -48,7 +46,6 @@ def allocate_risk(
         epsilon: total collision-risk budget in (0, 1).
         drop_fraction: share of the budget that dropped modes may use, in [0, 1).
         drop_first: [K] bool, modes to drop before any other (those blocking the plan).
-        drop_order: [K] key, smaller dropped first within each group (None: π alone).
 
     Returns:
         [K] risks; 1.0 marks a dropped mode (no constraint).
@@ -62,8 +59,7 @@ def allocate_risk(
     dropped = np.zeros(len(p), dtype=bool)
     used = 0.0
     first = np.zeros(len(p), dtype=bool) if drop_first is None else np.asarray(drop_first, bool)
-    key = np.zeros(len(p)) if drop_order is None else np.asarray(drop_order, dtype=float)
-    order = np.lexsort((p, key, ~first))  # blocking modes first, each group by key, then π
+    order = np.lexsort((p, ~first))  # blocking modes first, each group by π
     for k in order:
         if dropped.sum() == len(p) - 1:
             break

@@ -60,12 +60,10 @@ class ModeGeometry:
     Attributes:
         relevant: [A, K] the 3σ tube comes within reach of the ego.
         conflict: [A, K] the mean footprint enters the ego's band ahead.
-        first_conflict: [A, K] first step (1..N) of that, or N + 1.
     """
 
     relevant: np.ndarray
     conflict: np.ndarray
-    first_conflict: np.ndarray
 
 
 def mode_geometry(
@@ -117,8 +115,7 @@ def mode_geometry(
     if lane_ahead is not None:
         enters = enters | lane_ahead
     conflict = relevant & enters.any(axis=-1)
-    first = np.where(enters.any(axis=-1), np.argmax(enters, axis=-1) + 1, n + 1)
-    return ModeGeometry(relevant=relevant, conflict=conflict, first_conflict=first)
+    return ModeGeometry(relevant=relevant, conflict=conflict)
 
 
 @dataclass(frozen=True)
@@ -159,7 +156,6 @@ def build_tree(
     epsilon: float,
     drop_fraction: float,
     charge_fraction: float = 0.5,
-    early_drops: bool | np.ndarray = False,
 ) -> ScenarioTree:
     """Scenario branches over the most critical agents (module docstring).
 
@@ -168,14 +164,9 @@ def build_tree(
         branches: B ≥ 1 (1: the single trajectory, every mode on it).
         epsilon: per-agent risk budget; drop_fraction: share of it dropped modes may use.
         charge_fraction: largest share of ε a critical agent's charge may take.
-        early_drops: the drop budget goes to the conflicting modes that conflict earliest
-            (then the least likely) instead of the least likely: those hold the shared steps,
-            which no branch can free. True, or [A] bool: for these agents only. The bound is
-            the same for any dropped set.
     """
     a, k = probs.shape
     conflict = geometry.conflict
-    early = np.broadcast_to(np.asarray(early_drops, dtype=bool), (a,))
     q = np.sum(np.where(conflict, probs, 0.0), axis=1)  # [A] includes droppable modes
     critical: list[int] = []
     if branches > 1:
@@ -192,13 +183,7 @@ def build_tree(
     risks = (
         np.stack(
             [
-                allocate_risk(
-                    probs[j],
-                    epsilon - charge[j],
-                    drop_fraction,
-                    conflict[j],
-                    geometry.first_conflict[j] if early[j] else None,
-                )
+                allocate_risk(probs[j], epsilon - charge[j], drop_fraction, conflict[j])
                 for j in range(a)
             ]
         )

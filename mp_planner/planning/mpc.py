@@ -125,15 +125,6 @@ class MpcConfig:
             conflicting held the ego behind a car standing beside its lane on the branch
             where the car stays (the merge deadlock,
             docs/experiments/standing_and_lane_entering_modes.md).
-        early_drops: for an agent that may stand now (its slowest mode's first step slower
-            than ``standing_speed``), the drop budget (``drop_fraction``) goes to the conflicting
-            modes that conflict earliest, then the least likely, instead of the least likely:
-            a car stopped beside the lane whose 1 % mode creeps in within the shared steps
-            held the ego on every branch while a 1 % mode entering later was dropped. For
-            moving agents it would drop the modes that arrive soonest — on the roundabout a
-            circulating car's crossing the ego's entry, which drove the ego into it
-            (measured in docs/experiments/standing_and_lane_entering_modes.md) — so they keep
-            the least-likely-first rule.
         decide: decide the crossing first, then optimize inside the decision: the speed
             search (:mod:`.speed_search`) over the route's s–t occupancy (:mod:`.occupancy`)
             ``search_steps`` ahead chooses, for every predicted mode, pass-before or yield
@@ -170,7 +161,6 @@ class MpcConfig:
     compact_rows: bool = True
     standing_speed: float = 1.0
     lane_conflicts: bool = True
-    early_drops: bool = False
     decide: bool = False
     search_steps: int = 30
 
@@ -979,7 +969,6 @@ class MpcPlanner:
             cfg.epsilon,
             cfg.drop_fraction,
             cfg.charge_fraction,
-            cfg.early_drops & (speed_o[:, :, 0].min(axis=1) < cfg.standing_speed),
         )
         normals, bounds, counts, detail = self._rows(
             agents, tree, node_state, nominals, ego_half, in_lane_ahead

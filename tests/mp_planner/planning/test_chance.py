@@ -110,16 +110,3 @@ def test_risk_allocation_edge_cases_one_hot_and_uniform(probs, epsilon):
     assert risks[int(np.argmax(one_hot))] == pytest.approx(min(epsilon, 0.5))
     uniform = allocate_risk(np.full(k, 1.0 / k), epsilon)
     assert float(np.full(k, 1.0 / k) @ uniform) <= epsilon * (1 + 1e-9)
-
-
-def test_drop_order_decides_which_blocking_modes_the_budget_drops():
-    # budget 0.5 · 0.05 = 0.025: the 0.010 and 0.012 modes do not both fit after the 0.004 one
-    probs = np.array([0.974, 0.012, 0.010, 0.004])
-    blocking = np.array([False, True, True, True])
-    plain = allocate_risk(probs, 0.05, 0.5, blocking)
-    np.testing.assert_array_equal(plain[1:] == 1.0, [False, True, True])  # least likely first
-    first_step = np.array([16, 3, 8, 2])  # the 0.012 mode blocks from step 3, the 0.010 from 8
-    early = allocate_risk(probs, 0.05, 0.5, blocking, drop_order=first_step)
-    np.testing.assert_array_equal(early[1:] == 1.0, [True, False, True])
-    for risks in (plain, early):
-        assert np.sum(probs * risks) <= 0.05 + 1e-12

@@ -10,7 +10,7 @@ from mp_planner.planning.contingency import ModeGeometry, build_tree, mode_geome
 
 def _geometry(conflict: np.ndarray) -> ModeGeometry:
     relevant = np.ones_like(conflict, dtype=bool)
-    return ModeGeometry(relevant, conflict, np.where(conflict, 5, 16))
+    return ModeGeometry(relevant, conflict)
 
 
 @st.composite
@@ -27,17 +27,11 @@ def predictions(draw):
     pred=predictions(),
     branches=st.integers(1, 5),
     epsilon=st.floats(0.01, 0.2),
-    early_seed=st.integers(0, 2**16),
 )
-def test_every_agents_mixture_bound_stays_within_epsilon(pred, branches, epsilon, early_seed):
+def test_every_agents_mixture_bound_stays_within_epsilon(pred, branches, epsilon):
     probs, conflict = pred
-    early = np.random.default_rng(early_seed).random(len(probs)) < 0.5  # agents dropped early
-    first = np.where(conflict, 1 + np.arange(conflict.size).reshape(conflict.shape) % 15, 16)
-    geometry = ModeGeometry(np.ones_like(conflict, dtype=bool), conflict, first)
-    tree = build_tree(probs, geometry, branches, epsilon, drop_fraction=0.5, early_drops=early)
+    tree = build_tree(probs, _geometry(conflict), branches, epsilon, drop_fraction=0.5)
     assert np.all(tree.bound(probs) <= epsilon * (1 + 1e-9))
-    late = build_tree(probs, geometry, branches, epsilon, drop_fraction=0.5)
-    np.testing.assert_array_equal(tree.risks[~early], late.risks[~early])  # only theirs move
     np.testing.assert_allclose(tree.weight.sum(), 1.0)
     q = np.sum(np.where(conflict, probs, 0.0), axis=1)
     critical = [j for j in tree.critical if j >= 0]
@@ -109,8 +103,6 @@ def test_far_modes_are_irrelevant_and_modes_ahead_in_the_lane_conflict():
     geometry = _on_the_route(means, cov, ego_speed=10.0, band=1.6)
     np.testing.assert_array_equal(geometry.relevant[:, 0], [True, False, True])
     np.testing.assert_array_equal(geometry.conflict[:, 0], [True, False, False])
-    # first within reach: 10 t + 1.15 t² + 2 · 2.69 + 0.3 ≥ 20 m first holds at t = 1.4 s
-    assert geometry.first_conflict[0, 0] == 7
 
 
 def test_lane_ahead_makes_a_mode_beyond_reach_conflict():
@@ -127,6 +119,4 @@ def test_lane_ahead_makes_a_mode_beyond_reach_conflict():
     lane_ahead = (means[..., 0] > 0.0) & (np.abs(means[..., 1]) <= 0.8 + 1.0 + 1.0)
     with_lane = _on_the_route(means, cov, ego_speed=0.0, band=0.9, lane_ahead=lane_ahead)
     np.testing.assert_array_equal(with_lane.conflict[0], [True, False])
-    assert with_lane.first_conflict[0, 0] == 10  # in the lane from t = 2.0 s
-    assert with_lane.first_conflict[0, 1] == n + 1
     np.testing.assert_array_equal(with_lane.relevant, np.ones((1, 2), dtype=bool))
