@@ -99,10 +99,6 @@ class MpcConfig:
         base_margin: metres added to every collision row.
         follower_distance: agents this far behind the ego (metres, along its heading) that
             drive its way are left out: planning cannot avoid a car from behind.
-        followers_in_line: a follower must also be behind the ego's box, not beside its
-            line (lateral offset ≤ the two half widths): a car coming up in the next lane
-            is one the ego can avoid by not cutting in (on the roundabout the oracle exited
-            across the outer lane into a car it had left out as a follower).
         weights: cost weights and slack penalties.
         solver: ``"OSQP"`` (warm-started in place) or ``"PIQP"``.
         solver_settings: passed to the solver.
@@ -154,7 +150,6 @@ class MpcConfig:
     lateral_limit: float = 0.8
     base_margin: float = 0.3
     follower_distance: float = 3.0
-    followers_in_line: bool = False
     weights: TreeWeights = field(default_factory=TreeWeights)
     solver: str = "PIQP"
     solver_settings: dict = field(default_factory=dict)
@@ -523,14 +518,6 @@ class MpcPlanner:
         behind = (means[:, :, 0] @ forward < -cfg.follower_distance).all(axis=1)
         # each predicted track's box and present heading (a default box where the scene lacks it)
         _, halves, headings_now = agent_boxes(scene, prediction.track_ids)
-        widths = 2.0 * halves[:, 1]
-        if cfg.followers_in_line:
-            left = np.array([-np.sin(x0[2]), np.cos(x0[2])])
-            beside = (
-                np.abs(means[:, :, 0] @ left)
-                > 0.5 * (scene.width[scene.ego_index] + widths)[:, None]
-            )
-            behind &= ~beside.any(axis=1)
         motion = prediction.means[:, :, min(1, n - 1)] - prediction.means[:, :, 0]
         same_way = np.einsum("ak,akd->ad", prediction.probs, motion) @ forward > 0.0
         near &= ~(behind & same_way)

@@ -273,21 +273,18 @@ def test_the_nominal_heading_is_the_routes_tangent_whatever_the_previous_plan():
     assert nominals.states[0, 0, 2] == 0.0  # the current heading is the scene's
 
 
-@pytest.mark.parametrize("in_line", [False, True])
-def test_a_car_coming_up_in_the_next_lane_is_a_follower_only_without_followers_in_line(in_line):
+def test_a_car_coming_up_behind_in_the_next_lane_is_a_follower_too():
     """Two cars 8 m behind the ego at 12 m/s, one in its line and one a lane (3.5 m) to the
-    side: the one in line is a follower either way (left out), the one beside is left out
-    only under the old rule."""
+    side: both drive the ego's way from behind, so both are followers (left out)."""
 
     def car_behind(y: float) -> Prediction:
         t = np.arange(1, 31) * 0.2
         means = np.stack([-8.0 + 12.0 * t, np.full(30, y)], axis=-1)[None, None]
         return Prediction(np.array([1]), np.ones((1, 1)), means, np.zeros((1, 1, 30, 2, 2)))
 
-    planner = MpcPlanner(MpcConfig(followers_in_line=in_line))
+    planner = MpcPlanner()
     assert planner.plan(_scene(speed=8.0), car_behind(0.0)).telemetry.agents == 0
-    beside = planner.plan(_scene(speed=8.0), car_behind(3.5)).telemetry.agents
-    assert beside == (1 if in_line else 0)
+    assert planner.plan(_scene(speed=8.0), car_behind(3.5)).telemetry.agents == 0
 
 
 def _beside_the_lane(jitter: float, seed: int = 0):
