@@ -64,6 +64,36 @@ def test_range_and_consistency_are_checked_where_the_spec_is_parsed(spec, messag
     assert message in str(err.value)
 
 
+LEFT_THE_PLANNER = (
+    "robust_heading=true",
+    "plan_heading=true",
+    "interval_rows=true",
+    "terminal_steps=15",
+    "overlap_tier=true",
+    "yield_gate=true",
+    "yield_clearance=1.0",
+    "nested_scenarios=true",
+    "passive_relief=true",
+    "relief_min_speed=0.0",
+    "early_drops=true",
+    "followers_in_line=true",
+)
+"""Options the planner once had (the last commit with them: 084d94c); their measurements are
+in docs/experiments/."""
+
+
+@pytest.mark.parametrize("option", LEFT_THE_PLANNER)
+def test_an_option_that_left_the_planner_is_refused_as_unknown(option):
+    spec = f"mpc-multipath+{option}"
+    with pytest.raises(ValueError) as err:
+        parse_policy_spec(spec)
+    message = str(err.value)
+    assert message.startswith(f"option {option!r} in policy {spec!r}: write KEY=VALUE")
+    settable = message.split("KEY one of ")[1].split(", ")
+    assert "horizon" in settable and option.partition("=")[0] not in settable
+    assert "\n" not in message
+
+
 def test_the_single_ablation_is_checked_with_its_own_overrides():
     # one branch: no contingency charge, so a budget too small for the tree is enough here
     assert make_policy("mpc-cv-single+epsilon=0.003").config.epsilon == 0.003

@@ -52,6 +52,29 @@ def test_a_bad_setting_is_named_with_what_is_allowed(settings, message):
     assert message in str(err.value) and "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize(
+    "name",
+    [
+        "robust_heading",
+        "plan_heading",
+        "interval_rows",
+        "terminal_steps",
+        "overlap_tier",
+        "yield_gate",
+        "yield_clearance",
+        "nested_scenarios",
+        "passive_relief",
+        "relief_min_speed",
+        "early_drops",
+        "followers_in_line",
+    ],
+)
+def test_a_setting_that_left_the_planner_is_no_field(name):
+    """The options no default or table row used left the code after 084d94c."""
+    with pytest.raises(TypeError, match=f"unexpected keyword argument '{name}'"):
+        MpcConfig(**{name: True})
+
+
 @given(
     epsilon=st.floats(1e-4, 0.999),
     drop_fraction=st.floats(0.0, 0.999),
