@@ -35,11 +35,7 @@ from mp_planner.planning.contingency import (
     build_tree,
     mode_geometry,
 )
-from mp_planner.planning.footprint import (
-    agent_boxes,
-    separating_rows,
-    substep_margin,
-)
+from mp_planner.planning.footprint import agent_boxes, separating_rows, substep_margin
 from mp_planner.planning.homotopy import decision_rows
 from mp_planner.planning.occupancy import Occupancy, route_occupancy
 from mp_planner.planning.speed_search import SearchConfig, SpeedDecision, search
@@ -235,20 +231,11 @@ _NUMBERS = {
         ),
         POSITIVE,
     ),
-    **dict.fromkeys(
-        (
-            "lateral_limit",
-            "base_margin",
-            "follower_distance",
-        ),
-        NON_NEGATIVE,
-    ),
+    **dict.fromkeys(("lateral_limit", "base_margin", "follower_distance"), NON_NEGATIVE),
     "standing_speed": ("a finite speed >= 0 m/s", lambda v: v >= 0),
 }
 """MpcConfig's real-valued settings: (what is allowed, the test)."""
-_NEEDS = {
-    "search_steps": ("decide", True),
-}
+_NEEDS = {"search_steps": ("decide", True)}
 """Settings that act only with another one: a value other than the default needs it so."""
 
 
