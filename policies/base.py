@@ -26,7 +26,7 @@ class StepTelemetry:
     """What a policy's latest step leaves for metrics, benchmarks and pictures.
 
     Attributes:
-        plan: the planner's :class:`~mp_planner.planning.mpc.Plan` (None: no planner).
+        plan: the planner's :class:`~mp_planner.planning.plan.Plan` (None: no planner).
         prediction: the other agents' prediction it planned around (None: none).
         predict_ms, plan_ms: wall time of the step's prediction and planning (NaN: none).
     """

@@ -1,6 +1,6 @@
 """``chance_violation_rate``: how often realized traffic broke the planner's chance constraints.
 
-Each row of a plan's :class:`~mp_planner.planning.mpc.PlanRows` asks that the planned ego box
+Each row of a plan's :class:`~mp_planner.planning.plan.PlanRows` asks that the planned ego box
 stay on its side of a separating line with an agent's box, ``margin`` metres clear, without
 the tightening: nᵀ(p_e − c_o) ≥ h_e(n) + h_o(n) + margin. With the agent's *realized* position
 and heading at that step in place of the predicted ones (and the ego's planned pose on the

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from mp_planner.metrics.chance import chance_violations
+from mp_planner.planning.deciding import decision_margins
 from mp_planner.planning.homotopy import decision_rows
 from mp_planner.planning.mpc import MpcConfig, MpcPlanner
 from mp_planner.planning.occupancy import Occupancy
@@ -143,7 +144,7 @@ def test_a_leaders_margin_is_its_closing_speed_a_crossings_the_worst_case():
     crossing = _band(30.0, 36.0, range(5, 12))
     occupancy = _occupancy(np.stack([leader, crossing[0]]), np.stack([leader + 9.0, crossing[1]]))
     occupancy = Occupancy(**{**vars(occupancy), "crossing": np.array([False, True])})
-    margins = planner._decision_margins(occupancy, 12.0)
+    margins = decision_margins(occupancy, 12.0, cfg, model)
     v_max = 12.0 + cfg.acceleration_range[1] * model.dt * cfg.horizon
     np.testing.assert_allclose(
         margins, cfg.base_margin + model.h * np.array([v_max - 10.0, 2.0 * v_max])

@@ -7,6 +7,7 @@ import pytest
 
 from mp_planner.planning.footprint import separating_rows
 from mp_planner.planning.mpc import SINGLE, MpcConfig, MpcPlanner
+from mp_planner.planning.rows import kept_agents
 from mp_planner.prediction import Prediction
 from mp_planner.types import Dynamics
 from tests.mp_planner.planning.synthetic import static_agent as _static_agent
@@ -314,8 +315,8 @@ def _beside_the_lane(jitter: float, seed: int = 0):
 def test_a_standing_mode_keeps_the_cars_heading_below_standing_speed():
     scene, pred = _beside_the_lane(jitter=0.05)
     x0 = np.array([0.0, 0.0, 0.0, 5.0])
-    old = MpcPlanner(MpcConfig(standing_speed=0.005))._agents(scene, pred, x0)
-    held = MpcPlanner()._agents(scene, pred, x0)  # the default: 1 m/s
+    old = kept_agents(scene, pred, x0, MpcConfig(standing_speed=0.005), 0.2)
+    held = kept_agents(scene, pred, x0, MpcConfig(), 0.2)  # the default: 1 m/s
     # 2.5 cm a step is 0.125 m/s: above the old rule's 5 mm/s, so the box turns with the jitter
     assert np.abs(old.heading).max() > 0.5
     np.testing.assert_array_equal(held.heading, 0.0)  # the heading the car has now
