@@ -16,6 +16,9 @@ Every speed and scale claim of the product, measured in one run on the machine a
 - ``planner`` (:mod:`.planner`): the whole of ``plan`` and the QP solve alone (median, p99)
   per scenario for each solver path (PIQP, the default, and OSQP warm-started, both updated in
   place) on the same problems, with failed solves and their agreement;
+- ``deciding`` (:mod:`.planner`): the deciding planner (``+decide=true``) drives; its
+  ``plan``, occupancy, search and solve ms against today's planner and the deciding one on
+  OSQP planning the same scenes in its shadow (the ratio of the medians, the plans' gap);
 - ``collector`` (:mod:`.sim`): TorchRL ``Collector`` frames/s with 1 worker against
   ``MultiSyncCollector`` with 2;
 - ``rollouts`` (:mod:`.rollouts`): episodes per second of the same seeded episodes in one
@@ -39,7 +42,7 @@ from tqdm import tqdm
 
 import envs
 from mp_planner.bench.memory import rollout_memory
-from mp_planner.bench.planner import bench_solvers
+from mp_planner.bench.planner import bench_deciding, bench_solvers
 from mp_planner.bench.prediction import (
     INFERENCE_OPTIONS,
     QUICK_INFERENCE_OPTIONS,
@@ -62,6 +65,7 @@ SECTIONS = (
     "prediction",
     "sampling",
     "planner",
+    "deciding",
     "collector",
     "rollouts",
     "training",
@@ -282,6 +286,25 @@ def format_report(report: dict, policy: str) -> str:
                         w,
                     )
                 )
+    if report.get("deciding"):
+        w = (13, 16, 9, 9, 8, 8, 9, 7, 7, 10)
+        head = ("scenario", "deciding", "plan ms", "plan p99", "occ ms", "search", "solve ms")
+        lines.extend(["", _row((*head, "failed", "ratio", "gap m p99"), w)])
+        for name, paths in report["deciding"].items():
+            for path, r in paths.items():
+                cells = (
+                    name,
+                    path,
+                    f"{r['plan_ms_median']:.1f}",
+                    f"{r['plan_ms_p99']:.1f}",
+                    _fmt(r.get("occupancy_ms_median"), ".1f"),
+                    _fmt(r.get("search_ms_median"), ".1f"),
+                    f"{r['solve_ms_median']:.2f}",
+                    f"{r['failed_steps']}",
+                    f"{r['plan_over_today']:.2f}",
+                    _fmt(r.get("position_gap_m_p99"), ".3f"),
+                )
+                lines.append(_row(cells, w))
     for name, r in report.get("collector", {}).items():
         lines.append(
             f"\ncollector on {name}: 1 worker {r['collector_1_worker_frames_per_s']:.0f} frames/s, "
@@ -415,6 +438,9 @@ def main(argv: list[str] | None = None) -> int:
     if "planner" in sections:
         for name in tqdm(envs.SCENARIOS, desc="solver paths", disable=not show):
             report["planner"][name] = bench_solvers(name, 10 if quick else 150, args.policy)
+    if "deciding" in sections:
+        for name in tqdm(envs.SCENARIOS, desc="deciding planner", disable=not show):
+            report["deciding"][name] = bench_deciding(name, 10 if quick else 150, args.policy)
     if "collector" in sections:
         report["collector"][args.collector_scenario] = bench_collector(
             args.collector_scenario, 100 if quick else 2000

@@ -117,3 +117,94 @@ def bench_solvers(
             row["position_gap_m_p99"] = float(np.percentile(gap[name], 99)) if gap[name] else None
         out[name] = row
     return out
+
+
+DECIDING_PATHS = {"PIQP": {"solver": "PIQP"}, "OSQP": {"solver": "OSQP"}}
+"""The deciding planner's solver paths: its own (PIQP, the default) drives, OSQP plans in its
+shadow on the same decision (the search is deterministic, so both decide alike)."""
+
+
+def bench_deciding(
+    scenario: str, steps: int, policy_name: str = "mpc-multipath", seed: int = 0
+) -> dict[str, dict[str, float]]:
+    """The deciding planner (``+decide=true``) drives; in its shadow, on the same scenes and
+    predictions, today's planner (the same policy without ``decide``) and the deciding one on
+    OSQP. Per path: ``plan`` ms and solve ms (median, p99), failed solves; for the deciding
+    paths also the occupancy's and the search's ms; for the shadows the largest distance of
+    their plan's positions from the driving plan's over the horizon, m (median, p99); and
+    ``plan_over_today``: the path's median ``plan`` ms over today's planner's."""
+    from mp_planner.observation import scene_from_observation
+    from mp_planner.planning.mpc import MpcPlanner
+    from policies import make_policy
+
+    env = envs.make(scenario)
+    policy = make_policy(f"{policy_name}+decide=true")
+    policy.bind_env(env)
+    if policy.config.solver != "PIQP":
+        raise ValueError(f"policy {policy_name!r} must plan on PIQP, got {policy.config.solver}")
+    shadows = {
+        "today's planner": MpcPlanner(replace(policy.config, decide=False)),
+        "deciding, OSQP": MpcPlanner(replace(policy.config, **DECIDING_PATHS["OSQP"])),
+    }
+    names = ("deciding, PIQP", *shadows)
+    times = {name: {"plan": [], "solve": [], "occupancy": [], "search": []} for name in names}
+    failed: dict[str, int] = dict.fromkeys(names, 0)
+    gap: dict[str, list[float]] = {name: [] for name in shadows}
+    agents: list[int] = []
+    obs, _ = env.reset(seed=seed)
+    policy.reset(obs, env.road_map)
+    for _ in range(steps):
+        u_applied = policy.planner.u_applied.copy()
+        action = policy.act(obs)
+        step = policy.telemetry()
+        plan, prediction = step.plan, step.prediction
+        _record(times["deciding, PIQP"], step.plan_ms, plan)
+        failed["deciding, PIQP"] += plan.fallback
+        agents.append(plan.telemetry.agents)
+        scene = scene_from_observation(obs, env.road_map)
+        for name, shadow in shadows.items():
+            shadow.u_applied = u_applied.copy()
+            start = time.perf_counter()
+            other = shadow.plan(scene, prediction)
+            _record(times[name], 1e3 * (time.perf_counter() - start), other)
+            failed[name] += other.fallback
+            if not (other.fallback or plan.fallback):
+                gap[name].append(
+                    float(np.linalg.norm(other.states[:, :2] - plan.states[:, :2], axis=-1).max())
+                )
+        obs, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            seed += 1
+            obs, _ = env.reset(seed=seed)
+            policy.reset(obs, env.road_map)
+            for shadow in shadows.values():
+                shadow.reset()
+    env.close()
+    today = float(np.median(times["today's planner"]["plan"]))
+    out = {}
+    for name in names:
+        row: dict[str, float] = {
+            "steps": steps,
+            "failed_steps": failed[name],
+            "agents_max": int(max(agents)),
+        }
+        for stage, values in times[name].items():
+            if values:
+                row[f"{stage}_ms_median"] = float(np.median(values))
+                row[f"{stage}_ms_p99"] = float(np.percentile(values, 99))
+        row["plan_over_today"] = row["plan_ms_median"] / today
+        if name in shadows:
+            row["position_gap_m_median"] = float(np.median(gap[name])) if gap[name] else None
+            row["position_gap_m_p99"] = float(np.percentile(gap[name], 99)) if gap[name] else None
+        out[name] = row
+    return out
+
+
+def _record(times: dict[str, list[float]], plan_ms: float, plan) -> None:
+    """Appends one step's ``plan`` ms and its stages' (the plan's telemetry; the occupancy and
+    the search where they ran) to ``times``."""
+    times["plan"].append(plan_ms)
+    times["solve"].append(plan.solve_ms)
+    if plan.telemetry.search_ms > 0:
+        times["occupancy"].append(plan.telemetry.occupancy_ms)
+        times["search"].append(plan.telemetry.search_ms)

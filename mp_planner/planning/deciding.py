@@ -5,6 +5,7 @@ each region (:mod:`.homotopy`), each region widened by its own margin."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -31,10 +32,10 @@ def decide(
     speed_profile: Callable[[np.ndarray], np.ndarray],
     cfg: MpcConfig,
     model: BicycleModel,
-) -> tuple[np.ndarray, Occupancy, SpeedDecision, np.ndarray]:
+) -> tuple[np.ndarray, Occupancy, SpeedDecision, np.ndarray, tuple[float, float]]:
     """The speed search over the route's occupancy, each region widened by its margin
-    (:func:`decision_margins`): the decided speeds [N + 1] (m/s), the occupancy, the decision
-    and the margins [M].
+    (:func:`decision_margins`): the decided speeds [N + 1] (m/s), the occupancy, the decision,
+    the margins [M] and the wall time of the occupancy and of the search, ms.
 
     Args:
         x0, s0: the ego's state (world) and arc length on the route; a_prev: the acceleration
@@ -42,6 +43,7 @@ def decide(
         speed_profile: the planner's reference speed [m/s] at arc lengths of the route.
     """
     share = SearchConfig.entered_share
+    start = time.perf_counter()
     occupancy = route_occupancy(
         scene,
         prediction,
@@ -55,6 +57,7 @@ def decide(
         max_acceleration=cfg.acceleration_range[1],
         sigma_steps=cfg.horizon,
     )
+    occupied = time.perf_counter()
     margins = decision_margins(occupancy, float(x0[3]), cfg, model)
     line = scene.route.yield_arc_length
     # the reference speed as knots a metre apart over what the ego can reach: the search
@@ -78,11 +81,12 @@ def decide(
         speed_limit=(knots, curve),
         margins=margins,
     )
+    stage_ms = (1e3 * (occupied - start), 1e3 * (time.perf_counter() - occupied))
     speeds = np.interp(
         np.arange(cfg.horizon + 1), np.arange(len(decision.v)), decision.v
     )  # a search shorter than the horizon holds its last speed
     speeds[0] = float(x0[3])
-    return speeds, occupancy, decision, margins
+    return speeds, occupancy, decision, margins, stage_ms
 
 
 def decision_margins(

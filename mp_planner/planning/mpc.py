@@ -196,7 +196,7 @@ class MpcPlanner:
         s0 = float(s0)
         decided = None
         if cfg.decide and prediction is not None and prediction.num_agents:
-            decided, occupancy, decision, margins = decide(
+            decided, occupancy, decision, margins, stage_ms = decide(
                 scene,
                 prediction,
                 x0,
@@ -233,6 +233,7 @@ class MpcPlanner:
                 node_state,
                 cfg,
             )
+            telemetry = replace(telemetry, occupancy_ms=stage_ms[0], search_ms=stage_ms[1])
         elif agents is not None:
             tree, normals, bounds, telemetry, detail = tree_rows(
                 agents,

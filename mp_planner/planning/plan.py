@@ -51,6 +51,8 @@ class PlanTelemetry:
         critical: [B] track id of each branch's critical agent (−1 none).
         risk_bound: largest per-agent bound Σ_k π_k ε_k + c_j (≤ ε).
         solver_status: the QP solver's status word.
+        occupancy_ms, search_ms: wall time of the deciding planner's occupancy (with the
+            regions' margins) and speed search (0 for the tree), milliseconds.
     """
 
     agents: int = 0
@@ -62,6 +64,8 @@ class PlanTelemetry:
     critical: tuple[int, ...] = ()
     risk_bound: float = 0.0
     solver_status: str = ""
+    occupancy_ms: float = 0.0
+    search_ms: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)

@@ -13,7 +13,17 @@ from mp_planner.bench.prediction import _min_ade_curve, samples_to_match
 @pytest.mark.slow  # 83 s on the quiet machine: with it the default suite passed 10 minutes
 def test_bench_quick_writes_every_figure(tmp_path):
     out = tmp_path / "bench.json"
-    sections = ["env", "policy", "raster", "planner", "collector", "rollouts", "memory", "soak"]
+    sections = [
+        "env",
+        "policy",
+        "raster",
+        "planner",
+        "deciding",
+        "collector",
+        "rollouts",
+        "memory",
+        "soak",
+    ]
     args = ["--quick", "--json", str(out), "--no-progress", "--only", *sections]
     assert bench.main(args) == 0
     report = json.loads(out.read_text())
@@ -39,6 +49,10 @@ def test_bench_quick_writes_every_figure(tmp_path):
             if solver != "PIQP":
                 gap = r["position_gap_m_median"]
                 assert gap is None or gap >= 0.0
+    assert set(report["deciding"]) == scenarios
+    for paths in report["deciding"].values():
+        assert paths["today's planner"]["plan_over_today"] == 1.0
+        assert all(r["steps"] == 10 for r in paths.values())
     rollouts = report["rollouts"]
     assert rollouts["episodes"] == 4 and rollouts["same_outcomes"] is True
     for how in ("serial", "local_2_workers", "ray_2_cpus"):
@@ -191,3 +205,21 @@ def test_cvae_alone_draws_a_chosen_number_of_samples(tmp_path):
     mp = save_checkpoint(tmp_path / "mp.pt", PredictionNet(tiny_config(), torch.zeros(4, 5, 2)))
     with pytest.raises(ValueError, match="only a cvae"):
         make_predictor("multipath", checkpoint=mp, samples=8)
+
+
+def test_the_deciding_bench_times_its_stages_beside_todays_planner():
+    from mp_planner.bench.planner import bench_deciding
+
+    rows = bench_deciding("intersection", 4, "mpc-cv")
+    assert set(rows) == {"deciding, PIQP", "today's planner", "deciding, OSQP"}
+    for name, r in rows.items():
+        assert r["steps"] == 4 and 0 <= r["failed_steps"] <= 4
+        assert 0 < r["solve_ms_median"] < r["plan_ms_median"] <= r["plan_ms_p99"]
+        deciding = name != "today's planner"
+        # the occupancy and the search are parts of a deciding plan, and only of one
+        assert ("search_ms_median" in r) == deciding
+        if deciding:
+            assert r["occupancy_ms_median"] + r["search_ms_median"] < r["plan_ms_median"]
+    assert rows["today's planner"]["plan_over_today"] == 1.0
+    # the same decision solved by OSQP: the gap to PIQP's plan is measured on every step
+    assert rows["deciding, OSQP"]["position_gap_m_median"] >= 0.0
