@@ -210,6 +210,24 @@ def benchmarks_block(root: Path = ROOT) -> str:
                 f"{r['solve_ms_median']:.2f} / {r['solve_ms_p99']:.1f} | {r['failed_steps']} | "
                 f"{'–' if gap is None else f'{gap:.3f}'} | {r['agents_max']} |"
             )
+    deciding = bench.get("deciding", {})
+    if deciding:
+        lines += [
+            "",
+            "| scenario | deciding planner's path | plan ms median / p99 | occupancy / search ms "
+            "| solve ms median | × today's plan | gap p99 m |",
+            "|---|---|---|---|---|---|---|",
+        ]
+    for s in (s for s in SCENARIO_NAMES if s in deciding):
+        for path, r in deciding[s].items():
+            gap, occ, look = (r.get(k) for k in ("position_gap_m_p99", "occupancy_ms_median",
+                                                 "search_ms_median"))  # fmt: skip
+            stages = "–" if look is None else f"{occ:.1f} / {look:.1f}"
+            lines.append(
+                f"| {s} | {path} | {r['plan_ms_median']:.1f} / {r['plan_ms_p99']:.1f} | {stages} "
+                f"| {r['solve_ms_median']:.2f} | {r['plan_over_today']:.2f} | "
+                f"{'–' if gap is None else f'{gap:.3f}'} |"
+            )
     prediction = bench.get("prediction", {})
     counts = sorted((k for k in prediction if k.isdigit()), key=int)
     lines += [
