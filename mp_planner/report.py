@@ -174,6 +174,16 @@ def _made_by(made_by: dict) -> str:
     )
 
 
+def _table_by_path(section: dict, head: str, cells) -> list[str]:
+    """A markdown table of a bench section keyed scenario → path → figures, after a blank
+    line: ``head`` its header row (scenario and path first), ``cells(figures)`` the rest of a
+    row with its closing bar."""
+    lines = ["", head, "|---" * (head.count("|") - 1) + "|"]
+    for s in (s for s in SCENARIO_NAMES if s in section):
+        lines += [f"| {s} | {path} | {cells(r)}" for path, r in section[s].items()]
+    return lines
+
+
 def benchmarks_block(root: Path = ROOT) -> str:
     """Every section of ``docs/bench.json`` as markdown, for ``docs/benchmarks.md``: the env
     and policy steps, the planner's solver paths, prediction, throughput, memory; sections the
@@ -195,39 +205,35 @@ def benchmarks_block(root: Path = ROOT) -> str:
             f"{r['plan_ms_median']:.1f} | {r['solve_ms_median']:.2f} / {r['solve_ms_p99']:.1f} | "
             f"{r['highway_env_ms']:.1f} | {r['ratio']:.2f} | {bare} |"
         )
-    planner = bench.get("planner", {})
-    lines += [
-        "",
+
+    def gap(r: dict) -> str:
+        return "–" if r.get("position_gap_m_p99") is None else f"{r['position_gap_m_p99']:.3f}"
+
+    lines += _table_by_path(
+        bench.get("planner", {}),
         "| scenario | solver path | plan ms median / p99 | solve ms median / p99 | failed steps "
         "| gap p99 m | agents (max) |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for s in (s for s in SCENARIO_NAMES if s in planner):
-        for path, r in planner[s].items():
-            gap = r.get("position_gap_m_p99")
-            lines.append(
-                f"| {s} | {path} | {r['plan_ms_median']:.1f} / {r['plan_ms_p99']:.1f} | "
-                f"{r['solve_ms_median']:.2f} / {r['solve_ms_p99']:.1f} | {r['failed_steps']} | "
-                f"{'–' if gap is None else f'{gap:.3f}'} | {r['agents_max']} |"
-            )
-    deciding = bench.get("deciding", {})
-    if deciding:
-        lines += [
-            "",
+        lambda r: (
+            f"{r['plan_ms_median']:.1f} / {r['plan_ms_p99']:.1f} | "
+            f"{r['solve_ms_median']:.2f} / {r['solve_ms_p99']:.1f} | {r['failed_steps']} | "
+            f"{gap(r)} | {r['agents_max']} |"
+        ),
+    )
+    if bench.get("deciding"):
+        lines += _table_by_path(
+            bench["deciding"],
             "| scenario | deciding planner's path | plan ms median / p99 | occupancy / search ms "
             "| solve ms median | × today's plan | gap p99 m |",
-            "|---|---|---|---|---|---|---|",
-        ]
-    for s in (s for s in SCENARIO_NAMES if s in deciding):
-        for path, r in deciding[s].items():
-            gap, occ, look = (r.get(k) for k in ("position_gap_m_p99", "occupancy_ms_median",
-                                                 "search_ms_median"))  # fmt: skip
-            stages = "–" if look is None else f"{occ:.1f} / {look:.1f}"
-            lines.append(
-                f"| {s} | {path} | {r['plan_ms_median']:.1f} / {r['plan_ms_p99']:.1f} | {stages} "
-                f"| {r['solve_ms_median']:.2f} | {r['plan_over_today']:.2f} | "
-                f"{'–' if gap is None else f'{gap:.3f}'} |"
-            )
+            lambda r: (
+                f"{r['plan_ms_median']:.1f} / {r['plan_ms_p99']:.1f} | "
+                + (
+                    "–"
+                    if "search_ms_median" not in r
+                    else f"{r['occupancy_ms_median']:.1f} / {r['search_ms_median']:.1f}"
+                )
+                + f" | {r['solve_ms_median']:.2f} | {r['plan_over_today']:.2f} | {gap(r)} |"
+            ),
+        )
     prediction = bench.get("prediction", {})
     counts = sorted((k for k in prediction if k.isdigit()), key=int)
     lines += [
