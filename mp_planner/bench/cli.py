@@ -289,7 +289,7 @@ def format_report(report: dict, policy: str) -> str:
     if report.get("deciding"):
         w = (13, 16, 9, 9, 8, 8, 9, 7, 7, 10)
         head = ("scenario", "deciding", "plan ms", "plan p99", "occ ms", "search", "solve ms")
-        lines.extend(["", _row((*head, "failed", "ratio", "gap m p99"), w)])
+        lines.extend(["", _row((*head, "failed", "× today", "gap m p99"), w)])
         for name, paths in report["deciding"].items():
             for path, r in paths.items():
                 cells = (
