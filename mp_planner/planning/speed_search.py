@@ -13,21 +13,15 @@ s_k at step k + 1 (no tunnelling), read from cumulative per-step tables on a
 the hardest braking) short of every hard region there, which brakes as hard.
 
 Risk. A mode with π above the budget (ε · ``entered_share``) is hard: a step touching it costs
-HARD, but a step the ego stands (slower than ``stop_speed`` at both ends) only within its
-margin HARD / (T + 1), so that standing within a car's margin at every step costs less than one
-step of contact (traced on the oracle at the intersection, 084d94c: with both at HARD, the ego
-standing within the margin of a car stopped in a gridlocked junction found driving through the
-car cheaper than waiting, and hit it; with every step within a margin at HARD / (T + 1), the
-ego kept its speed towards a roundabout entry through MultiPath's wide modes and was hit,
-tuning seed 20001, 5a39676); a smaller mode costs ``risk`` · π a step. That over-counts a mode
-touched at several steps and ignores that one agent's modes add up, so the chosen profile's
-exact per-agent risk (Σ π of the modes it enters) is checked: an agent over the budget gets its
-entered modes hard and the search runs again; in the last of ``rounds`` searches only its least
-likely soft modes that fit the budget together stay soft (all of them made hard, the network's
-junk modes of π ≈ 0 that cover the ego's own position left no clean profile and the ego braked
-to a stop before every roundabout entry: seed 20017, 6b676db). Where no clean profile was
-found, the profile that brakes at once is taken if it costs less (it rides along outside the
-merge, which could lose it).
+HARD; a smaller one costs ``risk`` · π a step. That over-counts a mode touched at several steps
+and ignores that one agent's modes add up, so the chosen profile's exact per-agent risk (Σ π of
+the modes it enters) is checked: an agent over the budget gets its entered modes hard and the
+search runs again; in the last of ``rounds`` searches only its least likely soft modes that fit
+the budget together stay soft (all of them made hard, the network's junk modes of π ≈ 0 that
+cover the ego's own position left no clean profile and the ego braked to a stop before every
+roundabout entry: seed 20017, 6b676db). Where no
+clean profile was found, braking at once is tried as well (the merge may have lost it).
+
 Commitment. s_T ∉ (zone_in, zone_out) of every hard crossing region (RULE · (1 + metres left
 to the zone's end)): s is monotone, so the profile stopped before the zone or has left it. With
 a yield line, each step slower than ``stop_speed`` beyond the hold point and short of the last
@@ -238,13 +232,10 @@ def search(
     hard = prob > cfg.budget + 1e-12
     vref = _reference(reference_speed)
     vmax = None if speed_limit is None else _reference(speed_limit)
-    core_lo, core_hi = (np.asarray(x, float) for x in (occupancy.s_in, occupancy.s_out))
     for done in range(1, cfg.rounds + 1):
         weight = np.where(hard, HARD, cfg.risk * prob)
         zones = (z_in[zoned & hard], z_out[zoned & hard])  # a soft mode's zone: risk accepted
-        cores = (core_lo[hard], core_hi[hard])
-        args = (lo, hi, weight, hard, cores, zones, v0, float(a0), vref, vmax, dt, cfg,
-                yield_arc_length)  # fmt: skip
+        args = (lo, hi, weight, zones, v0, float(a0), vref, vmax, dt, cfg, yield_arc_length)
         (s, v, cost), brake = _dp(*args)
         if cost >= RULE / 2 and brake[2] < cost:  # nothing clean found: braking at once?
             s, v, cost = brake
@@ -350,7 +341,7 @@ def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.n
     return v * lag[cls] + (v**2 + give[cls] ** 2) / (2 * b)
 
 
-def _dp(lo, hi, weight, hard, cores, zones, v0, a0, vref, vmax, dt, cfg, line):
+def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     """The cheapest profile and the one that brakes at once, each (s [T+1], v [T+1], cost).
 
     The braking profile is one more state, the last, outside the merge: each stage it takes
@@ -365,10 +356,6 @@ def _dp(lo, hi, weight, hard, cores, zones, v0, a0, vref, vmax, dt, cfg, line):
     sizes = ((v0 * time + 0.5 * acc[-1] * time**2) / res).astype(np.int64) + 2  # reachable
     w_lo, lo_start = _tables(lo, weight, res, sizes, 0)  # overlap: lo ≤ the top of s'’s bin
     w_hi, hi_start = _tables(hi, weight, res, sizes, 1)  # cleared: hi < the bottom of s’s bin
-    ones = np.ones(len(cores[0]))
-    core_lo, _ = _tables(cores[0], ones, res, sizes, 0)  # the hard regions' cores, counted
-    core_hi, _ = _tables(cores[1], ones, res, sizes, 1)
-    touch = HARD / (steps + 1)  # a standing step within a hard margin: T of them < contact
     zone_end = zones[1].max() if zones[1].size else -np.inf
     rest = acc.index(0.0)
     brake = 0.5 / -acc[0]  # s = v² · brake at the hardest deceleration
@@ -403,17 +390,12 @@ def _dp(lo, hi, weight, hard, cores, zones, v0, a0, vref, vmax, dt, cfg, line):
         dv = v_path - (vref if isinstance(vref, float) else vref(s_path))
         terms = [cfg.speed * dv * dv]
         at_lo, at_hi, last = lo_start[t : t + n], hi_start[t : t + n], sizes[t : t + n] - 1
-        top = np.minimum((s_path / res).astype(np.int64), last)
-        bottom = np.minimum((s_from / res).astype(np.int64), last)
-        met = (w_lo[top + at_lo] - w_lo[at_lo - 1]) - (w_hi[bottom + at_hi] - w_hi[at_hi - 1])
-        if ones.size:  # a standing ego meets a hard region's margin at ``touch``, its core HARD
-            still = (v_from < cfg.stop_speed) & (v_path < cfg.stop_speed)
-            near = np.rint(met / HARD)  # hard regions met (soft weights sum far below HARD)
-            contact = (core_lo[top + at_lo] - core_lo[at_lo - 1]) - (
-                core_hi[bottom + at_hi] - core_hi[at_hi - 1]
-            )
-            met = np.where(still, met + (HARD - touch) * (contact - near), met)
-        terms.append(met)
+        terms.append(
+            w_lo[np.minimum((s_path / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
+        )
+        terms.append(
+            w_hi[np.minimum((s_from / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
+        )
         if line is not None:  # stop at the line (or, past it, at once) or clear the zones
             stand = (v_path < cfg.stop_speed) & (s_path > hold) & (s_path < zone_end)
             terms.append(RULE * stand)
@@ -423,7 +405,10 @@ def _dp(lo, hi, weight, hard, cores, zones, v0, a0, vref, vmax, dt, cfg, line):
                 np.where((over > 0) & (v_path > v_from), HARD, cfg.overspeed * over * over)
             )
         for j in range(n):
-            for term in terms:
+            c += terms[0][..., j]
+            c += terms[1][..., j]
+            c -= terms[2][..., j]
+            for term in terms[3:]:
                 c += term[..., j]
         merged = c.shape[0] - (t > 0)  # the states but the braking one (the root is both)
         braking = merged * k if t > 0 else 0  # its candidate that brakes hardest
@@ -451,7 +436,7 @@ def _dp(lo, hi, weight, hard, cores, zones, v0, a0, vref, vmax, dt, cfg, line):
     if zones[0].size:
         inside = (s[:, None] > zones[0]) & (s[:, None] < zones[1])
         cost = cost + RULE * np.sum(inside * (1.0 + zones[1] - s[:, None]), axis=1)
-    ahead = hard & np.isfinite(lo[:, -1])  # hard at the end: can the ego stop?
+    ahead = (weight >= HARD) & np.isfinite(lo[:, -1])  # hard at the end: can the ego stop?
     if ahead.any():
         end = lo[ahead, -1]
         run = np.diff(lo[ahead, -2:], axis=1)[:, 0] / dt if steps > 1 else np.zeros(end.size)

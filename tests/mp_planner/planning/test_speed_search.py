@@ -163,21 +163,6 @@ def test_past_the_line_the_ego_stops_at_once_and_creeps_no_further():
     assert not np.any((d.v[1:] < CFG.stop_speed) & (d.s[1:] > 0.1))  # its quickest stop
 
 
-def test_standing_within_a_standing_cars_margin_beats_driving_through_it():
-    # a car stands 0.2 m ahead of the standing ego's reach (its margin covers the ego) until
-    # the end: no profile is clean; standing breaks only the margin, going runs into the car.
-    # One contact step costs more than the margin at every step (traced: the oracle drove
-    # through a car standing in a gridlocked junction, 084d94c)
-    s_in, s_out = np.full(T, 0.2), np.full(T, 10.2)
-    for crossing in (True, False):
-        d = search(occupancy(s_in, s_out, 1.0, crossing), 0.0, 0.0, 10.0)
-        assert not d.feasible and d.entered[0]
-        assert d.s.max() < 0.2  # never into the car itself
-    # the same car farther than its margin: clean, standing
-    d = search(occupancy(s_in + 2.0, s_out + 2.0, 1.0, True), 0.0, 0.0, 10.0)
-    assert d.feasible and d.yielded[0] and d.s.max() < 2.2 - MARGIN
-
-
 def test_a_leader_at_constant_speed_is_followed_behind():
     centre = 20.0 + 8.0 * DT * np.arange(1, T + 1)  # 8 m/s, 20 m ahead
     d = search(occupancy(centre - 5.0, centre + 5.0, 1.0, False), 12.0, 0.0, 15.0)
