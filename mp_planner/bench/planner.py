@@ -119,11 +119,6 @@ def bench_solvers(
     return out
 
 
-DECIDING_PATHS = {"PIQP": {"solver": "PIQP"}, "OSQP": {"solver": "OSQP"}}
-"""The deciding planner's solver paths: its own (PIQP, the default) drives, OSQP plans in its
-shadow on the same decision (the search is deterministic, so both decide alike)."""
-
-
 def bench_deciding(
     scenario: str, steps: int, policy_name: str = "mpc-multipath", seed: int = 0
 ) -> dict[str, dict[str, float]]:
@@ -144,7 +139,8 @@ def bench_deciding(
         raise ValueError(f"policy {policy_name!r} must plan on PIQP, got {policy.config.solver}")
     shadows = {
         "today's planner": MpcPlanner(replace(policy.config, decide=False)),
-        "deciding, OSQP": MpcPlanner(replace(policy.config, **DECIDING_PATHS["OSQP"])),
+        # the search is deterministic: OSQP solves the same decision's QP
+        "deciding, OSQP": MpcPlanner(replace(policy.config, solver="OSQP")),
     }
     names = ("deciding, PIQP", *shadows)
     times = {name: {"plan": [], "solve": [], "occupancy": [], "search": []} for name in names}
