@@ -33,6 +33,7 @@ def _sample_lane(lane, key: LaneKey) -> Lane:
         width=float(lane.width_at(0.0)),
         speed_limit=float(lane.speed_limit),
         forbidden=bool(lane.forbidden),
+        priority=int(lane.priority),
     )
 
 

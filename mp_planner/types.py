@@ -158,6 +158,9 @@ class Lane(ArrayRecord):
         width: metres.
         speed_limit: m/s.
         forbidden: True where highway-env forbids changing into this lane.
+        priority: highway-env's right of way (where two vehicles' paths conflict, the one on
+            the lane of lower priority is held; equal: the one behind); None where unknown (a
+            road map read from a dataset written before lanes carried it).
     """
 
     key: LaneKey
@@ -168,6 +171,7 @@ class Lane(ArrayRecord):
     width: float
     speed_limit: float
     forbidden: bool = False
+    priority: int | None = None
 
     @cached_property
     def length(self) -> float:

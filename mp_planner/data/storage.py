@@ -128,6 +128,7 @@ def road_map_to_json(road_map: RoadMap) -> dict:
                 "width": lane.width,
                 "speed_limit": lane.speed_limit,
                 "forbidden": lane.forbidden,
+                "priority": lane.priority,
             }
             for lane in road_map.lanes
         ],
@@ -146,6 +147,7 @@ def road_map_from_json(data: dict) -> RoadMap:
             width=float(ln["width"]),
             speed_limit=float(ln["speed_limit"]),
             forbidden=bool(ln["forbidden"]),
+            priority=None if ln.get("priority") is None else int(ln["priority"]),
         )
         for ln in data["lanes"]
     )

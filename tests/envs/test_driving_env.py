@@ -236,6 +236,17 @@ def test_route_and_road_map_are_consistent():
     assert envs.make("intersection").reset(seed=1)[1]["scene"].road_map is scene.road_map
 
 
+def test_road_map_lanes_carry_the_simulators_right_of_way():
+    env = envs.make("intersection")
+    env.reset(seed=0)
+    network = env.sim.road.network
+    for lane in env.road_map.lanes:
+        assert lane.priority == network.get_lane(lane.key).priority
+    priority = {lane.key: lane.priority for lane in env.road_map.lanes}
+    # highway-env's intersection: the horizontal road (o1, o3) has the right of way
+    assert priority[("o1", "ir1", 0)] == 3 and priority[("o0", "ir0", 0)] == 1
+
+
 def test_highway_env_idm_ego_driver_drives_itself():
     env = envs.make("merge", ego_driver="highway-env-idm")
     env.reset(seed=0)

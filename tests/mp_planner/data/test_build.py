@@ -166,6 +166,19 @@ def test_half_written_or_foreign_version_datasets_are_refused(dataset_dir, tmp_p
         load_dataset(truncated)
 
 
+def test_road_maps_keep_the_lanes_right_of_way(dataset_dir):
+    stored = load_dataset(dataset_dir).road_maps["merge"]
+    env = envs.make("merge", **ENV)
+    env.reset(seed=0)
+    live = env.road_map
+    assert [ln.priority for ln in stored.lanes] == [ln.priority for ln in live.lanes]
+    assert all(isinstance(ln.priority, int) for ln in stored.lanes)
+    older = storage.road_map_to_json(live)
+    for lane in older["lanes"]:
+        del lane["priority"]  # a dataset written before lanes carried it
+    assert {ln.priority for ln in storage.road_map_from_json(older).lanes} == {None}
+
+
 def test_loader_items_and_batches(dataset_dir):
     from mp_planner.anchors import enumerated
 
