@@ -32,6 +32,21 @@ def arc_length(polyline: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(seg)])
 
 
+def polylines_cross(a: np.ndarray, b: np.ndarray, tol: float = 1e-6) -> bool:
+    """Do polylines ``a`` [P, 2] and ``b`` [Q, 2] cross: a segment of one meets a segment of
+    the other at a point interior to both (more than ``tol`` of its length from either end),
+    so paths that only share an end vertex, as lanes joined at a node do, do not."""
+    p, r = a[:-1, None, :], np.diff(a, axis=0)[:, None, :]  # [P-1, 1, 2]
+    q, u = b[None, :-1, :], np.diff(b, axis=0)[None, :, :]  # [1, Q-1, 2]
+    denom = r[..., 0] * u[..., 1] - r[..., 1] * u[..., 0]
+    qp = q - p
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (qp[..., 0] * u[..., 1] - qp[..., 1] * u[..., 0]) / denom  # along a's segment
+        w = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / denom  # along b's segment
+    inside = (t > tol) & (t < 1 - tol) & (w > tol) & (w < 1 - tol)
+    return bool((inside & (np.abs(denom) > 0)).any())
+
+
 def distinct_vertex_mask(polyline: np.ndarray, tol: float = 1e-6) -> np.ndarray:
     """[P] bool, False for each vertex within ``tol`` metres of the one before it."""
     keep = np.ones(len(polyline), dtype=bool)

@@ -14,8 +14,16 @@ Channels (:data:`CHANNELS`, in order):
 5. ``road_edge_distance`` — metres from the pixel to the nearest non-drivable pixel, clipped
    at :attr:`RasterConfig.max_edge_distance` (0 off the road);
 6. ``speed_limit`` — the lane's speed limit, m/s (the largest where lanes overlap);
-7. … 7 + H. ``agents_t-H`` … ``agents_t0`` — every valid agent's oriented box at each
-   history step, oldest first (H + 1 channels; the ego is drawn like any agent).
+
+and, with :attr:`RasterConfig.right_of_way` (:data:`RIGHT_OF_WAY_CHANNELS`):
+
+7. ``lane_priority`` — on lane centerlines, the lane's highway-env priority (the higher where
+   centerlines cross; of two conflicting vehicles the simulator holds the one of lower);
+8. ``yield_line`` — 1 across the end of each of :attr:`RoadMap.yield_lanes`;
+
+then R … R + H (R the road channels' count). ``agents_t-H`` … ``agents_t0`` — every valid
+agent's oriented box at each history step, oldest first (H + 1 channels; the ego is drawn like
+any agent).
 
 Road layers are rendered lazily in square tiles of the global grid and cached, so a 10 km
 highway costs only the tiles its scenes touch.
@@ -42,12 +50,19 @@ ROAD_CHANNELS = (
     "road_edge_distance",
     "speed_limit",
 )
+RIGHT_OF_WAY_CHANNELS = ("lane_priority", "yield_line")
 STRIPED, CONTINUOUS, CONTINUOUS_LINE = 1, 2, 3  # highway-env LineType values
 
 
-def channel_names(history: int) -> tuple[str, ...]:
+def road_channels(right_of_way: bool = False) -> tuple[str, ...]:
+    """Names of the road channels (with the right-of-way channels or without)."""
+    return ROAD_CHANNELS + (RIGHT_OF_WAY_CHANNELS if right_of_way else ())
+
+
+def channel_names(history: int, right_of_way: bool = False) -> tuple[str, ...]:
     """Names of the raster's channels for ``history`` past steps (H + 1 agent channels)."""
-    return ROAD_CHANNELS + tuple(f"agents_t-{h}" for h in range(history, 0, -1)) + ("agents_t0",)
+    agents = (*(f"agents_t-{h}" for h in range(history, 0, -1)), "agents_t0")
+    return road_channels(right_of_way) + agents
 
 
 CHANNELS = channel_names(5)
@@ -56,12 +71,14 @@ CHANNELS = channel_names(5)
 @dataclass(frozen=True)
 class RasterConfig:
     """size: pixels per side; resolution: metres per pixel; tile: road tile side, pixels;
-    max_edge_distance: clip of the road-edge distance channel, metres."""
+    max_edge_distance: clip of the road-edge distance channel, metres; right_of_way: draw
+    :data:`RIGHT_OF_WAY_CHANNELS` too (off: the 7 road channels models before them read)."""
 
     size: int = 128
     resolution: float = 0.5
     tile: int = 256
     max_edge_distance: float = 10.0
+    right_of_way: bool = False
 
     def __post_init__(self) -> None:
         if self.size < 2 or self.size % 2:
@@ -83,6 +100,15 @@ class Rasterizer:
     def __init__(self, road_map: RoadMap, config: RasterConfig | None = None) -> None:
         self.road_map = road_map
         self.config = config or RasterConfig()
+        if self.config.right_of_way:
+            unknown = [ln.key for ln in road_map.lanes if ln.priority is None]
+            if unknown:
+                raise ValueError(
+                    f"the {road_map.scenario} road map has no priority for lane {unknown[0]} "
+                    f"(and {len(unknown) - 1} more): a raster with right_of_way needs them; "
+                    "rebuild the dataset (python -m mp_planner.data build) to store them"
+                )
+        self.channels = road_channels(self.config.right_of_way)
         self._tile = lru_cache(maxsize=64)(self._render_tile)
 
     def __getstate__(self) -> dict:  # the tile cache stays behind (DataLoader workers pickle)
@@ -94,12 +120,12 @@ class Rasterizer:
     # -- road layers -------------------------------------------------------------------------
 
     def _render_tile(self, ti: int, tj: int) -> np.ndarray:
-        """Road layers [7, tile, tile] of global tile (ti, tj): rows ti·tile…, cols tj·tile…"""
+        """Road layers [R, tile, tile] of global tile (ti, tj): rows ti·tile…, cols tj·tile…"""
         cfg, res = self.config, self.config.resolution
         pad = int(np.ceil(cfg.max_edge_distance / res)) + 1  # context for the edge distance
         n = cfg.tile + 2 * pad
         row0, col0 = ti * cfg.tile - pad, tj * cfg.tile - pad
-        layers = np.zeros((len(ROAD_CHANNELS), n, n), dtype=np.float32)
+        layers = np.zeros((len(self.channels), n, n), dtype=np.float32)
         x0, y0 = col0 * res, row0 * res  # world corner of the padded tile
         cols, rows = np.meshgrid(np.arange(n), np.arange(n))
         centres = np.column_stack(
@@ -122,7 +148,21 @@ class Rasterizer:
                     self._draw_polyline(layers[channel : channel + 1], boundary, row0, col0, extent)
         edge = distance_transform_edt(layers[0] > 0) * res
         layers[5] = np.minimum(edge, cfg.max_edge_distance)
+        if cfg.right_of_way:
+            self._draw_right_of_way(layers[len(ROAD_CHANNELS) :], row0, col0, extent)
         return layers[:, pad:-pad, pad:-pad].copy()
+
+    def _draw_right_of_way(
+        self, out: np.ndarray, row0: int, col0: int, extent: tuple[float, float, float, float]
+    ) -> None:
+        """``lane_priority`` and ``yield_line`` into ``out`` [2, n, n]; lanes of higher
+        priority are drawn last, so they win where centerlines cross."""
+        for lane in sorted(self.road_map.lanes, key=lambda ln: ln.priority):
+            self._draw_polyline(out[0:1], lane.centerline, row0, col0, extent, value=lane.priority)
+        for key in self.road_map.yield_lanes:
+            lane = self.road_map.lane(key)
+            line = np.stack([lane.left_boundary[-1], lane.right_boundary[-1]])
+            self._draw_polyline(out[1:2], line, row0, col0, extent)
 
     def _draw_polyline(
         self,
@@ -132,10 +172,11 @@ class Rasterizer:
         col0: int,
         extent: tuple[float, float, float, float],
         direction: bool = False,
+        value: float = 1.0,
     ) -> None:
-        """Marks the pixels of ``polyline`` in ``out`` [1, n, n] (or its unit direction in
-        ``out`` [2, n, n]), sampled every quarter pixel on the segments that reach ``extent``
-        (x0, y0, x1, y1)."""
+        """Marks the pixels of ``polyline`` in ``out`` [1, n, n] with ``value`` (or its unit
+        direction in ``out`` [2, n, n]), sampled every quarter pixel on the segments that reach
+        ``extent`` (x0, y0, x1, y1)."""
         res = self.config.resolution
         a, b = polyline[:-1], polyline[1:]
         lo, hi = np.minimum(a, b), np.maximum(a, b)
@@ -158,12 +199,12 @@ class Rasterizer:
             out[0, r[keep], c[keep]] = np.cos(heading[keep])
             out[1, r[keep], c[keep]] = np.sin(heading[keep])
         else:
-            out[0, r[keep], c[keep]] = 1.0
+            out[0, r[keep], c[keep]] = value
 
     def road_layers(self, row0: int, col0: int) -> np.ndarray:
-        """Road layers [7, size, size] of the global pixel window starting at (row0, col0)."""
+        """Road layers [R, size, size] of the global pixel window starting at (row0, col0)."""
         size, tile = self.config.size, self.config.tile
-        out = np.zeros((len(ROAD_CHANNELS), size, size), dtype=np.float32)
+        out = np.zeros((len(self.channels), size, size), dtype=np.float32)
         for ti in range(row0 // tile, (row0 + size - 1) // tile + 1):
             for tj in range(col0 // tile, (col0 + size - 1) // tile + 1):
                 block = self._tile(ti, tj)
@@ -182,7 +223,7 @@ class Rasterizer:
         return int(np.rint(centre[1] / res)) - half, int(np.rint(centre[0] / res)) - half
 
     def render(self, scene: Scene, centre: np.ndarray | None = None) -> np.ndarray:
-        """The raster [7 + H + 1, size, size] of ``scene`` centred on ``centre`` (world, m;
+        """The raster [R + H + 1, size, size] of ``scene`` centred on ``centre`` (world, m;
         default: the ego's current position)."""
         if centre is None:
             centre = scene.current_xy[scene.ego_index]

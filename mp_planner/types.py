@@ -22,7 +22,12 @@ from functools import cached_property
 
 import numpy as np
 
-from mp_planner.geometry import arc_length, interpolate_polyline, project_to_polyline
+from mp_planner.geometry import (
+    arc_length,
+    interpolate_polyline,
+    polylines_cross,
+    project_to_polyline,
+)
 
 
 def is_finite_number(value) -> bool:
@@ -257,6 +262,33 @@ class RoadMap(ArrayRecord):
             parts.append(lane.centerline[1:])
             total += lane.length
         return np.concatenate(parts)
+
+    @cached_property
+    def yield_lanes(self) -> tuple[LaneKey, ...]:
+        """Lanes whose end is a yield line: a lane that leads into a conflict with a lane of
+        higher priority (highway-env holds the vehicle of lower priority where two paths
+        conflict). A successor of lane L conflicts with lane P where their centerlines cross
+        or both end at the same node (they merge); L's own priority is compared, so a
+        priority road whose left turn has a lower one carries no line. Empty where priorities
+        are equal or unknown."""
+        known = [ln for ln in self.lanes if ln.priority is not None]
+        if len({ln.priority for ln in known}) < 2:
+            return ()
+        out = []
+        for lane in known:
+            higher = [p for p in known if p.priority > lane.priority]
+            for nxt in self.next_lanes(lane.key):
+                conflict = [
+                    p
+                    for p in higher
+                    if p.key != nxt.key
+                    and p.key[0] != nxt.key[0]  # lanes that leave one node diverge
+                    and (p.key[1] == nxt.key[1] or polylines_cross(nxt.centerline, p.centerline))
+                ]
+                if conflict:
+                    out.append(lane.key)
+                    break
+        return tuple(out)
 
     @cached_property
     def bounds(self) -> tuple[float, float, float, float]:

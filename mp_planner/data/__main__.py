@@ -168,7 +168,7 @@ def show(path: str, split: str, index: int, png: str) -> str:
         raise IndexError(f"--index {index} is outside the {split} split's {len(samples)} samples")
     item = samples[index]
     image = item["raster"].numpy()
-    names = channel_names(dataset.meta["history"])
+    names = channel_names(dataset.meta["history"], samples.config.right_of_way)
     scene = int(samples.samples["scene"][index])
     slot = int(samples.samples["slot"][index])
     scenario = dataset.meta["scenarios"][int(item["scenario"])]

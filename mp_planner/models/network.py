@@ -28,7 +28,7 @@ from torch import nn
 
 from mp_planner.models.config import LOG_SIGMA_RANGE, RHO_LIMIT, ModelConfig
 from mp_planner.models.kinds import get_kind
-from mp_planner.raster import ROAD_CHANNELS, channel_names
+from mp_planner.raster import channel_names, road_channels
 
 POSITION_SCALE = 10.0  # [m] history positions are fed to the network divided by this
 SPEED_SCALE = 10.0  # [m/s]
@@ -60,7 +60,7 @@ class SceneEncoder(nn.Module):
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        cin = len(channel_names(config.history))
+        cin = len(channel_names(config.history, config.raster.right_of_way))
         w = config.width
         self.stem = nn.Sequential(
             nn.Conv2d(cin, w, 3, 2, 1, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True)
@@ -77,13 +77,14 @@ class SceneEncoder(nn.Module):
             nn.Conv2d(c, config.feature_channels * r * r, 1), nn.PixelShuffle(r)
         )
         self.road_context = config.road_context
+        self.road_count = len(road_channels(config.raster.right_of_way))
 
     def forward(self, raster: torch.Tensor) -> torch.Tensor:
         if not self.road_context:
             raster = torch.cat(
                 [
-                    torch.zeros_like(raster[:, : len(ROAD_CHANNELS)]),
-                    raster[:, len(ROAD_CHANNELS) :],
+                    torch.zeros_like(raster[:, : self.road_count]),
+                    raster[:, self.road_count :],
                 ],
                 dim=1,
             )

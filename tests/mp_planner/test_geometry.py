@@ -7,6 +7,7 @@ from mp_planner.geometry import (
     arc_length,
     distinct_vertex_mask,
     interpolate_polyline,
+    polylines_cross,
     project_to_polyline,
     resample_polyline,
     wrap_angle,
@@ -46,6 +47,16 @@ def test_interpolate_roundtrip_with_project():
     s, d, _ = project_to_polyline(L_PATH, xy)
     np.testing.assert_allclose(s, s_query, atol=1e-9)
     np.testing.assert_allclose(d, 0.0, atol=1e-9)
+
+
+def test_polylines_cross_only_inside_both_segments():
+    horizontal = np.array([[0.0, 0.0], [10.0, 0.0]])
+    assert polylines_cross(horizontal, np.array([[5.0, -5.0], [5.0, 5.0]]))
+    assert not polylines_cross(horizontal, np.array([[5.0, 1.0], [5.0, 5.0]]))  # stops short
+    assert not polylines_cross(horizontal, np.array([[10.0, 0.0], [10.0, 5.0]]))  # joined at an end
+    assert not polylines_cross(horizontal, horizontal + np.array([0.0, 1.0]))  # parallel
+    bent = np.array([[5.0, -5.0], [5.0, -1.0], [7.0, 3.0]])  # crosses on its second segment
+    assert polylines_cross(horizontal, bent) and polylines_cross(bent, horizontal)
 
 
 def test_resample_keeps_ends_and_spacing():

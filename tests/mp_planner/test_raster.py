@@ -3,7 +3,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mp_planner.raster import CHANNELS, RasterConfig, Rasterizer, channel_names, draw_boxes
+from mp_planner.raster import (
+    CHANNELS,
+    ROAD_CHANNELS,
+    RasterConfig,
+    Rasterizer,
+    channel_names,
+    draw_boxes,
+)
 from mp_planner.types import Lane, RoadMap
 from tests.mp_planner.planning.synthetic import straight_scene
 
@@ -33,6 +40,7 @@ def test_channel_list_is_documented_order():
     assert CHANNELS[:3] == ("drivable", "centerline_dx", "centerline_dy")
     assert CHANNELS[-1] == "agents_t0" and CHANNELS[7] == "agents_t-5"
     assert len(channel_names(2)) == 7 + 3
+    assert channel_names(2, right_of_way=True)[7:9] == ("lane_priority", "yield_line")
 
 
 def test_road_channels_are_where_the_docs_say():
@@ -50,6 +58,59 @@ def test_road_channels_are_where_the_docs_say():
     edge = road[5][:, col]
     assert edge.max() == pytest.approx(2.0) and edge[_row(-1.75, row0)] == pytest.approx(0.5)
     assert edge[_row(3.0, row0)] == 0.0  # off the road
+
+
+def _straight(key, start, end, priority) -> Lane:
+    """A 4 m lane from ``start`` to ``end``."""
+    a, b = np.asarray(start, float), np.asarray(end, float)
+    normal = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
+    centre = np.stack([a, b])
+    return Lane(key, centre, centre - 2 * normal, centre + 2 * normal, (0, 0), 4.0, 10.0,
+                priority=priority)  # fmt: skip
+
+
+def _crossing(minor: int | None = 1) -> RoadMap:
+    """A major road along x (priority 3) and a minor approach from -y that ends 5 m short of
+    it at node j, then crosses it (priority ``minor``)."""
+    return RoadMap(
+        "crossing",
+        (
+            _straight(("w", "e", 0), (0.0, 0.0), (100.0, 0.0), 3),
+            _straight(("s", "j", 0), (50.0, -50.0), (50.0, -5.0), minor),
+            _straight(("j", "n", 0), (50.0, -5.0), (50.0, 50.0), minor),
+        ),
+    )
+
+
+def test_the_approach_into_a_road_of_higher_priority_ends_at_a_yield_line():
+    assert _crossing().yield_lanes == (("s", "j", 0),)
+    assert _crossing(minor=3).yield_lanes == ()  # equal priority: nobody yields by lane
+    assert _crossing(minor=None).yield_lanes == ()  # unknown
+
+
+def test_right_of_way_channels_are_where_the_docs_say():
+    config = RasterConfig(size=64, resolution=RES, right_of_way=True)
+    raster = Rasterizer(_crossing(), config)
+    assert raster.channels[-2:] == ("lane_priority", "yield_line")
+    row0, col0 = raster.window(np.array([50.0, 0.0]))
+    road = raster.road_layers(row0, col0)
+    assert road.shape == (9, 64, 64)
+    priority, line = road[7], road[8]
+    col_x = lambda x: int(np.floor(x / RES)) - col0  # noqa: E731
+    assert priority[_row(0.0, row0), col_x(40.0)] == 3.0  # the major road's centerline
+    assert priority[_row(-10.0, row0), col_x(50.0)] == 1.0  # the approach's
+    assert priority[_row(0.0, row0), col_x(50.0)] == 3.0  # the higher wins at the crossing
+    assert priority[_row(-10.0, row0), col_x(45.0)] == 0.0  # off every centerline
+    rows, cols = np.nonzero(line)
+    assert set(rows) == {_row(-5.0, row0)}  # across the approach's end, 4 m wide
+    assert cols.min() == col_x(48.0) and cols.max() == col_x(52.0)
+    plain = Rasterizer(_crossing(), RasterConfig(size=64, resolution=RES))
+    np.testing.assert_array_equal(plain.road_layers(row0, col0), road[: len(ROAD_CHANNELS)])
+
+
+def test_right_of_way_needs_every_lanes_priority():
+    with pytest.raises(ValueError, match=r"no priority for lane \('a', 'b', 0\)"):
+        Rasterizer(_road(), RasterConfig(size=64, resolution=RES, right_of_way=True))
 
 
 def test_tiles_do_not_show():

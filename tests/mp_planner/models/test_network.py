@@ -120,6 +120,23 @@ def test_road_context_off_ignores_the_road_channels():
     assert torch.allclose(net.scene(raster), net.scene(other))
 
 
+def test_right_of_way_adds_two_road_channels_that_road_context_off_also_zeroes():
+    from tests.conftest import TINY_MODEL
+
+    raster = {**TINY_MODEL["raster"], "right_of_way": True}
+    config = tiny_config(raster=raster, road_context=False)
+    net = PredictionNet(config, torch.zeros(4, config.horizon, 2)).eval()
+    assert net.scene.stem[0].in_channels == 15
+    image = torch.rand(1, 15, 64, 64)
+    other = image.clone()
+    other[:, :9] = torch.rand(1, 9, 64, 64)
+    assert torch.allclose(net.scene(image), net.scene(other))
+    assert ModelConfig.from_dict(config.to_dict()) == config
+    older = config.to_dict()
+    del older["raster"]["right_of_way"]  # a checkpoint written before the channels
+    assert ModelConfig.from_dict(older).raster.right_of_way is False
+
+
 def test_config_errors_name_the_bad_value():
     with pytest.raises(ValueError, match="unknown model 'multipth'"):
         ModelConfig(kind="multipth")
