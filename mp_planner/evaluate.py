@@ -31,8 +31,9 @@ from mp_planner.metrics.prediction import (
     sample_metrics,
     summarize,
 )
+from mp_planner.metrics.starts import motion_metrics, motion_report
 from mp_planner.predictors.base import Predictor
-from mp_planner.types import POSITION, Feature
+from mp_planner.types import POSITION, Feature, RoadMap
 
 TABLE_KEYS = ("ll", "ade", "fde", "min_ade_5", "min_fde_5", "miss_5", "in_1sigma", "in_2sigma")
 
@@ -54,6 +55,17 @@ def sample_groups(data, max_scenes: int | None = None) -> list[np.ndarray]:
     return kept
 
 
+def on_priority_approach(road_map: RoadMap, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """[M] True where an agent at ``xy`` [M, 2], ``heading`` [M] is closest to one of the road's
+    :attr:`~mp_planner.types.RoadMap.priority_approaches` (all False on roads without)."""
+    keys = set(road_map.priority_approaches)
+    if not keys:
+        return np.zeros(len(xy), dtype=bool)
+    return np.array(
+        [road_map.closest_lane(p, float(h)).key in keys for p, h in zip(xy, heading, strict=True)]
+    )
+
+
 def evaluate_predictor(
     predictor: Predictor,
     dataset,
@@ -62,7 +74,9 @@ def evaluate_predictor(
     progress: bool = True,
     desc: str = "",
 ) -> dict[str, np.ndarray]:
-    """Per-sample metrics of ``predictor`` on ``split``, plus ``scenario`` and ``category``
+    """Per-sample metrics of ``predictor`` on ``split``
+    (:func:`~mp_planner.metrics.prediction.sample_metrics` and
+    :func:`~mp_planner.metrics.starts.motion_metrics`), plus ``scenario`` and ``category``
     [M] and ``sample`` [M] (indices into the split's samples).
 
     Args:
@@ -77,6 +91,7 @@ def evaluate_predictor(
     track_ids = data.scenes["track_ids"].numpy()
     scenario_of = data.scenes["scenario"].numpy()
     groups = sample_groups(data, max_scenes)
+    dt = float(dataset.meta["dt"])
     parts: list[dict[str, np.ndarray]] = []
     for group in tqdm(groups, desc=desc or "evaluate", disable=not progress):
         index = int(scene_of[group[0]])
@@ -96,12 +111,20 @@ def evaluate_predictor(
         future, mask = futures[group], masks[group]
         m = sample_metrics(pred.probs[rows], pred.means[rows], pred.covariances[rows], future, mask)
         now = agents[index, slot_of[group], -1]
-        local = to_agent_frame(
+        origin = now[:, POSITION].astype(np.float64)
+        heading = now[:, Feature.HEADING].astype(np.float64)
+        m["category"] = categories(to_agent_frame(future, origin, heading), mask)
+        m |= motion_metrics(
+            pred.probs[rows],
+            pred.means[rows],
+            pred.covariances[rows],
             future,
-            now[:, POSITION].astype(np.float64),
-            now[:, Feature.HEADING].astype(np.float64),
+            mask,
+            origin,
+            now[:, Feature.SPEED].astype(np.float64),
+            dt,
+            on_priority_approach(scene.road_map, origin, heading),
         )
-        m["category"] = categories(local, mask)
         m["scenario"] = np.full(len(group), scenario_of[index])
         m["sample"] = group
         parts.append(m)
@@ -111,8 +134,9 @@ def evaluate_predictor(
 
 
 def report(per_sample: dict[str, np.ndarray], scenarios: list[str]) -> dict:
-    """Summaries per scenario, their mean, pooled, per category, and error per step."""
-    out: dict = {"per_scenario": {}, "categories": {}, "step_error": {}}
+    """Summaries per scenario, their mean, pooled, per category, error per step, and per
+    scenario when cars move (:func:`~mp_planner.metrics.starts.motion_report`)."""
+    out: dict = {"per_scenario": {}, "categories": {}, "step_error": {}, "motion": {}}
     present = []
     for i, name in enumerate(scenarios):
         sel = per_sample["scenario"] == i
@@ -121,6 +145,7 @@ def report(per_sample: dict[str, np.ndarray], scenarios: list[str]) -> dict:
         present.append(name)
         out["per_scenario"][name] = summarize({k: v[sel] for k, v in per_sample.items()})
         out["step_error"][name] = np.nanmean(per_sample["step_error"][sel], axis=0).tolist()
+        out["motion"][name] = motion_report({k: v[sel] for k, v in per_sample.items()})
     mean = {}
     for key in SCALAR_KEYS:
         vals = [out["per_scenario"][s][key] for s in present]
@@ -199,6 +224,73 @@ def format_category_table(results: dict[str, dict], key: str = "min_ade_5") -> s
     counts = [first[c]["pooled"]["count"] if first[c]["pooled"] else 0 for c in CATEGORIES]
     lines.append(f"{'samples':<{width}}" + "".join(f"{n:>11}" for n in counts))
     return "\n".join(lines)
+
+
+def format_motion_table(results: dict[str, dict]) -> str:
+    """When cars move, per method and scenario: the standing agents' start forecasts (count,
+    Brier score at 1 / 2 / 3 s, the largest reliability gap at 3 s) and the priority road's
+    predicted slowing share against the observed (``-`` where a method's results predate
+    these fields or a scenario has no such agents)."""
+    width = max([22] + [len(name) + 2 for name in results])
+    head = [
+        "scenario",
+        "standing",
+        "brier 1s",
+        "brier 2s",
+        "brier 3s",
+        "gap 3s",
+        "slow pred",
+        "slow seen",
+    ]
+    lines = [f"{'starts / slowing':<{width}}" + "".join(f"{h:>11}" for h in head)]
+    for name, res in results.items():
+        for scenario, motion in res.get("motion", {}).items():
+            starts, slowing = motion["starts"], motion["priority_slowing"]
+            count = next(iter(starts.values()))["count"] if starts else 0
+            cells = [scenario, str(count)]
+            cells += [
+                _cell(starts[t]["brier"], t) if t in starts else "-" for t in ("1s", "2s", "3s")
+            ]
+            cells.append(_cell(starts["3s"]["largest_gap"], "gap") if "3s" in starts else "-")
+            for key in ("predicted", "observed"):
+                cells.append(f"{100 * slowing[key]:.1f}%" if slowing else "-")
+            lines.append(f"{name:<{width}}" + "".join(f"{c:>11}" for c in cells))
+    return "\n".join(lines)
+
+
+def plot_start_reliability(results: dict[str, dict], path: Path) -> Path:
+    """The standing agents' reliability diagram at 3 s, a panel per scenario, a line per
+    method (bins with at least 20 outcomes)."""
+    from mp_planner.viz import new_figure, save_figure
+
+    scenarios = sorted({sc for res in results.values() for sc in res.get("motion", {})})
+    fig = new_figure(figsize=(3.6 * len(scenarios), 3.4))
+    axes = fig.subplots(1, len(scenarios), squeeze=False)[0]
+    for ax, sc in zip(axes, scenarios, strict=True):
+        ax.plot([0, 1], [0, 1], ":", color="grey", lw=1)
+        for name, res in results.items():
+            if sc not in res.get("motion", {}):
+                continue
+            starts = res["motion"][sc]["starts"]
+            if "3s" not in starts:
+                continue
+            bins = [b for b in starts["3s"]["bins"] if b["count"] >= 20]
+            ax.plot(
+                [b["predicted"] for b in bins],
+                [b["observed"] for b in bins],
+                "o-",
+                ms=3,
+                label=name,
+            )
+        ax.set_title(f"{sc}: standing agents, 3 s")
+        ax.set_xlabel("predicted P(moves > 2 m)")
+        ax.set_ylabel("observed frequency")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path)
 
 
 def plot_step_error(results: dict[str, dict], path: Path, dt: float) -> Path:
@@ -337,7 +429,11 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluated apart, e.g. side by side in two processes); a method name in two is refused",
     )
     parser.add_argument("--json", default=None, help="write the results here")
-    parser.add_argument("--png-dir", default=None, help="write the error-per-step plot here")
+    parser.add_argument(
+        "--png-dir",
+        default=None,
+        help="write the error-per-step plot and the standing agents' start reliability here",
+    )
     parser.add_argument("--markdown", default=None, help="write the results table (markdown)")
     parser.add_argument("--no-progress", action="store_true")
     return parser
@@ -415,6 +511,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(format_category_table(results, "ade"))
     print(format_category_table(results, "min_ade_5"))
+    print()
+    print(format_motion_table(results))
     print(
         f"\ncalibration nominal: 1σ {NOMINAL_COVERAGE['in_1sigma']:.1%}, "
         f"2σ {NOMINAL_COVERAGE['in_2sigma']:.1%}"
@@ -439,6 +537,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.png_dir:
         png = Path(args.png_dir) / "step_error.png"
         print(f"wrote {plot_step_error(results, png, float(dataset.meta['dt']))}")
+        png = Path(args.png_dir) / "start_reliability.png"
+        print(f"wrote {plot_start_reliability(results, png)}")
     return 0
 
 

@@ -184,6 +184,14 @@ class Lane(ArrayRecord):
         return float(arc_length(self.centerline)[-1])
 
 
+def lanes_conflict(a: Lane, b: Lane) -> bool:
+    """Can vehicles on lanes ``a`` and ``b`` meet: their centerlines cross, or both lanes end at
+    the same node (they merge)? Lanes that leave one node diverge and do not conflict."""
+    if a.key == b.key or a.key[0] == b.key[0]:
+        return False
+    return a.key[1] == b.key[1] or polylines_cross(a.centerline, b.centerline)
+
+
 @dataclass(frozen=True, eq=False)
 class RoadMap(ArrayRecord):
     """The static road of one scenario: every lane, computed once and cached.
@@ -278,17 +286,26 @@ class RoadMap(ArrayRecord):
         for lane in known:
             higher = [p for p in known if p.priority > lane.priority]
             for nxt in self.next_lanes(lane.key):
-                conflict = [
-                    p
-                    for p in higher
-                    if p.key != nxt.key
-                    and p.key[0] != nxt.key[0]  # lanes that leave one node diverge
-                    and (p.key[1] == nxt.key[1] or polylines_cross(nxt.centerline, p.centerline))
-                ]
-                if conflict:
+                if any(lanes_conflict(nxt, p) for p in higher):
                     out.append(lane.key)
                     break
         return tuple(out)
+
+    @cached_property
+    def priority_approaches(self) -> tuple[LaneKey, ...]:
+        """Lanes of the highest priority that lead into a conflict with the traffic behind a
+        yield line (:attr:`yield_lanes`): the priority road's approaches, whose vehicles the
+        simulator does not hold for the yielding ones. Empty without yield lines."""
+        yielding = [nxt for key in self.yield_lanes for nxt in self.next_lanes(key)]
+        if not yielding:
+            return ()
+        top = max(ln.priority for ln in self.lanes if ln.priority is not None)
+        return tuple(
+            lane.key
+            for lane in self.lanes
+            if lane.priority == top
+            and any(lanes_conflict(nxt, y) for nxt in self.next_lanes(lane.key) for y in yielding)
+        )
 
     @cached_property
     def bounds(self) -> tuple[float, float, float, float]:

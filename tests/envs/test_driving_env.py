@@ -247,6 +247,7 @@ def test_road_map_lanes_carry_the_simulators_right_of_way():
     assert priority[("o1", "ir1", 0)] == 3 and priority[("o0", "ir0", 0)] == 1
     # the vertical approaches yield to it; its own left turns (2) leave no line on it
     assert env.road_map.yield_lanes == (("o0", "ir0", 0), ("o2", "ir2", 0))
+    assert env.road_map.priority_approaches == (("o1", "ir1", 0), ("o3", "ir3", 0))
 
 
 def test_highway_env_idm_ego_driver_drives_itself():

@@ -156,6 +156,7 @@ def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
         ]
     )
     assert code == 0 and (tmp_path / "step_error.png").stat().st_size > 0
+    assert (tmp_path / "start_reliability.png").stat().st_size > 0
     table = (tmp_path / "table.md").read_text().splitlines()
     assert len(table) == 2 + 3 * 2  # header, rule, 3 methods on merge and on the mean
     results = json.loads(out.read_text())["methods"]
@@ -173,6 +174,11 @@ def test_evaluate_cli_reports_every_method(dataset_dir, tmp_path):
     assert len(set(counts.values())) == 1 and counts["cv"] > 0  # every method saw every sample
     step = results["cv"]["step_error"]["merge"]
     assert len(step) == 5 and np.all(np.diff(step) > 0)  # cv error grows with the look-ahead
+    # T = 5 steps (1 s) reaches the 1 s start only; merge has no priority road
+    motion = results["cv"]["motion"]["merge"]
+    assert list(motion["starts"]) == ["1s"] and motion["priority_slowing"] is None
+    starts = motion["starts"]["1s"]
+    assert sum(b["count"] for b in starts["bins"]) == starts["count"]
 
 
 def test_evaluations_run_apart_are_tabulated_together(dataset_dir, tmp_path, capsys):
