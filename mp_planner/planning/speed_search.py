@@ -33,6 +33,16 @@ in towards the jam and a car behind ran into it (c122c15). The rules are a tier 
 the ego that had crept past the line with a car standing in the junction ahead drove into a
 crossing car when they cost as much (20007, b050515).
 
+No clean profile. Where every profile touches a hard region or breaks a rule and the route
+has a yield line, the least costly of them is not the choice (which of two contacts costs
+less flips from step to step: the ego went and stopped in turn before a roundabout entry
+until a car met it, seeds 10006, 10048, 10062 at 6979b91). The ego that can still stop short
+of the hold point — the line (past it, its quickest stop) or the nearest crossing zone ahead
+if that comes first — takes the minimal-risk stop there: the cheapest profile behind a wall
+at the hold point and behind its leaders, its followers and the crossing modes beyond the
+wall left out of the cost (``SpeedDecision.held``). Inside a hard crossing zone, or too fast
+to stop short, the commitment rule's side stands: clear the zone.
+
 Why stages of 3 steps, measured on one shared core (60 random junction scenes, T = 30 × 0.2 s,
 up to 50 regions; reference: the same DP with stages of 1 step on a 0.2 m × 0.1 m/s grid, 47
 clean): stages of 1 step on 1 m × 0.5 m/s cost a median 7.7 % above the reference (p90 61 %;
@@ -159,6 +169,8 @@ class SpeedDecision(ArrayRecord):
         feasible: no hard region touched, no rule broken, every agent within the budget.
         stop_before: the nearest conflict zone start or yield line at or ahead of s_T within
             the end state's quickest stop (+ ds), m: the stop the profile holds; else None.
+        held: no clean profile was found and the ego, before the zones of a route with a
+            yield line, takes the minimal-risk stop instead (module docstring).
     """
 
     s: np.ndarray
@@ -174,6 +186,7 @@ class SpeedDecision(ArrayRecord):
     feasible: bool
     stop_before: float | None
     rounds: int
+    held: bool = False
 
 
 ReferenceSpeed = float | Callable[[np.ndarray], np.ndarray] | tuple[np.ndarray, np.ndarray]
@@ -252,14 +265,49 @@ def search(
         hard = hard | (over & entered)
         if done == cfg.rounds - 1:  # the last round: the agent's soft modes within the budget
             hard = hard | (over & ~_within_budget(prob, agent, ~hard, cfg.budget))
+    feasible = bool(cost < RULE / 2) and not over.any()
+    held = False
+    if not feasible and yield_arc_length is not None:
+        wall = _hold_point(v0, float(a0), yield_arc_length, z_in, z_out, zoned, hard, cfg, dt)
+        if wall is not None:  # no clean profile: the minimal-risk stop short of the zones
+            steps = lo.shape[1]
+            first = np.where(seen, lo[np.arange(len(lo)), np.argmax(occupied.T, axis=1)], -1.0)
+            leader = ~crossing & (first >= 0.0)  # what it stops behind; a follower is ignored
+            walled = (
+                np.vstack([lo, np.full((1, steps), wall)]),
+                np.vstack([hi, np.full((1, steps), np.inf)]),
+                np.append(np.where(leader, weight, 0.0), HARD),
+                (np.empty(0), np.empty(0)),
+            )
+            (s, v, cost), _ = _dp(*walled, v0, float(a0), vref, vmax, dt, cfg, yield_arc_length)
+            passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
+            yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
+            entered = seen & ~passed & ~yielded
+            risk = np.array([prob[entered & (agent == g)].sum() for g in agents])
+            held = True
+            feasible = bool(cost < RULE / 2) and not (risk > cfg.budget + 1e-12).any()
     stops = np.concatenate([zones[0], [] if yield_arc_length is None else [yield_arc_length]])
     a_end = acc[np.argmin(np.abs(acc - (v[-1] - v[-2]) / dt))]
     reach = s[-1] + _stop_distance(v[-1], a_end, cfg.accelerations, jerk_step, dt) + cfg.ds
     stops = stops[(stops >= s[-1] - 1e-9) & (stops <= reach)]
-    feasible = bool(cost < RULE / 2) and not over.any()
     stop = float(stops.min()) if stops.size else None
     fields = (passed, yielded, entered, hard, agents, risk, float(cost), feasible, stop, done)
-    return SpeedDecision(s, v, np.diff(v) / dt, *fields)
+    return SpeedDecision(s, v, np.diff(v) / dt, *fields, held)
+
+
+def _hold_point(v0, a0, line, z_in, z_out, zoned, hard, cfg: SearchConfig, dt: float):
+    """Where the minimal-risk stop holds, m (ego centre, relative): the yield line (or, for
+    the ego that cannot stop at it any more, its quickest stop) or the nearest crossing zone
+    ahead if that comes first; None where the ego is inside a hard crossing zone or cannot
+    stop short of the hold point (it has to clear: the commitment rule's side)."""
+    acc = cfg.accelerations
+    a0 = 0.0 if v0 <= 0 else float(np.clip(a0, acc[0], acc[-1]))
+    quick = float(_stop_distance(v0, a0, acc, cfg.max_jerk * dt + 1e-9, dt))
+    if np.any(zoned & hard & (z_in <= 0.0) & (z_out > 0.0)):
+        return None
+    ahead = z_in[zoned & (z_in > 0.0)]
+    wall = min(max(float(line), quick), float(ahead.min()) if ahead.size else np.inf)
+    return wall if wall >= quick else None
 
 
 def _within_budget(prob: np.ndarray, agent: np.ndarray, soft: np.ndarray, budget: float):

@@ -248,3 +248,41 @@ def test_the_last_round_keeps_the_least_likely_soft_modes_that_fit_the_budget():
     soft = prob <= CFG.budget
     keep = _within_budget(prob, agent, soft, CFG.budget)  # 0.001 + 0.01 fit, + 0.02 does not
     assert keep.tolist() == [True, False, True, False, True, True]
+
+
+def _standoff(line: float | None, v0: float):
+    """No clean profile: a car stands in the junction at [22, 30] and a car behind closes at
+    10 m/s from 15 m back (it runs into an ego that waits); the ego at ``v0``, the yield line
+    at ``line``."""
+    behind = -15.0 + 10.0 * DT * np.arange(1, T + 1)
+    occ = occupancy(
+        np.stack([np.full(T, 22.0), behind - 5.0]),
+        np.stack([np.full(T, 30.0), behind + 5.0]),
+        1.0,
+        [True, False],
+    )
+    return search(occ, v0, 0.0, 12.0, yield_arc_length=line)
+
+
+def test_with_no_clean_profile_before_the_line_the_ego_holds_short_of_it():
+    d = _standoff(20.0, 8.0)
+    assert not d.feasible and d.held
+    assert d.s.max() <= 20.0 + 1e-9 and d.v[-1] < CFG.stop_speed  # it stops at the line
+    assert d.yielded[0] and not d.entered[0]  # and never meets the car in the junction
+    assert d.stop_before == 20.0
+    # without a line (a highway, a merge) the least-cost profile stays the choice
+    assert not _standoff(None, 8.0).held
+
+
+def test_inside_a_hard_zone_or_too_fast_to_stop_short_the_ego_does_not_hold():
+    # the car standing in the junction's zone reaches back over the ego: clearing is the way
+    behind = -15.0 + 10.0 * DT * np.arange(1, T + 1)
+    occ = occupancy(
+        np.stack([np.full(T, -1.0), behind - 5.0]),
+        np.stack([np.full(T, 8.0), behind + 5.0]),
+        1.0,
+        [True, False],
+    )
+    assert not search(occ, 3.0, 0.0, 12.0, yield_arc_length=-2.0).held
+    # 14 m/s with the line 10 m ahead: its quickest stop (≈ 28 m) is past the standing car
+    assert not _standoff(10.0, 14.0).held
