@@ -33,6 +33,14 @@ in towards the jam and a car behind ran into it (c122c15). The rules are a tier 
 the ego that had crept past the line with a car standing in the junction ahead drove into a
 crossing car when they cost as much (20007, b050515).
 
+Unavoidable crossings. A crossing region that covers every s the ego can reach at some step
+(between its quickest stop and its quickest ramp up) is no decision: no speed avoids it, and
+as an obstacle it made every profile unclean, so that the least costly contact was chosen and
+flipped between going and stopping (roundabout approaches, where MultiPath's modes of a car
+leaving the ring beside the entry reach back over the ego: seed 20042 at 6ec6065, every step
+from the first). It weighs nothing and binds no zone; a leader is never dropped so (braking
+still lessens a contact).
+
 No clean profile. Where every profile touches a hard region or breaks a rule and the route
 has a yield line, the least costly of them is not the choice (which of two contacts costs
 less flips from step to step: the ego went and stopped in turn before a roundabout entry
@@ -171,6 +179,8 @@ class SpeedDecision(ArrayRecord):
             the end state's quickest stop (+ ds), m: the stop the profile holds; else None.
         held: no clean profile was found and the ego, before the zones of a route with a
             yield line, takes the minimal-risk stop instead (module docstring).
+        unavoidable: [M] crossings that cover every s the ego can reach at some step: no
+            decision (neither passed, yielded nor entered; weight 0, no zone).
     """
 
     s: np.ndarray
@@ -187,6 +197,7 @@ class SpeedDecision(ArrayRecord):
     stop_before: float | None
     rounds: int
     held: bool = False
+    unavoidable: np.ndarray | None = None
 
 
 ReferenceSpeed = float | Callable[[np.ndarray], np.ndarray] | tuple[np.ndarray, np.ndarray]
@@ -243,18 +254,24 @@ def search(
     seen = occupied.any(0)
     agents = np.unique(agent)
     hard = prob > cfg.budget + 1e-12
+    # a crossing that covers every reachable s at some step: no speed avoids it, so it is no
+    # decision (left to the QP's lane and the next steps' predictions)
+    s_stop, s_go = _reach(v0, float(a0), cfg, dt, lo.shape[1])
+    unavoidable = crossing & np.any((lo <= s_stop) & (hi >= s_go), axis=1)
+    hard &= ~unavoidable
     vref = _reference(reference_speed)
     vmax = None if speed_limit is None else _reference(speed_limit)
     for done in range(1, cfg.rounds + 1):
-        weight = np.where(hard, HARD, cfg.risk * prob)
-        zones = (z_in[zoned & hard], z_out[zoned & hard])  # a soft mode's zone: risk accepted
+        weight = np.where(unavoidable, 0.0, np.where(hard, HARD, cfg.risk * prob))
+        binding = zoned & hard & ~unavoidable  # a soft mode's zone: risk accepted
+        zones = (z_in[binding], z_out[binding])
         args = (lo, hi, weight, zones, v0, float(a0), vref, vmax, dt, cfg, yield_arc_length)
         (s, v, cost), brake = _dp(*args)
         if cost >= RULE / 2 and brake[2] < cost:  # nothing clean found: braking at once?
             s, v, cost = brake
         passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
         yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
-        entered = seen & ~passed & ~yielded
+        entered = seen & ~passed & ~yielded & ~unavoidable
         risk = np.array([prob[entered & (agent == g)].sum() for g in agents])
         # over the budget by its soft modes (a hard one entered is a contact, not a risk a
         # harder search can lower)
@@ -264,11 +281,13 @@ def search(
             break
         hard = hard | (over & entered)
         if done == cfg.rounds - 1:  # the last round: the agent's soft modes within the budget
-            hard = hard | (over & ~_within_budget(prob, agent, ~hard, cfg.budget))
+            fits = _within_budget(prob, agent, ~hard & ~unavoidable, cfg.budget)
+            hard = hard | (over & ~unavoidable & ~fits)
     feasible = bool(cost < RULE / 2) and not over.any()
     held = False
     if not feasible and yield_arc_length is not None:
-        wall = _hold_point(v0, float(a0), yield_arc_length, z_in, z_out, zoned, hard, cfg, dt)
+        binding = zoned & hard & ~unavoidable
+        wall = _hold_point(v0, float(a0), yield_arc_length, z_in, z_out, binding, cfg, dt)
         if wall is not None:  # no clean profile: the minimal-risk stop short of the zones
             steps = lo.shape[1]
             first = np.where(seen, lo[np.arange(len(lo)), np.argmax(occupied.T, axis=1)], -1.0)
@@ -282,7 +301,7 @@ def search(
             (s, v, cost), _ = _dp(*walled, v0, float(a0), vref, vmax, dt, cfg, yield_arc_length)
             passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
             yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
-            entered = seen & ~passed & ~yielded
+            entered = seen & ~passed & ~yielded & ~unavoidable
             risk = np.array([prob[entered & (agent == g)].sum() for g in agents])
             held = True
             feasible = bool(cost < RULE / 2) and not (risk > cfg.budget + 1e-12).any()
@@ -292,10 +311,10 @@ def search(
     stops = stops[(stops >= s[-1] - 1e-9) & (stops <= reach)]
     stop = float(stops.min()) if stops.size else None
     fields = (passed, yielded, entered, hard, agents, risk, float(cost), feasible, stop, done)
-    return SpeedDecision(s, v, np.diff(v) / dt, *fields, held)
+    return SpeedDecision(s, v, np.diff(v) / dt, *fields, held, unavoidable)
 
 
-def _hold_point(v0, a0, line, z_in, z_out, zoned, hard, cfg: SearchConfig, dt: float):
+def _hold_point(v0, a0, line, z_in, z_out, binding, cfg: SearchConfig, dt: float):
     """Where the minimal-risk stop holds, m (ego centre, relative): the yield line (or, for
     the ego that cannot stop at it any more, its quickest stop) or the nearest crossing zone
     ahead if that comes first; None where the ego is inside a hard crossing zone or cannot
@@ -303,11 +322,26 @@ def _hold_point(v0, a0, line, z_in, z_out, zoned, hard, cfg: SearchConfig, dt: f
     acc = cfg.accelerations
     a0 = 0.0 if v0 <= 0 else float(np.clip(a0, acc[0], acc[-1]))
     quick = float(_stop_distance(v0, a0, acc, cfg.max_jerk * dt + 1e-9, dt))
-    if np.any(zoned & hard & (z_in <= 0.0) & (z_out > 0.0)):
+    if np.any(binding & (z_in <= 0.0) & (z_out > 0.0)):
         return None
-    ahead = z_in[zoned & (z_in > 0.0)]
+    ahead = z_in[binding & (z_in > 0.0)]
     wall = min(max(float(line), quick), float(ahead.min()) if ahead.size else np.inf)
     return wall if wall >= quick else None
+
+
+def _reach(v0: float, a0: float, cfg: SearchConfig, dt: float, steps: int):
+    """(s_stop, s_go) [T]: the ego's s at steps 1 … T on the quickest stop and on the quickest
+    ramp to the largest acceleration (the jerk bound's ramps from ``a0``): every profile's s
+    lies between them."""
+    acc = tuple(float(a) for a in cfg.accelerations)
+    a0 = 0.0 if v0 <= 0 else float(np.clip(a0, acc[0], acc[-1]))
+    ramps = _ramps(acc, a0, cfg.max_jerk * dt + 1e-9, steps)[[0, -1]]  # [2, T]
+    out = []
+    for seq in ramps:
+        v = np.maximum(v0 + np.cumsum(seq) * dt, 0.0)  # a stop holds at 0
+        v_prev = np.concatenate([[v0], v[:-1]])
+        out.append(np.cumsum((v_prev + v) * 0.5 * dt))
+    return out[0], out[1]
 
 
 def _within_budget(prob: np.ndarray, agent: np.ndarray, soft: np.ndarray, budget: float):

@@ -123,15 +123,26 @@ def test_a_small_mode_turning_into_the_path_is_within_the_budget_or_hard(small):
 
 
 def test_only_a_hard_modes_zone_binds_the_commitment():
-    # a zone [-3, 60] that starts behind the ego (a wide box reaching back along its lane)
-    # and ends beyond its reach (41 m in 6 s from standing): every profile ends inside it,
-    # which breaks the commitment only if its mode is hard
-    s_in, s_out = window(-3.0, 60.0, 20, 29)
-    for prob, feasible in ((CFG.budget / 2, True), (1.0, False)):
-        d = search(occupancy(s_in, s_out, prob, True), 0.0, 0.0, 10.0)
-        assert d.feasible is feasible
+    # a zone [2, 60] from 4.2 s on that ends beyond the ego's reach (41 m in 6 s from
+    # standing): a profile that leaves s < 2 ends inside it, which breaks the commitment
+    # only if its mode is hard
+    s_in, s_out = window(2.0, 60.0, 20, 29)
+    hard = search(occupancy(s_in, s_out, 1.0, True), 0.0, 0.0, 10.0)
+    assert hard.feasible and hard.s[-1] < 2.0 - MARGIN and hard.yielded[0]
     soft = search(occupancy(s_in, s_out, CFG.budget / 2, True), 0.0, 0.0, 10.0)
-    assert soft.s[-1] > 5.0  # it drives on, the soft mode's risk accepted
+    assert soft.feasible and soft.s[-1] > 5.0  # it drives on, the soft mode's risk accepted
+
+
+def test_a_crossing_that_covers_every_reachable_s_is_no_decision():
+    # the zone [-3, 60] reaches back over the ego from 4.2 s on: standing or driving, the
+    # ego is inside it then. No speed avoids it, so it binds nothing and makes nothing
+    # infeasible; a leader is never dropped so (braking still lessens the contact)
+    s_in, s_out = window(-3.0, 60.0, 20, 29)
+    d = search(occupancy(s_in, s_out, 1.0, True), 0.0, 0.0, 10.0)
+    assert d.feasible and d.unavoidable[0] and not d.hard[0]
+    assert not (d.passed[0] or d.yielded[0] or d.entered[0]) and d.s[-1] > 5.0
+    leader = search(occupancy(s_in, s_out, 1.0, False), 0.0, 0.0, 10.0)
+    assert not leader.unavoidable[0] and not leader.feasible
 
 
 def test_a_car_passed_only_above_the_speed_limit_is_yielded_to():
@@ -275,14 +286,14 @@ def test_with_no_clean_profile_before_the_line_the_ego_holds_short_of_it():
 
 
 def test_inside_a_hard_zone_or_too_fast_to_stop_short_the_ego_does_not_hold():
-    # the car standing in the junction's zone reaches back over the ego: clearing is the way
+    # a crossing car's zone reaches back over the ego from 2 s on (driving on, it is past
+    # 8.5 m by then): clearing is the way
     behind = -15.0 + 10.0 * DT * np.arange(1, T + 1)
+    zone = window(-1.0, 8.0, 10, 29)
     occ = occupancy(
-        np.stack([np.full(T, -1.0), behind - 5.0]),
-        np.stack([np.full(T, 8.0), behind + 5.0]),
-        1.0,
-        [True, False],
+        np.stack([zone[0], behind - 5.0]), np.stack([zone[1], behind + 5.0]), 1.0, [True, False]
     )
-    assert not search(occ, 3.0, 0.0, 12.0, yield_arc_length=-2.0).held
+    d = search(occ, 3.0, 0.0, 12.0, yield_arc_length=-2.0)
+    assert not d.held and not d.unavoidable[0] and d.passed[0]
     # 14 m/s with the line 10 m ahead: its quickest stop (≈ 28 m) is past the standing car
     assert not _standoff(10.0, 14.0).held
