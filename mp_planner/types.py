@@ -342,6 +342,10 @@ class Route(ArrayRecord):
         """Total length, metres."""
         return float(self.arc_length[-1])
 
+    def speed_at(self, s: np.ndarray) -> np.ndarray:
+        """The reference speed [m/s] at arc lengths ``s`` [...] (held beyond the ends)."""
+        return np.interp(s, self.arc_length, self.reference_speed)
+
     def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Arc length, lateral offset and path heading of points ``[..., 2]`` on the route."""
         return project_to_polyline(self.points, xy)
@@ -356,7 +360,7 @@ class Route(ArrayRecord):
         """
         s = s0 + spacing * np.arange(count)
         xy, _ = interpolate_polyline(self.points, s)
-        speed = np.interp(s, self.arc_length, self.reference_speed)
+        speed = self.speed_at(s)
         return np.concatenate([xy, speed[:, None]], axis=1)
 
 

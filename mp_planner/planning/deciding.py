@@ -29,7 +29,7 @@ def decide(
     s0: float,
     ego_half: tuple[float, float],
     a_prev: float,
-    speed_profile: Callable[[np.ndarray], np.ndarray],
+    route_speed: Callable[[np.ndarray], np.ndarray],
     cfg: MpcConfig,
     model: BicycleModel,
 ) -> tuple[np.ndarray, Occupancy, SpeedDecision, np.ndarray, tuple[float, float]]:
@@ -40,7 +40,8 @@ def decide(
     Args:
         x0, s0: the ego's state (world) and arc length on the route; a_prev: the acceleration
             applied last step, m/s².
-        speed_profile: the planner's reference speed [m/s] at arc lengths of the route.
+        route_speed: the route's own reference speed [m/s] at arc lengths of the route (the
+            search caps it at the curve's speed, as the planner's speed profile does).
     """
     share = SearchConfig.entered_share
     start = time.perf_counter()
@@ -70,7 +71,7 @@ def decide(
         occupancy,
         float(x0[3]),
         float(a_prev),
-        (knots, speed_profile(s0 + knots)),
+        (knots, np.minimum(route_speed(s0 + knots), curve)),
         SearchConfig(
             max_jerk=cfg.max_jerk,
             margin=0.0,

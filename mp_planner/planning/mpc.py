@@ -114,7 +114,7 @@ class MpcPlanner:
 
     def _speed_profile(self, route: Route, s: np.ndarray) -> np.ndarray:
         """Reference speed [m/s] at arc lengths ``s``: route speed capped in curves."""
-        v_route = np.interp(s, route.arc_length, route.reference_speed)
+        v_route = route.speed_at(s)
         kappa = curvature_at(route.points, s)
         return np.minimum(v_route, curve_speed(kappa, self.config.max_lateral_acceleration))
 
@@ -203,7 +203,7 @@ class MpcPlanner:
                 s0,
                 ego_half,
                 self.u_applied[0],
-                lambda s: self._speed_profile(route, s),
+                route.speed_at,
                 cfg,
                 model,
             )
