@@ -410,6 +410,12 @@ def _tables(bound: np.ndarray, weight: np.ndarray, res: float, sizes: np.ndarray
     return table, start
 
 
+def _lookup(table: np.ndarray, start: np.ndarray, s: np.ndarray, res: float, last: np.ndarray):
+    """Σ weight of a :func:`_tables` table at arc lengths ``s`` [..., n] of the steps whose
+    blocks begin at ``start`` [n] (``last`` [n]: each block's last bin)."""
+    return table[np.minimum((s / res).astype(np.int64), last) + start] - table[start - 1]
+
+
 def _stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.ndarray:
     """Metres the quickest stop from speeds ``v`` and members ``a`` takes, at most: the ramp
     to the hardest deceleration b loses v·Σ(1 − |a_k|/b)·dt and gives Δv = Σ|a_k|·dt (over
@@ -472,12 +478,8 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
         dv = v_path - (vref if isinstance(vref, float) else vref(s_path))
         terms = [cfg.speed * dv * dv]
         at_lo, at_hi, last = lo_start[t : t + n], hi_start[t : t + n], sizes[t : t + n] - 1
-        terms.append(
-            w_lo[np.minimum((s_path / res).astype(np.int64), last) + at_lo] - w_lo[at_lo - 1]
-        )
-        terms.append(
-            w_hi[np.minimum((s_from / res).astype(np.int64), last) + at_hi] - w_hi[at_hi - 1]
-        )
+        terms.append(_lookup(w_lo, at_lo, s_path, res, last))  # regions met by s'
+        terms.append(_lookup(w_hi, at_hi, s_from, res, last))  # regions cleared behind s
         if line is not None:  # stop at the line (or, past it, at once) or clear the zones
             stand = (v_path < cfg.stop_speed) & (s_path > hold) & (s_path < zone_end)
             terms.append(RULE * stand)
