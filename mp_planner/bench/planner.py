@@ -12,7 +12,7 @@ largest distance between their branch positions over the horizon (metres), media
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -41,13 +41,10 @@ def bench_solvers(
     scenario: str, steps: int, policy_name: str = "mpc-multipath", seed: int = 0
 ) -> dict[str, dict[str, float]]:
     """Per solver path: plan and solve ms (median, p99), failures and agreement."""
-    from mp_planner.observation import scene_from_observation
     from mp_planner.planning.mpc import MpcPlanner
     from policies import make_policy
 
-    env = envs.make(scenario)
     policy = make_policy(policy_name)
-    policy.bind_env(env)
     main_solver = next(
         (
             name
@@ -65,58 +62,9 @@ def bench_solvers(
         for name, options in SOLVER_PATHS.items()
         if name != main_solver
     }
-    names = (main_solver, *shadows)
-    plan_ms: dict[str, list[float]] = {name: [] for name in names}
-    solve_ms: dict[str, list[float]] = {name: [] for name in names}
-    failed: dict[str, int] = dict.fromkeys(names, 0)
-    gap: dict[str, list[float]] = {name: [] for name in shadows}
-    agents: list[int] = []
-    obs, _ = env.reset(seed=seed)
-    policy.reset(obs, env.road_map)
-    taken = 0
-    while taken < steps:
-        previous, u_applied = policy.planner.previous, policy.planner.u_applied.copy()
-        action = policy.act(obs)
-        step = policy.telemetry()
-        plan, prediction = step.plan, step.prediction
-        plan_ms[main_solver].append(step.plan_ms)
-        solve_ms[main_solver].append(plan.solve_ms)
-        failed[main_solver] += plan.fallback
-        agents.append(plan.telemetry.agents)
-        scene = scene_from_observation(obs, env.road_map)
-        for name, shadow in shadows.items():
-            shadow.previous, shadow.u_applied = previous, u_applied.copy()
-            start = time.perf_counter()
-            other = shadow.plan(scene, prediction)
-            plan_ms[name].append(1e3 * (time.perf_counter() - start))
-            solve_ms[name].append(other.solve_ms)
-            failed[name] += other.fallback
-            if not (other.fallback or plan.fallback):
-                diff = other.branch_states[..., :2] - plan.branch_states[..., :2]
-                gap[name].append(float(np.linalg.norm(diff, axis=-1).max()))
-        taken += 1
-        obs, _, term, trunc, _ = env.step(action)
-        if term or trunc:
-            seed += 1
-            obs, _ = env.reset(seed=seed)
-            policy.reset(obs, env.road_map)
-    env.close()
-    out = {}
-    for name in names:
-        row = {
-            "plan_ms_median": float(np.median(plan_ms[name])),
-            "plan_ms_p99": float(np.percentile(plan_ms[name], 99)),
-            "solve_ms_median": float(np.median(solve_ms[name])),
-            "solve_ms_p99": float(np.percentile(solve_ms[name], 99)),
-            "failed_steps": failed[name],
-            "steps": steps,
-            "agents_max": int(max(agents)),
-        }
-        if name in shadows:
-            row["position_gap_m_median"] = float(np.median(gap[name])) if gap[name] else None
-            row["position_gap_m_p99"] = float(np.percentile(gap[name], 99)) if gap[name] else None
-        out[name] = row
-    return out
+    # every path solves the very QPs of the driving one: its previous plan too
+    runs = _drive(scenario, policy, main_solver, shadows, steps, seed, share_previous=True)
+    return runs.rows(lambda plan: plan.branch_states[..., :2])
 
 
 def bench_deciding(
@@ -128,13 +76,10 @@ def bench_deciding(
     paths also the occupancy's and the search's ms; for the shadows the largest distance of
     their plan's positions from the driving plan's over the horizon, m (median, p99); and
     ``plan_over_today``: the path's median ``plan`` ms over today's planner's."""
-    from mp_planner.observation import scene_from_observation
     from mp_planner.planning.mpc import MpcPlanner
     from policies import make_policy
 
-    env = envs.make(scenario)
     policy = make_policy(f"{policy_name}+decide=true")
-    policy.bind_env(env)
     if policy.config.solver != "PIQP":
         raise ValueError(f"policy {policy_name!r} must plan on PIQP, got {policy.config.solver}")
     shadows = {
@@ -142,65 +87,107 @@ def bench_deciding(
         # the search is deterministic: OSQP solves the same decision's QP
         "deciding, OSQP": MpcPlanner(replace(policy.config, solver="OSQP")),
     }
-    names = ("deciding, PIQP", *shadows)
-    times = {name: {"plan": [], "solve": [], "occupancy": [], "search": []} for name in names}
-    failed: dict[str, int] = dict.fromkeys(names, 0)
-    gap: dict[str, list[float]] = {name: [] for name in shadows}
-    agents: list[int] = []
+    # today's planner keeps its own previous plan (its tree warm-starts from it)
+    runs = _drive(scenario, policy, "deciding, PIQP", shadows, steps, seed, share_previous=False)
+    out = runs.rows(lambda plan: plan.states[:, :2])
+    today = out["today's planner"]["plan_ms_median"]
+    for row in out.values():
+        row["plan_over_today"] = row["plan_ms_median"] / today
+    return out
+
+
+@dataclass
+class _Runs:
+    """Per path: each step's ``plan`` ms and its stages' (``times``), failed solves, the
+    plans' positions (``plans``: the driving path's first), and the agents of every step."""
+
+    steps: int
+    times: dict[str, dict[str, list[float]]]
+    failed: dict[str, int]
+    plans: dict[str, list]
+    agents: list[int] = field(default_factory=list)
+
+    def rows(self, positions) -> dict[str, dict[str, float]]:
+        """Median and p99 of every stage a path ran, its failures, and for each shadow the
+        largest distance of ``positions(plan)`` from the driving plan's over the horizon,
+        metres (median, p99; steps where either fell back left out)."""
+        driving, *shadows = self.plans
+        out = {}
+        for name in self.plans:
+            row: dict[str, float] = {
+                "steps": self.steps,
+                "failed_steps": self.failed[name],
+                "agents_max": int(max(self.agents)),
+            }
+            for stage, values in self.times[name].items():
+                if values:
+                    row[f"{stage}_ms_median"] = float(np.median(values))
+                    row[f"{stage}_ms_p99"] = float(np.percentile(values, 99))
+            if name in shadows:
+                gap = [
+                    float(np.linalg.norm(positions(other) - positions(plan), axis=-1).max())
+                    for plan, other in zip(self.plans[driving], self.plans[name], strict=True)
+                    if not (other.fallback or plan.fallback)
+                ]
+                row["position_gap_m_median"] = float(np.median(gap)) if gap else None
+                row["position_gap_m_p99"] = float(np.percentile(gap, 99)) if gap else None
+            out[name] = row
+        return out
+
+
+def _drive(
+    scenario: str, policy, driving: str, shadows: dict, steps: int, seed: int, share_previous: bool
+) -> _Runs:
+    """``policy`` drives ``steps`` steps of seeded episodes of ``scenario`` (the next seed
+    after each end); before each of its steps every shadow planner is given its last control
+    (and with ``share_previous`` its previous plan) and plans the same scene and prediction."""
+    from mp_planner.observation import scene_from_observation
+
+    env = envs.make(scenario)
+    policy.bind_env(env)
+    names = (driving, *shadows)
+    runs = _Runs(
+        steps=steps,
+        times={n: {"plan": [], "solve": [], "occupancy": [], "search": []} for n in names},
+        failed=dict.fromkeys(names, 0),
+        plans={n: [] for n in names},
+    )
     obs, _ = env.reset(seed=seed)
     policy.reset(obs, env.road_map)
     for _ in range(steps):
-        u_applied = policy.planner.u_applied.copy()
+        previous, u_applied = policy.planner.previous, policy.planner.u_applied.copy()
         action = policy.act(obs)
         step = policy.telemetry()
-        plan, prediction = step.plan, step.prediction
-        _record(times["deciding, PIQP"], step.plan_ms, plan)
-        failed["deciding, PIQP"] += plan.fallback
-        agents.append(plan.telemetry.agents)
+        _record(runs, driving, step.plan_ms, step.plan)
+        runs.agents.append(step.plan.telemetry.agents)
         scene = scene_from_observation(obs, env.road_map)
         for name, shadow in shadows.items():
+            if share_previous:
+                shadow.previous = previous
             shadow.u_applied = u_applied.copy()
             start = time.perf_counter()
-            other = shadow.plan(scene, prediction)
-            _record(times[name], 1e3 * (time.perf_counter() - start), other)
-            failed[name] += other.fallback
-            if not (other.fallback or plan.fallback):
-                gap[name].append(
-                    float(np.linalg.norm(other.states[:, :2] - plan.states[:, :2], axis=-1).max())
-                )
+            other = shadow.plan(scene, step.prediction)
+            _record(runs, name, 1e3 * (time.perf_counter() - start), other)
         obs, _, term, trunc, _ = env.step(action)
         if term or trunc:
             seed += 1
             obs, _ = env.reset(seed=seed)
             policy.reset(obs, env.road_map)
-            for shadow in shadows.values():
-                shadow.reset()
+            if not share_previous:
+                for shadow in shadows.values():
+                    shadow.reset()
     env.close()
-    today = float(np.median(times["today's planner"]["plan"]))
-    out = {}
-    for name in names:
-        row: dict[str, float] = {
-            "steps": steps,
-            "failed_steps": failed[name],
-            "agents_max": int(max(agents)),
-        }
-        for stage, values in times[name].items():
-            if values:
-                row[f"{stage}_ms_median"] = float(np.median(values))
-                row[f"{stage}_ms_p99"] = float(np.percentile(values, 99))
-        row["plan_over_today"] = row["plan_ms_median"] / today
-        if name in shadows:
-            row["position_gap_m_median"] = float(np.median(gap[name])) if gap[name] else None
-            row["position_gap_m_p99"] = float(np.percentile(gap[name], 99)) if gap[name] else None
-        out[name] = row
-    return out
+    return runs
 
 
-def _record(times: dict[str, list[float]], plan_ms: float, plan) -> None:
-    """Appends one step's ``plan`` ms and its stages' (the plan's telemetry; the occupancy and
-    the search where they ran) to ``times``."""
+def _record(runs: _Runs, name: str, plan_ms: float, plan) -> None:
+    """Keeps one step's plan of path ``name``: its ``plan`` ms, its stages' (the plan's
+    telemetry; the occupancy and the search where they ran) and whether it fell back."""
+    times = runs.times[name]
     times["plan"].append(plan_ms)
     times["solve"].append(plan.solve_ms)
     if plan.telemetry.search_ms > 0:
         times["occupancy"].append(plan.telemetry.occupancy_ms)
         times["search"].append(plan.telemetry.search_ms)
+    runs.failed[name] += plan.fallback
+    runs.plans[name].append(plan)
