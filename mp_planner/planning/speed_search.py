@@ -42,9 +42,10 @@ from the first). It weighs nothing and binds no zone; a leader is never dropped 
 still lessens a contact).
 
 No clean profile. Where every profile touches a hard region or breaks a rule and the route
-has a yield line, the least costly of them is not the choice (which of two contacts costs
-less flips from step to step: the ego went and stopped in turn before a roundabout entry
-until a car met it, seeds 10006, 10048, 10062 at 6979b91). The ego that can still stop short
+has a yield line, the least costly of them is not the choice: which of two contacts costs less
+can flip from step to step (with the unavoidable crossings dropped, tuning seed 20026 at the
+intersection, 625940b, stood where a car then hit it; with the stop it waits at the line).
+The ego that can still stop short
 of the hold point — the line (past it, its quickest stop) or the nearest crossing zone ahead
 if that comes first — takes the minimal-risk stop there: the cheapest profile behind a wall
 at the hold point and behind its leaders, its followers and the crossing modes beyond the
@@ -269,13 +270,11 @@ def search(
         (s, v, cost), brake = _dp(*args)
         if cost >= RULE / 2 and brake[2] < cost:  # nothing clean found: braking at once?
             s, v, cost = brake
-        passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
-        yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
-        entered = seen & ~passed & ~yielded & ~unavoidable
-        risk = np.array([prob[entered & (agent == g)].sum() for g in agents])
+        passed, yielded, entered = _sides(s, lo, hi, occupied, seen, unavoidable)
+        risk = _agent_risk(prob, entered, agent, agents)
         # over the budget by its soft modes (a hard one entered is a contact, not a risk a
         # harder search can lower)
-        soft_risk = np.array([prob[entered & ~hard & (agent == g)].sum() for g in agents])
+        soft_risk = _agent_risk(prob, entered & ~hard, agent, agents)
         over = np.isin(agent, agents[soft_risk > cfg.budget + 1e-12])
         if not over.any() or done == cfg.rounds:
             break
@@ -299,10 +298,8 @@ def search(
                 (np.empty(0), np.empty(0)),
             )
             (s, v, cost), _ = _dp(*walled, v0, float(a0), vref, vmax, dt, cfg, yield_arc_length)
-            passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
-            yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
-            entered = seen & ~passed & ~yielded & ~unavoidable
-            risk = np.array([prob[entered & (agent == g)].sum() for g in agents])
+            passed, yielded, entered = _sides(s, lo, hi, occupied, seen, unavoidable)
+            risk = _agent_risk(prob, entered, agent, agents)
             held = True
             feasible = bool(cost < RULE / 2) and not (risk > cfg.budget + 1e-12).any()
     stops = np.concatenate([zones[0], [] if yield_arc_length is None else [yield_arc_length]])
@@ -314,13 +311,32 @@ def search(
     return SpeedDecision(s, v, np.diff(v) / dt, *fields, held, unavoidable)
 
 
+def _sides(s, lo, hi, occupied, seen, unavoidable):
+    """(passed, yielded, entered) [M] of the profile ``s`` [T+1] against the regions' bounds
+    ``lo``, ``hi`` [M, T] (``occupied`` [T, M], ``seen`` [M]; no side for an unavoidable one)."""
+    passed = np.all((s[:-1, None] > hi.T) | ~occupied, axis=0) & seen
+    yielded = np.all((s[1:, None] < lo.T) | ~occupied, axis=0) & seen
+    return passed, yielded, seen & ~passed & ~yielded & ~unavoidable
+
+
+def _agent_risk(prob: np.ndarray, entered: np.ndarray, agent: np.ndarray, agents: np.ndarray):
+    """[A] Σ π of each of ``agents``' ``entered`` modes."""
+    return np.array([prob[entered & (agent == g)].sum() for g in agents])
+
+
+def _start_acceleration(v0: float, a0: float, acc: tuple[float, ...]) -> float:
+    """The acceleration the ramps start from: ``a0`` within the set's range, 0 standing (a
+    stopped car holds on its brake)."""
+    return 0.0 if v0 <= 0 else float(np.clip(a0, acc[0], acc[-1]))
+
+
 def _hold_point(v0, a0, line, z_in, z_out, binding, cfg: SearchConfig, dt: float):
     """Where the minimal-risk stop holds, m (ego centre, relative): the yield line (or, for
     the ego that cannot stop at it any more, its quickest stop) or the nearest crossing zone
     ahead if that comes first; None where the ego is inside a hard crossing zone or cannot
     stop short of the hold point (it has to clear: the commitment rule's side)."""
     acc = cfg.accelerations
-    a0 = 0.0 if v0 <= 0 else float(np.clip(a0, acc[0], acc[-1]))
+    a0 = _start_acceleration(v0, a0, acc)
     quick = float(_stop_distance(v0, a0, acc, cfg.max_jerk * dt + 1e-9, dt))
     if np.any(binding & (z_in <= 0.0) & (z_out > 0.0)):
         return None
@@ -334,7 +350,7 @@ def _reach(v0: float, a0: float, cfg: SearchConfig, dt: float, steps: int):
     ramp to the largest acceleration (the jerk bound's ramps from ``a0``): every profile's s
     lies between them."""
     acc = tuple(float(a) for a in cfg.accelerations)
-    a0 = 0.0 if v0 <= 0 else float(np.clip(a0, acc[0], acc[-1]))
+    a0 = _start_acceleration(v0, a0, acc)
     ramps = _ramps(acc, a0, cfg.max_jerk * dt + 1e-9, steps)[[0, -1]]  # [2, T]
     out = []
     for seq in ramps:
@@ -447,7 +463,7 @@ def _dp(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     zone_end = zones[1].max() if zones[1].size else -np.inf
     rest = acc.index(0.0)
     brake = 0.5 / -acc[0]  # s = v² · brake at the hardest deceleration
-    a0 = 0.0 if v0 <= 0 else float(np.clip(a0, acc[0], acc[-1]))
+    a0 = _start_acceleration(v0, a0, acc)
     # past the line, the nearest stop is the quickest one from here: no creeping further in
     hold = None if line is None else max(line, float(_stop_distance(v0, a0, acc, jerk_step, dt)))
     big = np.iinfo(np.int64).max
