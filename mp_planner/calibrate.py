@@ -11,7 +11,9 @@ spread given the mode that happened, which is what the planner assumes of every 
 most likely mode's distances also count each wrong choice of mode as spread, and widen every
 mode's Σ for it). ``OUT`` is the
 checkpoint with ``meta["sigma_scale"]``; its predictor applies the scale of the scene's
-scenario (``make_predictor(kind, calibrated=False)`` gives the raw Σ).
+scenario (``make_predictor(kind, calibrated=False)`` gives the raw Σ). With ``--starts`` it
+also fits, on the same split, the map of the standing agents' start mass
+(:mod:`mp_planner.start_calibration`) into ``meta["start_map"]``.
 
 **Constant velocity** — ``python -m mp_planner.calibrate [--episodes N] [--seed S]
 [--horizon T]`` drives the idm ego through every scenario, predicts every other agent at every
@@ -33,6 +35,9 @@ from tqdm import tqdm
 import envs
 from mp_planner.cli import non_negative_int, positive_int
 from mp_planner.io import recorded_path, write_json_atomic
+from mp_planner.metrics.starts import START_SECONDS
+from mp_planner.start_calibration import START_SECONDS as MAP_SECONDS
+from mp_planner.start_calibration import fit_start_maps
 from policies import make_policy
 
 
@@ -114,6 +119,9 @@ def fit_sigma_scale(
     return scales
 
 
+START_SECONDS_INDEX = START_SECONDS.index(MAP_SECONDS)
+"""The column of ``start_observed`` at the start map's time."""
+
 GIVEN = ("likeliest", "nearest")
 """Which mode's Mahalanobis distances the network Σ scale is fitted to."""
 
@@ -126,15 +134,19 @@ def calibrate_checkpoint(
     max_scenes: int | None = None,
     progress: bool = True,
     given: str = "likeliest",
+    starts: bool = False,
 ) -> dict:
     """Fits :func:`fit_sigma_scale` for ``checkpoint`` on ``split`` of ``data``; writes ``out``.
 
     Args:
         given: ``"likeliest"`` (the most likely mode's distances) or ``"nearest"`` (the
             nearest mode's; see the module docstring).
+        starts: also fit the start map (:func:`~mp_planner.start_calibration.fit_start_maps`)
+            on the network's own π.
 
     Returns:
-        ``{"sigma_scale": {...}, "in_2sigma_raw": {...}}`` (per scenario, on ``split``).
+        ``{"sigma_scale": {...}, "in_2sigma_raw": {...}}`` (per scenario, on ``split``), and
+        ``"start_map"`` with ``starts``.
     """
     from mp_planner.data.storage import load_dataset
     from mp_planner.evaluate import evaluate_predictor
@@ -150,6 +162,7 @@ def calibrate_checkpoint(
         horizon=int(dataset.meta["horizon"]),
         include_ego=True,
         calibrated=False,
+        calibrated_starts=False,
     )
     if not predictor.config.has_covariance:
         raise ValueError(f"{kind} predicts no covariance: there is no Σ to calibrate")
@@ -174,8 +187,22 @@ def calibrate_checkpoint(
             "in_2sigma_raw": raw,
         },
     }
+    fitted = {"sigma_scale": scales, "in_2sigma_raw": raw}
+    meta.pop("start_map", None)
+    if starts:
+        if "start_mass" not in per_sample:
+            raise ValueError(f"{checkpoint} predicts fewer steps than a start map needs")
+        standing = per_sample["standing"]
+        maps = fit_start_maps(
+            per_sample["start_mass"][standing],
+            per_sample["start_observed"][standing, START_SECONDS_INDEX],
+            per_sample["scenario"][standing],
+            names,
+        )
+        meta["start_map"] = maps
+        fitted["start_map"] = maps
     save_checkpoint(out, predictor.net, meta)
-    return {"sigma_scale": scales, "in_2sigma_raw": raw}
+    return fitted
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -202,6 +229,11 @@ def main(argv: list[str] | None = None) -> int:
         default="likeliest",
         help="fit to the distances under the most likely mode (default) or the nearest one",
     )
+    parser.add_argument(
+        "--starts",
+        action="store_true",
+        help="also fit the map of the standing agents' start mass (mp_planner.start_calibration)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.add_argument("--episodes", type=positive_int, default=10, help="episodes per scenario")
     parser.add_argument(
@@ -222,6 +254,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.max_scenes,
                 not args.no_progress,
                 args.given,
+                args.starts,
             )
         except (FileNotFoundError, ValueError) as err:  # CheckpointError is a ValueError
             parser.error(str(err))
@@ -229,6 +262,11 @@ def main(argv: list[str] | None = None) -> int:
             raw = fit["in_2sigma_raw"].get(name)
             seen = "" if raw is None else f" (raw 2σ coverage {100 * raw:.1f} %)"
             print(f"{name:<13} Σ × {s:.3f}{seen}")
+        for name, m in fit.get("start_map", {}).items():
+            print(
+                f"{name:<13} start mass: logit p' = {m['intercept']:+.3f} "
+                f"{m['slope']:+.3f} · logit p ({m['count']} standing agents)"
+            )
         print(f"wrote {args.out}")
         return 0
     per_scenario = {}

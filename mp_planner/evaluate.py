@@ -33,6 +33,7 @@ from mp_planner.metrics.prediction import (
 )
 from mp_planner.metrics.starts import motion_metrics, motion_report
 from mp_planner.predictors.base import Predictor
+from mp_planner.start_calibration import START_SECONDS, start_mass, start_modes
 from mp_planner.types import POSITION, Feature, RoadMap
 
 TABLE_KEYS = ("ll", "ade", "fde", "min_ade_5", "min_fde_5", "miss_5", "in_1sigma", "in_2sigma")
@@ -77,7 +78,9 @@ def evaluate_predictor(
     """Per-sample metrics of ``predictor`` on ``split``
     (:func:`~mp_planner.metrics.prediction.sample_metrics` and
     :func:`~mp_planner.metrics.starts.motion_metrics`), plus ``scenario`` and ``category``
-    [M] and ``sample`` [M] (indices into the split's samples).
+    [M], ``sample`` [M] (indices into the split's samples) and, where the horizon reaches
+    :data:`~mp_planner.start_calibration.START_SECONDS`, ``start_mass`` [M] (the mass of the
+    modes whose mean has moved more than 2 m by then: what the start map maps).
 
     Args:
         max_scenes: per scenario, evaluate only the first N scenes with samples (quick runs).
@@ -92,6 +95,7 @@ def evaluate_predictor(
     scenario_of = data.scenes["scenario"].numpy()
     groups = sample_groups(data, max_scenes)
     dt = float(dataset.meta["dt"])
+    horizon = futures.shape[1]
     parts: list[dict[str, np.ndarray]] = []
     for group in tqdm(groups, desc=desc or "evaluate", disable=not progress):
         index = int(scene_of[group[0]])
@@ -125,6 +129,9 @@ def evaluate_predictor(
             dt,
             on_priority_approach(scene.road_map, origin, heading),
         )
+        if horizon > (step := round(START_SECONDS / dt) - 1):
+            starting = start_modes(pred.means[rows], origin, step)
+            m["start_mass"] = start_mass(pred.probs[rows], starting)
         m["scenario"] = np.full(len(group), scenario_of[index])
         m["sample"] = group
         parts.append(m)
@@ -228,7 +235,8 @@ def format_category_table(results: dict[str, dict], key: str = "min_ade_5") -> s
 
 def format_motion_table(results: dict[str, dict]) -> str:
     """When cars move, per method and scenario: the standing agents' start forecasts (count,
-    Brier score at 1 / 2 / 3 s, the largest reliability gap at 3 s) and the priority road's
+    Brier score at 1 / 2 / 3 s, the largest reliability gap at 3 s, and that of the start
+    modes' mass) and the priority road's
     predicted slowing share against the observed (``-`` where a method's results predate
     these fields or a scenario has no such agents)."""
     width = max([22] + [len(name) + 2 for name in results])
@@ -239,6 +247,7 @@ def format_motion_table(results: dict[str, dict]) -> str:
         "brier 2s",
         "brier 3s",
         "gap 3s",
+        "mass gap",
         "slow pred",
         "slow seen",
     ]
@@ -252,6 +261,8 @@ def format_motion_table(results: dict[str, dict]) -> str:
                 _cell(starts[t]["brier"], t) if t in starts else "-" for t in ("1s", "2s", "3s")
             ]
             cells.append(_cell(starts["3s"]["largest_gap"], "gap") if "3s" in starts else "-")
+            mass = motion.get("start_mass_3s")
+            cells.append(_cell(mass["largest_gap"], "gap") if mass else "-")
             for key in ("predicted", "observed"):
                 cells.append(f"{100 * slowing[key]:.1f}%" if slowing else "-")
             lines.append(f"{name:<{width}}" + "".join(f"{c:>11}" for c in cells))

@@ -199,7 +199,9 @@ def motion_metrics(
 def motion_report(per_sample: dict[str, np.ndarray]) -> dict:
     """Of one scenario's samples: ``starts`` — per start time ("1s", …), the reliability
     diagram of the standing agents (:func:`reliability`, with ``largest_gap`` over bins of
-    at least 20); ``priority_slowing`` — the moving priority-road agents' ``count``, mean
+    at least 20); ``start_mass_3s`` — the same at 3 s of the mass of the modes whose mean has
+    moved away (``start_mass``, what the planner's budget counts; None without it);
+    ``priority_slowing`` — the moving priority-road agents' ``count``, mean
     predicted slowing share and observed frequency (None without such agents)."""
     standing = per_sample["standing"]
     starts = {}
@@ -218,4 +220,11 @@ def motion_report(per_sample: dict[str, np.ndarray]) -> dict:
             "predicted": float(per_sample["slowing_predicted"][sel][known].mean()),
             "observed": float(observed[known].mean()),
         }
-    return {"starts": starts, "priority_slowing": slowing}
+    mass = None
+    if "start_mass" in per_sample and "3s" in starts:
+        i = START_SECONDS.index(3.0)
+        diagram = reliability(
+            per_sample["start_mass"][standing], per_sample["start_observed"][standing, i]
+        )
+        mass = {**diagram, "largest_gap": largest_gap(diagram)}
+    return {"starts": starts, "start_mass_3s": mass, "priority_slowing": slowing}

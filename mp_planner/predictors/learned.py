@@ -25,6 +25,12 @@ from mp_planner.models.outputs import mixture, to_world
 from mp_planner.prediction import Prediction
 from mp_planner.predictors.base import PREDICTORS, Predictor
 from mp_planner.raster import Rasterizer
+from mp_planner.start_calibration import (
+    recalibrate_starts,
+    standing_agents,
+    start_modes,
+    start_step,
+)
 from mp_planner.types import Scene
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
@@ -65,6 +71,9 @@ class NetworkPredictor(Predictor):
         seed: seeds the CVAE's samples (deterministic predictions per scene).
         calibrated: scale Σ by the checkpoint's fitted ``meta["sigma_scale"]`` (the scene's
             scenario, else ``"default"``; see :mod:`mp_planner.calibrate`), if it has one.
+        calibrated_starts: map the standing agents' start mass by the checkpoint's
+            ``meta["start_map"]`` (:mod:`mp_planner.start_calibration`), if it has one: π,
+            which the planner reads as they are (it plans with the raw Σ).
         samples: trajectories the CVAE draws per agent (default: its K); CVAE only.
         threads: torch threads of a forward pass (fixed, so that results do not depend on
             the process's thread setting).
@@ -78,6 +87,7 @@ class NetworkPredictor(Predictor):
         net: the checkpoint's module, as trained (what a checkpoint saves).
         inference_net: the one ``predict`` runs (:func:`~mp_planner.models.network.inference_copy`).
         sigma_scale: the applied scales by scenario (empty: raw Σ).
+        start_map: the applied start maps by scenario (empty: the network's π).
     """
 
     kind: str = ""
@@ -92,6 +102,7 @@ class NetworkPredictor(Predictor):
         samples: int | None = None,
         threads: int = 1,
         raster_shift: tuple[float, float] = (0.0, 0.0),
+        calibrated_starts: bool = True,
     ) -> None:
         if int(threads) != threads or threads < 1:
             raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
@@ -136,6 +147,11 @@ class NetworkPredictor(Predictor):
         self.sigma_scale: dict[str, float] = (
             dict(self.meta.get("sigma_scale", {})) if calibrated else {}
         )
+        self.start_map: dict[str, dict] = (
+            dict(self.meta.get("start_map", {})) if calibrated_starts else {}
+        )
+        if self.start_map and self.dt is not None:
+            start_step(self.dt, self.horizon)  # the horizon reaches the map's time
         self._rasterizers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
     def _rasterizer(self, scene: Scene) -> Rasterizer:
@@ -203,10 +219,17 @@ class NetworkPredictor(Predictor):
             )
         back = np.argsort(np.concatenate(order))  # window order -> agent order
         scale = self.sigma_scale.get(scene.scenario, self.sigma_scale.get("default", 1.0))
+        probs, means = out["probs"].double().numpy()[back], means.numpy()[back]
+        fit = self.start_map.get(scene.scenario, self.start_map.get("default"))
+        if fit is not None:
+            step = start_step(scene.dt, means.shape[2])
+            starting = start_modes(means, scene.current_xy[idx], step)
+            standing = standing_agents(scene.speed[idx, -1])
+            probs = recalibrate_starts(probs, starting, standing, fit["intercept"], fit["slope"])
         return Prediction(
             track_ids=scene.track_ids[idx],
-            probs=out["probs"].double().numpy()[back],
-            means=means.numpy()[back],
+            probs=probs,
+            means=means,
             covariances=scale * cov.numpy()[back],
             dt=scene.dt,
         )

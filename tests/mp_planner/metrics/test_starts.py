@@ -15,6 +15,7 @@ from mp_planner.metrics.starts import (
     slowing_share,
     start_probability,
 )
+from mp_planner.start_calibration import start_mass, start_modes
 
 T = 15
 
@@ -130,3 +131,7 @@ def test_the_report_reads_the_standing_agents_and_the_moving_priority_agents_onl
     three = report["starts"]["3s"]
     assert three["count"] == 2 and three["brier"] == pytest.approx(0.5)  # (0 − 0)², (0 − 1)²
     assert report["priority_slowing"] == {"count": 1, "predicted": 0.25, "observed": 0.0}
+    assert report["start_mass_3s"] is None  # evaluate adds the start modes' mass
+    out["start_mass"] = start_mass(probs, start_modes(means, np.zeros((3, 2)), 14))
+    mass = motion_report(out)["start_mass_3s"]
+    assert mass["count"] == 2 and mass["brier"] == pytest.approx(0.5)
