@@ -36,8 +36,7 @@ import envs
 from mp_planner.cli import non_negative_int, positive_int
 from mp_planner.io import recorded_path, write_json_atomic
 from mp_planner.metrics.starts import START_SECONDS
-from mp_planner.start_calibration import START_SECONDS as MAP_SECONDS
-from mp_planner.start_calibration import fit_start_maps
+from mp_planner.start_calibration import START_TIME, fit_start_maps
 from policies import make_policy
 
 
@@ -119,7 +118,7 @@ def fit_sigma_scale(
     return scales
 
 
-START_SECONDS_INDEX = START_SECONDS.index(MAP_SECONDS)
+START_COLUMN = START_SECONDS.index(START_TIME)
 """The column of ``start_observed`` at the start map's time."""
 
 GIVEN = ("likeliest", "nearest")
@@ -188,14 +187,14 @@ def calibrate_checkpoint(
         },
     }
     fitted = {"sigma_scale": scales, "in_2sigma_raw": raw}
-    meta.pop("start_map", None)
+    meta.pop("start_map", None)  # the file holds what this call fitted
     if starts:
         if "start_mass" not in per_sample:
             raise ValueError(f"{checkpoint} predicts fewer steps than a start map needs")
         standing = per_sample["standing"]
         maps = fit_start_maps(
             per_sample["start_mass"][standing],
-            per_sample["start_observed"][standing, START_SECONDS_INDEX],
+            per_sample["start_observed"][standing, START_COLUMN],
             per_sample["scenario"][standing],
             names,
         )

@@ -33,7 +33,7 @@ from mp_planner.metrics.prediction import (
 )
 from mp_planner.metrics.starts import motion_metrics, motion_report
 from mp_planner.predictors.base import Predictor
-from mp_planner.start_calibration import START_SECONDS, start_mass, start_modes
+from mp_planner.start_calibration import START_TIME, start_mass, start_modes
 from mp_planner.types import POSITION, Feature, RoadMap
 
 TABLE_KEYS = ("ll", "ade", "fde", "min_ade_5", "min_fde_5", "miss_5", "in_1sigma", "in_2sigma")
@@ -79,7 +79,7 @@ def evaluate_predictor(
     (:func:`~mp_planner.metrics.prediction.sample_metrics` and
     :func:`~mp_planner.metrics.starts.motion_metrics`), plus ``scenario`` and ``category``
     [M], ``sample`` [M] (indices into the split's samples) and, where the horizon reaches
-    :data:`~mp_planner.start_calibration.START_SECONDS`, ``start_mass`` [M] (the mass of the
+    :data:`~mp_planner.start_calibration.START_TIME`, ``start_mass`` [M] (the mass of the
     modes whose mean has moved more than 2 m by then: what the start map maps).
 
     Args:
@@ -129,7 +129,7 @@ def evaluate_predictor(
             dt,
             on_priority_approach(scene.road_map, origin, heading),
         )
-        if horizon > (step := round(START_SECONDS / dt) - 1):
+        if horizon > (step := round(START_TIME / dt) - 1):
             starting = start_modes(pred.means[rows], origin, step)
             m["start_mass"] = start_mass(pred.probs[rows], starting)
         m["scenario"] = np.full(len(group), scenario_of[index])

@@ -2,20 +2,19 @@
 
 A network's mixture weights say how likely a car that stands now is to move; the planner reads
 them as they are, and every mode it may not enter counts against a per-agent budget. Measured
-on the val and test splits (``evaluate``'s ``motion`` section), the shipped networks are not
-calibrated there: at the intersection the standing cars' start modes carry about twice the
-mass of the starts that happen, on the roundabout a car waiting at an entry gets 1–4 % of start
-modes that rarely start while the ego drives past it (every such mode over the budget slows
-the ego in the ring).
+on the val and test splits (``evaluate``'s ``motion`` section), the shipped network's start
+mass is right in the mean but has a floor: on the roundabout a car waiting at an entry gets
+3.6–4.5 % of it, though none below 0.15 started (val), and each such mode over the budget slows
+the ego in the ring as it drives past (docs/prediction_models.md, "When cars move").
 
 The map. A standing agent (speed below :data:`~mp_planner.metrics.starts.STANDING_SPEED`) has
 start modes: those whose mean is more than :data:`~mp_planner.metrics.starts.START_RADIUS`
-from where it stands at :data:`START_SECONDS`. Their mass p becomes
+from where it stands at :data:`START_TIME`. Their mass p becomes
 p' = σ(a + b · logit p) (Platt, fitted per scenario by logistic regression on a split's
-standing agents against whether they started); each start mode is scaled by p' / p and every
-other mode by (1 − p') / (1 − p), so the mixture still sums to 1 and the modes' means and Σ
-are untouched. Agents that move, and standing agents with p at 0 or 1 (all modes on one side),
-are left as they are.
+standing agents against whether they started); the start modes are scaled to sum to p' and
+the others to 1 − p' (of the mixture's own total), and the modes' means and Σ are untouched.
+Agents that move, and standing agents with p at 0 or 1 (all modes on one side), are left as
+they are.
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ import numpy as np
 
 from mp_planner.metrics.starts import STANDING_SPEED, START_RADIUS
 
-START_SECONDS = 3.0
+START_TIME = 3.0
 """[s] the start modes are those that have moved away by this time."""
 MIN_COUNT = 20
 """Standing agents of each outcome a scenario needs for a fit of its own (the roundabout's
@@ -34,12 +33,12 @@ CLIP = 1e-4
 
 
 def start_step(dt: float, horizon: int) -> int:
-    """The 0-based step of :data:`START_SECONDS` at step ``dt`` (s); ValueError if the
+    """The 0-based step of :data:`START_TIME` at step ``dt`` (s); ValueError if the
     horizon (steps) does not reach it."""
-    step = round(START_SECONDS / dt) - 1
+    step = round(START_TIME / dt) - 1
     if not 0 <= step < horizon:
         raise ValueError(
-            f"a start calibration needs {START_SECONDS:g} s of horizon: step {step} at dt "
+            f"a start calibration needs {START_TIME:g} s of horizon: step {step} at dt "
             f"{dt:g} s, but the horizon has {horizon} steps"
         )
     return step
