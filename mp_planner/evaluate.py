@@ -33,7 +33,7 @@ from mp_planner.metrics.prediction import (
 )
 from mp_planner.metrics.starts import motion_metrics, motion_report
 from mp_planner.predictors.base import Predictor
-from mp_planner.start_calibration import START_TIME, start_mass, start_modes
+from mp_planner.start_calibration import start_index, start_mass, start_modes
 from mp_planner.types import POSITION, Feature, RoadMap
 
 TABLE_KEYS = ("ll", "ade", "fde", "min_ade_5", "min_fde_5", "miss_5", "in_1sigma", "in_2sigma")
@@ -95,7 +95,8 @@ def evaluate_predictor(
     scenario_of = data.scenes["scenario"].numpy()
     groups = sample_groups(data, max_scenes)
     dt = float(dataset.meta["dt"])
-    horizon = futures.shape[1]
+    mass_step = start_index(dt)  # the start modes' step, where the horizon reaches it
+    has_mass = mass_step < futures.shape[1]
     parts: list[dict[str, np.ndarray]] = []
     for group in tqdm(groups, desc=desc or "evaluate", disable=not progress):
         index = int(scene_of[group[0]])
@@ -129,8 +130,8 @@ def evaluate_predictor(
             dt,
             on_priority_approach(scene.road_map, origin, heading),
         )
-        if horizon > (step := round(START_TIME / dt) - 1):
-            starting = start_modes(pred.means[rows], origin, step)
+        if has_mass:
+            starting = start_modes(pred.means[rows], origin, mass_step)
             m["start_mass"] = start_mass(pred.probs[rows], starting)
         m["scenario"] = np.full(len(group), scenario_of[index])
         m["sample"] = group

@@ -21,10 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from mp_planner.metrics.starts import STANDING_SPEED, START_RADIUS
+from mp_planner.metrics.starts import STANDING_SPEED, START_MASS_TIME, START_RADIUS
 
-START_TIME = 3.0
-"""[s] the start modes are those that have moved away by this time."""
+START_TIME = START_MASS_TIME
+"""[s] the start modes are those that have moved away by this time (evaluate's)."""
 MIN_COUNT = 20
 """Standing agents of each outcome a scenario needs for a fit of its own (the roundabout's
 val split has 37 starts among 240)."""
@@ -32,10 +32,14 @@ CLIP = 1e-4
 """p is clipped to [CLIP, 1 − CLIP] for its logit (a mass of exactly 0 or 1 is not mapped)."""
 
 
+def start_index(dt: float) -> int:
+    """The 0-based step of :data:`START_TIME` at step ``dt`` (s)."""
+    return round(START_TIME / dt) - 1
+
+
 def start_step(dt: float, horizon: int) -> int:
-    """The 0-based step of :data:`START_TIME` at step ``dt`` (s); ValueError if the
-    horizon (steps) does not reach it."""
-    step = round(START_TIME / dt) - 1
+    """:func:`start_index`; ValueError if the horizon (steps) does not reach it."""
+    step = start_index(dt)
     if not 0 <= step < horizon:
         raise ValueError(
             f"a start calibration needs {START_TIME:g} s of horizon: step {step} at dt "

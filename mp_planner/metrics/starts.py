@@ -29,6 +29,9 @@ START_RADIUS = 2.0
 STANDING_SPEED = 0.5
 """[m/s] an agent slower than this stands (:data:`mp_planner.metrics.failures.STANDING`)."""
 START_SECONDS = (1.0, 2.0, 3.0)
+START_MASS_TIME = 3.0
+"""[s] when the start modes' mass is read (``motion_report``'s ``start_mass_3s``; the start
+map's time, :mod:`mp_planner.start_calibration`)."""
 SLOWING_FRACTION = 0.5
 SLOWING_SECONDS = 3.0
 RELIABILITY_BINS = 10
@@ -221,8 +224,8 @@ def motion_report(per_sample: dict[str, np.ndarray]) -> dict:
             "observed": float(observed[known].mean()),
         }
     mass = None
-    if "start_mass" in per_sample and "3s" in starts:
-        i = START_SECONDS.index(3.0)
+    if "start_mass" in per_sample and f"{START_MASS_TIME:g}s" in starts:
+        i = START_SECONDS.index(START_MASS_TIME)
         diagram = reliability(
             per_sample["start_mass"][standing], per_sample["start_observed"][standing, i]
         )
