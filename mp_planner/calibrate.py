@@ -149,7 +149,7 @@ def calibrate_checkpoint(
     """
     from mp_planner.data.storage import load_dataset
     from mp_planner.evaluate import evaluate_predictor
-    from mp_planner.models.checkpoint import checkpoint_kind, save_checkpoint
+    from mp_planner.models.checkpoint import checkpoint_kind, read_checkpoint, save_checkpoint
     from mp_planner.predictors import PREDICTORS
 
     if given not in GIVEN:
@@ -200,7 +200,9 @@ def calibrate_checkpoint(
         )
         meta["start_map"] = maps
         fitted["start_map"] = maps
-    save_checkpoint(out, predictor.net, meta)
+    # a shipped float16 file stays float16: its weights are those values, upcast when loaded
+    half = read_checkpoint(checkpoint)["weights_dtype"] == "float16"
+    save_checkpoint(out, predictor.net, meta, half=half)
     return fitted
 
 

@@ -70,6 +70,19 @@ def test_the_fitted_scale_reproduces_the_nominal_coverage(dataset_dir, tmp_path,
     assert cal["pooled"]["in_2sigma"] != raw_row["pooled"]["in_2sigma"]
 
 
+def test_a_float16_checkpoint_stays_float16_with_the_same_weights(dataset_dir, tmp_path):
+    torch.manual_seed(0)
+    config = tiny_config()
+    net = PredictionNet(config, torch.randn(4, config.horizon, 2) * 5).eval()
+    half = save_checkpoint(tmp_path / "half.pt", net, half=True)
+    out = tmp_path / "calibrated.pt"
+    calibrate_checkpoint(str(half), str(dataset_dir), str(out), progress=False)
+    before, after = read_checkpoint(half), read_checkpoint(out)
+    assert after["weights_dtype"] == "float16"
+    assert after["weights_sha256"] == before["weights_sha256"]
+    assert after["meta"]["sigma_scale"]
+
+
 def test_the_nearest_mode_fit_reproduces_the_nominal_coverage_of_the_nearest_mode(
     dataset_dir, tmp_path
 ):
