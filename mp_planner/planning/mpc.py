@@ -1,6 +1,10 @@
-"""The chance-constrained contingency MPC ego planner: one QP per step over a scenario tree.
+"""The chance-constrained MPC ego planner: one QP per step.
 
-Each policy step, the planner
+By default (``MpcConfig.decide``) it decides the crossing first: the speed search over the
+route's s–t occupancy chooses pass-before or yield for every predicted mode
+(:mod:`.deciding`), and the QP tracks the decided speeds on one trajectory with rows on the
+decided side of each mode. With ``decide=false`` (the table's ablation row), each policy step
+the contingency tree planner
 
 1. keeps the predicted modes within reach of the ego (:mod:`.contingency`), classifies which
    of them take the ego's space ahead, and builds the scenario tree: controls shared for the
@@ -35,7 +39,13 @@ from mp_planner.planning.contingency import UNUSED_WEIGHT
 from mp_planner.planning.deciding import decide, decided_plan_rows, decided_rows
 from mp_planner.planning.occupancy import Occupancy
 from mp_planner.planning.plan import Plan, PlanRows, PlanTelemetry
-from mp_planner.planning.rows import TreeLayout, kept_agents, tree_plan_rows, tree_rows
+from mp_planner.planning.rows import (
+    TreeLayout,
+    check_prediction,
+    kept_agents,
+    tree_plan_rows,
+    tree_rows,
+)
 from mp_planner.planning.speed_search import SpeedDecision
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.planning.tree_qp import TreeData, TreeLimits, TreeQp, TreeShape
@@ -72,18 +82,18 @@ class MpcPlanner:
     """
 
     def __init__(self, config: MpcConfig | None = None, model: BicycleModel | None = None):
-        config = config or MpcConfig()
-        if config.decide:  # the decision replaces the tree's scenarios: one trajectory
-            config = replace(config, branches=1, commit_steps=config.horizon)
-        self.config = config
+        self.config = config or MpcConfig()
         self._build(model or BicycleModel())
 
     def _build(self, model: BicycleModel) -> None:
         """The QP and tree bookkeeping for ``model`` (its dt enters the rate limits)."""
         cfg = self.config
         self.model = model
-        commit = min(cfg.commit_steps, cfg.horizon)
-        self.shape = TreeShape(cfg.horizon, commit, cfg.branches, cfg.max_rows)
+        if cfg.decide:  # the decision replaces the tree's scenarios: one trajectory
+            branches, commit = 1, cfg.horizon
+        else:
+            branches, commit = cfg.branches, min(cfg.commit_steps, cfg.horizon)
+        self.shape = TreeShape(cfg.horizon, commit, branches, cfg.max_rows)
         self.qp = TreeQp(
             self.shape,
             cfg.weights,
@@ -92,9 +102,9 @@ class MpcPlanner:
             cfg.solver_settings,
             compact=cfg.compact_rows,
         )
-        self._paths = np.stack([self.shape.path(b) for b in range(cfg.branches)])  # [B, N]
+        self._paths = np.stack([self.shape.path(b) for b in range(self.shape.branches)])  # [B, N]
         node_branch = np.full(self.shape.nodes, -1)  # −1: trunk
-        for b in range(cfg.branches):
+        for b in range(self.shape.branches):
             own = self._paths[b][commit:]
             node_branch[own] = b
         self._layout = TreeLayout(node_branch, self.shape.steps())
@@ -128,8 +138,8 @@ class MpcPlanner:
         ramp = np.arange(n + 1)
         brake = np.maximum(v0 - cfg.brake_deceleration * dt * ramp, 0.0)
         prev = self.previous
-        speeds = np.empty((cfg.branches, n + 1))
-        for b in range(cfg.branches):
+        speeds = np.empty((self.shape.branches, n + 1))
+        for b in range(self.shape.branches):
             if decided is not None:
                 speeds[b] = decided
             elif prev is not None and prev.branch_states is not None:
@@ -143,7 +153,7 @@ class MpcPlanner:
         speeds = np.maximum(speeds, 0.0)
         s = s0 + np.concatenate(
             [
-                np.zeros((cfg.branches, 1)),
+                np.zeros((self.shape.branches, 1)),
                 np.cumsum(0.5 * (speeds[:, 1:] + speeds[:, :-1]) * dt, 1),
             ],
             axis=1,
@@ -195,6 +205,8 @@ class MpcPlanner:
         s0, d0, h0 = route.project(x0[:2])
         s0 = float(s0)
         decided = None
+        if prediction is not None and prediction.num_agents:
+            check_prediction(prediction, cfg.horizon, model.dt)
         if cfg.decide and prediction is not None and prediction.num_agents:
             decided, occupancy, decision, margins, stage_ms = decide(
                 scene,
@@ -254,7 +266,7 @@ class MpcPlanner:
             bounds = np.full((v_count, r_count), -np.inf)
         weights = tree.weight if tree is not None else self._default_weights()
         node_weight = np.zeros(v_count)
-        for b in range(cfg.branches):
+        for b in range(self.shape.branches):
             node_weight[self._paths[b]] += weights[b]
 
         a_mats, b_mats, offsets = model.linearize(lin_state, lin_control)
@@ -293,10 +305,15 @@ class MpcPlanner:
         else:
             best = int(np.argmax(weights))
             states = np.stack(
-                [np.vstack([data.x0, solution.states[self._paths[b]]]) for b in range(cfg.branches)]
+                [
+                    np.vstack([data.x0, solution.states[self._paths[b]]])
+                    for b in range(self.shape.branches)
+                ]
             )
             states[:, :, :2] += x0[:2]
-            controls = np.stack([solution.controls[self._paths[b]] for b in range(cfg.branches)])
+            controls = np.stack(
+                [solution.controls[self._paths[b]] for b in range(self.shape.branches)]
+            )
             on_path = np.union1d(self._paths[best], np.arange(self.shape.commit))
             slack_path = _slack(solution, on_path)
             rows = None
@@ -336,7 +353,7 @@ class MpcPlanner:
         return plan
 
     def _default_weights(self) -> np.ndarray:
-        w = np.full(self.config.branches, UNUSED_WEIGHT)
+        w = np.full(self.shape.branches, UNUSED_WEIGHT)
         w[0] = 1.0
         return w / w.sum()
 

@@ -46,6 +46,18 @@ class TreeLayout:
     step: np.ndarray
 
 
+def check_prediction(prediction: Prediction, horizon: int, dt: float) -> None:
+    """Refuses a prediction the planner cannot read.
+
+    Raises:
+        ValueError: shorter than ``horizon`` steps, or at another step than ``dt`` seconds.
+    """
+    if prediction.horizon < horizon:
+        raise ValueError(f"prediction horizon {prediction.horizon} < planning horizon {horizon}")
+    if not np.isclose(prediction.dt, dt):
+        raise ValueError(f"prediction step {prediction.dt} s differs from the planner's {dt} s")
+
+
 def kept_agents(
     scene: Scene, prediction: Prediction | None, x0: np.ndarray, cfg: MpcConfig, dt: float
 ) -> Agents | None:
@@ -58,10 +70,7 @@ def kept_agents(
     n = cfg.horizon
     if prediction is None or prediction.num_agents == 0:
         return None
-    if prediction.horizon < n:
-        raise ValueError(f"prediction horizon {prediction.horizon} < planning horizon {n}")
-    if not np.isclose(prediction.dt, dt):
-        raise ValueError(f"prediction step {prediction.dt} s differs from the planner's {dt} s")
+    check_prediction(prediction, n, dt)
     means = prediction.means[:, :, :n] - x0[:2]
     near = np.linalg.norm(means[:, :, 0], axis=-1).min(axis=1) <= cfg.agent_radius
     # followers: behind the ego and driving its way; it cannot avoid them by planning

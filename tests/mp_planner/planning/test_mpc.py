@@ -45,8 +45,9 @@ def test_static_obstacle_on_the_path_is_never_driven_through(branches):
         assert plan.branch_states[:, -1, 0].max() < agent[0]  # every branch stops before it
 
 
-def test_an_impossible_stop_is_a_soft_plan_that_brakes_not_an_exception():
-    planner = MpcPlanner()
+@pytest.mark.parametrize("decide", [False, True])
+def test_an_impossible_stop_is_a_soft_plan_that_brakes_not_an_exception(decide):
+    planner = MpcPlanner(MpcConfig(decide=decide))
     # 15 m/s needs 28 m to stop at 4 m/s²; the car ahead leaves 3 m between bumpers
     plan = planner.plan(_scene(speed=15.0), _static_agent(8.0))
     assert plan.variant == "soft" and plan.slack_used > 0.0
@@ -56,9 +57,10 @@ def test_an_impossible_stop_is_a_soft_plan_that_brakes_not_an_exception():
     assert np.abs(plan.branch_states[..., 1]).max() <= limit + 1e-3
 
 
-def test_prediction_shorter_than_the_horizon_is_an_error():
-    with pytest.raises(ValueError, match="horizon"):
-        MpcPlanner().plan(_scene(), _static_agent(30.0, horizon=5))
+@pytest.mark.parametrize("decide", [False, True])
+def test_prediction_shorter_than_the_horizon_is_an_error(decide):
+    with pytest.raises(ValueError, match="prediction horizon 5 < planning horizon 15"):
+        MpcPlanner(MpcConfig(decide=decide)).plan(_scene(), _static_agent(30.0, horizon=5))
 
 
 def test_osqp_and_piqp_agree_over_receding_horizon_steps():
