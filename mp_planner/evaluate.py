@@ -23,6 +23,7 @@ from mp_planner.cli import comma_names, metre_pair, positive_int
 from mp_planner.data.windows import samples_by_scene
 from mp_planner.geometry import to_agent_frame
 from mp_planner.io import recorded_path, write_json_atomic
+from mp_planner.metrics.conflicts import THRESHOLDS, conflict_scores, conflict_windows, window_steps
 from mp_planner.metrics.prediction import (
     CATEGORIES,
     NOMINAL_COVERAGE,
@@ -97,6 +98,7 @@ def evaluate_predictor(
     dt = float(dataset.meta["dt"])
     mass_step = start_index(dt)  # the start modes' step, where the horizon reaches it
     has_mass = mass_step < futures.shape[1]
+    windows = window_steps(futures.shape[1], dt)
     parts: list[dict[str, np.ndarray]] = []
     for group in tqdm(groups, desc=desc or "evaluate", disable=not progress):
         index = int(scene_of[group[0]])
@@ -133,6 +135,7 @@ def evaluate_predictor(
         if has_mass:
             starting = start_modes(pred.means[rows], origin, mass_step)
             m["start_mass"] = start_mass(pred.probs[rows], starting)
+        m |= _route_conflicts(pred, rows, future, mask, slot_of[group], origin, windows)
         m["scenario"] = np.full(len(group), scenario_of[index])
         m["sample"] = group
         parts.append(m)
@@ -141,10 +144,51 @@ def evaluate_predictor(
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
+def _route_conflicts(pred, rows, future, mask, slots, origin, windows) -> dict[str, np.ndarray]:
+    """``conflict_predicted`` and ``conflict_observed`` [G, W] of one scene's samples against
+    its ego's realized corridor (:func:`~mp_planner.metrics.conflicts.conflict_windows`; the
+    ego's own row and a scene without the ego's sample are NaN)."""
+    count = int(windows.max()) + 1
+    predicted = np.full((len(rows), count), np.nan)
+    observed = np.full((len(rows), count), np.nan)
+    ego = np.flatnonzero(slots == 0)
+    if len(ego):
+        e = ego[0]
+        path = np.vstack([origin[e], future[e][mask[e]]])
+        others = slots != 0
+        predicted[others], observed[others] = conflict_windows(
+            pred.probs[rows[others]],
+            pred.means[rows[others]],
+            future[others],
+            mask[others],
+            path,
+            windows,
+        )
+    return {"conflict_predicted": predicted, "conflict_observed": observed}
+
+
+def conflict_report(per_sample: dict[str, np.ndarray]) -> dict:
+    """Route-conflict scores (:func:`~mp_planner.metrics.conflicts.conflict_scores`) pooled over
+    the windows and per window, of the samples given."""
+    predicted, observed = per_sample["conflict_predicted"], per_sample["conflict_observed"]
+    return {
+        "pooled": conflict_scores(predicted, observed),
+        "windows": [
+            conflict_scores(predicted[:, w], observed[:, w]) for w in range(predicted.shape[1])
+        ],
+    }
+
+
 def report(per_sample: dict[str, np.ndarray], scenarios: list[str]) -> dict:
     """Summaries per scenario, their mean, pooled, per category, error per step, and per
     scenario when cars move (:func:`~mp_planner.metrics.starts.motion_report`)."""
-    out: dict = {"per_scenario": {}, "categories": {}, "step_error": {}, "motion": {}}
+    out: dict = {
+        "per_scenario": {},
+        "categories": {},
+        "step_error": {},
+        "motion": {},
+        "conflicts": {},
+    }
     present = []
     for i, name in enumerate(scenarios):
         sel = per_sample["scenario"] == i
@@ -154,6 +198,7 @@ def report(per_sample: dict[str, np.ndarray], scenarios: list[str]) -> dict:
         out["per_scenario"][name] = summarize({k: v[sel] for k, v in per_sample.items()})
         out["step_error"][name] = np.nanmean(per_sample["step_error"][sel], axis=0).tolist()
         out["motion"][name] = motion_report({k: v[sel] for k, v in per_sample.items()})
+        out["conflicts"][name] = conflict_report({k: v[sel] for k, v in per_sample.items()})
     mean = {}
     for key in SCALAR_KEYS:
         vals = [out["per_scenario"][s][key] for s in present]
@@ -267,6 +312,31 @@ def format_motion_table(results: dict[str, dict]) -> str:
             for key in ("predicted", "observed"):
                 cells.append(f"{100 * slowing[key]:.1f}%" if slowing else "-")
             lines.append(f"{name:<{width}}" + "".join(f"{c:>11}" for c in cells))
+    return "\n".join(lines)
+
+
+def format_conflict_table(results: dict[str, dict]) -> str:
+    """Route conflicts per method and scenario, pooled over the horizon's windows: the
+    (agent, window) pairs scored, the share that met the ego's corridor, the Brier score, the
+    AUC, and at even odds and at the planner's budget the false-alarm and miss rates (``-``
+    where a method's results predate these fields)."""
+    width = max([22] + [len(name) + 2 for name in results])
+    taus = [f"{t:g}" for t in THRESHOLDS]
+    head = ["scenario", "pairs", "met", "brier", "auc"]
+    head += [f"{kind}@{t}" for t in taus for kind in ("f.alarm", "miss")]
+    lines = [f"{'route conflicts':<{width}}" + "".join(f"{h:>13}" for h in head)]
+    for name, res in results.items():
+        for scenario, scores in res.get("conflicts", {}).items():
+            pooled = scores["pooled"]
+            cells = [scenario, str(pooled["count"])]
+            for key in ("base_rate", "brier", "auc"):
+                value = pooled.get(key)
+                cells.append("-" if value is None else f"{value:.3f}")
+            for t in taus:
+                for kind in ("false_alarm", "miss"):
+                    value = pooled.get(f"{kind}@{t}")
+                    cells.append("-" if value is None else f"{100 * value:.1f}%")
+            lines.append(f"{name:<{width}}" + "".join(f"{c:>13}" for c in cells))
     return "\n".join(lines)
 
 
@@ -525,6 +595,8 @@ def main(argv: list[str] | None = None) -> int:
     print(format_category_table(results, "min_ade_5"))
     print()
     print(format_motion_table(results))
+    print()
+    print(format_conflict_table(results))
     print(
         f"\ncalibration nominal: 1σ {NOMINAL_COVERAGE['in_1sigma']:.1%}, "
         f"2σ {NOMINAL_COVERAGE['in_2sigma']:.1%}"
