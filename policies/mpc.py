@@ -6,13 +6,12 @@ constant-velocity predictions, ``mpc-linear`` around the paper's Linear baseline
 checkpoint, all K modes with their covariances — the default policy);
 ``mpc-multipath-map`` around MultiPath's most likely mode only, without covariance
 tightening (the ablation); ``mpc-oracle`` around the simulator's own future (evaluation only:
-it needs the env through ``bind_env``); ``mpc-oracle-interactive`` the oracle that also asks
-the simulator how traffic answers the ego going and drives such a proposal when its copy has
-no collision (the probe of what interaction-aware prediction could buy). A new predictor
-becomes a policy by one more registration; the planner is unchanged. Every one of them plans
-a contingency tree; the ``-single`` names (``mpc-cv-single``, ``mpc-multipath-single``,
-``mpc-oracle-single``) are the single-trajectory ablation: the same planner with one branch
-over the whole horizon.
+it needs the env through ``bind_env``). A new predictor becomes a policy by one more
+registration; the planner is unchanged. Every one of them decides the crossing first and
+optimizes inside the decision (``MpcConfig.decide``); ``+decide=false`` gives the contingency
+tree planner instead (the table's ablation row), and the ``-single`` names (``mpc-cv-single``,
+``mpc-multipath-single``, ``mpc-oracle-single``) are the single-trajectory ablation: the tree
+planner with one branch over the whole horizon.
 
 Network policies take ``checkpoint=PATH`` (``make_policy("mpc-regression@runs/reg.pt")``);
 without it they load the package's ``mp_planner/checkpoints/<model>.pt``. Every MPC policy
@@ -29,7 +28,6 @@ from typing import ClassVar
 
 import numpy as np
 
-from mp_planner.geometry import arc_length
 from mp_planner.models import MODEL_KINDS
 from mp_planner.observation import scene_from_observation
 from mp_planner.planning.mpc import SINGLE, MpcConfig, MpcPlanner, Plan
@@ -269,94 +267,3 @@ class MpcOracleSinglePolicy(MpcOraclePolicy):
     """The single-trajectory ablation of mpc-oracle (evaluation only)."""
 
     single = True
-
-
-GO_MARGIN = 1.0
-"""[m] more travel over the horizon that makes ``mpc-oracle-interactive`` consider going."""
-GO_CHECK_TAIL = 5
-"""Steps past the horizon a proposal's last control is held in its collision check."""
-
-
-@register_policy("mpc-oracle-interactive")
-class MpcOracleInteractivePolicy(MpcOraclePolicy):
-    """mpc-oracle that also asks the simulator how traffic answers the ego going (evaluation
-    only: the ceiling of interaction-aware prediction with proposals checked by simulation).
-
-    ``mpc-oracle`` predicts traffic reacting to the ego's *previous* plan, so where the ego
-    waits it sees traffic that reacts to a waiting ego. Each step this policy also plans the
-    route as if alone (the ``mpc-none`` plan, *free*). When free travels ``GO_MARGIN``
-    farther than the oracle's plan, a simulator copy in which the ego drives it (the horizon
-    and ``GO_CHECK_TAIL`` steps more, its last control held) tells how traffic answers it:
-    without a collision there (nor a wheel off the road), free is driven, and the ego commits
-    to it: the next steps drive the rest of those checked controls (checked again, one step
-    longer each time) unless a new free plan passes the check. Otherwise, where free collides,
-    the planner plans against that answer (*go*), driven if its own copy has no collision and
-    it still travels farther. ``went`` records each step's choice (``"plan"``, ``"free"``,
-    ``"commit"`` or ``"go"``). Costs up to three simulator copies a step more than the
-    oracle. Measured against ``mpc-oracle`` in ``docs/experiments/interactive_oracle.md`` (it
-    does not lift the intersection's ceiling).
-    """
-
-    def __init__(self, predictor: Predictor | None = None, config: MpcConfig | None = None):
-        super().__init__(predictor, config)
-        self.free = MpcPlanner(self.config)
-        self.going = MpcPlanner(self.config)
-
-    def reset(self, observation: Observation, road_map: RoadMap) -> None:
-        super().reset(observation, road_map)
-        self.free.reset()
-        self.going.reset()
-        self.went: list[str] = []
-        self.committed: Plan | None = None
-
-    def _reconsider(
-        self, scene: Scene, plan: Plan, prediction: Prediction | None
-    ) -> tuple[Plan, Prediction | None]:
-        chosen, world, choice = plan, prediction, "plan"
-        steps = self.config.horizon + GO_CHECK_TAIL
-        rest = _rest(self.committed) if self.committed is not None else None
-        free = self.free.plan(scene, None)
-        farther = not free.fallback and _travel(free) > _travel(plan) + GO_MARGIN
-        answer, crash = (None, None)
-        if farther:
-            answer, crash = self.predictor.answer(scene, free.controls, steps)
-        if farther and crash is None:
-            chosen, world, choice = free, answer, "free"
-        elif (
-            rest is not None
-            and (kept := self.predictor.answer(scene, rest.controls, steps))[1] is None
-        ):
-            chosen, world, choice = rest, kept[0], "commit"
-        elif farther:
-            go = self.going.plan(scene, answer)
-            if (
-                not go.fallback
-                and _travel(go) > _travel(plan) + GO_MARGIN
-                and self.predictor.answer(scene, go.controls, steps)[1] is None
-            ):
-                chosen, world, choice = go, answer, "go"
-        self.went.append(choice)
-        self.committed = chosen if choice in ("free", "commit") else None
-        for planner in (self.planner, self.free, self.going):  # all continue from what is driven
-            planner.previous = None if chosen.fallback else chosen
-            planner.u_applied = chosen.controls[0].copy()
-        return chosen, world
-
-
-def _rest(plan: Plan) -> Plan | None:
-    """``plan`` one step on (its first state and control dropped); None when that leaves no
-    control. Without branches: a planner continuing from it lays fresh nominals."""
-    if len(plan.controls) <= 1:
-        return None
-    return replace(
-        plan,
-        states=plan.states[1:],
-        controls=plan.controls[1:],
-        branch_states=None,
-        branch_controls=None,
-    )
-
-
-def _travel(plan: Plan) -> float:
-    """Distance [m] the plan's most likely branch drives over the horizon."""
-    return float(arc_length(plan.states[:, :2])[-1])

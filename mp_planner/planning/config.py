@@ -65,13 +65,15 @@ class MpcConfig:
             conflicting held the ego behind a car standing beside its lane on the branch
             where the car stays (the merge deadlock,
             docs/experiments/standing_and_lane_entering_modes.md).
-        decide: decide the crossing first, then optimize inside the decision: the speed
-            search (:mod:`.speed_search`) over the route's s–t occupancy (:mod:`.occupancy`)
-            ``search_steps`` ahead chooses, for every predicted mode, pass-before or yield
-            within the per-agent risk budget and the commitment rule (no profile ends standing
-            inside a conflict zone); the QP then tracks the decided speeds with rows on the
-            decided side of each mode (:mod:`.homotopy`). One trajectory: ``branches`` and
-            ``commit_steps`` are set to 1 and the horizon, and the tree's rows are not built.
+        decide: decide the crossing first, then optimize inside the decision (the default):
+            the speed search (:mod:`.speed_search`) over the route's s–t occupancy
+            (:mod:`.occupancy`) ``search_steps`` ahead chooses, for every predicted mode,
+            pass-before or yield within the per-agent risk budget and the commitment rule (no
+            profile ends standing inside a conflict zone); the QP then tracks the decided
+            speeds with rows on the decided side of each mode (:mod:`.homotopy`). One
+            trajectory: the tree's ``branches`` and ``commit_steps`` act only with
+            ``decide=false``, the contingency tree over the modes with rows from separating
+            axes at the nominal (the planner before 2026-12-24, the table's ablation row).
         search_steps: steps of ``dt`` the search looks ahead (default 30 = 6 s, MultiPath's
             horizon); predictors built for the policy predict at least as many.
     """
@@ -100,7 +102,7 @@ class MpcConfig:
     compact_rows: bool = True
     standing_speed: float = 1.0
     lane_conflicts: bool = True
-    decide: bool = False
+    decide: bool = True
     search_steps: int = 30
 
     def __post_init__(self) -> None:
@@ -183,9 +185,16 @@ _NUMBERS = {
     "standing_speed": ("a finite speed >= 0 m/s", lambda v: v >= 0),
 }
 """MpcConfig's real-valued settings: (what is allowed, the test)."""
-_NEEDS = {"search_steps": ("decide", True)}
+_NEEDS = {
+    "search_steps": ("decide", True),
+    **dict.fromkeys(
+        ("branches", "commit_steps", "drop_fraction", "charge_fraction", "lane_conflicts"),
+        ("decide", False),
+    ),
+}
 """Settings that act only with another one: a value other than the default needs it so."""
 
 
-SINGLE = {"branches": 1, "commit_steps": 15}
-"""The single-trajectory ablation's overrides of :class:`MpcConfig`."""
+SINGLE = {"decide": False, "branches": 1, "commit_steps": 15}
+"""The single-trajectory ablation's overrides of :class:`MpcConfig`: the tree planner with one
+branch for every mode."""

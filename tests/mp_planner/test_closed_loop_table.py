@@ -17,29 +17,37 @@ from policies import make_policy
 TABLE = Path(__file__).parent.parent.parent / "docs" / "closed_loop.json"
 CHEAP = ("mpc-cv", "mpc-multipath")  # policies without the oracle's simulator copies
 NETWORK = "mpc-multipath"
+TREE_ROWS = {"ff62adb06c00194a84ac50a963f00249a83b9efb"}
+"""Commits whose rows were driven before the deciding planner and the v2 network became the
+defaults: their policies run now as the tree planner with the former default network."""
+THEN = {
+    "mpc-cv": "mpc-cv+decide=false",
+    "mpc-multipath": "mpc-multipath+decide=false@mp_planner/checkpoints/multipath_v1.pt",
+}
+"""What a policy name of such a row means today."""
 
 
 def _picks() -> list[tuple[str, str, int, str, int]]:
     groups = json.loads(TABLE.read_text())
     episodes = [
-        e
+        (e, THEN[g["policy"]] if g["provenance"]["commit"] in TREE_ROWS else g["policy"])
         for g in groups
         if g["policy"] in CHEAP and g.get("provenance")  # rows of the current planner only
         for e in g["per_episode"]
     ]
 
-    def shortest(of: list[dict]) -> tuple[str, str, int, str, int]:
-        e = min(of, key=lambda e: (e["steps"], e["scenario"], e["policy"], e["seed"]))
-        return e["scenario"], e["policy"], e["seed"], e["outcome"], e["steps"]
+    def shortest(of: list[tuple[dict, str]]) -> tuple[str, str, int, str, int]:
+        e, policy = min(of, key=lambda p: (p[0]["steps"], p[0]["scenario"], p[1], p[0]["seed"]))
+        return e["scenario"], policy, e["seed"], e["outcome"], e["steps"]
 
     picks = []
     for outcome in ("success", "collision", "timeout"):
-        of = [e for e in episodes if e["outcome"] == outcome]
+        of = [p for p in episodes if p[0]["outcome"] == outcome]
         if of:
             picks.append(shortest(of))
     # and one episode through a network's predictions (rasters, the in-range window, the
     # forward pass), which the constant-velocity picks above never touch
-    of = [e for e in episodes if e["policy"] == NETWORK and e["outcome"] == "success"]
+    of = [p for p in episodes if p[0]["policy"] == NETWORK and p[0]["outcome"] == "success"]
     if of:
         picks.append(shortest(of))
     return picks

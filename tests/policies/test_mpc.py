@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 
 import envs
-from mp_planner.prediction import Prediction
 from mp_planner.predictors.constant_velocity import ConstantVelocityPredictor
 from policies import make_policy
-from policies.mpc import MpcOracleInteractivePolicy, MpcPolicy
+from policies.mpc import MpcPolicy
 
 
 class _NanAfter(ConstantVelocityPredictor):
@@ -46,7 +45,6 @@ def test_a_predictor_shorter_than_the_planner_is_refused_at_construction():
 
 def test_mpc_linear_plans_around_the_least_squares_line_of_each_agent():
     from mp_planner.predictors.linear import LinearPredictor
-    from policies import make_policy
 
     policy = make_policy("mpc-linear")
     assert isinstance(policy.predictor, LinearPredictor)
@@ -82,7 +80,6 @@ def test_the_policy_predicts_only_the_agents_its_planner_can_meet():
 
 
 def test_planner_options_in_the_spec_set_the_config_and_keep_the_spec_as_name():
-    from policies import make_policy
 
     spec = "mpc-cv-single+horizon=20+compact_rows=false+epsilon=0.1"
     policy = make_policy(spec)
@@ -126,85 +123,3 @@ def test_bad_planner_options_name_the_option_and_what_is_allowed(spec, message):
 
     with pytest.raises(ValueError, match=re.escape(message)):
         parse_policy_spec(spec)
-
-
-class _StandingCarOracle:
-    """An oracle stand-in: a car standing 12 m ahead of the ego; every answer to a proposal
-    ends in a collision at step ``crash`` (None: never)."""
-
-    name, radius = "standing-car", None
-
-    def __init__(self, crash):
-        self.crash, self.horizon, self.asked = crash, 20, []
-
-    def reset(self, scene):
-        pass
-
-    def observe_plan(self, controls):
-        pass
-
-    def predict(self, scene):
-        ego = scene.ego_index
-        ahead = scene.current_xy[ego] + 12.0 * np.array(
-            [np.cos(scene.heading[ego, -1]), np.sin(scene.heading[ego, -1])]
-        )
-        means = np.broadcast_to(ahead, (1, self.horizon, 2)).copy()
-        return Prediction.deterministic(np.array([999]), means, scene.dt)
-
-    def answer(self, scene, controls, steps=None):
-        self.asked.append(steps)
-        return self.predict(scene), self.crash
-
-
-@pytest.mark.parametrize(
-    ("crash", "choice", "asked"),
-    [
-        # free is checked over the horizon and the tail
-        (None, "free", [20]),
-        # go, planned against the same standing car, travels no farther than the plan: not
-        # checked
-        (3, "plan", [20]),
-    ],
-)
-def test_the_interactive_oracle_drives_a_proposal_only_if_its_simulation_has_no_collision(
-    crash, choice, asked
-):
-    env = envs.make("intersection")
-    obs, _ = env.reset(seed=3)
-    oracle = _StandingCarOracle(crash)
-    policy = MpcOracleInteractivePolicy(oracle)
-    policy.reset(obs, env.road_map)
-    policy.act(obs)
-    assert policy.went == [choice]
-    assert oracle.asked == asked
-    # the free drive plans as if alone: no rows; the oracle's plan has the standing car's
-    assert (policy.last_plan.rows is None) == (choice == "free")
-
-
-def test_the_interactive_oracle_drives_on_the_checked_controls_it_committed_to():
-    env = envs.make("intersection")
-    obs, _ = env.reset(seed=3)
-    oracle = _StandingCarOracle(None)
-    policy = MpcOracleInteractivePolicy(oracle)
-    policy.reset(obs, env.road_map)
-    obs, *_ = env.step(policy.act(obs))
-    free = policy.last_plan
-    answers = iter([5, None])  # the fresh free plan collides now, the rest of the old one not
-    oracle.answer = lambda scene, controls, steps=None: (oracle.predict(scene), next(answers))
-    policy.act(obs)
-    assert policy.went == ["free", "commit"]
-    np.testing.assert_array_equal(policy.last_plan.controls, free.controls[1:])
-
-
-def test_the_interactive_oracle_continues_every_planner_from_the_plan_it_drives():
-    env = envs.make("intersection")
-    obs, _ = env.reset(seed=20001)
-    policy = make_policy("mpc-oracle-interactive")
-    policy.bind_env(env)
-    policy.reset(obs, env.road_map)
-    for _ in range(6):
-        obs, *_ = env.step(policy.act(obs))
-        for planner in (policy.planner, policy.free, policy.going):
-            assert planner.previous is policy.last_plan
-            np.testing.assert_array_equal(planner.u_applied, policy.last_plan.controls[0])
-    assert len(policy.went) == 6

@@ -1,5 +1,7 @@
 """Seeded short closed-loop runs against committed references (do-mpc style): mpc-cv and
-mpc-multipath with the shipped checkpoint, intersection.
+mpc-multipath with the shipped checkpoint (the deciding planner, the default), and
+mpc-multipath on the contingency tree (``+decide=false``, the table's ablation row),
+intersection.
 
 Regenerate the references after an intended behaviour change with
 ``MP_PLANNER_REGENERATE=1 .venv/bin/python -m pytest tests/policies/test_mpc_regression.py``
@@ -24,6 +26,7 @@ DATA = Path(__file__).parent.parent / "data"
 RUNS = {
     "mpc-cv": (DATA / "mpc_cv_intersection_seed3.json", 3, 15),
     "mpc-multipath": (DATA / "mpc_multipath_intersection_seed5.json", 5, 20),
+    "mpc-multipath+decide=false": (DATA / "mpc_multipath_tree_intersection_seed5.json", 5, 20),
 }
 """Reference file, seed, steps: one reference for every x86-64 CPU. The network's predictions
 differ in their last bits between torch's kernel paths (AVX2, AVX-512, the scalar default,
@@ -44,7 +47,7 @@ def _run(name: str, seed: int, steps: int) -> dict[str, list]:
     env = envs.make("intersection")
     obs, _ = env.reset(seed=seed)
     policy.reset(obs, env.road_map)
-    states, variants, critical, weights = [], [], [], []
+    states, variants, critical, weights, rows = [], [], [], [], []
     for _ in range(steps):
         obs, _, term, trunc, _ = env.step(policy.act(obs))
         plan = policy.last_plan
@@ -53,9 +56,16 @@ def _run(name: str, seed: int, steps: int) -> dict[str, list]:
         critical.append(list(plan.telemetry.critical))
         branch_weights = [] if plan.branch_weights is None else plan.branch_weights.tolist()
         weights.append([round(w, 4) for w in branch_weights])
+        rows.append(plan.telemetry.rows)  # the deciding planner's: the decided sides' rows
         assert not (term or trunc)
     env.close()
-    return {"ego_states": states, "variants": variants, "critical": critical, "weights": weights}
+    return {
+        "ego_states": states,
+        "variants": variants,
+        "critical": critical,
+        "weights": weights,
+        "rows": rows,
+    }
 
 
 def _assert_matches(run: dict, reference: dict) -> None:
@@ -65,6 +75,7 @@ def _assert_matches(run: dict, reference: dict) -> None:
     np.testing.assert_allclose(got[:, 3], want[:, 3], atol=0.05)  # speed [m/s]
     # the branch choices: which agent got a branch of its own, and the branch weights
     assert run["critical"] == reference["critical"]
+    assert run["rows"] == reference["rows"]  # which regions the decision puts the ego beside
     for got_w, want_w in zip(run["weights"], reference["weights"], strict=True):
         np.testing.assert_allclose(got_w, want_w, atol=0.02)  # [] on an emergency step
 

@@ -54,7 +54,8 @@ def test_every_option_string_builds_the_policy_or_names_the_value(spec):
         ("mpc-cv+epsilon=2", "epsilon must be in (0, 1), got 2.0 (in policy 'mpc-cv+epsilon=2')"),
         ("mpc-cv+horizon=0", "horizon must be an integer >= 1, got 0"),
         ("mpc-cv+solver=osqp", "solver must be one of OSQP, PIQP, got 'osqp'"),
-        ("mpc-cv+search_steps=20", "search_steps=20 needs decide=true"),
+        ("mpc-cv+decide=false+search_steps=20", "search_steps=20 needs decide=true"),
+        ("mpc-cv+branches=2", "branches=2 needs decide=false"),
         ("mpc-cv+epsilon=0.003", "= 0.00075 leaves a kept mode less risk than 0.00135"),
     ],
 )

@@ -146,7 +146,7 @@ def test_every_shipped_checkpoint_loads_with_its_digest_and_names_its_kind():
         modes = 1 if kind.startswith("regression") else 16
         net, _ = load_checkpoint(path, expect={"horizon": 30, "num_modes": modes})
         assert all(p.dtype == torch.float32 for p in net.parameters())
-        if path.name != "multipath.pt":  # the one file from before digests and float16
+        if path.name != "multipath_v1.pt":  # the one file from before digests and float16
             payload = read_checkpoint(path)
             assert len(payload["weights_sha256"]) == 64, path
             assert all(

@@ -13,6 +13,9 @@ from mp_planner.types import Dynamics
 from tests.mp_planner.planning.synthetic import static_agent as _static_agent
 from tests.mp_planner.planning.synthetic import straight_scene as _scene
 
+TREE = MpcConfig(decide=False)
+"""The contingency tree planner (the table's ablation row), whose branches these tests read."""
+
 
 def _min_gap(plan, agent_xy) -> float:
     """Smallest box separation between every branch's planned ego and a standing car."""
@@ -37,7 +40,7 @@ def test_free_road_tracks_route_and_speeds_up():
 
 @pytest.mark.parametrize("branches", [1, 3])
 def test_static_obstacle_on_the_path_is_never_driven_through(branches):
-    planner = MpcPlanner(MpcConfig(branches=branches))
+    planner = MpcPlanner(MpcConfig(decide=False, branches=branches))
     scene, agent = _scene(), np.array([25.0, 0.0])
     for _ in range(3):  # a few receding-horizon steps from the same state
         plan = planner.plan(scene, _static_agent(*agent))
@@ -136,7 +139,7 @@ def _crossing(prob_cross: float, horizon: int = 30) -> Prediction:
 
 
 def test_the_crossing_scenario_gets_its_own_branch_and_the_shared_steps_respect_it():
-    planner = MpcPlanner()
+    planner = MpcPlanner(TREE)
     plan = planner.plan(_scene(speed=12.0), _crossing(0.2))
     tel = plan.telemetry
     assert tel.critical[1] == 4 and tel.conflicting_modes == 1
@@ -171,7 +174,7 @@ def test_a_follower_with_one_stopping_mode_is_still_a_follower():
 
 def test_far_agents_produce_no_rows_and_are_counted():
     prediction = _static_agent(30.0, 40.0)  # 40 m to the side of a straight road
-    plan = MpcPlanner().plan(_scene(), prediction)
+    plan = MpcPlanner(TREE).plan(_scene(), prediction)
     assert plan.telemetry.modes == 1 and plan.telemetry.irrelevant_modes == 1
     assert plan.telemetry.rows == 0 and plan.rows is None
 
@@ -338,8 +341,8 @@ def test_lane_conflicts_gives_a_mode_entering_the_lane_far_ahead_a_branch():
     means = np.stack([stand, pull_in])[None]
     cov = np.broadcast_to(0.25 * np.eye(2), (1, 2, 30, 2, 2)).copy()  # σ 0.5 m: relevant
     pred = Prediction(np.array([1]), np.array([[0.96, 0.04]]), means, cov)
-    plain = MpcPlanner(MpcConfig(lane_conflicts=False)).plan(scene, pred)
-    split = MpcPlanner().plan(scene, pred)  # the default
+    plain = MpcPlanner(MpcConfig(decide=False, lane_conflicts=False)).plan(scene, pred)
+    split = MpcPlanner(TREE).plan(scene, pred)  # the tree's default
     assert plain.telemetry.conflicting_modes == 0 and 1 not in plain.telemetry.critical
     assert split.telemetry.conflicting_modes == 1 and split.telemetry.critical[1] == 1
     assert split.branch_weights[1] == pytest.approx(0.04, abs=2e-3)

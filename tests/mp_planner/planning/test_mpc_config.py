@@ -17,8 +17,8 @@ from mp_planner.planning.tree_qp import TreeWeights
 def test_defaults_and_the_single_ablation_are_valid():
     MpcConfig()
     MpcConfig(**SINGLE)
-    MpcConfig(decide=True, search_steps=20)
-    MpcConfig(branches=1, epsilon=0.003)  # one branch, no charge: half of 0.003 is enough
+    MpcConfig(search_steps=20)  # the default decides
+    MpcConfig(decide=False, branches=1, epsilon=0.003)  # one branch, no charge: half is enough
 
 
 @pytest.mark.parametrize(
@@ -42,7 +42,12 @@ def test_defaults_and_the_single_ablation_are_valid():
         ({"acceleration_range": (1.0, 2.0)}, "acceleration_range must be (min, max)"),
         ({"solver": "osqp"}, "solver must be one of OSQP, PIQP, got 'osqp'"),
         ({"weights": TreeWeights(slack=-1.0)}, "weights.slack must be a finite number >= 0"),
-        ({"search_steps": 20}, "search_steps=20 needs decide=true"),
+        ({"decide": False, "search_steps": 20}, "search_steps=20 needs decide=true"),
+        ({"branches": 2}, "branches=2 needs decide=false; with decide=true branches is unused"),
+        ({"commit_steps": 5}, "commit_steps=5 needs decide=false"),
+        ({"drop_fraction": 0.2}, "drop_fraction=0.2 needs decide=false"),
+        ({"charge_fraction": 0.2}, "charge_fraction=0.2 needs decide=false"),
+        ({"lane_conflicts": False}, "lane_conflicts=False needs decide=false"),
         ({"epsilon": 0.001}, "= 0.00025 leaves a kept mode less risk than 0.00135"),
     ],
 )

@@ -53,7 +53,7 @@ def _reference(qp: TreeQp, d) -> tuple[np.ndarray, np.ndarray, np.ndarray, float
 
 def _recorded(steps: int = 12):
     """TreeData of the first steps of a seeded intersection episode (mpc-multipath)."""
-    policy = make_policy("mpc-multipath")
+    policy = make_policy("mpc-multipath+decide=false")  # the tree, three branches
     env = envs.make("intersection", duration=4.0)
     obs, _ = env.reset(seed=20007)
     policy.reset(obs, env.road_map)
@@ -159,7 +159,7 @@ def test_a_branch_that_is_infeasible_alone_does_not_make_the_step_infeasible(rec
 
 
 def test_the_tree_has_one_fixed_sparsity_pattern():
-    planner_cfg = MpcConfig()
+    planner_cfg = MpcConfig(decide=False)
     from mp_planner.planning.mpc import MpcPlanner
 
     planner = MpcPlanner(planner_cfg)
