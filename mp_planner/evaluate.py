@@ -5,7 +5,9 @@ Every method is reached through the predictor registry (checkpoints load as thei
 predictor), scene by scene of the split, with every sample agent predicted in one call per
 scene — exactly what the planner sees. Metrics (:mod:`mp_planner.metrics.prediction`) are
 reported per scenario, as the mean over scenarios (pooled figures are dominated by highway,
-≈ 80 % of samples), pooled, by the paper's seven ground-truth categories, and per time step.
+≈ 80 % of samples), pooled, by the paper's seven ground-truth categories, and per time step;
+beside them, when cars move (:mod:`mp_planner.metrics.starts`) and the route conflicts a
+planner needs foreseen (:mod:`mp_planner.metrics.conflicts`).
 Cells a method cannot fill (LL without Σ, minADE_M with fewer than M modes) are ``null`` in
 the JSON and ``-`` in the table.
 """
@@ -324,7 +326,7 @@ def format_conflict_table(results: dict[str, dict]) -> str:
     taus = [f"{t:g}" for t in THRESHOLDS]
     head = ["scenario", "pairs", "met", "brier", "auc"]
     head += [f"{kind}@{t}" for t in taus for kind in ("f.alarm", "miss")]
-    lines = [f"{'route conflicts':<{width}}" + "".join(f"{h:>13}" for h in head)]
+    lines = [f"{'route conflicts':<{width}}" + "".join(f"{h:>14}" for h in head)]
     for name, res in results.items():
         for scenario, scores in res.get("conflicts", {}).items():
             pooled = scores["pooled"]
@@ -336,7 +338,7 @@ def format_conflict_table(results: dict[str, dict]) -> str:
                 for kind in ("false_alarm", "miss"):
                     value = pooled.get(f"{kind}@{t}")
                     cells.append("-" if value is None else f"{100 * value:.1f}%")
-            lines.append(f"{name:<{width}}" + "".join(f"{c:>13}" for c in cells))
+            lines.append(f"{name:<{width}}" + "".join(f"{c:>14}" for c in cells))
     return "\n".join(lines)
 
 
