@@ -8,7 +8,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from mp_planner.planning.contingency import MIN_RISK
-from mp_planner.planning.tree_qp import SOLVERS, TreeWeights
+from mp_planner.planning.solvers import SOLVERS
+from mp_planner.planning.tree_records import TreeWeights
 from mp_planner.types import NON_NEGATIVE, POSITIVE, check_integers, check_numbers, is_finite_number
 
 

@@ -48,7 +48,8 @@ from mp_planner.planning.rows import (
 )
 from mp_planner.planning.speed_search import SpeedDecision
 from mp_planner.planning.tracking import pure_pursuit_steering
-from mp_planner.planning.tree_qp import TreeData, TreeLimits, TreeQp, TreeShape
+from mp_planner.planning.tree_qp import TreeQp
+from mp_planner.planning.tree_records import TreeData, TreeLimits, TreeShape
 from mp_planner.planning.vehicle_model import BicycleModel
 from mp_planner.prediction import Prediction
 from mp_planner.types import Route, Scene

@@ -42,14 +42,21 @@ agrees to the solver's tolerance; a test checks it).
 
 from __future__ import annotations
 
-import importlib
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import scipy.sparse as sp
 
-SOLVERS = ("OSQP", "PIQP")
+from mp_planner.planning.solvers import SOLVERS, piqp_settings, portable_piqp
+from mp_planner.planning.tree_records import (
+    TreeData,
+    TreeLimits,
+    TreeShape,
+    TreeSolution,
+    TreeWeights,
+)
+
 INF = np.inf
 MIN_PLANNED_SPEED = 0.0  # [m/s] the plan never reverses
 INACTIVE_BOUND = -1.0e3  # [m] bound of an unused collision row (0 + s ≥ −1e3 always holds)
@@ -82,172 +89,6 @@ class _Pattern:
             raise ValueError(f"expected {self.count} values, got {values.shape}")
         self.matrix.data = np.bincount(self.inverse, weights=values, minlength=self.nnz)
         return self.matrix
-
-
-def portable_piqp():
-    """PIQP's portable build (``piqp.piqp_python``), whatever the CPU.
-
-    ``import piqp`` loads the package's AVX-512 or AVX2 build where the CPU has one. The builds
-    round differently, and on a hard step near the iteration cap that decides solved or not
-    (an emergency brake), so seeded closed-loop runs — the committed references, the table's
-    episodes — ended differently on an AVX2-only and an AVX-512 machine. The portable build
-    gives every x86-64 machine the same plans; its median solve time was within 1 % of the
-    AVX2 build's on 120 recorded planner QPs (2-core AMD EPYC).
-    """
-    try:
-        return importlib.import_module("piqp.piqp_python")
-    except ImportError as error:
-        raise ImportError(
-            "PIQP's portable build piqp.piqp_python is missing from the installed piqp; "
-            "the planner pins it for machine-independent plans (pyproject: piqp>=0.6,<0.8)"
-        ) from error
-
-
-PIQP_DEFAULTS = {
-    "verbose": False,
-    "eps_abs": 1e-5,
-    "eps_rel": 1e-5,
-    "max_iter": 500,
-    "kkt_solver": "sparse_ldlt_cond",
-}
-"""The planner's PIQP settings. Centimetres, not PIQP's default 1e-8: fewer iterations, and
-the iteration cap is met on far fewer steps. The KKT system is factored with the inequality
-rows condensed into the primal block (``sparse_ldlt_cond``; PIQP's default ``sparse_ldlt``
-keeps them as rows of the system): on recorded ``mpc-multipath`` QPs (312 variables, 936
-rows) it solved every one of 380 intersection problems where the default hit the iteration
-cap on 10 (each an OSQP second chance or an emergency brake), at a median 0.85–0.9 × the time,
-to the same objective (relative 1e-8); docs/benchmarks.md."""
-
-
-def piqp_settings(overrides: dict) -> dict:
-    """:data:`PIQP_DEFAULTS` updated with ``overrides``, ``kkt_solver`` named by its string
-    (one of ``piqp.KKTSolver``'s members) turned into PIQP's enum."""
-    settings = {**PIQP_DEFAULTS, **overrides}
-    kkt = settings["kkt_solver"]
-    if isinstance(kkt, str):
-        members = portable_piqp().KKTSolver.__members__
-        if kkt not in members:
-            raise ValueError(f"unknown PIQP kkt_solver {kkt!r}; choose from {sorted(members)}")
-        settings["kkt_solver"] = members[kkt]
-    return settings
-
-
-@dataclass(frozen=True)
-class TreeShape:
-    """Sizes of the tree: horizon N, commitment C (1 ≤ C ≤ N), branches B, rows per node R."""
-
-    horizon: int
-    commit: int
-    branches: int
-    rows: int
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.commit <= self.horizon:
-            raise ValueError(f"commit steps must lie in [1, {self.horizon}], got {self.commit}")
-        if self.branches < 1 or self.rows < 1:
-            raise ValueError(f"branches and rows must be >= 1, got {self.branches}, {self.rows}")
-
-    @property
-    def nodes(self) -> int:
-        return self.commit + self.branches * (self.horizon - self.commit)
-
-    def node(self, branch: int, step: int) -> int:
-        """Node index of ``step`` (1..N) on ``branch``."""
-        if step <= self.commit:
-            return step - 1
-        return self.commit + branch * (self.horizon - self.commit) + step - self.commit - 1
-
-    def path(self, branch: int) -> np.ndarray:
-        """[N] node indices of steps 1..N along ``branch``."""
-        return np.array([self.node(branch, k) for k in range(1, self.horizon + 1)])
-
-    def parents(self) -> np.ndarray:
-        """[V] parent node of each node, −1 for the first (whose parent is x₀)."""
-        parent = np.full(self.nodes, -1)
-        for b in range(self.branches):
-            p = self.path(b)
-            parent[p[1:]] = p[:-1]
-        return parent
-
-    def steps(self) -> np.ndarray:
-        """[V] the step (1..N) of each node."""
-        step = np.zeros(self.nodes, dtype=int)
-        for b in range(self.branches):
-            step[self.path(b)] = np.arange(1, self.horizon + 1)
-        return step
-
-
-@dataclass
-class TreeData:
-    """One step's values of the QP, per node v / edge v (see the module docstring).
-
-    Attributes:
-        x0: [4] current state (ego-centred frame).
-        a_mats, b_mats, offsets: [V, 4, 4], [V, 4, 2], [V, 4] dynamics of edge v.
-        weight: [V] cost weight of each node (summed probability of the branches through it).
-        lane_normal, lane_offset: [V, 2], [V] lateral direction of the reference and nᵀp_ref.
-        heading_ref, speed_ref: [V] rad, m/s.
-        steering_limit: [V] |δ| bound of edge v, rad.
-        row_normals: [V, R, 2]; row_bounds: [V, R] (−inf: inactive).
-        u_prev: [2] control applied last step.
-        lateral_limit, lateral_cap: metres (how far off the reference the centre may be, and
-            how much further with slack).
-    """
-
-    x0: np.ndarray
-    a_mats: np.ndarray
-    b_mats: np.ndarray
-    offsets: np.ndarray
-    weight: np.ndarray
-    lane_normal: np.ndarray
-    lane_offset: np.ndarray
-    heading_ref: np.ndarray
-    speed_ref: np.ndarray
-    steering_limit: np.ndarray
-    row_normals: np.ndarray
-    row_bounds: np.ndarray
-    u_prev: np.ndarray
-    lateral_limit: float
-    lateral_cap: float
-
-
-@dataclass(frozen=True)
-class TreeWeights:
-    """Cost weights per node (scaled by the node's probability) and the slack penalties."""
-
-    lateral: float = 1.0  # [1/m2]
-    heading: float = 2.0  # [1/rad2]
-    speed: float = 0.5  # [s2/m2]
-    acceleration: float = 0.02  # [s4/m2]
-    steering: float = 0.5  # [1/rad2]
-    acceleration_rate: float = 0.1
-    steering_rate: float = 5.0
-    slack: float = 300.0  # [1/m] per node, on its worst collision row
-    lateral_slack: float = 1000.0  # [1/m] leaving the lane costs more than a collision row
-
-
-@dataclass(frozen=True)
-class TreeLimits:
-    """Hard bounds: acceleration range [m/s²], jerk [m/s³], steering rate [rad/s], dt [s]."""
-
-    acceleration_range: tuple[float, float]
-    max_jerk: float
-    max_steering_rate: float
-    dt: float
-
-
-@dataclass
-class TreeSolution:
-    """states [V, 4], controls [V, 2], collision and lane slack [V] (metres); status; solve
-    seconds."""
-
-    states: np.ndarray
-    controls: np.ndarray
-    slack: np.ndarray
-    lateral_slack: np.ndarray
-    status: str
-    seconds: float
-    cost: float
 
 
 class TreeQp:

@@ -182,7 +182,7 @@ def test_far_agents_produce_no_rows_and_are_counted():
 @pytest.mark.parametrize("fault", ["raise", "nan", "infeasible"])
 def test_a_solver_failing_on_every_step_ends_in_fallbacks_not_an_exception(fault, monkeypatch):
     import envs
-    from mp_planner.planning.tree_qp import TreeSolution
+    from mp_planner.planning.tree_records import TreeSolution
     from mp_planner.rollout import run_episode
     from policies import make_policy
 

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from mp_planner.planning.chance import allocate_risk
 from mp_planner.planning.contingency import MIN_RISK
 from mp_planner.planning.mpc import SINGLE, MpcConfig
-from mp_planner.planning.tree_qp import TreeWeights
+from mp_planner.planning.tree_records import TreeWeights
 
 
 def test_defaults_and_the_single_ablation_are_valid():

@@ -9,7 +9,8 @@ import pytest
 
 import envs
 from mp_planner.planning.mpc import MpcConfig
-from mp_planner.planning.tree_qp import MIN_PLANNED_SPEED, TreeQp, portable_piqp
+from mp_planner.planning.solvers import portable_piqp
+from mp_planner.planning.tree_qp import MIN_PLANNED_SPEED, TreeQp
 from policies import make_policy
 
 
