@@ -57,7 +57,7 @@ def closed_loop_block(root: Path = ROOT) -> str:
 
 PREDICTION_METHODS = (
     "multipath",
-    "multipath (multipath_v2)",
+    "multipath (multipath_v1)",
     "multipath (multipath_paper_anchors)",
     "multipath (multipath_sweep)",
     "multipath (multipath_v3)",
