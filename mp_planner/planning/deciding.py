@@ -13,7 +13,7 @@ import numpy as np
 from mp_planner.geometry import curvature_at, curve_speed
 from mp_planner.planning.config import MpcConfig
 from mp_planner.planning.footprint import agent_boxes, separating_rows
-from mp_planner.planning.homotopy import decided_sides, decision_rows
+from mp_planner.planning.homotopy import decision_rows
 from mp_planner.planning.occupancy import Occupancy, route_occupancy
 from mp_planner.planning.plan import PlanRows, PlanTelemetry
 from mp_planner.planning.speed_search import SearchConfig, SpeedDecision, search
@@ -156,11 +156,11 @@ def decided_plan_rows(
     dt: float,
 ) -> PlanRows | None:
     """The rows the deciding plan keeps, as the chance metric reads them: for every region
-    with a decided side (:func:`~.homotopy.decided_sides`) and every planning step it
-    occupies, the separating axis of the planned ego box (``states`` [N + 1, 4], world) and
-    the mode's mean box, with the region's margin; None when there is none."""
+    the decision passes or yields and every planning step it occupies, the separating axis
+    of the planned ego box (``states`` [N + 1, 4], world) and the mode's mean box, with the
+    region's margin; None when there is none."""
     n = cfg.horizon
-    sided, _ = decided_sides(decision)
+    sided = decision.passed | decision.yielded
     occupied = np.isfinite(occupancy.s_in[:, :n]) & sided[:, None]
     region, column = np.nonzero(occupied)
     if len(region) == 0:

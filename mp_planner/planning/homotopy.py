@@ -6,9 +6,7 @@ yields to, each node of the QP at a step where the region occupies the route get
 s_out + margin". Each row is the half-plane bounded by the route's normal line at that arc
 length, τᵀ(p − q) ≤ 0 (behind) or ≥ 0 (past), q the route point and τ its tangent: exact on a
 straight route, and on a curve the line through q across the lane. A region the decision enters
-(its risk accepted within the budget) gets no row, but a car ahead that the search could not
-avoid and braked for (``SpeedDecision.braked_for``) keeps its yield side, which the QP meets
-with slack as far as braking allows. Rows are ``nᵀ p ≥ bound`` in the frame
+(its risk accepted within the budget) gets no row. Rows are ``nᵀ p ≥ bound`` in the frame
 centred on the ego's present position, as :class:`~.tree_qp.TreeData` takes them.
 """
 
@@ -33,15 +31,6 @@ class DecisionRows:
     bounds: np.ndarray
     active: int
     overflow: int
-
-
-def decided_sides(decision: SpeedDecision) -> tuple[np.ndarray, np.ndarray]:
-    """Which regions get rows ([M]) and of those, which the ego stays behind ([M]): the yielded
-    ones and the cars ahead the search braked for; the passed ones it stays past."""
-    behind = decision.yielded.copy()
-    if decision.braked_for is not None:
-        behind |= decision.braked_for
-    return behind | decision.passed, behind
 
 
 def decision_rows(
@@ -71,14 +60,14 @@ def decision_rows(
     v_count = len(node_step)
     normals = np.zeros((v_count, max_rows, 2))
     bounds = np.full((v_count, max_rows), -np.inf)
-    sided, behind_all = decided_sides(decision)
+    sided = decision.yielded | decision.passed
     columns = node_step - 1
     lo = occupancy.s_in[:, columns] - margin  # [M, V]
     hi = occupancy.s_out[:, columns] + margin
     region, node = np.nonzero(sided[:, None] & np.isfinite(lo) & np.isfinite(hi))
     if len(region) == 0:
         return DecisionRows(normals, bounds, 0, 0)
-    behind = behind_all[region]
+    behind = decision.yielded[region]
     target = np.where(behind, lo[region, node], hi[region, node])
     q, heading = interpolate_polyline(route.points, s0 + target)
     tangent = np.column_stack([np.cos(heading), np.sin(heading)])

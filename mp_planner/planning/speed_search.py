@@ -24,13 +24,6 @@ in towards the jam and a car behind ran into it (c122c15). The rules are a tier 
 the ego that had crept past the line with a car standing in the junction ahead drove into a
 crossing car when they cost as much (20007, b050515).
 
-Into a car ahead. Where the chosen profile still enters a hard region that runs along the
-route and starts ahead of the ego (a leader, a car cutting in ahead), the profile that brakes
-at once replaces it: a car in the lane cannot be passed, and by the cost's count of touching
-steps the cheapest contact was the one that drives through it soonest (a standing car 3 m
-ahead of the ego at 15 m/s was planned at 15 m/s, 5e414e0). The QP keeps such a region's
-yield side (:mod:`.homotopy`); a car from behind is no leader (braking would meet it sooner).
-
 Unavoidable crossings. A crossing region that covers every s the ego can reach at some step
 (between its quickest stop and its quickest ramp up) is no decision: no speed avoids it, and
 as an obstacle it made every profile unclean, so that the least costly contact was chosen and
@@ -172,8 +165,6 @@ class SpeedDecision(ArrayRecord):
             yield line, takes the minimal-risk stop instead (module docstring).
         unavoidable: [M] crossings that cover every s the ego can reach at some step: no
             decision (neither passed, yielded nor entered; weight 0, no zone).
-        braked_for: [M] hard regions along the route ahead (leaders) that the profile
-            enters, having braked at once for them (module docstring); entered too.
     """
 
     s: np.ndarray
@@ -191,7 +182,6 @@ class SpeedDecision(ArrayRecord):
     rounds: int
     held: bool = False
     unavoidable: np.ndarray | None = None
-    braked_for: np.ndarray | None = None
 
 
 ReferenceSpeed = float | Callable[[np.ndarray], np.ndarray] | tuple[np.ndarray, np.ndarray]
@@ -275,14 +265,6 @@ def search(
         if done == cfg.rounds - 1:  # the last round: the agent's soft modes within the budget
             fits = _within_budget(prob, agent, ~hard & ~unavoidable, cfg.budget)
             hard = hard | (over & ~unavoidable & ~fits)
-    leader = _leaders(lo, occupied, seen, crossing)
-    if (entered & hard & leader).any():
-        # into a car on the route ahead (no clean profile: every one touches a hard region):
-        # it cannot be passed in the lane, and the cheapest contact was the one that drives
-        # through it soonest; braking at once lessens the contact (the QP stays behind it)
-        s, v, cost = brake
-        passed, yielded, entered = _sides(s, lo, hi, occupied, seen, unavoidable)
-        risk = _agent_risk(prob, entered, agent, agents)
     feasible = bool(cost < RULE / 2) and not over.any()
     held = False
     if not feasible and yield_arc_length is not None:
@@ -290,6 +272,7 @@ def search(
         wall = _hold_point(v0, float(a0), yield_arc_length, z_in, z_out, binding, cfg, dt)
         if wall is not None:  # no clean profile: the minimal-risk stop short of the zones
             steps = lo.shape[1]
+            leader = _leaders(lo, occupied, seen, crossing)
             walled = (
                 np.vstack([lo, np.full((1, steps), wall)]),
                 np.vstack([hi, np.full((1, steps), np.inf)]),
@@ -309,8 +292,7 @@ def search(
     stops = stops[(stops >= s[-1] - 1e-9) & (stops <= reach)]
     stop = float(stops.min()) if stops.size else None
     fields = (passed, yielded, entered, hard, agents, risk, float(cost), feasible, stop, done)
-    braked_for = entered & hard & leader
-    return SpeedDecision(s, v, np.diff(v) / dt, *fields, held, unavoidable, braked_for)
+    return SpeedDecision(s, v, np.diff(v) / dt, *fields, held, unavoidable)
 
 
 def _leaders(lo, occupied, seen, crossing):

@@ -181,15 +181,6 @@ def test_a_leader_at_constant_speed_is_followed_behind():
     assert np.all(d.s[1:] < centre - 5.0 - MARGIN)
 
 
-def test_a_car_ahead_too_close_to_stop_for_is_braked_for_at_once_not_driven_through():
-    # standing 3 m ahead of the ego's front at 15 m/s: every profile touches it, and driving
-    # through it touches it at the fewest steps; the search brakes as the jerk bound allows
-    s_in, s_out = window(5.5, 10.5, 0, T - 1)
-    d = search(occupancy(s_in, s_out, 1.0, False), 15.0, 0.0, 15.0)
-    assert not d.feasible and d.entered[0] and d.hard[0]
-    np.testing.assert_allclose(d.s, fastest(15.0, 0.0, pick=np.min))
-
-
 def test_config_is_checked():
     with pytest.raises(ValueError, match="epsilon must be in"):
         SearchConfig(epsilon=1.5)
