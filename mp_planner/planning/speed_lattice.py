@@ -19,17 +19,16 @@ clean): stages of 1 step on 1 m × 0.5 m/s cost a median 7.7 % above the referen
 0.02 m and 0.2 m/s and merge in one cell, the cheapest (not braking) kept. Stages of 0.6 s
 separate the branches: median 1.8 % (p90 12 %), 2.9 ms median a search (4.6 ms for 1-step
 stages); on 0.5 m × 0.25 m/s 0.6 % (p90 2.5 %) at 4.2 ms.
+
+Every ``cfg`` here is the search's :class:`~.speed_search.SearchConfig` (not imported: the
+search imports this module).
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import TYPE_CHECKING
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from mp_planner.planning.speed_search import SearchConfig
 
 HARD = 1e9
 """Cost of one step touching a hard region (or ending unable to stop short of one)."""
@@ -75,7 +74,7 @@ def _member_comfort(acc: tuple[float, ...], step: float, length: int, dt: float,
     return ramps, _comfort(ramps, np.asarray(acc), dt, cfg)
 
 
-def _comfort(seq: np.ndarray, start: np.ndarray, dt: float, cfg: SearchConfig) -> np.ndarray:
+def _comfort(seq: np.ndarray, start: np.ndarray, dt: float, cfg) -> np.ndarray:
     """[S, K] Σ w_a·a² + w_j·(Δa/dt)² of ramps ``seq`` [S, K, n] that start from ``start`` [S]."""
     jumps = np.diff(seq, axis=2, prepend=np.broadcast_to(start[:, None, None], (*seq.shape[:2], 1)))
     return cfg.acceleration * (seq * seq).sum(2) + cfg.jerk / dt**2 * (jumps * jumps).sum(2)
