@@ -28,15 +28,18 @@ from mp_planner.study import markdown_grid
 ROOT = Path(__file__).resolve().parent.parent
 SUMMARY_POLICIES = (
     "mpc-multipath",
+    "mpc-multipath+decide=false",
     "mpc-multipath-single",
+    *(f"mpc-multipath@mp_planner/checkpoints/multipath_{n}.pt" for n in ("v1", "v3", "sweep")),
     "mpc-cv",
     "mpc-cv-single",
     "mpc-oracle",
     "mpc-none",
     "idm",
 )
-"""The closed-loop table's rows, in order (policies the JSON lacks are left out): the
-contingency planner beside its single-trajectory ablation for both predictors."""
+"""The closed-loop table's rows, in order (policies the JSON lacks are left out): the default
+planner, its tree ablation (``+decide=false``) and the tree's single-trajectory ablation, the
+other shipped networks, then the other predictors and the baselines."""
 
 
 def closed_loop_block(root: Path = ROOT) -> str:
