@@ -173,7 +173,7 @@ class MpcLinearPolicy(MpcPolicy):
 
 @register_policy("mpc-cv-single")
 class MpcCvSinglePolicy(MpcCvPolicy):
-    """The single-trajectory ablation of mpc-cv (one plan for every mode, no branches)."""
+    """The tree planner's single-trajectory ablation of mpc-cv (one plan for every mode)."""
 
     single = True
 
@@ -219,7 +219,7 @@ def _register_network_policy(kind: str, map_only: bool = False, single: bool = F
         )
     )
     if single:
-        what += " (the single-trajectory ablation: one plan for every mode, no branches)"
+        what += " (the tree planner's single-trajectory ablation: one plan for every mode)"
     cls = type(
         "Mpc"
         + kind.title().replace("-", "")
@@ -264,6 +264,6 @@ class MpcOraclePolicy(MpcPolicy):
 
 @register_policy("mpc-oracle-single")
 class MpcOracleSinglePolicy(MpcOraclePolicy):
-    """The single-trajectory ablation of mpc-oracle (evaluation only)."""
+    """The tree planner's single-trajectory ablation of mpc-oracle (evaluation only)."""
 
     single = True

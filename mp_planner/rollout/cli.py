@@ -169,10 +169,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.list_policies:
-        for name in POLICIES:
+        names = {n: n + ("[@CKPT]" if POLICIES[n].takes_checkpoint else "") for n in POLICIES}
+        width = max(map(len, names.values())) + 2
+        for name, shown in names.items():
             doc = (POLICIES[name].__doc__ or "").strip().splitlines()
-            at = "[@CKPT]" if POLICIES[name].takes_checkpoint else ""
-            print(f"{name + at:<26}{doc[0] if doc else ''}")
+            print(f"{shown:<{width}}{doc[0] if doc else ''}")
         return 0
     if args.ray is not None and (missing := missing_extra("ray", "distributed")):
         parser.error(f"--ray: {missing}")

@@ -116,7 +116,11 @@ def test_rollout_gif(tmp_path):
 
 def test_list_policies(capsys):
     assert rollout.main(["--list-policies"]) == 0
-    assert "idm" in capsys.readouterr().out
+    lines = capsys.readouterr().out.splitlines()
+    assert any(line.startswith("idm ") for line in lines)
+    # every description starts in one column, past the longest name (none runs into it)
+    starts = {len(line) - len(line.split(maxsplit=1)[1]) for line in lines}
+    assert len(starts) == 1
 
 
 @pytest.mark.parametrize(
