@@ -17,8 +17,9 @@ short one, so a crossing car it waited for is no conflict of its 6 s. The data h
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import rankdata
 
-from mp_planner.geometry import distinct_vertex_mask, project_to_polyline
+from mp_planner.geometry import arc_length, distinct_vertex_mask, project_to_polyline
 
 CORRIDOR_HALF_WIDTH = 2.5
 """[m] half width of the ego's corridor about its path's centre line: a lane's half width
@@ -46,7 +47,7 @@ def in_corridor(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     if len(path) < 2:
         return np.linalg.norm(points - path[0], axis=-1) <= CORRIDOR_HALF_WIDTH
     s, d, _ = project_to_polyline(path, points)
-    length = float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum())
+    length = float(arc_length(path)[-1])
     return (np.abs(d) <= CORRIDOR_HALF_WIDTH) & (s >= 0.0) & (s <= length)
 
 
@@ -90,14 +91,7 @@ def auc(score: np.ndarray, label: np.ndarray) -> float | None:
     positives, negatives = int(label.sum()), int((~label).sum())
     if positives == 0 or negatives == 0:
         return None
-    order = np.argsort(score, kind="stable")
-    ranks = np.empty(len(score))
-    sorted_score = score[order]
-    # average rank over each run of equal scores
-    starts = np.flatnonzero(np.r_[True, np.diff(sorted_score) != 0])
-    ends = np.r_[starts[1:], len(score)]
-    mean_rank = (starts + ends + 1) / 2.0  # 1-based ranks starts+1 … ends, averaged
-    ranks[order] = np.repeat(mean_rank, ends - starts)
+    ranks = rankdata(score)  # ties get their average rank
     u = ranks[label].sum() - positives * (positives + 1) / 2.0
     return float(u / (positives * negatives))
 
