@@ -7,7 +7,8 @@ scene — exactly what the planner sees. Metrics (:mod:`mp_planner.metrics.predi
 reported per scenario, as the mean over scenarios (pooled figures are dominated by highway,
 ≈ 80 % of samples), pooled, by the paper's seven ground-truth categories, and per time step;
 beside them, when cars move (:mod:`mp_planner.metrics.starts`) and the route conflicts a
-planner needs foreseen (:mod:`mp_planner.metrics.conflicts`).
+planner needs foreseen (:mod:`mp_planner.metrics.conflicts`), and how far the planner's own
+plan moves with the prediction (:mod:`mp_planner.metrics.plan_divergence`).
 Cells a method cannot fill (LL without Σ, minADE_M with fewer than M modes) are ``null`` in
 the JSON and ``-`` in the table.
 """
@@ -16,16 +17,24 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from mp_planner.cli import comma_names, metre_pair, positive_int
+from mp_planner.cli import comma_names, metre_pair, non_negative_int, positive_int
+from mp_planner.data.routes import route_along
 from mp_planner.data.windows import samples_by_scene
 from mp_planner.geometry import to_agent_frame
 from mp_planner.io import recorded_path, write_json_atomic
 from mp_planner.metrics.conflicts import THRESHOLDS, conflict_scores, conflict_windows, window_steps
+from mp_planner.metrics.plan_divergence import (
+    TIMES,
+    divergence_scores,
+    realized_prediction,
+    scene_gaps,
+)
 from mp_planner.metrics.prediction import (
     CATEGORIES,
     NOMINAL_COVERAGE,
@@ -39,6 +48,8 @@ from mp_planner.predictors.base import Predictor
 from mp_planner.start_calibration import start_index, start_mass, start_modes
 from mp_planner.types import POSITION, Feature, RoadMap
 
+PLAN_SCENES = 100
+"""Scenes per scenario the planner-centric metric plans in by default (two plans each)."""
 TABLE_KEYS = ("ll", "ade", "fde", "min_ade_5", "min_fde_5", "miss_5", "in_1sigma", "in_2sigma")
 
 
@@ -167,6 +178,116 @@ def _route_conflicts(pred, rows, future, mask, slots, origin, windows) -> dict[s
             windows,
         )
     return {"conflict_predicted": predicted, "conflict_observed": observed}
+
+
+def plan_scenes(data, per_scenario: int) -> np.ndarray:
+    """The fixed scenes of a split (``dataset.split(name)``) that the planner-centric metric
+    plans in: per scenario, ``per_scenario`` of the scenes that hold the ego's sample with a
+    valid future step, evenly spaced over them (they are consecutive steps of episodes), in
+    scene order. The same for every predictor: they depend on the data only."""
+    scene_of = data.samples["scene"].numpy()
+    ego = (data.samples["slot"].numpy() == 0) & data.samples["future_valid"].numpy().any(1)
+    with_ego = np.unique(scene_of[ego])
+    scenario_of = data.scenes["scenario"].numpy()[with_ego]
+    picked = []
+    for scenario in np.unique(scenario_of):
+        pool = with_ego[scenario_of == scenario]
+        take = np.unique(np.linspace(0, len(pool) - 1, min(per_scenario, len(pool))).round())
+        picked.append(pool[take.astype(int)])
+    return np.sort(np.concatenate(picked)) if picked else np.zeros(0, dtype=int)
+
+
+def plan_horizon_gap(dataset) -> str | None:
+    """Why the planner-centric metric cannot run on ``dataset`` (its horizon is shorter than
+    the planner's), or None."""
+    from mp_planner.planning.config import MpcConfig
+
+    need, have = MpcConfig().horizon, int(dataset.meta["horizon"])
+    if have < need:
+        return (
+            f"the planner plans {need} steps and needs predictions as long; the data's "
+            f"horizon is {have} steps"
+        )
+    return None
+
+
+def evaluate_plans(
+    predictor: Predictor,
+    dataset,
+    split: str = "test",
+    per_scenario: int = PLAN_SCENES,
+    progress: bool = True,
+    desc: str = "",
+) -> dict[str, np.ndarray]:
+    """The planner-centric metric (:mod:`mp_planner.metrics.plan_divergence`) of ``predictor``
+    in the :func:`plan_scenes` of ``split``: ``scenario`` and ``scene`` [S], ``distance`` and
+    ``lag`` [S, len(TIMES)] metres. In each scene the default planner plans on the data ego's
+    rebuilt route (:func:`~mp_planner.data.routes.route_along`) against the predicted and
+    the realized futures of the agents with samples (the ego's own left out)."""
+    import envs
+    from mp_planner.planning.mpc import MpcPlanner
+
+    data = dataset.split(split)
+    scene_of = data.samples["scene"].numpy()
+    slot_of = data.samples["slot"].numpy()
+    futures = data.samples["future"].numpy().astype(np.float64)
+    masks = data.samples["future_valid"].numpy()
+    track_ids = data.scenes["track_ids"].numpy()
+    scenario_of = data.scenes["scenario"].numpy()
+    dt = float(dataset.meta["dt"])
+    planner = MpcPlanner()
+    if abs(planner.model.dt - dt) > 1e-9:
+        raise ValueError(f"the planner steps {planner.model.dt:g} s, the data {dt:g} s")
+    if (short := plan_horizon_gap(dataset)) is not None:
+        raise ValueError(short)
+    groups = {int(scene_of[g[0]]): g for g in samples_by_scene(scene_of)}
+    out: dict[str, list] = {"scenario": [], "scene": [], "distance": [], "lag": []}
+    for index in tqdm(plan_scenes(data, per_scenario), desc=desc or "plans", disable=not progress):
+        group = groups[int(index)]
+        scene = dataset.scene(split, int(index))
+        ego = group[slot_of[group] == 0][0]
+        spec = envs.get_spec(scene.scenario)
+        route = route_along(
+            scene.road_map,
+            scene.current_xy[0],
+            float(scene.heading[0, -1]),
+            futures[ego][masks[ego]],
+            spec.target_speed,
+            spec.yield_node,
+            spec.destination,
+        )
+        scene = replace(scene, route=route)
+        others = group[(slot_of[group] != 0) & masks[group].any(1)]
+        ids = track_ids[index, slot_of[others]]
+        pred = predictor.predict(scene).validate(context=f"{predictor.name} on scene {index}")
+        row_of = {int(t): r for r, t in enumerate(pred.track_ids)}
+        if missing := [int(t) for t in ids if int(t) not in row_of]:
+            raise RuntimeError(f"{predictor.name} gave no prediction for tracks {missing}")
+        rows = np.array([row_of[int(t)] for t in ids], dtype=int)
+        pred = replace(
+            pred,
+            track_ids=pred.track_ids[rows],
+            probs=pred.probs[rows],
+            means=pred.means[rows],
+            covariances=pred.covariances[rows],
+        )
+        truth = realized_prediction(ids, futures[others], masks[others], dt, pred.horizon)
+        distance, lag = scene_gaps(planner, scene, pred, truth)
+        for key, value in zip(out, (scenario_of[index], index, distance, lag), strict=True):
+            out[key].append(value)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def plan_report(per_scene: dict[str, np.ndarray], scenarios: list[str]) -> dict:
+    """:func:`~mp_planner.metrics.plan_divergence.divergence_scores` per scenario with scenes."""
+    return {
+        name: divergence_scores(
+            per_scene["distance"][per_scene["scenario"] == i],
+            per_scene["lag"][per_scene["scenario"] == i],
+        )
+        for i, name in enumerate(scenarios)
+        if (per_scene["scenario"] == i).any()
+    }
 
 
 def conflict_report(per_sample: dict[str, np.ndarray]) -> dict:
@@ -342,6 +463,27 @@ def format_conflict_table(results: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def format_divergence_table(results: dict[str, dict]) -> str:
+    """The planner-centric metric per method and scenario (``-`` where a method's results
+    have none): scenes planned in, at each of the metric's times the mean distance between
+    the plans given the prediction and given the realized futures, and at the last the mean
+    lag and the shares of scenes held back and pushed on."""
+    width = max([22] + [len(name) + 2 for name in results])
+    head = ["scenario", "scenes", *(f"dist {t:g}s" for t in TIMES)]
+    head += [f"lag {TIMES[-1]:g}s", "held back", "pushed on"]
+    lines = [f"{'plan divergence':<{width}}" + "".join(f"{h:>11}" for h in head)]
+    for name, res in results.items():
+        for scenario, scores in (res.get("plan_divergence") or {}).items():
+            if not scores.get("count"):
+                continue
+            cells = [scenario, str(scores["count"])]
+            cells += [f"{d:.2f}" for d in scores["distance_mean"]]
+            cells.append(f"{scores['lag_mean'][-1]:+.2f}")
+            cells += [f"{100 * scores[k][-1]:.0f}%" for k in ("held_back", "pushed_on")]
+            lines.append(f"{name:<{width}}" + "".join(f"{c:>11}" for c in cells))
+    return "\n".join(lines)
+
+
 def plot_start_reliability(results: dict[str, dict], path: Path) -> Path:
     """The standing agents' reliability diagram at 3 s, a panel per scenario, a line per
     method (bins with at least 20 outcomes)."""
@@ -420,14 +562,19 @@ def training_record(meta: dict | None) -> dict | None:
 
 
 def include_results(
-    paths: list[str], results: dict[str, dict], split: str, max_scenes: int | None
+    paths: list[str],
+    results: dict[str, dict],
+    split: str,
+    max_scenes: int | None,
+    plan_scenes: int | None = None,
 ) -> dict[str, dict]:
     """``results`` after the methods of earlier ``--json`` files (in the order given).
 
     Raises:
-        ValueError: a file is missing or not an evaluation, was made on another split or
-            ``--max-scenes`` or on other samples (another pooled sample count: another
-            dataset), or names a method already present.
+        ValueError: a file is missing or not an evaluation, was made on another split,
+            ``--max-scenes`` or ``--plan-scenes`` (where the file records one), or on other
+            samples (another pooled sample count: another dataset), or names a method
+            already present.
     """
     import json
 
@@ -444,6 +591,11 @@ def include_results(
                 raise ValueError(
                     f"--include {path}: {key} {earlier.get(key)!r}, this run's is {wanted!r}"
                 )
+        recorded = earlier.get("plan_scenes")
+        if recorded is not None and plan_scenes is not None and recorded != plan_scenes:
+            raise ValueError(
+                f"--include {path}: plan_scenes {recorded!r}, this run's is {plan_scenes!r}"
+            )
         for name, result in earlier["methods"].items():
             if name in merged or name in results:
                 raise ValueError(f"--include {path}: method {name!r} is already in the table")
@@ -497,6 +649,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int,
         default=None,
         help="per scenario, only the first N scenes (quick runs)",
+    )
+    parser.add_argument(
+        "--plan-scenes",
+        type=non_negative_int,
+        default=PLAN_SCENES,
+        metavar="N",
+        help="per scenario, the scenes the planner-centric metric plans in (two plans each, "
+        "the default deciding planner on the data ego's rebuilt route); 0 leaves it out",
     )
     parser.add_argument(
         "--metrics",
@@ -573,18 +733,33 @@ def main(argv: list[str] | None = None) -> int:
     if not methods and not args.include:
         parser.error("nothing to evaluate: pass --checkpoint, --linear, --predictor or --include")
     scenarios = list(dataset.meta["scenarios"])
+    if args.plan_scenes and (short := plan_horizon_gap(dataset)):
+        print(f"plan divergence left out: {short}", file=sys.stderr)
+        args.plan_scenes = 0
     results = {}
     for name, predictor in methods.items():
         per_sample = evaluate_predictor(
             predictor, dataset, args.split, args.max_scenes, not args.no_progress, desc=name
         )
         results[name] = report(per_sample, scenarios)
+        if args.plan_scenes:
+            per_scene = evaluate_plans(
+                predictor,
+                dataset,
+                args.split,
+                args.plan_scenes,
+                not args.no_progress,
+                desc=f"{name}: plans",
+            )
+            results[name]["plan_divergence"] = plan_report(per_scene, scenarios)
         results[name]["predictor"] = predictor.name  # the registry name
         checkpoint = getattr(predictor, "checkpoint", None)
         results[name]["checkpoint"] = recorded_path(checkpoint) if checkpoint else None
         results[name]["training"] = training_record(getattr(predictor, "meta", None))
     try:
-        results = include_results(args.include, results, args.split, args.max_scenes)
+        results = include_results(
+            args.include, results, args.split, args.max_scenes, args.plan_scenes
+        )
     except ValueError as err:
         parser.error(str(err))
     for where in [*scenarios, "mean_over_scenarios"]:
@@ -599,6 +774,8 @@ def main(argv: list[str] | None = None) -> int:
     print(format_motion_table(results))
     print()
     print(format_conflict_table(results))
+    print()
+    print(format_divergence_table(results))
     print(
         f"\ncalibration nominal: 1σ {NOMINAL_COVERAGE['in_1sigma']:.1%}, "
         f"2σ {NOMINAL_COVERAGE['in_2sigma']:.1%}"
@@ -610,6 +787,7 @@ def main(argv: list[str] | None = None) -> int:
                 "data": recorded_path(args.data),
                 "split": args.split,
                 "max_scenes": args.max_scenes,
+                "plan_scenes": args.plan_scenes,
                 "methods": results,
             },
         )

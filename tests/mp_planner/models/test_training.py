@@ -187,6 +187,8 @@ def test_evaluations_run_apart_are_tabulated_together(dataset_dir, tmp_path, cap
     common = ["--data", str(dataset_dir), "--no-progress"]
     first, second = tmp_path / "cv.json", tmp_path / "both.json"
     assert evaluate_main([*common, "--predictor", "cv", "--json", str(first)]) == 0
+    # the tiny data's 1 s horizon is too short to plan in: said, and left out
+    assert "plan divergence left out: the planner plans 15 steps" in capsys.readouterr().err
     args = [*common, "--linear", "--include", str(first), "--json", str(second)]
     assert evaluate_main([*args, "--markdown", str(tmp_path / "t.md")]) == 0
     together = json.loads(second.read_text())["methods"]
