@@ -44,6 +44,8 @@ from mp_planner.metrics.prediction import (
     summarize,
 )
 from mp_planner.metrics.starts import motion_metrics, motion_report
+from mp_planner.planning.config import MpcConfig
+from mp_planner.planning.mpc import MpcPlanner
 from mp_planner.predictors.base import Predictor
 from mp_planner.start_calibration import start_index, start_mass, start_modes
 from mp_planner.types import POSITION, Feature, RoadMap
@@ -197,12 +199,10 @@ def plan_scenes(data, per_scenario: int) -> np.ndarray:
     return np.sort(np.concatenate(picked)) if picked else np.zeros(0, dtype=int)
 
 
-def plan_horizon_gap(dataset) -> str | None:
+def plan_horizon_gap(dataset, config: MpcConfig | None = None) -> str | None:
     """Why the planner-centric metric cannot run on ``dataset`` (its horizon is shorter than
-    the planner's), or None."""
-    from mp_planner.planning.config import MpcConfig
-
-    need, have = MpcConfig().horizon, int(dataset.meta["horizon"])
+    the planner's, ``config``'s or the default's), or None."""
+    need, have = (config or MpcConfig()).horizon, int(dataset.meta["horizon"])
     if have < need:
         return (
             f"the planner plans {need} steps and needs predictions as long; the data's "
@@ -218,14 +218,15 @@ def evaluate_plans(
     per_scenario: int = PLAN_SCENES,
     progress: bool = True,
     desc: str = "",
+    config: MpcConfig | None = None,
 ) -> dict[str, np.ndarray]:
     """The planner-centric metric (:mod:`mp_planner.metrics.plan_divergence`) of ``predictor``
     in the :func:`plan_scenes` of ``split``: ``scenario`` and ``scene`` [S], ``distance`` and
     ``lag`` [S, len(TIMES)] metres. In each scene the default planner plans on the data ego's
     rebuilt route (:func:`~mp_planner.data.routes.route_along`) against the predicted and
-    the realized futures of the agents with samples (the ego's own left out)."""
+    the realized futures of the agents with samples (the ego's own left out); ``config``:
+    the planner's settings (None: the default)."""
     import envs
-    from mp_planner.planning.mpc import MpcPlanner
 
     data = dataset.split(split)
     scene_of = data.samples["scene"].numpy()
@@ -235,10 +236,10 @@ def evaluate_plans(
     track_ids = data.scenes["track_ids"].numpy()
     scenario_of = data.scenes["scenario"].numpy()
     dt = float(dataset.meta["dt"])
-    planner = MpcPlanner()
+    planner = MpcPlanner(config)
     if abs(planner.model.dt - dt) > 1e-9:
         raise ValueError(f"the planner steps {planner.model.dt:g} s, the data {dt:g} s")
-    if (short := plan_horizon_gap(dataset)) is not None:
+    if (short := plan_horizon_gap(dataset, config)) is not None:
         raise ValueError(short)
     groups = {int(scene_of[g[0]]): g for g in samples_by_scene(scene_of)}
     out: dict[str, list] = {"scenario": [], "scene": [], "distance": [], "lag": []}
@@ -566,15 +567,15 @@ def include_results(
     results: dict[str, dict],
     split: str,
     max_scenes: int | None,
-    plan_scenes: int | None = None,
+    plan: dict | None = None,
 ) -> dict[str, dict]:
     """``results`` after the methods of earlier ``--json`` files (in the order given).
 
     Raises:
         ValueError: a file is missing or not an evaluation, was made on another split,
-            ``--max-scenes`` or ``--plan-scenes`` (where the file records one), or on other
-            samples (another pooled sample count: another dataset), or names a method
-            already present.
+            ``--max-scenes``, or ``plan`` settings (``plan_scenes``, ``plan_options``: where
+            the file records them), or on other samples (another pooled sample count:
+            another dataset), or names a method already present.
     """
     import json
 
@@ -591,11 +592,11 @@ def include_results(
                 raise ValueError(
                     f"--include {path}: {key} {earlier.get(key)!r}, this run's is {wanted!r}"
                 )
-        recorded = earlier.get("plan_scenes")
-        if recorded is not None and plan_scenes is not None and recorded != plan_scenes:
-            raise ValueError(
-                f"--include {path}: plan_scenes {recorded!r}, this run's is {plan_scenes!r}"
-            )
+        for key, wanted in (plan or {}).items():
+            if key in earlier and earlier[key] != wanted:
+                raise ValueError(
+                    f"--include {path}: {key} {earlier[key]!r}, this run's is {wanted!r}"
+                )
         for name, result in earlier["methods"].items():
             if name in merged or name in results:
                 raise ValueError(f"--include {path}: method {name!r} is already in the table")
@@ -608,6 +609,18 @@ def include_results(
             f"{counts}): another dataset or split"
         )
     return everything
+
+
+def _planner_options(text: str) -> dict:
+    """The MpcConfig options of ``+KEY=VALUE...`` (a policy spec's, checked as one)."""
+    from policies.base import parse_policy_spec
+
+    if text and not text.startswith("+"):
+        raise argparse.ArgumentTypeError(f"{text!r}: write +KEY=VALUE[+KEY=VALUE...]")
+    try:
+        return dict(parse_policy_spec(f"mpc-none{text}").options)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def _metric_names(text: str) -> tuple[str, ...]:
@@ -656,7 +669,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=PLAN_SCENES,
         metavar="N",
         help="per scenario, the scenes the planner-centric metric plans in (two plans each, "
-        "the default deciding planner on the data ego's rebuilt route); 0 leaves it out",
+        "on the data ego's rebuilt route); 0 leaves it out",
+    )
+    parser.add_argument(
+        "--plan-options",
+        type=_planner_options,
+        default={},
+        metavar="+KEY=VALUE...",
+        help="the planner's settings for the plan divergence, as a policy spec's options "
+        "(e.g. '+decide=false' for the tree planner; default: the default planner)",
     )
     parser.add_argument(
         "--metrics",
@@ -733,7 +754,8 @@ def main(argv: list[str] | None = None) -> int:
     if not methods and not args.include:
         parser.error("nothing to evaluate: pass --checkpoint, --linear, --predictor or --include")
     scenarios = list(dataset.meta["scenarios"])
-    if args.plan_scenes and (short := plan_horizon_gap(dataset)):
+    plan_config = MpcConfig(**args.plan_options)
+    if args.plan_scenes and (short := plan_horizon_gap(dataset, plan_config)):
         print(f"plan divergence left out: {short}", file=sys.stderr)
         args.plan_scenes = 0
     results = {}
@@ -750,6 +772,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.plan_scenes,
                 not args.no_progress,
                 desc=f"{name}: plans",
+                config=plan_config,
             )
             results[name]["plan_divergence"] = plan_report(per_scene, scenarios)
         results[name]["predictor"] = predictor.name  # the registry name
@@ -758,7 +781,11 @@ def main(argv: list[str] | None = None) -> int:
         results[name]["training"] = training_record(getattr(predictor, "meta", None))
     try:
         results = include_results(
-            args.include, results, args.split, args.max_scenes, args.plan_scenes
+            args.include,
+            results,
+            args.split,
+            args.max_scenes,
+            {"plan_scenes": args.plan_scenes, "plan_options": args.plan_options},
         )
     except ValueError as err:
         parser.error(str(err))
@@ -788,6 +815,7 @@ def main(argv: list[str] | None = None) -> int:
                 "split": args.split,
                 "max_scenes": args.max_scenes,
                 "plan_scenes": args.plan_scenes,
+                "plan_options": args.plan_options,
                 "methods": results,
             },
         )

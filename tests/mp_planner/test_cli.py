@@ -148,6 +148,17 @@ CASES = [
     (evaluate.main, ["--data", "{data}", "--checkpoint", "{root}/truncated.pt"], "not a loadable"),
     (evaluate.main, ["--data", "{data}", "--checkpoint", "{root}/h3.pt"], "reads H = 3 past steps"),
     (evaluate.main, ["--data", "{data}", "--linear", "--max-scenes", "0"], "must be >= 1"),
+    (evaluate.main, ["--data", "{data}", "--linear", "--plan-scenes", "-1"], "must be >= 0"),
+    (
+        evaluate.main,
+        ["--data", "{data}", "--linear", "--plan-options", "+epsilon=2"],
+        "--plan-options: epsilon",
+    ),
+    (
+        evaluate.main,
+        ["--data", "{data}", "--linear", "--plan-options", "decide=false"],
+        "'decide=false': write +KEY=VALUE",
+    ),
     (
         evaluate.main,
         ["--data", "{data}", "--checkpoint", "{root}/tiny.pt", "--raster-shift", "0,60"],

@@ -118,11 +118,24 @@ def test_evaluate_cli_prints_and_records_the_plan_divergence(plan_dataset, tmp_p
 
     from mp_planner.evaluate import main as evaluate_main
 
-    out = tmp_path / "eval.json"
-    argv = ["--data", str(plan_dataset), "--predictor", "cv", "--split", "train"]
-    argv += ["--plan-scenes", "2", "--json", str(out), "--no-progress"]
-    assert evaluate_main(argv) == 0
+    out, tree = tmp_path / "eval.json", tmp_path / "tree.json"
+    common = [
+        "--data",
+        str(plan_dataset),
+        "--split",
+        "train",
+        "--plan-scenes",
+        "2",
+        "--no-progress",
+    ]
+    assert evaluate_main([*common, "--predictor", "cv", "--json", str(out)]) == 0
     assert "plan divergence" in capsys.readouterr().out
     written = json.loads(out.read_text())
-    assert written["plan_scenes"] == 2
+    assert written["plan_scenes"] == 2 and written["plan_options"] == {}
     assert written["methods"]["cv"]["plan_divergence"]["merge"]["count"] == 2
+    tree_planner = ["--plan-options", "+decide=false"]  # its settings are recorded
+    assert evaluate_main([*common, *tree_planner, "--linear", "--json", str(tree)]) == 0
+    assert json.loads(tree.read_text())["plan_options"] == {"decide": False}
+    with pytest.raises(SystemExit):  # divergences of two planners are not tabulated together
+        evaluate_main([*common, *tree_planner, "--linear", "--include", str(out)])
+    assert "plan_options {}, this run's is {'decide': False}" in capsys.readouterr().err
