@@ -20,8 +20,15 @@ from collections.abc import Iterable
 
 import numpy as np
 
-OPEN_LOOP_METRICS = ("min_ade_5", "ade", "ll", "in_2sigma", "miss_5")
-"""Test-split metrics of ``eval_all.json`` (a single trajectory's minADE_5 is its ADE)."""
+PAPER_METRICS = ("min_ade_5", "ade", "ll", "in_2sigma", "miss_5")
+"""Test-split metrics of ``eval_all.json``'s ``per_scenario`` (a single trajectory's minADE_5
+is its ADE)."""
+PLANNING_METRICS = ("conflict_brier", "conflict_auc", "plan_distance_3s", "plan_lag_3s")
+"""The planning-aware ones (issue 44): the route conflicts' pooled Brier score and AUC
+(:mod:`mp_planner.metrics.conflicts`), and the plan divergence's mean distance and lag at 3 s
+(:mod:`mp_planner.metrics.plan_divergence`), of the method's ``(raw Σ)`` variant where
+``eval_all.json`` has one: the Σ the planner is given."""
+OPEN_LOOP_METRICS = PAPER_METRICS + PLANNING_METRICS
 CLOSED_LOOP_OUTCOMES = ("collision_rate", "success_rate", "progress_m", "chance_violation_rate")
 """Per (policy, scenario) outcomes of the closed loop."""
 
@@ -42,24 +49,27 @@ def predictor_of(policy: str) -> str | None:
 def open_loop_metrics(methods: dict, predictor: str, scenario: str) -> dict[str, float | None]:
     """:data:`OPEN_LOOP_METRICS` of ``predictor`` on ``scenario`` from ``eval_all.json``'s
     ``methods``; ``multipath-map`` is MultiPath's most likely mode alone (its ADE, as a single
-    trajectory; no Σ, so no LL or coverage). None where the JSON has no figure."""
+    trajectory; no Σ, so no LL or coverage; none of the planning-aware metrics, which
+    evaluate does not compute for it). None where the JSON has no figure."""
+    out = dict.fromkeys(OPEN_LOOP_METRICS)
     if predictor == "multipath-map":
         row = methods.get("multipath", {}).get("per_scenario", {}).get(scenario)
-        if row is None:
-            return dict.fromkeys(OPEN_LOOP_METRICS)
-        return {
-            "min_ade_5": row["ade"],
-            "ade": row["ade"],
-            "ll": None,
-            "in_2sigma": None,
-            "miss_5": None,
-        }
-    row = methods.get(predictor, {}).get("per_scenario", {}).get(scenario)
-    if row is None:
-        return dict.fromkeys(OPEN_LOOP_METRICS)
-    out = {m: row.get(m) for m in OPEN_LOOP_METRICS}
-    if out["min_ade_5"] is None:
-        out["min_ade_5"] = row.get("ade")
+        if row is not None:
+            out["min_ade_5"] = out["ade"] = row["ade"]
+        return out
+    method = methods.get(predictor, {})
+    row = method.get("per_scenario", {}).get(scenario)
+    if row is not None:
+        out |= {m: row.get(m) for m in PAPER_METRICS}
+        if out["min_ade_5"] is None:
+            out["min_ade_5"] = row.get("ade")
+    pooled = method.get("conflicts", {}).get(scenario, {}).get("pooled", {})
+    out["conflict_brier"], out["conflict_auc"] = pooled.get("brier"), pooled.get("auc")
+    planned = methods.get(f"{predictor} (raw Σ)", method).get("plan_divergence") or {}
+    divergence = planned.get(scenario, {})
+    if divergence.get("count"):
+        out["plan_distance_3s"] = divergence["distance_mean"][-1]
+        out["plan_lag_3s"] = divergence["lag_mean"][-1]
     return out
 
 

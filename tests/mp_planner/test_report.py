@@ -266,6 +266,30 @@ def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp
     assert study.predictor_of("mpc-oracle") is None and study.predictor_of("idm") is None
 
 
+def test_the_planning_aware_metrics_come_from_the_conflicts_and_the_planners_own_sigma():
+    from mp_planner import study
+
+    divergence = {"merge": {"count": 3, "distance_mean": [0.1, 0.5, 1.5], "lag_mean": [0, 0, 0.7]}}
+    methods = {
+        "multipath": {
+            "per_scenario": {"merge": {"ade": 2.0, "min_ade_5": 1.0, "ll": -3.0}},
+            "conflicts": {"merge": {"pooled": {"brier": 0.02, "auc": 0.97}}},
+            "plan_divergence": {"merge": {"count": 3, "distance_mean": [9, 9, 9], "lag_mean": [9]}},
+        },
+        "multipath (raw Σ)": {"plan_divergence": divergence},  # what the planner is given
+        "cv": {"per_scenario": {"merge": {"ade": 3.0}}},  # evaluated before these metrics
+    }
+    got = study.open_loop_metrics(methods, "multipath", "merge")
+    assert got["conflict_brier"] == 0.02 and got["conflict_auc"] == 0.97
+    assert got["plan_distance_3s"] == 1.5 and got["plan_lag_3s"] == 0.7
+    assert got["min_ade_5"] == 1.0 and got["in_2sigma"] is None
+    old = study.open_loop_metrics(methods, "cv", "merge")
+    assert old["min_ade_5"] == 3.0 and all(old[m] is None for m in study.PLANNING_METRICS)
+    mapped = study.open_loop_metrics(methods, "multipath-map", "merge")
+    assert mapped["ade"] == 2.0 and all(mapped[m] is None for m in study.PLANNING_METRICS)
+    assert set(study.open_loop_metrics(methods, "cvae", "merge").values()) == {None}
+
+
 def test_spearman_is_scipys_and_a_store_with_one_episode_twice_is_refused(tmp_path):
     import numpy as np
     from scipy.stats import spearmanr
