@@ -23,11 +23,19 @@ import numpy as np
 PAPER_METRICS = ("min_ade_5", "ade", "ll", "in_2sigma", "miss_5")
 """Test-split metrics of ``eval_all.json``'s ``per_scenario`` (a single trajectory's minADE_5
 is its ADE)."""
-PLANNING_METRICS = ("conflict_brier", "conflict_auc", "plan_distance_3s", "plan_lag_3s")
+PLANNING_METRICS = (
+    "conflict_brier",
+    "conflict_auc",
+    "plan_distance_3s",
+    "plan_lag_3s",
+    "plan_held_back_3s",
+    "plan_pushed_on_3s",
+)
 """The planning-aware ones (issue 44): the route conflicts' pooled Brier score and AUC
-(:mod:`mp_planner.metrics.conflicts`), and the plan divergence's mean distance and lag at 3 s
-(:mod:`mp_planner.metrics.plan_divergence`), of the method's ``(raw Σ)`` variant where
-``eval_all.json`` has one: the Σ the planner is given."""
+(:mod:`mp_planner.metrics.conflicts`), and the plan divergence at 3 s — mean distance, mean
+lag, the shares of scenes held back and pushed on (:mod:`mp_planner.metrics.plan_divergence`)
+— of the method's ``(raw Σ)`` variant where ``eval_all.json`` has one: the Σ the planner is
+given."""
 OPEN_LOOP_METRICS = PAPER_METRICS + PLANNING_METRICS
 CLOSED_LOOP_OUTCOMES = ("collision_rate", "success_rate", "progress_m", "chance_violation_rate")
 """Per (policy, scenario) outcomes of the closed loop."""
@@ -70,6 +78,8 @@ def open_loop_metrics(methods: dict, predictor: str, scenario: str) -> dict[str,
     if divergence.get("count"):
         out["plan_distance_3s"] = divergence["distance_mean"][-1]
         out["plan_lag_3s"] = divergence["lag_mean"][-1]
+        out["plan_held_back_3s"] = divergence["held_back"][-1]
+        out["plan_pushed_on_3s"] = divergence["pushed_on"][-1]
     return out
 
 

@@ -269,7 +269,15 @@ def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp
 def test_the_planning_aware_metrics_come_from_the_conflicts_and_the_planners_own_sigma():
     from mp_planner import study
 
-    divergence = {"merge": {"count": 3, "distance_mean": [0.1, 0.5, 1.5], "lag_mean": [0, 0, 0.7]}}
+    divergence = {
+        "merge": {
+            "count": 3,
+            "distance_mean": [0.1, 0.5, 1.5],
+            "lag_mean": [0, 0, 0.7],
+            "held_back": [0, 0, 0.4],
+            "pushed_on": [0, 0, 0.1],
+        }
+    }
     methods = {
         "multipath": {
             "per_scenario": {"merge": {"ade": 2.0, "min_ade_5": 1.0, "ll": -3.0}},
@@ -282,6 +290,7 @@ def test_the_planning_aware_metrics_come_from_the_conflicts_and_the_planners_own
     got = study.open_loop_metrics(methods, "multipath", "merge")
     assert got["conflict_brier"] == 0.02 and got["conflict_auc"] == 0.97
     assert got["plan_distance_3s"] == 1.5 and got["plan_lag_3s"] == 0.7
+    assert got["plan_held_back_3s"] == 0.4 and got["plan_pushed_on_3s"] == 0.1
     assert got["min_ade_5"] == 1.0 and got["in_2sigma"] is None
     old = study.open_loop_metrics(methods, "cv", "merge")
     assert old["min_ade_5"] == 3.0 and all(old[m] is None for m in study.PLANNING_METRICS)
