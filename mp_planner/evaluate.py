@@ -222,10 +222,11 @@ def evaluate_plans(
 ) -> dict[str, np.ndarray]:
     """The planner-centric metric (:mod:`mp_planner.metrics.plan_divergence`) of ``predictor``
     in the :func:`plan_scenes` of ``split``: ``scenario`` and ``scene`` [S], ``distance`` and
-    ``lag`` [S, len(TIMES)] metres. In each scene the default planner plans on the data ego's
-    rebuilt route (:func:`~mp_planner.data.routes.route_along`) against the predicted and
-    the realized futures of the agents with samples (the ego's own left out); ``config``:
-    the planner's settings (None: the default)."""
+    ``lag`` [S, len(TIMES)] metres, ``contact`` and ``contact_knowing`` [S] bool
+    (:func:`~mp_planner.metrics.plan_divergence.scene_gaps`). In each scene the planner
+    plans on the data ego's rebuilt route (:func:`~mp_planner.data.routes.route_along`)
+    against the predicted and the realized futures of the agents with samples (the ego's own
+    left out); ``config``: the planner's settings (None: the default)."""
     import envs
 
     data = dataset.split(split)
@@ -242,7 +243,14 @@ def evaluate_plans(
     if (short := plan_horizon_gap(dataset, config)) is not None:
         raise ValueError(short)
     groups = {int(scene_of[g[0]]): g for g in samples_by_scene(scene_of)}
-    out: dict[str, list] = {"scenario": [], "scene": [], "distance": [], "lag": []}
+    out: dict[str, list] = {
+        "scenario": [],
+        "scene": [],
+        "distance": [],
+        "lag": [],
+        "contact": [],
+        "contact_knowing": [],
+    }
     for index in tqdm(plan_scenes(data, per_scenario), desc=desc or "plans", disable=not progress):
         group = groups[int(index)]
         scene = dataset.scene(split, int(index))
@@ -273,22 +281,22 @@ def evaluate_plans(
             covariances=pred.covariances[rows],
         )
         truth = realized_prediction(ids, futures[others], masks[others], dt, pred.horizon)
-        distance, lag = scene_gaps(planner, scene, pred, truth)
-        for key, value in zip(out, (scenario_of[index], index, distance, lag), strict=True):
+        gaps = scene_gaps(planner, scene, pred, truth)
+        for key, value in zip(out, (scenario_of[index], index, *gaps), strict=True):
             out[key].append(value)
     return {k: np.asarray(v) for k, v in out.items()}
 
 
 def plan_report(per_scene: dict[str, np.ndarray], scenarios: list[str]) -> dict:
     """:func:`~mp_planner.metrics.plan_divergence.divergence_scores` per scenario with scenes."""
-    return {
-        name: divergence_scores(
-            per_scene["distance"][per_scene["scenario"] == i],
-            per_scene["lag"][per_scene["scenario"] == i],
-        )
-        for i, name in enumerate(scenarios)
-        if (per_scene["scenario"] == i).any()
-    }
+    out = {}
+    for i, name in enumerate(scenarios):
+        sel = per_scene["scenario"] == i
+        if sel.any():
+            out[name] = divergence_scores(
+                *(per_scene[k][sel] for k in ("distance", "lag", "contact", "contact_knowing"))
+            )
+    return out
 
 
 def conflict_report(per_sample: dict[str, np.ndarray]) -> dict:
@@ -468,10 +476,11 @@ def format_divergence_table(results: dict[str, dict]) -> str:
     """The planner-centric metric per method and scenario (``-`` where a method's results
     have none): scenes planned in, at each of the metric's times the mean distance between
     the plans given the prediction and given the realized futures, and at the last the mean
-    lag and the shares of scenes held back and pushed on."""
+    lag, the shares of scenes held back and pushed on, and the shares of contacts (the plan
+    given the prediction's, where the one that knew had none; the one that knew)."""
     width = max([22] + [len(name) + 2 for name in results])
     head = ["scenario", "scenes", *(f"dist {t:g}s" for t in TIMES)]
-    head += [f"lag {TIMES[-1]:g}s", "held back", "pushed on"]
+    head += [f"lag {TIMES[-1]:g}s", "held back", "pushed on", "contact", "knowing"]
     lines = [f"{'plan divergence':<{width}}" + "".join(f"{h:>11}" for h in head)]
     for name, res in results.items():
         for scenario, scores in (res.get("plan_divergence") or {}).items():
@@ -481,6 +490,10 @@ def format_divergence_table(results: dict[str, dict]) -> str:
             cells += [f"{d:.2f}" for d in scores["distance_mean"]]
             cells.append(f"{scores['lag_mean'][-1]:+.2f}")
             cells += [f"{100 * scores[k][-1]:.0f}%" for k in ("held_back", "pushed_on")]
+            cells += [
+                f"{100 * scores[k]:.0f}%" if k in scores else "-"
+                for k in ("contact", "contact_knowing")
+            ]
             lines.append(f"{name:<{width}}" + "".join(f"{c:>11}" for c in cells))
     return "\n".join(lines)
 

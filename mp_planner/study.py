@@ -30,12 +30,13 @@ PLANNING_METRICS = (
     "plan_lag_3s",
     "plan_held_back_3s",
     "plan_pushed_on_3s",
+    "plan_contact",
 )
 """The planning-aware ones (issue 44): the route conflicts' pooled Brier score and AUC
 (:mod:`mp_planner.metrics.conflicts`), and the plan divergence at 3 s — mean distance, mean
-lag, the shares of scenes held back and pushed on (:mod:`mp_planner.metrics.plan_divergence`)
-— of the method's ``(raw Σ)`` variant where ``eval_all.json`` has one: the Σ the planner is
-given."""
+lag, the shares of scenes held back and pushed on, the share whose plan met a realized agent
+(:mod:`mp_planner.metrics.plan_divergence`) — of the method's ``(raw Σ)`` variant where
+``eval_all.json`` has one: the Σ the planner is given."""
 OPEN_LOOP_METRICS = PAPER_METRICS + PLANNING_METRICS
 CLOSED_LOOP_OUTCOMES = ("collision_rate", "success_rate", "progress_m", "chance_violation_rate")
 """Per (policy, scenario) outcomes of the closed loop."""
@@ -80,6 +81,7 @@ def open_loop_metrics(methods: dict, predictor: str, scenario: str) -> dict[str,
         out["plan_lag_3s"] = divergence["lag_mean"][-1]
         out["plan_held_back_3s"] = divergence["held_back"][-1]
         out["plan_pushed_on_3s"] = divergence["pushed_on"][-1]
+        out["plan_contact"] = divergence.get("contact")
     return out
 
 

@@ -11,7 +11,14 @@ no spread, scores 0 exactly. At each of :data:`TIMES`:
 - **distance** ‖p̂_t − p*_t‖ (m) between the two plans' positions;
 - **lag** s*_t − ŝ_t (m), their difference in arc length along the route: positive where the
   prediction held the ego back against the plan that knew the future, negative where it
-  pushed it on. Timeouts follow from the first, collisions from the second.
+  pushed it on;
+
+and over the plan's steps up to the last of them, **contact**: whether the ego's box along the
+plan given the prediction overlaps an agent's box where that agent really was (its heading
+along its realized motion, its present one while it stands), where the plan given the
+realized futures makes no contact. A plan that knew the future can meet an agent too — one
+that followed the data ego closer than the plan drives — which is nothing the prediction
+did; so such scenes count apart (``contact_knowing``).
 
 The realized futures were driven against the data ego's own actions, not the plan's: this is
 open loop, what the planner would do next given one prediction or the other.
@@ -22,12 +29,53 @@ from __future__ import annotations
 import numpy as np
 
 from mp_planner.geometry import project_to_polyline
+from mp_planner.metrics.ttc import boxes_overlap
+from mp_planner.planning.footprint import agent_boxes
 from mp_planner.prediction import Prediction
 
 TIMES = (1.0, 2.0, 3.0)
 """[s] the plan's times compared."""
 HELD_BACK = 1.0
 """[m] a lag beyond this (either way) counts as a plan held back or pushed on."""
+STANDING_STEP = 0.05
+"""[m] a realized step shorter than this keeps the agent's heading (no direction to read)."""
+
+
+def motion_headings(means: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """[M, T] the heading of each step of ``means`` [M, T, 2] along its motion from the step
+    before (the present position, ``means``' step −1, is taken as the first step's start: the
+    first step's own direction); a step shorter than :data:`STANDING_STEP` keeps the heading
+    before it, starting from ``heading`` [M] (the present one)."""
+    step = np.diff(means, axis=1, prepend=means[:, :1])
+    step[:, 0] = means[:, min(1, means.shape[1] - 1)] - means[:, 0]
+    out = np.empty(means.shape[:2])
+    last = np.asarray(heading, dtype=float).copy()
+    for t in range(means.shape[1]):
+        moving = np.linalg.norm(step[:, t], axis=-1) >= STANDING_STEP
+        last = np.where(moving, np.arctan2(step[:, t, 1], step[:, t, 0]), last)
+        out[:, t] = last
+    return out
+
+
+def plan_contact(states: np.ndarray, ego_size, scene, realized: Prediction, steps: int) -> bool:
+    """Whether the ego's box along ``states`` [N + 1, 4] (steps 1 … ``steps``; ``ego_size``
+    (length, width) m) overlaps a box of ``realized``'s agents (one mode each: their
+    positions; sizes and present headings from ``scene``) at the same step."""
+    xy = realized.means[:, 0, :steps]  # [M, S, 2]
+    _, half, heading = agent_boxes(scene, realized.track_ids)
+    agent_heading = motion_headings(xy, heading)
+    ego = states[1 : steps + 1]
+    hit = boxes_overlap(
+        ego[None, :, :2],
+        ego[None, :, 2],
+        ego_size[0],
+        ego_size[1],
+        xy,
+        agent_heading,
+        2.0 * half[:, :1],
+        2.0 * half[:, 1:],
+    )
+    return bool(hit.any())
 
 
 def realized_prediction(
@@ -80,25 +128,39 @@ def plan_gaps(
 
 
 def scene_gaps(planner, scene, prediction: Prediction, realized: Prediction):
-    """(distance, lag) [len(TIMES)] of one scene (its ``route`` set): ``planner``
-    (:class:`~mp_planner.planning.mpc.MpcPlanner`) reset and planning against ``prediction``,
-    then reset and planning against ``realized`` (:func:`realized_prediction`), each as a
-    new planner would."""
+    """(distance, lag, contact, contact_knowing) of one scene (its ``route`` set; the ego
+    agent 0): ``planner`` (:class:`~mp_planner.planning.mpc.MpcPlanner`) reset and planning
+    against ``prediction``, then reset and planning against ``realized``
+    (:func:`realized_prediction`), each as a new planner would. ``distance``, ``lag``
+    [len(TIMES)] m (:func:`plan_gaps`); ``contact``, ``contact_knowing``: whether each plan
+    meets a realized agent up to the last of :data:`TIMES` (:func:`plan_contact`)."""
     plans = []
     for given in (prediction, realized):
         planner.reset()
         plans.append(planner.plan(scene, given).states)
-    return plan_gaps(plans[0], plans[1], scene.route.points, scene.dt)
+    distance, lag = plan_gaps(plans[0], plans[1], scene.route.points, scene.dt)
+    steps = round(TIMES[-1] / scene.dt)
+    size = (float(scene.length[0]), float(scene.width[0]))
+    contact, knowing = (plan_contact(p, size, scene, realized, steps) for p in plans)
+    return distance, lag, contact, knowing
 
 
-def divergence_scores(distance: np.ndarray, lag: np.ndarray) -> dict:
+def divergence_scores(
+    distance: np.ndarray,
+    lag: np.ndarray,
+    contact: np.ndarray | None = None,
+    contact_knowing: np.ndarray | None = None,
+) -> dict:
     """Summaries of S scenes' ``distance`` and ``lag`` [S, len(TIMES)]: per time the mean and
     90th percentile distance, the mean lag, and the shares held back (lag > :data:`HELD_BACK`)
-    and pushed on (lag < −:data:`HELD_BACK`); ``count`` scenes."""
+    and pushed on (lag < −:data:`HELD_BACK`); with ``contact`` and ``contact_knowing`` [S]
+    (:func:`scene_gaps`), the share of scenes whose plan given the prediction met a realized
+    agent where the plan given the realized futures did not (``contact``) and the share where
+    that plan met one itself (``contact_knowing``); ``count`` scenes."""
     distance, lag = np.asarray(distance, float), np.asarray(lag, float)
     if len(distance) == 0:
         return {"count": 0}
-    return {
+    out = {
         "count": len(distance),
         "times": list(TIMES),
         "distance_mean": distance.mean(0).tolist(),
@@ -107,3 +169,8 @@ def divergence_scores(distance: np.ndarray, lag: np.ndarray) -> dict:
         "held_back": (lag > HELD_BACK).mean(0).tolist(),
         "pushed_on": (lag < -HELD_BACK).mean(0).tolist(),
     }
+    if contact is not None and contact_knowing is not None:
+        contact, knowing = np.asarray(contact, bool), np.asarray(contact_knowing, bool)
+        out["contact"] = float(np.mean(contact & ~knowing))
+        out["contact_knowing"] = float(np.mean(knowing))
+    return out

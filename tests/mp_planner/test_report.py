@@ -276,6 +276,7 @@ def test_the_planning_aware_metrics_come_from_the_conflicts_and_the_planners_own
             "lag_mean": [0, 0, 0.7],
             "held_back": [0, 0, 0.4],
             "pushed_on": [0, 0, 0.1],
+            "contact": 0.05,
         }
     }
     methods = {
@@ -291,6 +292,7 @@ def test_the_planning_aware_metrics_come_from_the_conflicts_and_the_planners_own
     assert got["conflict_brier"] == 0.02 and got["conflict_auc"] == 0.97
     assert got["plan_distance_3s"] == 1.5 and got["plan_lag_3s"] == 0.7
     assert got["plan_held_back_3s"] == 0.4 and got["plan_pushed_on_3s"] == 0.1
+    assert got["plan_contact"] == 0.05
     assert got["min_ade_5"] == 1.0 and got["in_2sigma"] is None
     old = study.open_loop_metrics(methods, "cv", "merge")
     assert old["min_ade_5"] == 3.0 and all(old[m] is None for m in study.PLANNING_METRICS)

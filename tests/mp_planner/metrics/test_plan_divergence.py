@@ -9,6 +9,8 @@ import pytest
 from mp_planner.metrics.plan_divergence import (
     TIMES,
     divergence_scores,
+    motion_headings,
+    plan_contact,
     plan_gaps,
     realized_prediction,
     scene_gaps,
@@ -64,18 +66,49 @@ def test_the_scores_summarize_scenes_per_time():
     assert scores["lag_mean"] == [-1.0, -1.0, -1.0]
     assert scores["held_back"] == [0.0, 0.0, 0.5] and scores["pushed_on"] == [0.5, 0.5, 0.5]
     assert divergence_scores(np.zeros((0, 3)), np.zeros((0, 3))) == {"count": 0}
+    contact, knowing = np.array([True, True]), np.array([False, True])
+    scores = divergence_scores(distance, lag, contact, knowing)
+    assert scores["contact"] == 0.5 and scores["contact_knowing"] == 0.5  # the prediction's: 1
+
+
+def test_headings_follow_the_motion_and_hold_while_standing():
+    means = np.array([[[0.0, 0.0], [1.0, 1.0], [1.0, 1.0], [1.0, 2.0]]])
+    np.testing.assert_allclose(
+        motion_headings(means, np.array([3.0])), [[np.pi / 4, np.pi / 4, np.pi / 4, np.pi / 2]]
+    )
+    standing = np.zeros((1, 3, 2))
+    np.testing.assert_allclose(motion_headings(standing, np.array([1.2])), [[1.2, 1.2, 1.2]])
+
+
+def test_a_plan_through_where_a_car_was_makes_contact_and_one_beside_it_does_not():
+    scene = straight_scene(speed=10.0)
+    steps = round(TIMES[-1] / DT)
+    states = np.zeros((steps + 1, 4))
+    states[:, 0] = 10.0 * DT * np.arange(steps + 1)  # 10 m/s along x
+    on_route = realized_prediction(
+        np.array([1]), np.array([[[20.0, 0.0]] * 5]), np.ones((1, 5), bool), DT, steps
+    )
+    assert plan_contact(states, (5.0, 2.0), scene, on_route, steps)  # the ego reaches x = 20 at 2 s
+    beside = realized_prediction(
+        np.array([1]), np.array([[[20.0, 4.0]] * 5]), np.ones((1, 5), bool), DT, steps
+    )
+    assert not plan_contact(states, (5.0, 2.0), scene, beside, steps)  # 4 m aside: no overlap
+    assert not plan_contact(states, (5.0, 2.0), scene, on_route, 5)  # not reached by 1 s
 
 
 def test_a_perfect_predictor_scores_zero_and_a_car_that_was_not_there_holds_the_plan_back():
     planner, scene = MpcPlanner(), straight_scene(speed=10.0)
     ahead = static_agent(35.0)  # a car standing on the route 35 m ahead
     away = static_agent(35.0, y=40.0)  # the same car, 40 m off the route
-    distance, lag = scene_gaps(planner, scene, ahead, ahead)
+    distance, lag, contact, knowing = scene_gaps(planner, scene, ahead, ahead)
     assert distance.tolist() == [0.0] * len(TIMES) and lag.tolist() == [0.0] * len(TIMES)
-    distance, lag = scene_gaps(planner, scene, ahead, away)  # predicted there, was not
+    assert not contact and not knowing
+    distance, lag, contact, _ = scene_gaps(planner, scene, ahead, away)  # predicted, not there
     assert lag[-1] > 1.0 and distance[-1] == pytest.approx(abs(lag[-1]), rel=0.05)
-    _, lag = scene_gaps(planner, scene, away, ahead)  # not predicted, was there
-    assert lag[-1] < -1.0
+    assert not contact
+    close = static_agent(30.0)  # standing 30 m ahead: only a plan that knew it stops short
+    _, lag, contact, knowing = scene_gaps(planner, scene, static_agent(30.0, y=40.0), close)
+    assert lag[-1] < -1.0 and contact and not knowing
 
 
 @pytest.fixture(scope="module")
