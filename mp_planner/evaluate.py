@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +53,47 @@ from mp_planner.types import POSITION, Feature, RoadMap
 PLAN_SCENES = 100
 """Scenes per scenario the planner-centric metric plans in by default (two plans each)."""
 TABLE_KEYS = ("ll", "ade", "fde", "min_ade_5", "min_fde_5", "miss_5", "in_1sigma", "in_2sigma")
+
+
+@dataclass(frozen=True)
+class SplitArrays:
+    """A split's (``dataset.split(name)``) arrays as numpy, M samples and S scenes.
+
+    Attributes:
+        scene, slot: [M] each sample's scene index and agent slot (0: the data ego).
+        future: [M, T, 2] float64 world metres; future_valid: [M, T].
+        agents: [S, A, H + 1, F] the scenes' agent features; track_ids: [S, A];
+        scenario: [S] index into the dataset's scenarios.
+    """
+
+    scene: np.ndarray
+    slot: np.ndarray
+    future: np.ndarray
+    future_valid: np.ndarray
+    agents: np.ndarray
+    track_ids: np.ndarray
+    scenario: np.ndarray
+
+    @classmethod
+    def of(cls, data) -> SplitArrays:
+        return cls(
+            scene=data.samples["scene"].numpy(),
+            slot=data.samples["slot"].numpy(),
+            future=data.samples["future"].numpy().astype(np.float64),
+            future_valid=data.samples["future_valid"].numpy(),
+            agents=data.scenes["agents"].numpy(),
+            track_ids=data.scenes["track_ids"].numpy(),
+            scenario=data.scenes["scenario"].numpy(),
+        )
+
+
+def prediction_rows(prediction, track_ids: np.ndarray, context: str) -> np.ndarray:
+    """[N] the rows of ``prediction`` that hold ``track_ids`` [N]; RuntimeError naming the
+    tracks it has no prediction for (``context``: the predictor and scene)."""
+    row_of = {int(t): r for r, t in enumerate(prediction.track_ids)}
+    if missing := [int(t) for t in track_ids if int(t) not in row_of]:
+        raise RuntimeError(f"{context}: no prediction for tracks {missing}")
+    return np.array([row_of[int(t)] for t in track_ids], dtype=int)
 
 
 def sample_groups(data, max_scenes: int | None = None) -> list[np.ndarray]:
@@ -102,13 +143,10 @@ def evaluate_predictor(
         max_scenes: per scenario, evaluate only the first N scenes with samples (quick runs).
     """
     data = dataset.split(split)
-    scene_of = data.samples["scene"].numpy()
-    slot_of = data.samples["slot"].numpy()
-    futures = data.samples["future"].numpy().astype(np.float64)
-    masks = data.samples["future_valid"].numpy()
-    agents = data.scenes["agents"].numpy()
-    track_ids = data.scenes["track_ids"].numpy()
-    scenario_of = data.scenes["scenario"].numpy()
+    arrays = SplitArrays.of(data)
+    scene_of, slot_of = arrays.scene, arrays.slot
+    futures, masks = arrays.future, arrays.future_valid
+    agents, track_ids, scenario_of = arrays.agents, arrays.track_ids, arrays.scenario
     groups = sample_groups(data, max_scenes)
     dt = float(dataset.meta["dt"])
     mass_step = start_index(dt)  # the start modes' step, where the horizon reaches it
@@ -122,14 +160,7 @@ def evaluate_predictor(
             context=f"{predictor.name} on {split} scene {index}"
         )
         ids = track_ids[index, slot_of[group]]
-        row_of = {int(t): r for r, t in enumerate(pred.track_ids)}
-        missing = [int(t) for t in ids if int(t) not in row_of]
-        if missing:
-            raise RuntimeError(
-                f"{type(predictor).__name__} gave no prediction for tracks {missing} of "
-                f"{split} scene {index}"
-            )
-        rows = np.array([row_of[int(t)] for t in ids])
+        rows = prediction_rows(pred, ids, f"{type(predictor).__name__} on {split} scene {index}")
         future, mask = futures[group], masks[group]
         m = sample_metrics(pred.probs[rows], pred.means[rows], pred.covariances[rows], future, mask)
         now = agents[index, slot_of[group], -1]
@@ -230,12 +261,10 @@ def evaluate_plans(
     import envs
 
     data = dataset.split(split)
-    scene_of = data.samples["scene"].numpy()
-    slot_of = data.samples["slot"].numpy()
-    futures = data.samples["future"].numpy().astype(np.float64)
-    masks = data.samples["future_valid"].numpy()
-    track_ids = data.scenes["track_ids"].numpy()
-    scenario_of = data.scenes["scenario"].numpy()
+    arrays = SplitArrays.of(data)
+    scene_of, slot_of = arrays.scene, arrays.slot
+    futures, masks = arrays.future, arrays.future_valid
+    track_ids, scenario_of = arrays.track_ids, arrays.scenario
     dt = float(dataset.meta["dt"])
     planner = MpcPlanner(config)
     if abs(planner.model.dt - dt) > 1e-9:
@@ -269,10 +298,7 @@ def evaluate_plans(
         others = group[(slot_of[group] != 0) & masks[group].any(1)]
         ids = track_ids[index, slot_of[others]]
         pred = predictor.predict(scene).validate(context=f"{predictor.name} on scene {index}")
-        row_of = {int(t): r for r, t in enumerate(pred.track_ids)}
-        if missing := [int(t) for t in ids if int(t) not in row_of]:
-            raise RuntimeError(f"{predictor.name} gave no prediction for tracks {missing}")
-        rows = np.array([row_of[int(t)] for t in ids], dtype=int)
+        rows = prediction_rows(pred, ids, f"{predictor.name} on {split} scene {index}")
         pred = replace(
             pred,
             track_ids=pred.track_ids[rows],

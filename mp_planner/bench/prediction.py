@@ -164,18 +164,17 @@ def bench_sampling(
     from tqdm import tqdm
 
     from mp_planner.data.storage import load_dataset
-    from mp_planner.evaluate import sample_groups
+    from mp_planner.evaluate import SplitArrays, prediction_rows, sample_groups
     from mp_planner.predictors import make_predictor
 
     dataset = load_dataset(data)
     mp = make_predictor("multipath", checkpoint=multipath, include_ego=True)
     sampler = make_predictor("cvae", checkpoint=cvae, samples=max(counts), include_ego=True)
     part = dataset.split(split)
-    scene_of = part.samples["scene"].numpy()
-    slot_of = part.samples["slot"].numpy()
-    futures = part.samples["future"].numpy().astype(np.float64)
-    masks = part.samples["future_valid"].numpy()
-    track_ids = part.scenes["track_ids"].numpy()
+    arrays = SplitArrays.of(part)
+    scene_of, slot_of = arrays.scene, arrays.slot
+    futures, masks = arrays.future, arrays.future_valid
+    track_ids = arrays.track_ids
     kept = sample_groups(part, max_scenes)
     mp_curve, cvae_curve, weights = [], [], []
     for group in tqdm(kept, desc="multipath vs cvae samples", disable=not progress):
@@ -185,8 +184,7 @@ def bench_sampling(
         future, mask = futures[group], masks[group]
         for predictor, curve, c in ((mp, mp_curve, None), (sampler, cvae_curve, counts)):
             pred = predictor.predict(scene)
-            row_of = {int(t): r for r, t in enumerate(pred.track_ids)}
-            means = pred.means[[row_of[int(t)] for t in ids]]
+            means = pred.means[prediction_rows(pred, ids, f"{predictor.name} on scene {index}")]
             k = means.shape[1]
             curve.append(_min_ade_curve(means, future, mask, c or (k,)))
         weights.append(len(group))
