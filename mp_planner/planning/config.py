@@ -105,7 +105,6 @@ class MpcConfig:
     lane_conflicts: bool = True
     decide: bool = True
     search_steps: int = 30
-    contingent: bool = False
 
     def __post_init__(self) -> None:
         """Every setting checked for type, range and consistency with the others.

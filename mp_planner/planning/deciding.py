@@ -81,7 +81,6 @@ def decide(
         yield_arc_length=None if line is None else float(line) - ego_half[0] - s0,
         speed_limit=(knots, curve),
         margins=margins,
-        resolves=resolve_columns(occupancy, prediction) if cfg.contingent else None,
     )
     stage_ms = (1e3 * (occupied - start), 1e3 * (time.perf_counter() - occupied))
     speeds = np.interp(
@@ -89,29 +88,6 @@ def decide(
     )  # a search shorter than the horizon holds its last speed
     speeds[0] = float(x0[3])
     return speeds, occupancy, decision, margins, stage_ms
-
-
-SEPARATION = 2.0
-"""[m] a mode is told from its agent's likeliest once their means are this far apart
-(experiment)."""
-
-
-def resolve_columns(occupancy: Occupancy, prediction: Prediction) -> np.ndarray:
-    """[M] for each region the first column at which its mode's mean is :data:`SEPARATION`
-    from its agent's likeliest mode's, if that comes before the region first occupies the
-    route; −1 for the likeliest mode itself, or one that cannot be told in time (experiment)."""
-    agent, mode = occupancy.agent, occupancy.mode
-    likeliest = np.argmax(prediction.probs[agent], axis=1)
-    steps = min(occupancy.steps, prediction.horizon)
-    gap = np.linalg.norm(
-        prediction.means[agent, mode, :steps] - prediction.means[agent, likeliest, :steps], axis=-1
-    )
-    apart = gap > SEPARATION
-    first_apart = np.where(apart.any(1), np.argmax(apart, axis=1), -1)
-    occupied = np.isfinite(occupancy.s_in)
-    first_on = np.where(occupied.any(1), np.argmax(occupied, axis=1), occupancy.steps)
-    ok = (mode != likeliest) & (first_apart >= 0) & (first_apart < first_on)
-    return np.where(ok, first_apart, -1)
 
 
 def decision_margins(

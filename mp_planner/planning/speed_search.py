@@ -198,7 +198,6 @@ def search(
     yield_arc_length: float | None = None,
     speed_limit: ReferenceSpeed | None = None,
     margins: np.ndarray | float = 0.0,
-    resolves: np.ndarray | None = None,
 ) -> SpeedDecision:
     """The cheapest profile over the occupancy's T steps, and its side of every region.
 
@@ -215,10 +214,6 @@ def search(
             planner's is the curve's speed: a profile faster than it is one the QP's lane
             bound cannot follow.
         margins: [M] (or one) metres beyond each region's ends on top of ``config.margin``.
-        resolves: [M] the column from which a region's mode can be told from its agent's
-            likeliest (−1: never, or it is the likeliest): a hard region with one is
-            contingent — the profile may enter it if, braking from the step after, it stays
-            behind the region and clear of every hard one (experiment).
     """
     cfg = config or SearchConfig()
     dt = float(occupancy.dt)
@@ -248,14 +243,9 @@ def search(
     s_stop, s_go = _reach(v0, float(a0), cfg, dt, lo.shape[1])
     unavoidable = crossing & np.any((lo <= s_stop) & (hi >= s_go), axis=1)
     hard &= ~unavoidable
-    contingent = np.zeros(len(prob), dtype=bool)
-    if resolves is not None:
-        contingent = hard & (np.asarray(resolves) >= 0)
-        hard &= ~contingent
     vref = _reference(reference_speed)
     vmax = None if speed_limit is None else _reference(speed_limit)
-    rounds = cfg.rounds + (3 if contingent.any() else 0)
-    for done in range(1, rounds + 1):
+    for done in range(1, cfg.rounds + 1):
         weight = np.where(unavoidable, 0.0, np.where(hard, HARD, cfg.risk * prob))
         binding = zoned & hard & ~unavoidable  # a soft mode's zone: risk accepted
         zones = (z_in[binding], z_out[binding])
@@ -264,36 +254,18 @@ def search(
         if cost >= RULE / 2 and brake[2] < cost:  # nothing clean found: braking at once?
             s, v, cost = brake
         passed, yielded, entered = _sides(s, lo, hi, occupied, seen, unavoidable)
-        touched = contingent & ~hard & ~passed & ~yielded & seen
-        failed = touched & ~_branches_clear(
-            s,
-            v,
-            np.asarray(resolves) if resolves is not None else None,
-            touched,
-            lo,
-            hi,
-            occupied,
-            hard,
-            float(a0),
-            cfg,
-            dt,
-        )
-        covered = touched & ~failed  # entered, but a stop is left should it happen
-        risk = _agent_risk(prob, entered & ~covered, agent, agents)
+        risk = _agent_risk(prob, entered, agent, agents)
         # over the budget by its soft modes (a hard one entered is a contact, not a risk a
         # harder search can lower)
-        soft_risk = _agent_risk(prob, entered & ~hard & ~covered, agent, agents)
+        soft_risk = _agent_risk(prob, entered & ~hard, agent, agents)
         over = np.isin(agent, agents[soft_risk > cfg.budget + 1e-12])
-        if failed.any() and done < rounds:
-            hard = hard | failed
-            continue
-        if not over.any() or done == rounds:
+        if not over.any() or done == cfg.rounds:
             break
         hard = hard | (over & entered)
-        if done == rounds - 1:  # the last round: the agent's soft modes within the budget
+        if done == cfg.rounds - 1:  # the last round: the agent's soft modes within the budget
             fits = _within_budget(prob, agent, ~hard & ~unavoidable, cfg.budget)
             hard = hard | (over & ~unavoidable & ~fits)
-    feasible = bool(cost < RULE / 2) and not over.any() and not failed.any()
+    feasible = bool(cost < RULE / 2) and not over.any()
     held = False
     if not feasible and yield_arc_length is not None:
         binding = zoned & hard & ~unavoidable
@@ -321,34 +293,6 @@ def search(
     stop = float(stops.min()) if stops.size else None
     fields = (passed, yielded, entered, hard, agents, risk, float(cost), feasible, stop, done)
     return SpeedDecision(s, v, np.diff(v) / dt, *fields, held, unavoidable)
-
-
-def _branches_clear(s, v, resolves, touched, lo, hi, occupied, hard, a0, cfg, dt):
-    """[M] for each ``touched`` contingent region: the profile (s, v [T+1]) stays behind it up
-    to the step after its ``resolves`` column, and the quickest stop from there stays behind
-    it and outside every ``hard`` region (experiment)."""
-    ok = np.ones(len(touched), dtype=bool)
-    acc = tuple(float(a) for a in cfg.accelerations)
-    steps = lo.shape[1]
-    for m in np.flatnonzero(touched):
-        k = int(resolves[m]) + 1  # the s index at which the ego knows
-        if k >= steps:
-            ok[m] = False
-            continue
-        a_k = float(v[k] - v[k - 1]) / dt if k > 0 else a0
-        ramp = acceleration_ramps(acc, start_acceleration(float(v[k]), a_k, acc),
-                                  cfg.max_jerk * dt + 1e-9, steps - k)[0]  # fmt: skip
-        vb = np.maximum(v[k] + np.cumsum(ramp) * dt, 0.0)
-        sb = s[k] + np.cumsum((np.concatenate([[v[k]], vb[:-1]]) + vb) * 0.5 * dt)
-        path = np.concatenate([s[1 : k + 1], sb])  # s at columns 0 … T − 1
-        occ = occupied[:, m]
-        if np.any(occ & (path >= lo[m])):
-            ok[m] = False
-            continue
-        later = np.arange(steps) >= k
-        on_hard = occupied[:, hard] & (path[:, None] >= lo[hard].T) & (path[:, None] <= hi[hard].T)
-        ok[m] = not np.any(on_hard & later[:, None])
-    return ok
 
 
 def _leaders(lo, occupied, seen, crossing):
