@@ -41,13 +41,12 @@ STANDING_STEP = 0.05
 """[m] a realized step shorter than this keeps the agent's heading (no direction to read)."""
 
 
-def motion_headings(means: np.ndarray, heading: np.ndarray) -> np.ndarray:
-    """[M, T] the heading of each step of ``means`` [M, T, 2] along its motion from the step
-    before (the present position, ``means``' step −1, is taken as the first step's start: the
-    first step's own direction); a step shorter than :data:`STANDING_STEP` keeps the heading
-    before it, starting from ``heading`` [M] (the present one)."""
-    step = np.diff(means, axis=1, prepend=means[:, :1])
-    step[:, 0] = means[:, min(1, means.shape[1] - 1)] - means[:, 0]
+def motion_headings(means: np.ndarray, origin: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """[M, T] the heading of each step of ``means`` [M, T, 2] along its motion from the
+    position before (``origin`` [M, 2], where the agents are now, before the first); a step
+    shorter than :data:`STANDING_STEP` keeps the heading before it, starting from ``heading``
+    [M] (the present one)."""
+    step = np.diff(means, axis=1, prepend=np.asarray(origin, dtype=float)[:, None])
     out = np.empty(means.shape[:2])
     last = np.asarray(heading, dtype=float).copy()
     for t in range(means.shape[1]):
@@ -60,10 +59,11 @@ def motion_headings(means: np.ndarray, heading: np.ndarray) -> np.ndarray:
 def plan_contact(states: np.ndarray, ego_size, scene, realized: Prediction, steps: int) -> bool:
     """Whether the ego's box along ``states`` [N + 1, 4] (steps 1 … ``steps``; ``ego_size``
     (length, width) m) overlaps a box of ``realized``'s agents (one mode each: their
-    positions; sizes and present headings from ``scene``) at the same step."""
+    positions; sizes, present positions and headings from ``scene``) at the same step."""
     xy = realized.means[:, 0, :steps]  # [M, S, 2]
-    _, half, heading = agent_boxes(scene, realized.track_ids)
-    agent_heading = motion_headings(xy, heading)
+    rows, half, heading = agent_boxes(scene, realized.track_ids)
+    origin = np.where((rows >= 0)[:, None], scene.current_xy[np.maximum(rows, 0)], xy[:, 0])
+    agent_heading = motion_headings(xy, origin, heading)
     ego = states[1 : steps + 1]
     hit = boxes_overlap(
         ego[None, :, :2],

@@ -72,12 +72,15 @@ def test_the_scores_summarize_scenes_per_time():
 
 
 def test_headings_follow_the_motion_and_hold_while_standing():
-    means = np.array([[[0.0, 0.0], [1.0, 1.0], [1.0, 1.0], [1.0, 2.0]]])
+    means = np.array([[[1.0, 1.0], [1.0, 1.0], [1.0, 2.0]]])  # from (0, 0): diagonal, hold, up
     np.testing.assert_allclose(
-        motion_headings(means, np.array([3.0])), [[np.pi / 4, np.pi / 4, np.pi / 4, np.pi / 2]]
+        motion_headings(means, np.zeros((1, 2)), np.array([3.0])),
+        [[np.pi / 4, np.pi / 4, np.pi / 2]],
     )
     standing = np.zeros((1, 3, 2))
-    np.testing.assert_allclose(motion_headings(standing, np.array([1.2])), [[1.2, 1.2, 1.2]])
+    np.testing.assert_allclose(
+        motion_headings(standing, np.zeros((1, 2)), np.array([1.2])), [[1.2, 1.2, 1.2]]
+    )
 
 
 def test_a_plan_through_where_a_car_was_makes_contact_and_one_beside_it_does_not():
