@@ -554,7 +554,8 @@ def plot_start_reliability(results: dict[str, dict], path: Path) -> Path:
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
+    if axes[0].get_legend_handles_labels()[0]:  # no method had 20 standing agents in a bin
+        axes[0].legend(fontsize=7)
     fig.tight_layout()
     return save_figure(fig, path)
 
