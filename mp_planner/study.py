@@ -17,6 +17,7 @@ from __future__ import annotations
 import warnings
 from collections import defaultdict
 from collections.abc import Iterable
+from pathlib import PurePath
 
 import numpy as np
 
@@ -44,15 +45,21 @@ CLOSED_LOOP_OUTCOMES = ("collision_rate", "success_rate", "progress_m", "chance_
 
 def predictor_of(policy: str) -> str | None:
     """The ``eval_all.json`` method whose predictions policy ``policy`` plans around: ``cv``
-    for ``mpc-cv``, the model kind for ``mpc-<kind>[@CKPT]``, ``multipath-map`` for the MAP
-    ablation; None for policies without a predictor (``idm``, ``mpc-none``, the oracle).
-    Planner options (``+KEY=VALUE``, :func:`policies.base.parse_policy_spec`) do not change
-    the predictor."""
-    name = policy.partition("@")[0].partition("+")[0]
+    for ``mpc-cv``, the model kind for ``mpc-<kind>`` (its shipped network), and for
+    ``mpc-<kind>@CKPT`` the name ``evaluate`` gives that file, ``<kind> (<file stem>)`` (the
+    kind alone where the stem is the kind's: ``multipath (multipath_v1)`` for
+    ``mpc-multipath@…/multipath_v1.pt``); ``multipath-map`` for the MAP ablation; None for
+    policies without a predictor (``idm``, ``mpc-none``, the oracle). Planner options
+    (``+KEY=VALUE``, :func:`policies.base.parse_policy_spec`) do not change the predictor."""
+    head, _, checkpoint = policy.partition("@")
+    name = head.partition("+")[0]
     if not name.startswith("mpc-") or name in ("mpc-none", "mpc-oracle"):
         return None
     kind = name.removeprefix("mpc-")
-    return None if kind.endswith("-single") or kind.startswith("oracle") else kind
+    if kind.endswith("-single") or kind.startswith("oracle"):
+        return None
+    stem = PurePath(checkpoint).stem if checkpoint else kind
+    return kind if stem == kind else f"{kind} ({stem})"
 
 
 def open_loop_metrics(methods: dict, predictor: str, scenario: str) -> dict[str, float | None]:

@@ -260,9 +260,12 @@ def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp
     assert "| `cv` | 67 / 33 · 1.00 | 67 / 33 · 2.00 |" in text
     assert report.main(["--root", str(tmp_path), "--check"]) == 0
     assert study.predictor_of("mpc-multipath-map") == "multipath-map"
-    assert study.predictor_of("mpc-regression@runs/r.pt") == "regression"
+    # a checkpoint's rows join evaluate's name for that file, not the shipped network's
+    assert study.predictor_of("mpc-regression@runs/r.pt") == "regression (r)"
     assert study.predictor_of("mpc-cv+compact_rows=false") == "cv"
-    assert study.predictor_of("mpc-multipath+horizon=20@m.pt") == "multipath"
+    assert study.predictor_of("mpc-multipath+horizon=20@m.pt") == "multipath (m)"
+    assert study.predictor_of("mpc-multipath@ckpt/multipath_v1.pt") == "multipath (multipath_v1)"
+    assert study.predictor_of("mpc-multipath@mp_planner/checkpoints/multipath.pt") == "multipath"
     assert study.predictor_of("mpc-oracle") is None and study.predictor_of("idm") is None
 
 
