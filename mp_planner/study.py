@@ -134,11 +134,14 @@ def summarize_store(records: Iterable[dict]) -> list[dict]:
 
 def join(groups: list[dict], methods: dict) -> list[dict]:
     """Rows (policy, predictor, scenario, episodes, the closed-loop outcomes, the open-loop
-    metrics) for every group whose policy has a predictor."""
+    metrics) for every group whose policy has a predictor and drives the default planner: a
+    policy with planner options (``mpc-multipath+decide=false``, the tree) is another
+    planner's row, kept in the groups and left out of the join, which ranks predictors on
+    one planner."""
     rows = []
     for g in groups:
         predictor = predictor_of(g["policy"])
-        if predictor is None:
+        if predictor is None or "+" in g["policy"].partition("@")[0]:
             continue
         s = g["summary"]
         row = {

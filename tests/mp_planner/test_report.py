@@ -304,6 +304,18 @@ def test_the_planning_aware_metrics_come_from_the_conflicts_and_the_planners_own
     assert set(study.open_loop_metrics(methods, "cvae", "merge").values()) == {None}
 
 
+def test_the_join_ranks_predictors_on_the_default_planner_only():
+    from mp_planner import study
+
+    summary = {o: 0.1 for o in study.CLOSED_LOOP_OUTCOMES}
+    groups = [
+        {"policy": p, "scenario": "merge", "episodes": 3, "summary": summary}
+        for p in ("mpc-multipath", "mpc-multipath+decide=false", "mpc-none", "idm")
+    ]
+    rows = study.join(groups, {"multipath": {"per_scenario": {"merge": {"ade": 1.0}}}})
+    assert [r["policy"] for r in rows] == ["mpc-multipath"]
+
+
 def test_spearman_is_scipys_and_a_store_with_one_episode_twice_is_refused(tmp_path):
     import numpy as np
     from scipy.stats import spearmanr
