@@ -9,7 +9,6 @@ import numpy as np
 from highway_env.road.lane import StraightLane
 from highway_env.road.road import RoadNetwork
 
-from mp_planner.geometry import distinct_vertex_mask
 from mp_planner.types import Dynamics, Lane, LaneKey, RoadMap, Route
 
 CURVED_SPACING = 1.0  # [m] polyline spacing on curved lanes
@@ -103,21 +102,4 @@ def build_route(
         for a, b in itertools.pairwise(path):
             n_lanes = len(network.graph[a][b])
             keys.append((a, b, min(keys[-1][2], n_lanes - 1)))
-    points, speeds = [], []
-    yield_s, covered = None, 0.0
-    for key in keys:
-        lane = road_map.lane(key)
-        points.append(lane.centerline)
-        speeds.append(np.full(len(lane.centerline), min(lane.speed_limit, target_speed)))
-        covered += lane.length
-        if key[1] == yield_node and yield_s is None:
-            yield_s = covered
-    pts = np.concatenate(points)
-    spd = np.concatenate(speeds)
-    keep = distinct_vertex_mask(pts)
-    return Route(
-        lane_keys=tuple(keys),
-        points=pts[keep],
-        reference_speed=spd[keep],
-        yield_arc_length=yield_s,
-    )
+    return Route.along([road_map.lane(key) for key in keys], target_speed, yield_node)

@@ -24,6 +24,7 @@ import numpy as np
 
 from mp_planner.geometry import (
     arc_length,
+    distinct_vertex_mask,
     interpolate_polyline,
     polylines_cross,
     project_to_polyline,
@@ -331,6 +332,28 @@ class Route(ArrayRecord):
     points: np.ndarray
     reference_speed: np.ndarray
     yield_arc_length: float | None = None
+
+    @classmethod
+    def along(cls, lanes: list[Lane], target_speed: float, yield_node: str | None = None) -> Route:
+        """The route through ``lanes`` in order: their centerlines, each lane's speed limit
+        capped by ``target_speed`` (m/s), the yield line at the end of the first lane into
+        node ``yield_node`` (None: no line)."""
+        points = np.concatenate([lane.centerline for lane in lanes])
+        speeds = np.concatenate(
+            [np.full(len(lane.centerline), min(lane.speed_limit, target_speed)) for lane in lanes]
+        )
+        ends = np.cumsum([lane.length for lane in lanes])
+        yield_s = next(
+            (float(e) for lane, e in zip(lanes, ends, strict=True) if lane.key[1] == yield_node),
+            None,
+        )
+        keep = distinct_vertex_mask(points)
+        return cls(
+            lane_keys=tuple(lane.key for lane in lanes),
+            points=points[keep],
+            reference_speed=speeds[keep],
+            yield_arc_length=yield_s,
+        )
 
     @cached_property
     def arc_length(self) -> np.ndarray:

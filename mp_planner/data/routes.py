@@ -99,11 +99,11 @@ def route_along(
     lanes, points = [lane], np.asarray(lane.centerline, dtype=float)
     hops = _hops(road_map, destination)
     s0 = float(project_to_polyline(points, np.asarray(xy, dtype=float))[0])
-    while arc_length(points)[-1] - s0 < min_length:
+    while (length := float(arc_length(points)[-1])) - s0 < min_length:
         beyond = path
         if len(path):  # the part of the path past the lanes chosen so far
             s, _, _ = project_to_polyline(points, path)
-            beyond = path[s >= arc_length(points)[-1] - 1e-6]
+            beyond = path[s >= length - 1e-6]
         nxt = _successor(road_map, lane, beyond, hops)
         if nxt is None or nxt.key in {ln.key for ln in lanes}:
             break
@@ -111,18 +111,4 @@ def route_along(
         lanes.append(lane)
         points = np.concatenate([points, lane.centerline])
         points = points[distinct_vertex_mask(points)]
-    speeds = np.concatenate(
-        [np.full(len(ln.centerline), min(ln.speed_limit, target_speed)) for ln in lanes]
-    )
-    all_points = np.concatenate([ln.centerline for ln in lanes])
-    keep = distinct_vertex_mask(all_points)
-    ends = np.cumsum([ln.length for ln in lanes])
-    yield_s = next(
-        (float(e) for ln, e in zip(lanes, ends, strict=True) if ln.key[1] == yield_node), None
-    )
-    return Route(
-        lane_keys=tuple(ln.key for ln in lanes),
-        points=all_points[keep],
-        reference_speed=speeds[keep],
-        yield_arc_length=yield_s,
-    )
+    return Route.along(lanes, target_speed, yield_node)
