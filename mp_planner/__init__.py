@@ -22,6 +22,7 @@ SIMULATOR_ENTRY_POINTS: tuple[str, ...] = (
     "mp_planner.online",  # training inside collectors
     "mp_planner.bench",  # every speed claim, the simulator's included
     "mp_planner.evaluate",  # the plan divergence rebuilds routes with the scenarios' settings
+    "mp_planner.rl",  # the learned planner trains inside collectors
 )
 """Modules (and packages, with everything below them) that may import the simulator."""
 

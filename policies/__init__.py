@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from policies import idm, mpc, reference  # noqa: F401  (registers the policies)
+from policies import idm, mpc, reference, rl  # noqa: F401  (registers the policies)
 from policies.base import (
     POLICIES,
     Observation,

@@ -1,0 +1,97 @@
+"""The learned planner's networks and checkpoint file.
+
+Actor: an MLP from the observation vector to the (loc, scale) of a tanh-squashed Gaussian over
+the action in [-1, 1] (TorchRL's ``ProbabilisticActor`` with ``TanhNormal``); its deterministic
+action — what the ``rl-ppo`` policy drives with — is the squashed mean. Critic: an MLP to the
+state value (``ValueOperator``). Both are :data:`HIDDEN` wide, tanh activations.
+
+The checkpoint (``torch.save``, read back with ``weights_only=True``) holds both networks, the
+optimizer, what shaped them (scenario, action kind, reward weights, sizes), the training state
+a resume needs (frames, episodes used of each worker's seed schedule, RNG) and the log rows.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+
+from mp_planner.rl.env import action_size
+from mp_planner.rl.features import FEATURES
+
+HIDDEN = (128, 128)
+"""Hidden layer widths of the actor and the critic."""
+FORMAT = "mp_planner-rl-ppo"
+VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A file that is not a readable learned-planner checkpoint, naming the file and why."""
+
+
+def make_actor(action: str, hidden: tuple[int, ...] = HIDDEN) -> ProbabilisticActor:
+    """The policy network for an action of kind ``action`` (:data:`~mp_planner.rl.env.ACTIONS`)."""
+    n = action_size(action)
+    body = nn.Sequential(
+        MLP(
+            in_features=FEATURES,
+            out_features=2 * n,
+            num_cells=list(hidden),
+            activation_class=nn.Tanh,
+        ),
+        NormalParamExtractor(),
+    )
+    module = TensorDictModule(body, in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": -1.0, "high": 1.0},
+        return_log_prob=True,
+    )
+
+
+def make_critic(hidden: tuple[int, ...] = HIDDEN) -> ValueOperator:
+    """The state-value network."""
+    mlp = MLP(
+        in_features=FEATURES, out_features=1, num_cells=list(hidden), activation_class=nn.Tanh
+    )
+    return ValueOperator(mlp, in_keys=["observation"])
+
+
+def save_checkpoint(path: str | Path, state: dict) -> Path:
+    """Writes ``state`` (plus the format tag) to ``path`` atomically: a reader sees the old
+    file or the new one, never half of one."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save({"format": FORMAT, "version": VERSION, **state}, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """The checkpoint at ``path``, read with ``weights_only=True`` (no pickled code runs).
+
+    Raises:
+        FileNotFoundError: no file there.
+        CheckpointError: unreadable, or not a learned-planner checkpoint of this version.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no learned-planner checkpoint at {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises several types for corrupt or foreign files
+        raise CheckpointError(f"{path} is not a readable checkpoint: {err}") from err
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a learned-planner (PPO) checkpoint")
+    if state.get("version") != VERSION:
+        raise CheckpointError(
+            f"{path} is a version {state.get('version')} checkpoint; this code reads {VERSION}"
+        )
+    return state

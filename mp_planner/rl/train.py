@@ -1,0 +1,315 @@
+"""PPO for the learned planner, from TorchRL's own parts.
+
+One iteration: a ``Collector`` (one worker) or ``MultiSyncCollector`` (W workers, one process
+and one torch thread each) gathers ``frames_per_batch`` steps of :class:`~mp_planner.rl.env.RlEnv`
+over ``envs.make_torchrl`` with the current actor; ``GAE`` computes advantages and value
+targets; the batch goes into a ``ReplayBuffer`` (``LazyTensorStorage``,
+``SamplerWithoutReplacement``) and ``ClipPPOLoss`` is minimized over ``epochs`` passes of
+``minibatch`` samples by Adam; the collector then takes the new weights.
+
+Episodes are seeded: worker w runs seeds ``seed + w + W·k`` for k = 0, 1, …, so a run (and a
+resumed one) never meets the table's seeds 10000–10099 when ``seed`` is above them. After every
+iteration the checkpoint is rewritten (:mod:`mp_planner.rl.agent`) and a row is appended to
+the CSV log; ``resume=True`` continues from the checkpoint's iteration with its weights,
+optimizer, seed schedule and RNG.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import math
+import time
+from collections import deque
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from mp_planner.rl.agent import load_checkpoint, make_actor, make_critic, save_checkpoint
+from mp_planner.rl.env import ACTIONS, RewardConfig
+
+SCHEDULE = 100_000
+"""Seeds in each worker's schedule: at 20 or more steps an episode, 2 M frames a worker."""
+LOSS_TERMS = ("loss_objective", "loss_critic", "entropy")
+"""ClipPPOLoss's outputs the log keeps (their means over an iteration's gradient steps)."""
+LOG_COLUMNS = (
+    "iteration",
+    "frames",
+    "episodes",
+    "return_mean",
+    "success_rate",
+    "collision_rate",
+    "loss_objective",
+    "loss_critic",
+    "entropy",
+    "wall_s",
+)
+"""The CSV log's columns: per iteration, the episodes that ended in it (their mean return,
+success and collision shares; empty where none ended), the losses' means over its updates,
+and the wall time since training started (resumes included)."""
+
+
+@dataclass(frozen=True)
+class PpoConfig:
+    """PPO settings (defaults: the usual ones for continuous control with small MLPs).
+
+    Attributes:
+        frames: environment steps to train for in all (a resume continues to it).
+        frames_per_batch: steps a collection gathers, all workers together.
+        epochs: passes over each batch.
+        minibatch: samples per gradient step.
+        lr: Adam's learning rate.
+        gamma, lmbda: the discount and GAE's λ.
+        clip: PPO's ratio clip ε.
+        entropy: the entropy bonus's weight.
+        max_grad_norm: gradients are clipped to this norm.
+    """
+
+    frames: int = 200_000
+    frames_per_batch: int = 2048
+    epochs: int = 8
+    minibatch: int = 256
+    lr: float = 3e-4
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    clip: float = 0.2
+    entropy: float = 1e-3
+    max_grad_norm: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("frames", "frames_per_batch", "epochs", "minibatch"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.minibatch > self.frames_per_batch:
+            raise ValueError(
+                f"minibatch {self.minibatch} must be <= frames_per_batch {self.frames_per_batch}"
+            )
+        for name, low, high in (("lr", 0, 1), ("gamma", 0, 1), ("lmbda", 0, 1), ("clip", 0, 1)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and low < value <= high):
+                raise ValueError(f"{name} must be in ({low}, {high}], got {value!r}")
+        for name in ("entropy", "max_grad_norm"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+
+
+def worker_seeds(seed: int, worker: int, workers: int, start: int) -> list[int]:
+    """Worker ``worker``'s episode seeds from its ``start``-th episode on."""
+    return [seed + worker + workers * k for k in range(start, start + SCHEDULE)]
+
+
+def make_env(scenario: str, seeds: list[int], action: str, reward: dict):
+    """One collector worker's TorchRL env (run in the worker: one torch thread)."""
+    from torchrl.envs.libs.gym import default_info_dict_reader
+
+    import envs
+    from mp_planner.rl.env import RlEnv
+
+    torch.set_num_threads(1)
+    env = envs.make_torchrl(
+        scenario,
+        episode_seeds=seeds,
+        wrapper=functools.partial(RlEnv, action=action, reward=RewardConfig(**reward)),
+    )
+    env.base_env.set_info_dict_reader(default_info_dict_reader(["success", "crashed"]))
+    return env
+
+
+def episode_ends(
+    reward: np.ndarray, done: np.ndarray, carry: np.ndarray
+) -> tuple[list[tuple[int, int, float]], np.ndarray]:
+    """The episodes that end in a batch: ``reward``, ``done`` [W, T] per worker and step,
+    ``carry`` [W] each worker's return so far of the episode under way when the batch began.
+    Returns ((worker, step, return) for each ending, the new carry [W])."""
+    ends, carry = [], carry.astype(np.float64).copy()
+    for w in range(reward.shape[0]):
+        for t in range(reward.shape[1]):
+            carry[w] += reward[w, t]
+            if done[w, t]:
+                ends.append((w, t, float(carry[w])))
+                carry[w] = 0.0
+    return ends, carry
+
+
+def train(
+    scenario: str,
+    out: str | Path,
+    config: PpoConfig | None = None,
+    workers: int = 1,
+    seed: int = 100_000,
+    action: str = "acceleration",
+    reward: RewardConfig | None = None,
+    resume: bool = False,
+    log: str | Path | None = None,
+    progress: bool = True,
+) -> dict:
+    """Trains PPO on ``scenario`` into ``out`` (module docstring); returns the checkpoint state.
+
+    Raises:
+        ValueError: bad settings, or a resume whose checkpoint was trained with others
+            (scenario, action, reward, workers, seed).
+        FileExistsError: ``out`` exists and ``resume`` is False.
+    """
+    from torchrl.collectors import Collector, MultiSyncCollector
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+
+    config = config or PpoConfig()
+    reward = reward or RewardConfig()
+    if action not in ACTIONS:
+        raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ACTIONS)}")
+    if int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    if config.frames_per_batch % workers:
+        raise ValueError(
+            f"frames_per_batch {config.frames_per_batch} must divide among {workers} workers"
+        )
+    out = Path(out)
+    log = Path(log) if log is not None else out.with_suffix(".csv")
+    torch.manual_seed(seed)
+    actor, critic = make_actor(action), make_critic()
+    optimizer = torch.optim.Adam([*actor.parameters(), *critic.parameters()], lr=config.lr)
+    settings = {
+        "scenario": scenario,
+        "action": action,
+        "reward": asdict(reward),
+        "workers": workers,
+        "seed": seed,
+    }
+    if resume:
+        state = load_checkpoint(out)
+        for key, value in settings.items():
+            if state[key] != value:
+                raise ValueError(
+                    f"--resume {out}: it was trained with {key} {state[key]!r}, this run has "
+                    f"{value!r}"
+                )
+        actor.load_state_dict(state["actor"])
+        critic.load_state_dict(state["critic"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["rng"])
+    elif out.exists():
+        raise FileExistsError(f"{out} exists: pass --resume to continue it, or another --out")
+    else:
+        state = {
+            **settings,
+            "ppo": asdict(config),
+            "iteration": 0,
+            "frames": 0,
+            "episodes": [0] * workers,
+            "train_seconds": 0.0,
+            "log": [],
+        }
+    state["ppo"] = asdict(config)  # a resume may extend the budget (frames)
+    remaining = config.frames - state["frames"]
+    if remaining <= 0:
+        return state
+    makers = [
+        functools.partial(
+            make_env,
+            scenario,
+            worker_seeds(seed, w, workers, state["episodes"][w]),
+            action,
+            asdict(reward),
+        )
+        for w in range(workers)
+    ]
+    batches = math.ceil(remaining / config.frames_per_batch) * config.frames_per_batch
+    kwargs = {"frames_per_batch": config.frames_per_batch, "total_frames": batches}
+    collector = (
+        Collector(makers[0], actor, **kwargs)
+        if workers == 1
+        else MultiSyncCollector(makers, actor, **kwargs)
+    )
+    collector.set_seed(seed + state["frames"])
+    advantage = GAE(gamma=config.gamma, lmbda=config.lmbda, value_network=critic, average_gae=True)
+    loss_module = ClipPPOLoss(
+        actor, critic, clip_epsilon=config.clip, entropy_coeff=config.entropy, critic_coeff=1.0
+    )
+    buffer = ReplayBuffer(
+        storage=LazyTensorStorage(config.frames_per_batch),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=config.minibatch,
+    )
+    carry = np.zeros(workers)
+    recent: deque = deque(maxlen=50)  # (return, success, crashed) of the latest episodes
+    bar = tqdm(
+        total=config.frames, initial=state["frames"], desc=f"ppo {scenario}", disable=not progress
+    )
+    started = time.perf_counter() - state["train_seconds"]
+    try:
+        for batch in collector:
+            batch = batch.reshape(workers, -1)
+            done = batch["next", "done"][..., 0].numpy()
+            ends, carry = episode_ends(batch["next", "reward"][..., 0].numpy(), done, carry)
+            success = batch["next", "success"].numpy()
+            crashed = batch["next", "crashed"].numpy()
+            for w, t, value in ends:
+                state["episodes"][w] += 1
+                recent.append((value, bool(success[w, t]), bool(crashed[w, t])))
+            with torch.no_grad():
+                advantage(batch)
+            buffer.empty()
+            buffer.extend(batch.reshape(-1))
+            losses = []
+            for _ in range(config.epochs):
+                for _ in range(config.frames_per_batch // config.minibatch):
+                    sample = buffer.sample()
+                    terms = loss_module(sample)
+                    total = terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]
+                    optimizer.zero_grad()
+                    total.backward()
+                    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), config.max_grad_norm)
+                    optimizer.step()
+                    losses.append([float(terms[k].detach()) for k in LOSS_TERMS])
+            collector.update_policy_weights_()
+            state["iteration"] += 1
+            state["frames"] += batch.numel()
+            state["train_seconds"] = time.perf_counter() - started
+            mean = dict(zip(LOSS_TERMS, np.mean(losses, axis=0).tolist(), strict=True))
+            outcomes = np.array([[v, success[w, t], crashed[w, t]] for w, t, v in ends], float)
+            means = outcomes.mean(0).tolist() if ends else ["", "", ""]
+            row = {  # plain floats: the checkpoint is read back with weights_only
+                "iteration": state["iteration"],
+                "frames": state["frames"],
+                "episodes": len(ends),
+                **dict(zip(("return_mean", "success_rate", "collision_rate"), means, strict=True)),
+                **mean,
+                "wall_s": state["train_seconds"],
+            }
+            state["log"].append(row)
+            state["rng"] = torch.get_rng_state()
+            state["actor"], state["critic"] = actor.state_dict(), critic.state_dict()
+            state["optimizer"] = optimizer.state_dict()
+            save_checkpoint(out, state)
+            _append_log(log, row)
+            bar.update(batch.numel())
+            if recent:
+                bar.set_postfix(
+                    ret=f"{np.mean([r[0] for r in recent]):.1f}",
+                    success=f"{np.mean([r[1] for r in recent]):.0%}",
+                    crash=f"{np.mean([r[2] for r in recent]):.0%}",
+                )
+            if state["frames"] >= config.frames:
+                break
+    finally:
+        bar.close()
+        collector.shutdown()
+    return state
+
+
+def _append_log(path: Path, row: dict) -> None:
+    new = not path.exists()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=LOG_COLUMNS)
+        if new:
+            writer.writeheader()
+        writer.writerow({k: row[k] for k in LOG_COLUMNS})

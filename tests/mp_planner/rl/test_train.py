@@ -1,0 +1,82 @@
+"""PPO training with TorchRL: a tiny run on merge that resumes, logs and drives."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+import envs
+from mp_planner.rl.agent import CheckpointError, load_checkpoint
+from mp_planner.rl.features import observation_vector
+from mp_planner.rl.train import PpoConfig, episode_ends, train, worker_seeds
+from mp_planner.rollout.episode import run_episode
+from policies import make_policy
+
+TINY = {"frames_per_batch": 128, "minibatch": 64, "epochs": 1}
+
+
+def test_episode_ends_carry_returns_across_batches():
+    reward = np.array([[1.0, 2.0, 3.0], [0.5, 0.5, 0.5]])
+    done = np.array([[False, True, False], [False, False, False]])
+    ends, carry = episode_ends(reward, done, np.array([10.0, 1.0]))
+    assert ends == [(0, 1, 13.0)]
+    np.testing.assert_allclose(carry, [3.0, 2.5])
+
+
+def test_worker_seed_schedules_interleave():
+    assert worker_seeds(100, 1, 3, 2)[:3] == [107, 110, 113]
+    assert worker_seeds(100, 0, 1, 0)[:2] == [100, 101]
+
+
+def test_ppo_settings_are_checked():
+    with pytest.raises(ValueError, match="minibatch 512 must be <= frames_per_batch 256"):
+        PpoConfig(frames_per_batch=256, minibatch=512)
+    with pytest.raises(ValueError, match="gamma must be in"):
+        PpoConfig(gamma=1.5)
+
+
+def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
+    out = tmp_path / "ppo.pt"
+    first = train("merge", out, PpoConfig(frames=128, **TINY), seed=30000, progress=False)
+    assert first["frames"] == 128 and first["iteration"] == 1
+    with pytest.raises(FileExistsError, match="pass --resume"):
+        train("merge", out, PpoConfig(frames=256, **TINY), seed=30000, progress=False)
+    with pytest.raises(ValueError, match="trained with seed 30000"):
+        train("merge", out, PpoConfig(frames=256, **TINY), seed=1, resume=True, progress=False)
+    resumed = train(
+        "merge", out, PpoConfig(frames=256, **TINY), seed=30000, resume=True, progress=False
+    )
+    assert resumed["frames"] == 256 and resumed["iteration"] == 2
+    state = load_checkpoint(out)
+    assert state["frames"] == 256 and len(state["log"]) == 2
+    assert sum(state["episodes"]) == sum(r["episodes"] for r in state["log"])
+    with (tmp_path / "ppo.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["frames"]) for r in rows] == [128, 256]
+    assert float(rows[1]["wall_s"]) > float(rows[0]["wall_s"])
+    # the checkpoint drives like any policy
+    policy = make_policy(f"rl-ppo@{out}")
+    result = run_episode(envs.make("merge", duration=2.0), policy, seed=20000)
+    assert result.steps == 10
+    # deterministically: the squashed mean of the actor's Gaussian
+    env = envs.make("merge")
+    obs, _ = env.reset(seed=20001)
+    loc = policy.actor.module[0](
+        TensorDict({"observation": torch.from_numpy(observation_vector(obs))})
+    )
+    np.testing.assert_allclose(policy.command(obs), np.tanh(loc["loc"].detach().numpy()), atol=1e-6)
+
+
+def test_the_policy_needs_a_learned_planner_checkpoint(tmp_path):
+    with pytest.raises(ValueError, match="rl-ppo drives a trained checkpoint"):
+        make_policy("rl-ppo")
+    foreign = tmp_path / "foreign.pt"
+    foreign.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        make_policy(f"rl-ppo@{foreign}")
+    with pytest.raises(FileNotFoundError, match="no learned-planner checkpoint"):
+        make_policy(f"rl-ppo@{tmp_path / 'missing.pt'}")
