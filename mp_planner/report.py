@@ -276,6 +276,13 @@ def benchmarks_block(root: Path = ROOT) -> str:
             f"{c['collector_1_worker_frames_per_s']:.0f} / "
             f"{c['multisync_2_workers_frames_per_s']:.0f} (× {c['ratio']:.2f}) |"
         )
+    for name, c in bench.get("rl", {}).items():
+        lines.append(
+            f"| PPO collection on {name} (the learned planner's env and actor), frames/s: "
+            f"`Collector` / `MultiSyncCollector` (2) | "
+            f"{c['collector_1_worker_frames_per_s']:.0f} / "
+            f"{c['multisync_2_workers_frames_per_s']:.0f} (× {c['ratio']:.2f}) |"
+        )
     roll = bench.get("rollouts", {})
     if "skipped" in roll:
         lines.append(f"| rollouts | skipped: {roll['skipped']} |")

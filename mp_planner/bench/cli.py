@@ -21,6 +21,8 @@ Every speed and scale claim of the product, measured in one run on the machine a
   OSQP planning the same scenes in its shadow (the ratio of the medians, the plans' gap);
 - ``collector`` (:mod:`.sim`): TorchRL ``Collector`` frames/s with 1 worker against
   ``MultiSyncCollector`` with 2;
+- ``rl`` (:mod:`.sim`): the same for what PPO training collects (the learned planner's env and
+  actor, :mod:`mp_planner.rl`), on the ``--collector-scenario``;
 - ``rollouts`` (:mod:`.rollouts`): episodes per second of the same seeded episodes in one
   process, on 2 local workers and as Ray tasks on a local 2-CPU head;
 - ``training`` (:mod:`.training`): training steps in process, and with ``--data`` one
@@ -52,7 +54,7 @@ from mp_planner.bench.prediction import (
     bench_sampling,
 )
 from mp_planner.bench.rollouts import bench_rollouts
-from mp_planner.bench.sim import bench_collector, bench_env, bench_policy
+from mp_planner.bench.sim import bench_collector, bench_env, bench_policy, bench_rl_collector
 from mp_planner.bench.soak import soak
 from mp_planner.bench.training import bench_training, bench_training_scaling, bench_width
 from mp_planner.cli import missing_extra, positive_float, positive_int
@@ -67,6 +69,7 @@ SECTIONS = (
     "planner",
     "deciding",
     "collector",
+    "rl",
     "rollouts",
     "training",
     "width",
@@ -311,6 +314,12 @@ def format_report(report: dict, policy: str) -> str:
             f"MultiSync 2 workers {r['multisync_2_workers_frames_per_s']:.0f} frames/s, "
             f"ratio {r['ratio']:.2f}"
         )
+    for name, r in report.get("rl", {}).items():
+        lines.append(
+            f"\nPPO collection on {name}: 1 worker {r['collector_1_worker_frames_per_s']:.0f} "
+            f"frames/s, MultiSync 2 workers {r['multisync_2_workers_frames_per_s']:.0f} frames/s, "
+            f"ratio {r['ratio']:.2f}"
+        )
     rollouts = report.get("rollouts")
     if rollouts and "skipped" in rollouts:
         lines.append(f"\nrollouts: skipped ({rollouts['skipped']})")
@@ -443,6 +452,10 @@ def main(argv: list[str] | None = None) -> int:
             report["deciding"][name] = bench_deciding(name, 10 if quick else 150, args.policy)
     if "collector" in sections:
         report["collector"][args.collector_scenario] = bench_collector(
+            args.collector_scenario, 100 if quick else 2000
+        )
+    if "rl" in sections:
+        report["rl"][args.collector_scenario] = bench_rl_collector(
             args.collector_scenario, 100 if quick else 2000
         )
     if "rollouts" in sections and (missing := missing_extra("ray", "distributed")):

@@ -127,25 +127,28 @@ def _random_policy(td):
     return td
 
 
-def bench_collector(scenario: str, frames: int) -> dict[str, float]:
-    """Frames/s of Collector (1 worker) and MultiSyncCollector (2 workers)."""
+def bench_collector(scenario: str, frames: int, make=None, policy=None) -> dict[str, float]:
+    """Frames/s of Collector (1 worker) and MultiSyncCollector (2 workers): of ``make`` (an env
+    factory; default: the scenario's TorchRL env) driven by ``policy`` (default: uniform
+    random actions)."""
     from torchrl.collectors import Collector, MultiSyncCollector
 
-    make = functools.partial(envs.make_torchrl, scenario)
+    make = make or functools.partial(envs.make_torchrl, scenario)
+    policy = policy or _random_policy
     per_batch = max(frames // 5, 10)
     results = {}
     for label, build in (
         (
             "collector_1_worker",
             lambda: Collector(
-                make, _random_policy, frames_per_batch=per_batch, total_frames=frames + per_batch
+                make, policy, frames_per_batch=per_batch, total_frames=frames + per_batch
             ),
         ),
         (
             "multisync_2_workers",
             lambda: MultiSyncCollector(
                 [make, make],
-                _random_policy,
+                policy,
                 frames_per_batch=per_batch,
                 total_frames=frames + per_batch,
             ),
@@ -162,3 +165,17 @@ def bench_collector(scenario: str, frames: int) -> dict[str, float]:
         results["multisync_2_workers_frames_per_s"] / results["collector_1_worker_frames_per_s"]
     )
     return results
+
+
+def bench_rl_collector(scenario: str, frames: int) -> dict[str, float]:
+    """:func:`bench_collector` of what PPO training collects: the learned planner's env
+    (:func:`mp_planner.rl.train.make_env`, default action and reward) driven by a fresh actor."""
+    from dataclasses import asdict
+
+    from mp_planner.rl.agent import make_actor
+    from mp_planner.rl.env import RewardConfig
+    from mp_planner.rl.train import make_env, worker_seeds
+
+    seeds = worker_seeds(100_000, 0, 1, 0)[:1000]
+    make = functools.partial(make_env, scenario, seeds, "acceleration", asdict(RewardConfig()))
+    return bench_collector(scenario, frames, make=make, policy=make_actor("acceleration"))

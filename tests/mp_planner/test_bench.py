@@ -20,6 +20,7 @@ def test_bench_quick_writes_every_figure(tmp_path):
         "planner",
         "deciding",
         "collector",
+        "rl",
         "rollouts",
         "memory",
         "soak",
@@ -34,6 +35,8 @@ def test_bench_quick_writes_every_figure(tmp_path):
     collector = report["collector"]["intersection"]
     assert collector["collector_1_worker_frames_per_s"] > 0
     assert collector["multisync_2_workers_frames_per_s"] > 0
+    ppo = report["rl"]["intersection"]
+    assert ppo["collector_1_worker_frames_per_s"] > 0 and ppo["ratio"] > 0
     assert set(report["raster"]) == {"10", "20"}
     assert set(report["policy"]) == scenarios
     for figures in report["policy"].values():
