@@ -1,4 +1,5 @@
-"""``python -m mp_planner.rl train``: trains the learned planner (PPO) on one scenario.
+"""``python -m mp_planner.rl train`` trains the learned planner (PPO) on one scenario;
+``python -m mp_planner.rl plot LOG.csv ... --out curves.png`` draws its training curves.
 
 Example: ``python -m mp_planner.rl train --scenario merge --out runs/ppo-merge.pt`` (then
 ``python -m mp_planner.rollout --scenario merge --policy rl-ppo@runs/ppo-merge.pt``). Every
@@ -67,12 +68,31 @@ def build_parser() -> argparse.ArgumentParser:
             help=f"reward weight: {name}",
         )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    plot = sub.add_parser(
+        "plot",
+        help="training curves of CSV logs",
+        description="Return, success and collision rate against environment steps, a line per "
+        "log (labelled by its file name), each smoothed over --window iterations weighted by "
+        "the episodes that ended in them.",
+    )
+    plot.add_argument("logs", nargs="+", help="CSV logs written by train")
+    plot.add_argument("--out", required=True, help="PNG to write")
+    plot.add_argument("--window", type=positive_int, default=10, help="iterations smoothed over")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "plot":
+        from mp_planner.rl.curves import plot_curves
+
+        try:
+            path = plot_curves({_label(p): p for p in args.logs}, args.out, args.window)
+        except (OSError, ValueError) as err:
+            parser.error(str(err))
+        print(f"wrote {path}")
+        return 0
     from mp_planner.rl.agent import CheckpointError
     from mp_planner.rl.env import RewardConfig
     from mp_planner.rl.train import PpoConfig, train
@@ -117,3 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{state['train_seconds']:.0f} s"
     )
     return 0
+
+
+def _label(path: str) -> str:
+    from pathlib import Path
+
+    return Path(path).stem
