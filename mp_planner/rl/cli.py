@@ -67,6 +67,18 @@ def build_parser() -> argparse.ArgumentParser:
             default=getattr(weights, name),
             help=f"reward weight: {name}",
         )
+    train.add_argument(
+        "--eval-every",
+        type=non_negative_int,
+        default=10,
+        help="iterations between evaluations of the saved checkpoint (0: only after the last)",
+    )
+    train.add_argument(
+        "--eval-episodes",
+        type=non_negative_int,
+        default=20,
+        help="deterministic episodes an evaluation drives, seeds 20000 on (0: none)",
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     plot = sub.add_parser(
         "plot",
@@ -126,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
             resume=args.resume,
             log=args.log,
             progress=not args.no_progress,
+            eval_every=args.eval_every,
+            eval_episodes=args.eval_episodes,
         )
     except (FileExistsError, FileNotFoundError, CheckpointError, ValueError) as err:
         parser.error(str(err))

@@ -2,7 +2,8 @@
 
 :func:`read_log` reads one log; :func:`episode_weighted` smooths a column over a window of
 iterations, weighting each by the episodes that ended in it; :func:`plot_curves` draws return,
-success and collision rate against environment steps, a line per log.
+success and collision rate against environment steps, a line per log (the training episodes)
+and its evaluations as points.
 """
 
 from __future__ import annotations
@@ -59,16 +60,23 @@ def plot_curves(logs: dict[str, str | Path], path: str | Path, window: int = 10)
     for label, log in logs.items():
         data = read_log(log)
         for ax, (column, _) in zip(axes, CURVES, strict=True):
-            ax.plot(
-                data["frames"],
-                episode_weighted(data[column], data["episodes"], window),
-                label=label,
-            )
+            smooth = episode_weighted(data[column], data["episodes"], window)
+            (line,) = ax.plot(data["frames"], smooth, label=f"{label}: training")
+            evaluated = data.get(f"eval_{column}")  # success and collision only
+            if evaluated is not None and np.isfinite(evaluated).any():
+                ax.plot(
+                    data["frames"],
+                    evaluated,
+                    "o",
+                    ms=4,
+                    color=line.get_color(),
+                    label=f"{label}: evaluation",
+                )
     for ax, (column, name) in zip(axes, CURVES, strict=True):
         ax.set_xlabel("environment steps")
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
         if column != "return_mean":
             ax.set_ylim(0, 1)
-    axes[0].legend(fontsize=8)
+    axes[1].legend(fontsize=8)
     return save_figure(fig, Path(path))

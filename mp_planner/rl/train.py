@@ -45,11 +45,16 @@ LOG_COLUMNS = (
     "loss_objective",
     "loss_critic",
     "entropy",
+    "eval_success_rate",
+    "eval_collision_rate",
     "wall_s",
 )
 """The CSV log's columns: per iteration, the episodes that ended in it (their mean return,
 success and collision shares; empty where none ended), the losses' means over its updates,
+the evaluation's success and collision shares where one ran (:func:`evaluate`; else empty),
 and the wall time since training started (resumes included)."""
+EVAL_SEED = 20_000
+"""The evaluation's first episode seed (the tuning seeds: never the table's)."""
 
 
 @dataclass(frozen=True)
@@ -136,6 +141,21 @@ def episode_ends(
     return ends, carry
 
 
+def evaluate(checkpoint: Path, scenario: str, episodes: int) -> tuple[float, float]:
+    """(success share, collision share) of ``rl-ppo@checkpoint`` driving ``episodes`` episodes
+    of ``scenario`` from :data:`EVAL_SEED` on, deterministically, in this process (the
+    rollout's own episode loop; leaving the road counts as a collision, as in training)."""
+    import envs
+    from mp_planner.rollout.episode import run_episode
+    from policies import make_policy
+
+    policy, env = make_policy(f"rl-ppo@{checkpoint}"), envs.make(scenario)
+    outcomes = [run_episode(env, policy, EVAL_SEED + i).outcome for i in range(episodes)]
+    env.close()
+    success = sum(o == "success" for o in outcomes) / episodes
+    return success, sum(o in ("collision", "off_road") for o in outcomes) / episodes
+
+
 def train(
     scenario: str,
     out: str | Path,
@@ -147,8 +167,12 @@ def train(
     resume: bool = False,
     log: str | Path | None = None,
     progress: bool = True,
+    eval_every: int = 10,
+    eval_episodes: int = 20,
 ) -> dict:
     """Trains PPO on ``scenario`` into ``out`` (module docstring); returns the checkpoint state.
+    Every ``eval_every`` iterations (0: never) and after the last, the saved checkpoint drives
+    ``eval_episodes`` evaluation episodes (:func:`evaluate`), logged beside the iteration.
 
     Raises:
         ValueError: bad settings, or a resume whose checkpoint was trained with others
@@ -167,6 +191,9 @@ def train(
         raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ACTIONS)}")
     if int(workers) != workers or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    for name, value in (("eval_every", eval_every), ("eval_episodes", eval_episodes)):
+        if int(value) != value or value < 0:
+            raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
     if config.frames_per_batch % workers:
         raise ValueError(
             f"frames_per_batch {config.frames_per_batch} must divide among {workers} workers"
@@ -284,10 +311,17 @@ def train(
                 **mean,
                 "wall_s": state["train_seconds"],
             }
-            state["log"].append(row)
             state["rng"] = torch.get_rng_state()
             state["actor"], state["critic"] = actor.state_dict(), critic.state_dict()
             state["optimizer"] = optimizer.state_dict()
+            last = state["frames"] >= config.frames
+            row["eval_success_rate"] = row["eval_collision_rate"] = ""
+            if eval_episodes and ((eval_every and state["iteration"] % eval_every == 0) or last):
+                save_checkpoint(out, {**state, "log": [*state["log"], row]})
+                row["eval_success_rate"], row["eval_collision_rate"] = evaluate(
+                    out, scenario, eval_episodes
+                )
+            state["log"].append(row)
             save_checkpoint(out, state)
             _append_log(log, row)
             bar.update(batch.numel())
@@ -297,7 +331,7 @@ def train(
                     success=f"{np.mean([r[1] for r in recent]):.0%}",
                     crash=f"{np.mean([r[2] for r in recent]):.0%}",
                 )
-            if state["frames"] >= config.frames:
+            if last:
                 break
     finally:
         bar.close()

@@ -41,14 +41,22 @@ def test_ppo_settings_are_checked():
 
 def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
     out = tmp_path / "ppo.pt"
-    first = train("merge", out, PpoConfig(frames=128, **TINY), seed=30000, progress=False)
+    first = train(
+        "merge", out, PpoConfig(frames=128, **TINY), seed=30000, progress=False, eval_episodes=2
+    )
     assert first["frames"] == 128 and first["iteration"] == 1
     with pytest.raises(FileExistsError, match="pass --resume"):
         train("merge", out, PpoConfig(frames=256, **TINY), seed=30000, progress=False)
     with pytest.raises(ValueError, match="trained with seed 30000"):
         train("merge", out, PpoConfig(frames=256, **TINY), seed=1, resume=True, progress=False)
     resumed = train(
-        "merge", out, PpoConfig(frames=256, **TINY), seed=30000, resume=True, progress=False
+        "merge",
+        out,
+        PpoConfig(frames=256, **TINY),
+        seed=30000,
+        resume=True,
+        progress=False,
+        eval_episodes=0,
     )
     assert resumed["frames"] == 256 and resumed["iteration"] == 2
     state = load_checkpoint(out)
@@ -57,6 +65,9 @@ def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
     with (tmp_path / "ppo.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert [int(r["frames"]) for r in rows] == [128, 256]
+    # the first run's last iteration was evaluated (2 episodes: shares in halves), not the resume's
+    assert float(rows[0]["eval_success_rate"]) in (0.0, 0.5, 1.0)
+    assert rows[1]["eval_success_rate"] == "" and state["log"][1]["eval_success_rate"] == ""
     assert float(rows[1]["wall_s"]) > float(rows[0]["wall_s"])
     # the checkpoint drives like any policy
     policy = make_policy(f"rl-ppo@{out}")
