@@ -93,6 +93,37 @@ def save_checkpoint(
     return path
 
 
+def load_tagged(
+    path: str | Path,
+    fmt: str,
+    version: int,
+    noun: str = "checkpoint",
+    kind: str = "an mp_planner checkpoint",
+) -> dict:
+    """The dict saved at ``path`` with ``"format": fmt`` and ``"version": version``, read with
+    ``weights_only=True`` (no pickled code runs): every checkpoint file of the product.
+
+    Raises:
+        FileNotFoundError: no such file (``noun`` names what was looked for).
+        CheckpointError: not loadable (corrupt, truncated, pickled code), not of ``fmt``
+            (``kind`` names it), or of another version.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no {noun} at {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises several types for corrupt or unsafe files
+        raise CheckpointError(f"{path} is not a loadable checkpoint: {err}") from err
+    if not isinstance(payload, dict) or payload.get("format") != fmt:
+        raise CheckpointError(f"{path} is not {kind}")
+    if payload.get("version") != version:
+        raise CheckpointError(
+            f"{path} has checkpoint version {payload.get('version')}, this code reads {version}"
+        )
+    return payload
+
+
 def read_checkpoint(path: str | Path) -> dict:
     """The raw payload of a checkpoint, validated; config and meta parsed.
 
@@ -100,20 +131,7 @@ def read_checkpoint(path: str | Path) -> dict:
         FileNotFoundError: no such file.
         CheckpointError: not a checkpoint (corrupt, truncated, another format or version).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises several types for corrupt or unsafe files
-        raise CheckpointError(f"{path} is not a loadable checkpoint: {err}") from err
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not an mp_planner checkpoint")
-    if payload.get("version") != VERSION:
-        raise CheckpointError(
-            f"{path} has checkpoint version {payload.get('version')}, this code reads {VERSION}"
-        )
-    payload = dict(payload)
+    payload = dict(load_tagged(path, FORMAT, VERSION))
     try:
         payload["config"] = ModelConfig.from_dict(json.loads(payload["config"]))
         payload["meta"] = json.loads(payload["meta"])

@@ -20,6 +20,7 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
+from mp_planner.models.checkpoint import load_tagged
 from mp_planner.rl.env import action_size
 from mp_planner.rl.features import FEATURES
 
@@ -27,10 +28,6 @@ HIDDEN = (128, 128)
 """Hidden layer widths of the actor and the critic."""
 FORMAT = "mp_planner-rl-ppo"
 VERSION = 1
-
-
-class CheckpointError(ValueError):
-    """A file that is not a readable learned-planner checkpoint, naming the file and why."""
 
 
 def make_actor(action: str, hidden: tuple[int, ...] = HIDDEN) -> ProbabilisticActor:
@@ -75,23 +72,17 @@ def save_checkpoint(path: str | Path, state: dict) -> Path:
 
 
 def load_checkpoint(path: str | Path) -> dict:
-    """The checkpoint at ``path``, read with ``weights_only=True`` (no pickled code runs).
+    """The checkpoint at ``path`` (:func:`mp_planner.models.checkpoint.load_tagged`: read
+    with ``weights_only=True``, no pickled code runs).
 
     Raises:
         FileNotFoundError: no file there.
         CheckpointError: unreadable, or not a learned-planner checkpoint of this version.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no learned-planner checkpoint at {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises several types for corrupt or foreign files
-        raise CheckpointError(f"{path} is not a readable checkpoint: {err}") from err
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a learned-planner (PPO) checkpoint")
-    if state.get("version") != VERSION:
-        raise CheckpointError(
-            f"{path} is a version {state.get('version')} checkpoint; this code reads {VERSION}"
-        )
-    return state
+    return load_tagged(
+        path,
+        FORMAT,
+        VERSION,
+        noun="learned-planner checkpoint",
+        kind="a learned-planner checkpoint",
+    )

@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(str(err))
         print(f"wrote {path}")
         return 0
-    from mp_planner.rl.agent import CheckpointError
+    from mp_planner.models.checkpoint import CheckpointError
     from mp_planner.rl.env import RewardConfig
     from mp_planner.rl.train import PpoConfig, train
 

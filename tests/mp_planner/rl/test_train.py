@@ -10,7 +10,8 @@ import torch
 from tensordict import TensorDict
 
 import envs
-from mp_planner.rl.agent import CheckpointError, load_checkpoint
+from mp_planner.models.checkpoint import CheckpointError
+from mp_planner.rl.agent import load_checkpoint
 from mp_planner.rl.features import observation_vector
 from mp_planner.rl.train import PpoConfig, episode_ends, train, worker_seeds
 from mp_planner.rollout.episode import run_episode
@@ -87,7 +88,7 @@ def test_the_policy_needs_a_learned_planner_checkpoint(tmp_path):
         make_policy("rl-ppo")
     foreign = tmp_path / "foreign.pt"
     foreign.write_bytes(b"not a checkpoint")
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+    with pytest.raises(CheckpointError, match="not a loadable checkpoint"):
         make_policy(f"rl-ppo@{foreign}")
     with pytest.raises(FileNotFoundError, match="no learned-planner checkpoint"):
         make_policy(f"rl-ppo@{tmp_path / 'missing.pt'}")
