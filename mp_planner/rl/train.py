@@ -177,7 +177,7 @@ def train(
     Raises:
         ValueError: bad settings, or a resume whose checkpoint was trained with others
             (scenario, action, reward, workers, seed).
-        FileExistsError: ``out`` exists and ``resume`` is False.
+        FileExistsError: ``out`` or the log exists and ``resume`` is False.
     """
     from torchrl.collectors import Collector, MultiSyncCollector
     from torchrl.data import LazyTensorStorage, ReplayBuffer
@@ -200,6 +200,15 @@ def train(
         )
     out = Path(out)
     log = Path(log) if log is not None else out.with_suffix(".csv")
+    if out.exists() and not resume:
+        raise FileExistsError(f"{out} exists: pass --resume to continue it, or another --out")
+    if log.exists() and not resume:
+        raise FileExistsError(f"{log} exists: a new run writes a new log (pass another --log)")
+    if log.exists():
+        with log.open(newline="") as f:
+            header = next(csv.reader(f), [])
+        if tuple(header) != LOG_COLUMNS:
+            raise ValueError(f"{log} is a log with other columns ({header}); pass another --log")
     torch.manual_seed(seed)
     actor, critic = make_actor(action), make_critic()
     optimizer = torch.optim.Adam([*actor.parameters(), *critic.parameters()], lr=config.lr)
@@ -222,8 +231,6 @@ def train(
         critic.load_state_dict(state["critic"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["rng"])
-    elif out.exists():
-        raise FileExistsError(f"{out} exists: pass --resume to continue it, or another --out")
     else:
         state = {
             **settings,

@@ -48,6 +48,11 @@ def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
     assert first["frames"] == 128 and first["iteration"] == 1
     with pytest.raises(FileExistsError, match="pass --resume"):
         train("merge", out, PpoConfig(frames=256, **TINY), seed=30000, progress=False)
+    with pytest.raises(FileExistsError, match="a new run writes a new log"):
+        train("merge", tmp_path / "b.pt", PpoConfig(**TINY), log=tmp_path / "ppo.csv")
+    with pytest.raises(ValueError, match="a log with other columns"):
+        (tmp_path / "other.csv").write_text("x,y\n")
+        train("merge", out, PpoConfig(**TINY), seed=30000, resume=True, log=tmp_path / "other.csv")
     with pytest.raises(ValueError, match="trained with seed 30000"):
         train("merge", out, PpoConfig(frames=256, **TINY), seed=1, resume=True, progress=False)
     resumed = train(
