@@ -21,7 +21,7 @@ class RlPpoPolicy(Policy):
     (:func:`mp_planner.rl.env.env_action`).
 
     Args:
-        checkpoint: the file ``python -m mp_planner.rl train`` wrote.
+        checkpoint: the file ``python -m mp_planner.rl train`` (or ``export``) wrote.
 
     Raises:
         ValueError: no checkpoint given (none is shipped yet), or not a learned-planner one.
@@ -38,14 +38,14 @@ class RlPpoPolicy(Policy):
             )
         import torch
 
-        from mp_planner.rl.agent import load_checkpoint, make_actor
+        from mp_planner.rl.agent import actor_weights, load_checkpoint, make_actor
 
         state = load_checkpoint(checkpoint)
         self.checkpoint = checkpoint
         self.trained_on: str = state["scenario"]
         self.action_kind: str = state["action"]
         self.actor = make_actor(self.action_kind)
-        self.actor.load_state_dict(state["actor"])
+        self.actor.load_state_dict(actor_weights(state))
         self.actor.eval()
         self._torch = torch
         self.dynamics = None

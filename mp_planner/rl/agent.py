@@ -8,6 +8,8 @@ state value (``ValueOperator``). Both are :data:`HIDDEN` wide, tanh activations.
 The checkpoint (``torch.save``, read back with ``weights_only=True``) holds both networks, the
 optimizer, what shaped them (scenario, action kind, reward weights, sizes), the training state
 a resume needs (frames, episodes used of each worker's seed schedule, RNG) and the log rows.
+:func:`export_checkpoint` keeps what driving needs (the actor, optionally float16, what shaped
+it and the log): the file that ships.
 """
 
 from __future__ import annotations
@@ -86,3 +88,26 @@ def load_checkpoint(path: str | Path) -> dict:
         noun="learned-planner checkpoint",
         kind="a learned-planner checkpoint",
     )
+
+
+TRAINING_ONLY = ("critic", "optimizer", "rng")
+"""What an exported checkpoint leaves out: it drives, it does not resume."""
+
+
+def export_checkpoint(source: str | Path, out: str | Path, half: bool = False) -> Path:
+    """Writes the driving part of the training checkpoint ``source`` to ``out``: without
+    :data:`TRAINING_ONLY`, the actor's weights float16 with ``half`` (upcast when loaded)."""
+    state = load_checkpoint(source)
+    if state.get("exported"):
+        raise ValueError(f"{source} is already an exported checkpoint")
+    kept = {k: v for k, v in state.items() if k not in (*TRAINING_ONLY, "format", "version")}
+    if half:
+        kept["actor"] = {
+            k: v.half() if v.is_floating_point() else v for k, v in state["actor"].items()
+        }
+    return save_checkpoint(out, {**kept, "exported": True, "half": half})
+
+
+def actor_weights(state: dict) -> dict:
+    """The actor's state dict of a checkpoint, float32 (an exported half one upcast)."""
+    return {k: v.float() if v.is_floating_point() else v for k, v in state["actor"].items()}

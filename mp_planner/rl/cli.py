@@ -1,4 +1,5 @@
 """``python -m mp_planner.rl train`` trains the learned planner (PPO) on one scenario;
+``python -m mp_planner.rl export RUN.pt OUT.pt`` keeps what driving needs;
 ``python -m mp_planner.rl plot LOG.csv ... --out curves.png`` draws its training curves.
 
 Example: ``python -m mp_planner.rl train --scenario merge --out runs/ppo-merge.pt`` (then
@@ -80,6 +81,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="deterministic episodes an evaluation drives, seeds 20000 on (0: none)",
     )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    export = sub.add_parser(
+        "export",
+        help="the driving part of a training checkpoint (to ship)",
+        description="Writes the actor (and what shaped it, and the log) without the critic, "
+        "the optimizer and the RNG: the file rl-ppo@PATH drives, a few dozen kB.",
+    )
+    export.add_argument("source", help="training checkpoint")
+    export.add_argument("out", help="file to write")
+    export.add_argument("--half", action="store_true", help="float16 weights (upcast when loaded)")
     plot = sub.add_parser(
         "plot",
         help="training curves of CSV logs",
@@ -96,6 +106,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "export":
+        from mp_planner.models.checkpoint import CheckpointError
+        from mp_planner.rl.agent import export_checkpoint
+
+        try:
+            path = export_checkpoint(args.source, args.out, args.half)
+        except (OSError, CheckpointError, ValueError) as err:
+            parser.error(str(err))
+        print(f"wrote {path} ({path.stat().st_size / 1e3:.0f} kB)")
+        return 0
     if args.command == "plot":
         from mp_planner.rl.curves import plot_curves
 

@@ -221,6 +221,11 @@ def train(
     }
     if resume:
         state = load_checkpoint(out)
+        if state.get("exported"):
+            raise ValueError(
+                f"--resume {out}: an exported checkpoint drives but holds no optimizer; "
+                "resume the training checkpoint it came from"
+            )
         for key, value in settings.items():
             if state[key] != value:
                 raise ValueError(

@@ -11,7 +11,8 @@ from tensordict import TensorDict
 
 import envs
 from mp_planner.models.checkpoint import CheckpointError
-from mp_planner.rl.agent import load_checkpoint
+from mp_planner.rl.agent import TRAINING_ONLY, load_checkpoint
+from mp_planner.rl.cli import main
 from mp_planner.rl.features import observation_vector
 from mp_planner.rl.train import PpoConfig, episode_ends, train, worker_seeds
 from mp_planner.rollout.episode import run_episode
@@ -79,13 +80,23 @@ def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
     policy = make_policy(f"rl-ppo@{out}")
     result = run_episode(envs.make("merge", duration=2.0), policy, seed=20000)
     assert result.steps == 10
+    # exported (float16): the actor alone, which drives as the training file does, and which
+    # no resume takes
+    shipped = tmp_path / "shipped.pt"
+    assert main(["export", str(out), str(shipped), "--half"]) == 0
+    small = load_checkpoint(shipped)
+    assert small["exported"] and not set(TRAINING_ONLY) & set(small)
+    assert shipped.stat().st_size < out.stat().st_size / 3
+    with pytest.raises(ValueError, match="an exported checkpoint drives but holds no optimizer"):
+        train("merge", shipped, PpoConfig(frames=512, **TINY), seed=30000, resume=True)
+    half = make_policy(f"rl-ppo@{shipped}")
     # deterministically: the squashed mean of the actor's Gaussian
     env = envs.make("merge")
     obs, _ = env.reset(seed=20001)
-    loc = policy.actor.module[0](
-        TensorDict({"observation": torch.from_numpy(observation_vector(obs))})
-    )
-    np.testing.assert_allclose(policy.command(obs), np.tanh(loc["loc"].detach().numpy()), atol=1e-6)
+    vector = torch.from_numpy(observation_vector(obs))
+    loc = policy.actor.module[0](TensorDict({"observation": vector}))["loc"].detach().numpy()
+    np.testing.assert_allclose(policy.command(obs), np.tanh(loc), atol=1e-6)
+    np.testing.assert_allclose(half.command(obs), policy.command(obs), atol=2e-2)
 
 
 def test_the_policy_needs_a_learned_planner_checkpoint(tmp_path):
