@@ -185,6 +185,8 @@ def train(
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
 
+    from mp_planner.rollout.summary import provenance
+
     config = config or PpoConfig()
     reward = reward or RewardConfig()
     if action not in ACTIONS:
@@ -247,6 +249,11 @@ def train(
             "log": [],
         }
     state["ppo"] = asdict(config)  # a resume may extend the budget (frames)
+    # what trained it: the commit and versions of the first run and of every resume
+    state["provenance"] = [
+        *state.get("provenance", []),
+        {**provenance(), "frames": state["frames"]},
+    ]
     remaining = config.frames - state["frames"]
     if remaining <= 0:
         return state

@@ -68,6 +68,8 @@ def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
     assert resumed["frames"] == 256 and resumed["iteration"] == 2
     state = load_checkpoint(out)
     assert state["frames"] == 256 and len(state["log"]) == 2
+    assert [p["frames"] for p in state["provenance"]] == [0, 128]  # the run and its resume
+    assert all(len(p["commit"]) == 40 for p in state["provenance"])
     assert sum(state["episodes"]) == sum(r["episodes"] for r in state["log"])
     with (tmp_path / "ppo.csv").open() as f:
         rows = list(csv.DictReader(f))
