@@ -130,15 +130,16 @@ def test_cli_prints_a_summary_and_rewrites_as_half(tmp_path, capsys):
 
 
 def test_every_shipped_checkpoint_loads_with_its_digest_and_names_its_kind():
-    """Each file in mp_planner/checkpoints/ is ``<kind>.pt`` or ``<kind>_<tag>.pt`` of a model
-    kind, loads (its digest checked where it has one) and predicts 30 steps of 16 modes (one
-    for the regressions)."""
+    """Each prediction file in mp_planner/checkpoints/ (all but the learned planner's
+    ``ppo_*.pt``) is ``<kind>.pt`` or ``<kind>_<tag>.pt`` of a model kind, loads (its digest
+    checked where it has one) and predicts 30 steps of 16 modes (one for the regressions)."""
     from pathlib import Path
 
     from mp_planner.models import MODEL_KINDS
     from mp_planner.models.checkpoint import checkpoint_kind
 
-    shipped = sorted((Path(__file__).parents[3] / "mp_planner" / "checkpoints").glob("*.pt"))
+    folder = Path(__file__).parents[3] / "mp_planner" / "checkpoints"
+    shipped = sorted(p for p in folder.glob("*.pt") if not p.name.startswith("ppo_"))
     assert shipped
     for path in shipped:
         kind = checkpoint_kind(path)

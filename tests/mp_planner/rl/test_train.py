@@ -110,3 +110,15 @@ def test_the_policy_needs_a_learned_planner_checkpoint(tmp_path):
         make_policy(f"rl-ppo@{foreign}")
     with pytest.raises(FileNotFoundError, match="no learned-planner checkpoint"):
         make_policy(f"rl-ppo@{tmp_path / 'missing.pt'}")
+
+
+def test_every_shipped_learned_planner_is_an_exported_half_actor():
+    from pathlib import Path
+
+    shipped = sorted((Path(__file__).parents[3] / "mp_planner" / "checkpoints").glob("ppo_*.pt"))
+    assert shipped
+    for path in shipped:
+        state = load_checkpoint(path)
+        assert state["exported"] and state["half"] and not set(TRAINING_ONLY) & set(state)
+        assert path.stem == f"ppo_{state['scenario']}", path
+        assert path.stat().st_size < 200_000
