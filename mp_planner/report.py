@@ -30,6 +30,7 @@ SUMMARY_POLICIES = (
     "mpc-multipath",
     "mpc-multipath+decide=false",
     "mpc-multipath-single",
+    "mpc-multipath-map",
     *(f"mpc-multipath@mp_planner/checkpoints/multipath_{n}.pt" for n in ("v1", "v3", "sweep")),
     "mpc-cv",
     "mpc-cv-single",
@@ -39,7 +40,8 @@ SUMMARY_POLICIES = (
 )
 """The closed-loop table's rows, in order (policies the JSON lacks are left out): the default
 planner, its tree ablation (``+decide=false``) and the tree's single-trajectory ablation, the
-other shipped networks, then the other predictors and the baselines."""
+likeliest mode alone, the other shipped networks, then the other predictors and the
+baselines."""
 
 
 def closed_loop_block(root: Path = ROOT) -> str:

@@ -17,22 +17,14 @@ from policies import make_policy
 TABLE = Path(__file__).parent.parent.parent / "docs" / "closed_loop.json"
 CHEAP = ("mpc-cv", "mpc-multipath")  # policies without the oracle's simulator copies
 NETWORK = "mpc-multipath"
-TREE_ROWS = {"ff62adb06c00194a84ac50a963f00249a83b9efb"}
-"""Commits whose rows were driven before the deciding planner and the v2 network became the
-defaults: their policies run now as the tree planner with the former default network."""
-THEN = {
-    "mpc-cv": "mpc-cv+decide=false",
-    "mpc-multipath": "mpc-multipath+decide=false@mp_planner/checkpoints/multipath_v1.pt",
-}
-"""What a policy name of such a row means today."""
 
 
 def _picks() -> list[tuple[str, str, int, str, int]]:
     groups = json.loads(TABLE.read_text())
     episodes = [
-        (e, THEN[g["policy"]] if g["provenance"]["commit"] in TREE_ROWS else g["policy"])
+        (e, g["policy"])
         for g in groups
-        if g["policy"] in CHEAP and g.get("provenance")  # rows of the current planner only
+        if g["policy"] in CHEAP and g.get("provenance")
         for e in g["per_episode"]
     ]
 
