@@ -36,12 +36,13 @@ SUMMARY_POLICIES = (
     "mpc-cv-single",
     "mpc-oracle",
     "mpc-none",
+    *(f"rl-ppo@mp_planner/checkpoints/ppo_{n}.pt" for n in SCENARIO_NAMES),
     "idm",
 )
 """The closed-loop table's rows, in order (policies the JSON lacks are left out): the default
 planner, its tree ablation (``+decide=false``) and the tree's single-trajectory ablation, the
-likeliest mode alone, the other shipped networks, then the other predictors and the
-baselines."""
+likeliest mode alone, the other shipped networks, then the other predictors, the shipped
+learned planners and the baselines."""
 
 
 def closed_loop_block(root: Path = ROOT) -> str:
