@@ -12,6 +12,7 @@ import csv
 from pathlib import Path
 
 import numpy as np
+from matplotlib.ticker import FuncFormatter
 
 CURVES = (
     ("return_mean", "episode return"),
@@ -73,6 +74,7 @@ def plot_curves(logs: dict[str, str | Path], path: str | Path, window: int = 10)
                     label=f"{label}: evaluation",
                 )
     for ax, (column, name) in zip(axes, CURVES, strict=True):
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
         ax.set_xlabel("environment steps")
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
