@@ -14,7 +14,6 @@ it and the log): the file that ships.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import torch
@@ -22,6 +21,7 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
+from mp_planner.io import atomic_path
 from mp_planner.models.checkpoint import load_tagged
 from mp_planner.rl.env import action_size
 from mp_planner.rl.features import FEATURES
@@ -65,12 +65,9 @@ def make_critic(hidden: tuple[int, ...] = HIDDEN) -> ValueOperator:
 def save_checkpoint(path: str | Path, state: dict) -> Path:
     """Writes ``state`` (plus the format tag) to ``path`` atomically: a reader sees the old
     file or the new one, never half of one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save({"format": FORMAT, "version": VERSION, **state}, tmp)
-    os.replace(tmp, path)
-    return path
+    with atomic_path(path) as tmp:
+        torch.save({"format": FORMAT, "version": VERSION, **state}, tmp)
+    return Path(path)
 
 
 def load_checkpoint(path: str | Path) -> dict:

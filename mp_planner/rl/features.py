@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mp_planner.geometry import to_agent_frame
 from mp_planner.types import NO_YIELD_LINE, POSITION, Feature
 
 SPEED_SCALE = 20.0
@@ -39,13 +40,6 @@ FEATURES = 2 + 2 * ROUTE_POINTS + 2 + NEAREST * AGENT_COLUMNS
 """Length of the vector."""
 
 
-def _to_ego(xy: np.ndarray, origin: np.ndarray, heading: float) -> np.ndarray:
-    """[..., 2] world points in the frame at ``origin`` [2] facing ``heading`` (rad)."""
-    c, s = np.cos(heading), np.sin(heading)
-    d = xy - origin
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
-
-
 def observation_vector(observation: dict[str, np.ndarray]) -> np.ndarray:
     """[:data:`FEATURES`] float32 of one DrivingEnv observation (module docstring)."""
     ego = observation["ego"].astype(np.float64)
@@ -59,7 +53,7 @@ def observation_vector(observation: dict[str, np.ndarray]) -> np.ndarray:
     head = [
         ego[Feature.SPEED] / SPEED_SCALE,
         route[0, 2] / SPEED_SCALE,
-        *(_to_ego(points, origin, heading) / DISTANCE_SCALE).ravel(),
+        *(to_agent_frame(points, origin, np.asarray(heading)) / DISTANCE_SCALE).ravel(),
         float(np.clip(yield_distance / DISTANCE_SCALE, -1.0, YIELD_CLIP)) if has_line else 0.0,
         float(has_line),
     ]
@@ -67,7 +61,7 @@ def observation_vector(observation: dict[str, np.ndarray]) -> np.ndarray:
     valid = observation["agents_valid"][1:, -1].astype(bool)
     now = observation["agents"][1:, -1][valid].astype(np.float64)
     if len(now):
-        rel = _to_ego(now[:, POSITION], origin, heading)
+        rel = to_agent_frame(now[:, POSITION], origin, np.asarray(heading))
         order = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")[:NEAREST]
         dpsi = now[order, Feature.HEADING] - heading
         speed = now[order, Feature.SPEED]
