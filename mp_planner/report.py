@@ -229,7 +229,7 @@ def benchmarks_block(root: Path = ROOT) -> str:
         lines += _table_by_path(
             bench["deciding"],
             "| scenario | deciding planner's path | plan ms median / p99 | occupancy / search ms "
-            "| solve ms median | × today's plan | gap p99 m |",
+            "| solve ms median | × the tree's plan | gap p99 m |",
             lambda r: (
                 f"{r['plan_ms_median']:.1f} / {r['plan_ms_p99']:.1f} | "
                 + (
@@ -237,7 +237,7 @@ def benchmarks_block(root: Path = ROOT) -> str:
                     if "search_ms_median" not in r
                     else f"{r['occupancy_ms_median']:.1f} / {r['search_ms_median']:.1f}"
                 )
-                + f" | {r['solve_ms_median']:.2f} | {r['plan_over_today']:.2f} | {gap(r)} |"
+                + f" | {r['solve_ms_median']:.2f} | {r['plan_over_tree']:.2f} | {gap(r)} |"
             ),
         )
     prediction = bench.get("prediction", {})

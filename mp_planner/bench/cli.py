@@ -17,8 +17,9 @@ Every speed and scale claim of the product, measured in one run on the machine a
   per scenario for each solver path (PIQP, the default, and OSQP warm-started, both updated in
   place) on the same problems, with failed solves and their agreement;
 - ``deciding`` (:mod:`.planner`): the deciding planner (``+decide=true``) drives; its
-  ``plan``, occupancy, search and solve ms against today's planner and the deciding one on
-  OSQP planning the same scenes in its shadow (the ratio of the medians, the plans' gap);
+  ``plan``, occupancy, search and solve ms against the tree (``+decide=false``) and the
+  deciding one on OSQP planning the same scenes in its shadow (the ratio of the medians, the
+  plans' gap);
 - ``collector`` (:mod:`.sim`): TorchRL ``Collector`` frames/s with 1 worker against
   ``MultiSyncCollector`` with 2;
 - ``rl`` (:mod:`.sim`): the same for what PPO training collects (the learned planner's env and
@@ -290,9 +291,9 @@ def format_report(report: dict, policy: str) -> str:
                     )
                 )
     if report.get("deciding"):
-        w = (13, 16, 9, 9, 8, 8, 9, 7, 7, 10)
+        w = (13, 21, 9, 9, 8, 8, 9, 7, 7, 10)
         head = ("scenario", "deciding", "plan ms", "plan p99", "occ ms", "search", "solve ms")
-        lines.extend(["", _row((*head, "failed", "× today", "gap m p99"), w)])
+        lines.extend(["", _row((*head, "failed", "× tree", "gap m p99"), w)])
         for name, paths in report["deciding"].items():
             for path, r in paths.items():
                 cells = (
@@ -304,7 +305,7 @@ def format_report(report: dict, policy: str) -> str:
                     _fmt(r.get("search_ms_median"), ".1f"),
                     f"{r['solve_ms_median']:.2f}",
                     f"{r['failed_steps']}",
-                    f"{r['plan_over_today']:.2f}",
+                    f"{r['plan_over_tree']:.2f}",
                     _fmt(r.get("position_gap_m_p99"), ".3f"),
                 )
                 lines.append(_row(cells, w))

@@ -71,11 +71,11 @@ def bench_deciding(
     scenario: str, steps: int, policy_name: str = "mpc-multipath", seed: int = 0
 ) -> dict[str, dict[str, float]]:
     """The deciding planner (``+decide=true``) drives; in its shadow, on the same scenes and
-    predictions, today's planner (the same policy without ``decide``) and the deciding one on
+    predictions, the tree (the same policy with ``decide=false``) and the deciding one on
     OSQP. Per path: ``plan`` ms and solve ms (median, p99), failed solves; for the deciding
     paths also the occupancy's and the search's ms; for the shadows the largest distance of
     their plan's positions from the driving plan's over the horizon, m (median, p99); and
-    ``plan_over_today``: the path's median ``plan`` ms over today's planner's."""
+    ``plan_over_tree``: the path's median ``plan`` ms over the tree's."""
     from mp_planner.planning.mpc import MpcPlanner
     from policies import make_policy
 
@@ -83,16 +83,16 @@ def bench_deciding(
     if policy.config.solver != "PIQP":
         raise ValueError(f"policy {policy_name!r} must plan on PIQP, got {policy.config.solver}")
     shadows = {
-        "today's planner": MpcPlanner(replace(policy.config, decide=False)),
+        "tree (+decide=false)": MpcPlanner(replace(policy.config, decide=False)),
         # the search is deterministic: OSQP solves the same decision's QP
         "deciding, OSQP": MpcPlanner(replace(policy.config, solver="OSQP")),
     }
-    # today's planner keeps its own previous plan (its tree warm-starts from it)
+    # the tree keeps its own previous plan (its tree warm-starts from it)
     runs = _drive(scenario, policy, "deciding, PIQP", shadows, steps, seed, share_previous=False)
     out = runs.rows(lambda plan: plan.states[:, :2])
-    today = out["today's planner"]["plan_ms_median"]
+    tree = out["tree (+decide=false)"]["plan_ms_median"]
     for row in out.values():
-        row["plan_over_today"] = row["plan_ms_median"] / today
+        row["plan_over_tree"] = row["plan_ms_median"] / tree
     return out
 
 

@@ -54,7 +54,7 @@ def test_bench_quick_writes_every_figure(tmp_path):
                 assert gap is None or gap >= 0.0
     assert set(report["deciding"]) == scenarios
     for paths in report["deciding"].values():
-        assert paths["today's planner"]["plan_over_today"] == 1.0
+        assert paths["tree (+decide=false)"]["plan_over_tree"] == 1.0
         assert all(r["steps"] == 10 for r in paths.values())
     rollouts = report["rollouts"]
     assert rollouts["episodes"] == 4 and rollouts["same_outcomes"] is True
@@ -210,19 +210,19 @@ def test_cvae_alone_draws_a_chosen_number_of_samples(tmp_path):
         make_predictor("multipath", checkpoint=mp, samples=8)
 
 
-def test_the_deciding_bench_times_its_stages_beside_todays_planner():
+def test_the_deciding_bench_times_its_stages_beside_the_tree():
     from mp_planner.bench.planner import bench_deciding
 
     rows = bench_deciding("intersection", 4, "mpc-cv")
-    assert set(rows) == {"deciding, PIQP", "today's planner", "deciding, OSQP"}
+    assert set(rows) == {"deciding, PIQP", "tree (+decide=false)", "deciding, OSQP"}
     for name, r in rows.items():
         assert r["steps"] == 4 and 0 <= r["failed_steps"] <= 4
         assert 0 < r["solve_ms_median"] < r["plan_ms_median"] <= r["plan_ms_p99"]
-        deciding = name != "today's planner"
+        deciding = name != "tree (+decide=false)"
         # the occupancy and the search are parts of a deciding plan, and only of one
         assert ("search_ms_median" in r) == deciding
         if deciding:
             assert r["occupancy_ms_median"] + r["search_ms_median"] < r["plan_ms_median"]
-    assert rows["today's planner"]["plan_over_today"] == 1.0
+    assert rows["tree (+decide=false)"]["plan_over_tree"] == 1.0
     # the same decision solved by OSQP: the gap to PIQP's plan is measured on every step
     assert rows["deciding, OSQP"]["position_gap_m_median"] >= 0.0

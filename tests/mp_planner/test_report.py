@@ -418,14 +418,14 @@ def test_the_benchmarks_block_shows_one_run_and_says_what_it_skipped(tmp_path):
     step |= {"solve_ms_median": 2.09, "solve_ms_p99": 14.1, "highway_env_ms": 16.4}
     piqp = {"plan_ms_median": 7.2, "plan_ms_p99": 18.2, "solve_ms_median": 2.12}
     piqp |= {"solve_ms_p99": 8.1, "failed_steps": 0, "agents_max": 3}
-    decided = {"occupancy_ms_median": 3.1, "search_ms_median": 4.2, "plan_over_today": 1.6}
-    today = piqp | {"plan_over_today": 1.0, "position_gap_m_p99": 12.5}
+    decided = {"occupancy_ms_median": 3.1, "search_ms_median": 4.2, "plan_over_tree": 1.6}
+    tree = piqp | {"plan_over_tree": 1.0, "position_gap_m_p99": 12.5}
     bench = {
         "provenance": made_by,
         "policy": {"highway": step},
         "env": {"highway": {"driving_env_ms": 18.5, "highway_env_ms": 17.5}},
         "planner": {"highway": {"PIQP": piqp}},
-        "deciding": {"highway": {"deciding, PIQP": piqp | decided, "today's planner": today}},
+        "deciding": {"highway": {"deciding, PIQP": piqp | decided, "tree (+decide=false)": tree}},
         "prediction": {"20": {"ms_per_scene": 51.4, "windows": 6.5}},
         "rollouts": {"skipped": "Ray: not installed"},
         "training": {"skipped": "training from data needs --data DIR"},
@@ -436,7 +436,7 @@ def test_the_benchmarks_block_shows_one_run_and_says_what_it_skipped(tmp_path):
     assert "| highway | 15.8 | 8.5 | 6.7 | 2.09 / 14.1 | 16.4 | 0.97 | 18.5 / 17.5 |" in lines
     assert "| highway | PIQP | 7.2 / 18.2 | 2.12 / 8.1 | 0 | – | 3 |" in lines
     assert "| highway | deciding, PIQP | 7.2 / 18.2 | 3.1 / 4.2 | 2.12 | 1.60 | – |" in lines
-    assert "| highway | today's planner | 7.2 / 18.2 | – | 2.12 | 1.00 | 12.500 |" in lines
+    assert "| highway | tree (+decide=false) | 7.2 / 18.2 | – | 2.12 | 1.00 | 12.500 |" in lines
     assert "| ms a scene / windows | 51.4 / 6.5 |" in lines
     assert "| rollouts | skipped: Ray: not installed |" in lines
     assert any(line.endswith("skipped: training from data needs --data DIR |") for line in lines)
