@@ -30,7 +30,7 @@ from mp_planner.geometry import (
     wrap_angle,
 )
 from mp_planner.observation import route_from_observation
-from mp_planner.planning.tracking import pure_pursuit_steering
+from mp_planner.planning.tracking import LOOKAHEAD_TIME, MIN_LOOKAHEAD, pure_pursuit_steering
 from mp_planner.types import NO_YIELD_LINE, POSITION, Dynamics, Feature, Lane, RoadMap
 from policies.base import Observation, Policy, register_policy, required_dynamics
 
@@ -47,8 +47,8 @@ class IdmParams:
     time_headway: float = 1.5  # [s] T
     min_gap: float = 5.0  # [m] s0, bumper to bumper (highway-env: 10 m centre to centre)
     max_lateral_acc: float = 4.0  # [m/s2] for the curve speed cap
-    lookahead_time: float = 1.0  # [s] pure pursuit
-    min_lookahead: float = 6.0  # [m]
+    lookahead_time: float = LOOKAHEAD_TIME  # [s] pure pursuit
+    min_lookahead: float = MIN_LOOKAHEAD  # [m]
     corridor_half_width: float = 2.5  # [m] |lateral offset| that counts as on the path
     stop_margin: float = 3.0  # [m] bumper to yield line when waiting: turning cars cut corners
     path_range: float = 80.0  # [m] leaders are looked for this far ahead

@@ -6,6 +6,12 @@ import numpy as np
 
 from mp_planner.geometry import interpolate_polyline, project_to_polyline
 
+LOOKAHEAD_TIME = 1.0
+"""[s] the look-ahead time of every route follower (``idm``, the learned planner's steering,
+the MPC's fallback): one controller, one setting."""
+MIN_LOOKAHEAD = 6.0
+"""[m] its shortest look-ahead, at a standstill."""
+
 
 def pure_pursuit_steering(
     path: np.ndarray,
@@ -13,8 +19,8 @@ def pure_pursuit_steering(
     heading: float,
     speed: float,
     length: float = 5.0,
-    lookahead_time: float = 1.0,
-    min_lookahead: float = 6.0,
+    lookahead_time: float = LOOKAHEAD_TIME,
+    min_lookahead: float = MIN_LOOKAHEAD,
 ) -> float:
     """Steering angle δ [rad] that turns the vehicle onto ``path`` (pure pursuit).
 

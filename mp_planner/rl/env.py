@@ -31,10 +31,6 @@ from mp_planner.types import POSITION, Dynamics, Feature
 
 ACTIONS = ("acceleration", "raw")
 """The action spaces :class:`RlEnv` offers (module docstring)."""
-LOOKAHEAD_TIME = 1.0
-"""[s] the route-following steering's look-ahead (``idm``'s)."""
-MIN_LOOKAHEAD = 6.0
-"""[m] its shortest look-ahead (``idm``'s)."""
 
 
 @dataclass(frozen=True)
@@ -80,9 +76,7 @@ def env_action(
             float(ego[Feature.HEADING]),
             speed,
             length=float(ego[Feature.LENGTH]),
-            lookahead_time=LOOKAHEAD_TIME,
-            min_lookahead=MIN_LOOKAHEAD,
-        )
+        )  # the look-ahead of ``idm``'s steering: tracking's defaults
     return dynamics.normalized(acc, steer)
 
 

@@ -8,8 +8,6 @@ import pytest
 import envs
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.rl.env import (
-    LOOKAHEAD_TIME,
-    MIN_LOOKAHEAD,
     RewardConfig,
     RlEnv,
     env_action,
@@ -17,6 +15,7 @@ from mp_planner.rl.env import (
 )
 from mp_planner.rl.features import FEATURES
 from mp_planner.types import Dynamics
+from policies.idm import IdmParams
 from tests.mp_planner.rl.test_features import observation
 
 DYN = Dynamics(dt=0.2, substeps=3, max_acceleration=5.0, max_steering=np.pi / 4)
@@ -31,8 +30,8 @@ def test_acceleration_is_a_share_of_the_range_and_steering_follows_the_route():
         0.0,
         8.0,
         length=5.0,
-        lookahead_time=LOOKAHEAD_TIME,
-        min_lookahead=MIN_LOOKAHEAD,
+        lookahead_time=IdmParams().lookahead_time,  # the same controller as idm's
+        min_lookahead=IdmParams().min_lookahead,
     )
     assert act[0] == pytest.approx(0.5)
     assert act[1] == pytest.approx(expected / DYN.max_steering) and act[1] > 0
