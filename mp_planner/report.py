@@ -173,10 +173,12 @@ def bench_block(root: Path = ROOT) -> str:
 
 
 def _made_by(made_by: dict) -> str:
+    threads = made_by["torch_threads"]
     return (
         f"Every figure of `docs/bench.json` is of one run: commit {made_by['commit'][:7]}, "
         f"{made_by['date']}, {made_by['cpu']} (torch {made_by['torch_cpu']}, "
-        f"{made_by['torch_threads']} thread), `{made_by['command']}`."
+        f"{threads} torch thread{'s' if threads != 1 else ''} in the process; every predict "
+        f"runs on one), `{made_by['command']}`."
     )
 
 

@@ -127,7 +127,8 @@ def test_the_prediction_and_bench_blocks_are_drawn_from_their_json(tmp_path):
     )
     assert lines[-1] == (  # one run made every figure, and the block says which
         "Every figure of `docs/bench.json` is of one run: commit 0123456, 2026-12-24, AMD EPYC "
-        "(torch AVX2, 1 thread), `python -m mp_planner.bench`."
+        "(torch AVX2, 1 torch thread in the process; every predict runs on one), "
+        "`python -m mp_planner.bench`."
     )
     # what the predictors run (the folded channels-last copy) wins over the plain module, and
     # a second checkpoint timed beside the first gets its own row
