@@ -20,6 +20,14 @@ clean): stages of 1 step on 1 m × 0.5 m/s cost a median 7.7 % above the referen
 separate the branches: median 1.8 % (p90 12 %), 2.9 ms median a search (4.6 ms for 1-step
 stages); on 0.5 m × 0.25 m/s 0.6 % (p90 2.5 %) at 4.2 ms.
 
+The stages run compiled (numba, :func:`_stages`): the vectorized numpy loop it replaced spent
+its time in a stage's elementwise arrays, ``numpy.interp`` and the tables' lookups, and at a
+junction's few states in numpy's per-call overhead (docs/experiments/search_grid_speed.md).
+The loop does every float operation of the numpy version in the same order — interpolation
+from numpy's own slopes, each step's terms added one by one, the merge's cell keys and its
+ties to the first — so its profiles are the same to the bit (458 recorded searches of the four
+scenarios, commit dd2e054); targets whose ramps agree so far share a step's state and terms.
+
 Every ``cfg`` here is the search's :class:`~.speed_search.SearchConfig` (not imported: the
 search imports this module).
 """
@@ -29,6 +37,8 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
+from numba.typed import List
 
 HARD = 1e9
 """Cost of one step touching a hard region (or ending unable to stop short of one)."""
@@ -93,12 +103,6 @@ def _tables(bound: np.ndarray, weight: np.ndarray, res: float, sizes: np.ndarray
     return table, start
 
 
-def _lookup(table: np.ndarray, start: np.ndarray, s: np.ndarray, res: float, last: np.ndarray):
-    """Σ weight of a :func:`_tables` table at arc lengths ``s`` [..., n] of the steps whose
-    blocks begin at ``start`` [n] (``last`` [n]: each block's last bin)."""
-    return table[np.minimum((s / res).astype(np.int64), last) + start] - table[start - 1]
-
-
 def stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.ndarray:
     """Metres the quickest stop from speeds ``v`` and members ``a`` takes, at most: the ramp
     to the hardest deceleration b loses v·Σ(1 − |a_k|/b)·dt and gives Δv = Σ|a_k|·dt (over
@@ -115,12 +119,13 @@ def stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.nd
 def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     """The cheapest profile and the one that brakes at once, each (s [T+1], v [T+1], cost).
 
-    The braking profile is one more state, the last, outside the merge: each stage it takes
-    the hardest deceleration as its target (its other candidates are not kept), so the merge
-    cannot lose it and the states it merges are those of the search without it."""
+    ``vref``, ``vmax``: knots (s [K], v [K]) that :func:`numpy.interp` reads (held beyond the
+    ends), a constant, or (``vmax``) None. The braking profile is one more state, the last,
+    outside the merge: each stage it takes the hardest deceleration as its target (its other
+    candidates are not kept), so the merge cannot lose it and the states it merges are those
+    of the search without it."""
     acc = tuple(float(a) for a in cfg.accelerations)
-    members, steps = np.asarray(acc), lo.shape[1]
-    k = len(acc)
+    steps = lo.shape[1]
     jerk_step = cfg.max_jerk * dt + 1e-9
     res = cfg.check_resolution
     time = dt * np.arange(1, steps + 1)
@@ -128,78 +133,32 @@ def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     w_lo, lo_start = _tables(lo, weight, res, sizes, 0)  # overlap: lo ≤ the top of s'’s bin
     w_hi, hi_start = _tables(hi, weight, res, sizes, 1)  # cleared: hi < the bottom of s’s bin
     zone_end = zones[1].max() if zones[1].size else -np.inf
-    rest = acc.index(0.0)
     brake = 0.5 / -acc[0]  # s = v² · brake at the hardest deceleration
     a0 = start_acceleration(v0, a0, acc)
     # past the line, the nearest stop is the quickest one from here: no creeping further in
     hold = None if line is None else max(line, float(stop_distance(v0, a0, acc, jerk_step, dt)))
-    big = np.iinfo(np.int64).max
-    best, first = np.full(1 << 12, np.inf), np.full(1 << 12, big)
-    s, v, cost = np.zeros(1), np.array([v0]), np.zeros(1)
-    a_now = np.array([a0])  # the acceleration each state ends on
-    history, t = [], 0
-    while t < steps:
-        n = min(cfg.stage_steps, steps - t)
-        if t == 0:
-            seq = acceleration_ramps(acc, a0, jerk_step, n)[None]  # [1, K, n]
-            c = cost[:, None] + _comfort(seq, a_now, dt, cfg)
-        else:
-            ramps, comfort = _member_comfort(acc, jerk_step, n, dt, cfg)
-            cls = np.searchsorted(members, a_now)
-            seq, c = ramps[cls], cost[:, None] + comfort[cls]
-        # the stage's states [N, K, n] first, then its costs in one pass a term; each term is
-        # added step by step in the order of a step-by-step loop (the same floats)
-        shape = (*c.shape, n)
-        s_from, v_from = np.empty(shape), np.empty(shape)
-        s_path, v_path = np.empty(shape), np.empty(shape)
-        sj, vj = s[:, None], v[:, None]  # [N, 1], broadcast to [N, K] by the first step
-        for j in range(n):
-            s_from[..., j], v_from[..., j] = sj, vj
-            vj = np.maximum(vj + seq[:, :, j] * dt, 0.0)
-            sj = s_from[..., j] + (v_from[..., j] + vj) * (0.5 * dt)
-            s_path[..., j], v_path[..., j] = sj, vj
-        dv = v_path - (vref if isinstance(vref, float) else vref(s_path))
-        terms = [cfg.speed * dv * dv]
-        at_lo, at_hi, last = lo_start[t : t + n], hi_start[t : t + n], sizes[t : t + n] - 1
-        terms.append(_lookup(w_lo, at_lo, s_path, res, last))  # regions met by s'
-        terms.append(_lookup(w_hi, at_hi, s_from, res, last))  # regions cleared behind s
-        if line is not None:  # stop at the line (or, past it, at once) or clear the zones
-            stand = (v_path < cfg.stop_speed) & (s_path > hold) & (s_path < zone_end)
-            terms.append(RULE * stand)
-        if vmax is not None:
-            over = np.maximum(v_path - (vmax if isinstance(vmax, float) else vmax(s_path)), 0.0)
-            terms.append(
-                np.where((over > 0) & (v_path > v_from), HARD, cfg.overspeed * over * over)
-            )
-        for j in range(n):
-            c += terms[0][..., j]
-            c += terms[1][..., j]
-            c -= terms[2][..., j]
-            for term in terms[3:]:
-                c += term[..., j]
-        merged = c.shape[0] - (t > 0)  # the states but the braking one (the root is both)
-        braking = merged * k if t > 0 else 0  # its candidate that brakes hardest
-        ends = np.where(v_path[..., -1] > 0.0, seq[:, :, -1], acc[rest])  # a stop resets a
-        s2, v2, c = s_path[:merged, :, -1], v_path[:merged, :, -1], c.ravel()
-        s_low = s2.min()
-        nv = int(v2.max() / cfg.dv) + 2  # a cell of its own for standing
-        speed_cell = np.ceil(v2 / cfg.dv).astype(np.int64)
-        key = (((s2 - s_low) / cfg.ds).astype(np.int64) * nv + speed_cell).ravel()
-        need = (int((s2.max() - s_low) / cfg.ds) + 1) * nv
-        if need > best.size:
-            best, first = np.full(need, np.inf), np.full(need, big)
-        c_merged = c[: key.size]
-        np.minimum.at(best, key, c_merged)
-        win = np.flatnonzero((c_merged == best[key]) & (c_merged < c_merged.min() + HARD / 2))
-        kw = key[win]
-        np.minimum.at(first, kw, win)
-        keep = np.append(win[first[kw] == win], braking)
-        best[key], first[kw] = np.inf, big
-        cost, a_now = c[keep], ends.ravel()[keep]
-        s_path, v_path = s_path.reshape(-1, n)[keep], v_path.reshape(-1, n)[keep]
-        s, v = s_path[:, -1], v_path[:, -1]
-        history.append((keep // k, s_path, v_path))
-        t += n
+    n_first, n_last = min(cfg.stage_steps, steps), (steps - 1) % cfg.stage_steps + 1
+    first = acceleration_ramps(acc, a0, jerk_step, n_first)[None]  # [1, K, n]
+    stage_first = (first, _comfort(first, np.array([a0]), dt, cfg), _shared_prefix(first))
+    reference = _knots(vref)
+    limit = (np.zeros(1), np.full(1, np.inf), np.empty(0), 0.0) if vmax is None else _knots(vmax)
+    shared = np.array_equal(limit[0], reference[0])  # one knot search a step for both
+    s, v, cost, a_now, parents, s_paths, v_paths = _stages(
+        steps,
+        cfg.stage_steps,
+        float(v0),
+        dt,
+        np.asarray(acc),
+        stage_first,
+        _member_stage(acc, jerk_step, cfg.stage_steps, dt, cfg),
+        _member_stage(acc, jerk_step, n_last, dt, cfg),
+        (w_lo, lo_start, w_hi, hi_start, sizes - 1, res),
+        reference,
+        limit,
+        shared,
+        (line is not None, -np.inf if hold is None else hold, float(zone_end), cfg.stop_speed),
+        (cfg.speed, cfg.overspeed, cfg.ds, cfg.dv, HARD, RULE),
+    )
     if zones[0].size:
         inside = (s[:, None] > zones[0]) & (s[:, None] < zones[1])
         cost = cost + RULE * np.sum(inside * (1.0 + zones[1] - s[:, None]), axis=1)
@@ -212,15 +171,226 @@ def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
         short = (s[:, None] < end) & (stop[:, None] > room)
         cost = cost + HARD * short.sum(1)
     cost = cost - cfg.progress * s
-    return tuple(_backtrack(history, i, v0, cost[i]) for i in (np.argmin(cost[:-1]), -1))
+    chosen, braking = int(np.argmin(cost[:-1])), cost.size - 1
+    return tuple(
+        (*_backtrack(parents, s_paths, v_paths, i, float(v0)), float(cost[i]))
+        for i in (chosen, braking)
+    )
 
 
-def _backtrack(history: list, i: int, v0: float, total: float):
-    """(s [T+1], v [T+1], cost) of the last stage's state ``i``, from its parents."""
-    out_s, out_v, i = [], [], int(i)
-    for parent, s_path, v_path in reversed(history):
-        out_s.append(s_path[i])
-        out_v.append(v_path[i])
-        i = parent[i]
-    s, v = np.concatenate([[0.0], *out_s[::-1]]), np.concatenate([[v0], *out_v[::-1]])
-    return s, v, float(total)
+def _knots(speed) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(s [K], v [K], slopes [K−1], knots per metre) of a reference or limit given as knots
+    or a constant: :func:`numpy.interp`'s slopes, (v[j+1] − v[j]) / (s[j+1] − s[j])."""
+    if isinstance(speed, tuple | list):
+        knots_s, knots_v = (np.ascontiguousarray(x, dtype=float) for x in speed)
+    else:
+        knots_s, knots_v = np.zeros(1), np.full(1, float(speed))
+    if not (knots_s.ndim == 1 and knots_s.shape == knots_v.shape and knots_s.size >= 1):
+        raise ValueError(
+            f"speed knots need s [K] and v [K] with K >= 1, got {knots_s.shape} and {knots_v.shape}"
+        )
+    if not (np.all(np.isfinite(knots_s)) and np.all(np.diff(knots_s) >= 0)):
+        raise ValueError(f"speed knots' arc lengths must be finite and sorted, got {knots_s}")
+    if np.any(np.isnan(knots_v)):
+        raise ValueError(f"speed knots' speeds must not be NaN, got {knots_v}")
+    span = knots_s[-1] - knots_s[0]
+    per_metre = (knots_s.size - 1) / span if span > 0 else 0.0
+    return knots_s, knots_v, _slopes(knots_s, knots_v), per_metre
+
+
+@njit(cache=True, error_model="numpy")
+def _slopes(xs, ys):
+    """[K−1] :func:`numpy.interp`'s slopes, (y[j+1] − y[j]) / (x[j+1] − x[j]) (inf or NaN
+    where knots repeat, as its own)."""
+    out = np.empty(max(xs.size - 1, 0))
+    for j in range(out.size):
+        out[j] = (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j])
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _shared_prefix(ramps):
+    """[F, K, n] int64 of ramps [F, K, n]: for target j at step q, the first target j' < j
+    whose ramp agrees with j's up to step q (j's state and step terms are j''s there), else
+    −1."""
+    share = np.full(ramps.shape, -1, np.int64)
+    for f in range(ramps.shape[0]):
+        for j in range(ramps.shape[1]):
+            for p in range(j):
+                q = 0
+                while q < ramps.shape[2] and ramps[f, p, q] == ramps[f, j, q]:
+                    if share[f, j, q] < 0:
+                        share[f, j, q] = p
+                    q += 1
+    return share
+
+
+@lru_cache(maxsize=64)
+def _member_stage(acc: tuple[float, ...], step: float, length: int, dt: float, cfg):
+    """(ramps [K from, K to, n], their comfort [K, K], :func:`_shared_prefix`) from each
+    member."""
+    ramps, comfort = _member_comfort(acc, step, length, dt, cfg)
+    return ramps, comfort, _shared_prefix(ramps)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _knot_index(x, xs, per_metre):
+    """The last knot at or below ``x`` (−1: none), as :func:`numpy.interp` finds it: guessed
+    from the knots' mean spacing and walked to."""
+    n = xs.size
+    g = 0
+    if x > xs[0]:
+        g = min(int(min((x - xs[0]) * per_metre, n - 1.0)), n - 1)
+    if xs[g] <= x:
+        while g + 1 < n and xs[g + 1] <= x:
+            g += 1
+        return g
+    while g > 0 and xs[g] > x:
+        g -= 1
+    return g if xs[g] <= x else -1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _interp_at(x, j, xs, ys, slopes):
+    """:func:`numpy.interp` at ``x`` from its knot ``j``, in numpy's own operations (the
+    same floats)."""
+    if j < 0:
+        return ys[0]
+    if j == xs.size - 1 or xs[j] == x:
+        return ys[j]
+    slope = slopes[j]
+    out = slope * (x - xs[j]) + ys[j]
+    if np.isnan(out):
+        out = slope * (x - xs[j + 1]) + ys[j + 1]
+        if np.isnan(out) and ys[j] == ys[j + 1]:
+            out = ys[j]
+    return out
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _region_sum(table, start, last, s, res):
+    """Σ weight of a :func:`_tables` table's step (block ``start``, last bin ``last``) at
+    arc length ``s``."""
+    return table[min(int(s / res), last) + start] - table[start - 1]
+
+
+@njit(cache=True, error_model="numpy")
+def _stages(steps, stage_steps, v0, dt, members, stage_first, stage_full, stage_last, tables,
+            vref, vmax, shared, rules, weights):  # fmt: skip
+    """The DP's stages (module docstring). ``stage_*``: (ramps [F, K, n], comfort [F, K],
+    :func:`_shared_prefix`) from each start (F = 1, the start acceleration, for the first
+    stage; each member for the full stages and the last). Returns (s, v, cost, a [N]) of the
+    last stage's states, the braking one last, and each stage's (parents [N], s [N, n],
+    v [N, n]) for the backtrack."""
+    k = members.size
+    speed, overspeed, ds, dv, hard, rule = weights
+    w_lo, lo_start, w_hi, hi_start, last, res = tables
+    on_line, hold, zone_end, stop_speed = rules
+    ref_s, ref_v, ref_slopes, ref_per = vref
+    lim_s, lim_v, lim_slopes, lim_per = vmax
+    s, v, cost = np.zeros(1), np.full(1, v0), np.zeros(1)
+    cls = np.zeros(1, np.int64)
+    parents, s_paths, v_paths = List(), List(), List()
+    s_at, v_at, c_at = np.empty(k), np.empty(k), np.empty(k)
+    t0, t1, t2, t3, t4 = np.empty(k), np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    t = 0
+    while t < steps:
+        n = min(stage_steps, steps - t)
+        states = s.size
+        merged = states - (t > 0)  # the states but the braking one (the root is both)
+        # each candidate's end (s, v, cost, acceleration), state-major, target-minor
+        s2, v2, c2 = np.empty(states * k), np.empty(states * k), np.empty(states * k)
+        a2 = np.empty(states * k)
+        if t == 0:
+            seq, comfort, share = stage_first
+        else:
+            seq, comfort, share = stage_full if n == stage_steps else stage_last
+        for i in range(states):
+            targets = k if i < merged else 1  # the braking state: its hardest only
+            f = cls[i]
+            for j in range(targets):
+                s_at[j], v_at[j], c_at[j] = s[i], v[i], cost[i] + comfort[f, j]
+            for q in range(n):
+                for j in range(targets):
+                    p = share[f, j, q]
+                    if p >= 0:  # the same ramp so far as target p: its step
+                        s_at[j], v_at[j] = s_at[p], v_at[p]
+                        t0[j], t1[j], t2[j], t3[j], t4[j] = t0[p], t1[p], t2[p], t3[p], t4[p]
+                    else:
+                        s_from, v_from = s_at[j], v_at[j]
+                        v_at[j] = max(v_from + seq[f, j, q] * dt, 0.0)
+                        s_at[j] = s_from + (v_from + v_at[j]) * (0.5 * dt)
+                        s_to, v_to, tq = s_at[j], v_at[j], t + q
+                        g = _knot_index(s_to, ref_s, ref_per)
+                        error = v_to - _interp_at(s_to, g, ref_s, ref_v, ref_slopes)
+                        t0[j] = speed * error * error
+                        t1[j] = _region_sum(w_lo, lo_start[tq], last[tq], s_to, res)  # met
+                        t2[j] = _region_sum(w_hi, hi_start[tq], last[tq], s_from, res)  # left
+                        stand = on_line and v_to < stop_speed and hold < s_to < zone_end
+                        t3[j] = rule if stand else 0.0
+                        if not shared:  # the limit's knots are not the reference's
+                            g = _knot_index(s_to, lim_s, lim_per)
+                        over = max(v_to - _interp_at(s_to, g, lim_s, lim_v, lim_slopes), 0.0)
+                        t4[j] = hard if over > 0 and v_to > v_from else overspeed * over * over
+                    c_at[j] = c_at[j] + t0[j] + t1[j] - t2[j] + t3[j] + t4[j]
+            for j in range(targets):
+                m = i * k + j
+                s2[m], v2[m], c2[m] = s_at[j], v_at[j], c_at[j]
+                a2[m] = seq[f, j, n - 1] if v_at[j] > 0.0 else 0.0  # a stop resets a
+        # merge on the (s, v) grid: a cell keeps its cheapest candidate, ties to the first
+        size = merged * k
+        s_low, s_high, v_high, c_low = np.inf, -np.inf, -np.inf, np.inf
+        for m in range(size):
+            s_low, s_high = min(s_low, s2[m]), max(s_high, s2[m])
+            v_high, c_low = max(v_high, v2[m]), min(c_low, c2[m])
+        nv = int(v_high / dv) + 2  # a cell of its own for standing
+        best = np.full((int((s_high - s_low) / ds) + 1) * nv, np.inf)
+        winner = np.full(best.size, -1)
+        keys = np.empty(size, np.int64)
+        for m in range(size):
+            keys[m] = int((s2[m] - s_low) / ds) * nv + int(np.ceil(v2[m] / dv))
+            if c2[m] < best[keys[m]]:
+                best[keys[m]], winner[keys[m]] = c2[m], m
+        keep = [m for m in range(size) if winner[keys[m]] == m and c2[m] < c_low + hard / 2]
+        keep.append(merged * k if t > 0 else 0)  # the braking state's candidate
+        count = len(keep)
+        s_prev, v_prev, cls_prev = s, v, cls
+        parent = np.empty(count, np.int64)
+        s_path, v_path = np.empty((count, n)), np.empty((count, n))
+        s, v, cost = np.empty(count), np.empty(count), np.empty(count)
+        cls = np.empty(count, np.int64)
+        for r in range(count):
+            m = keep[r]
+            i, j = m // k, m % k
+            f = cls_prev[i]
+            sj, vj = s_prev[i], v_prev[i]
+            for q in range(n):  # the kept path, stepped again: the same floats
+                s_from, v_from = sj, vj
+                vj = max(vj + seq[f, j, q] * dt, 0.0)
+                sj = s_from + (v_from + vj) * (0.5 * dt)
+                s_path[r, q], v_path[r, q] = sj, vj
+            parent[r] = i
+            s[r], v[r], cost[r] = s2[m], v2[m], c2[m]
+            cls[r] = np.searchsorted(members, a2[m])
+        parents.append(parent)
+        s_paths.append(s_path)
+        v_paths.append(v_path)
+        t += n
+    return s, v, cost, members[cls], parents, s_paths, v_paths
+
+
+@njit(cache=True, error_model="numpy")
+def _backtrack(parents, s_paths, v_paths, i, v0):
+    """(s [T+1], v [T+1]) of the last stage's state ``i``, from its parents."""
+    steps = 0
+    for path in s_paths:
+        steps += path.shape[1]
+    s, v = np.zeros(steps + 1), np.full(steps + 1, v0)
+    end = steps + 1
+    for stage in range(len(parents) - 1, -1, -1):
+        n = s_paths[stage].shape[1]
+        s[end - n : end] = s_paths[stage][i]
+        v[end - n : end] = v_paths[stage][i]
+        i = parents[stage][i]
+        end -= n
+    return s, v

@@ -46,7 +46,6 @@ to stop short, the commitment rule's side stands: clear the zone.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -184,9 +183,9 @@ class SpeedDecision(ArrayRecord):
     unavoidable: np.ndarray | None = None
 
 
-ReferenceSpeed = float | Callable[[np.ndarray], np.ndarray] | tuple[np.ndarray, np.ndarray]
-"""v_ref(s), m/s: a constant, a function of an array of relative arc lengths (any shape), or
-knots (s [K], v [K]) for :func:`numpy.interp` (held beyond the ends)."""
+ReferenceSpeed = float | tuple[np.ndarray, np.ndarray]
+"""v_ref(s), m/s: a constant or knots (s [K], v [K]) of relative arc length, interpolated as
+:func:`numpy.interp` does (held beyond the ends)."""
 
 
 def search(
@@ -357,10 +356,8 @@ def _within_budget(prob: np.ndarray, agent: np.ndarray, soft: np.ndarray, budget
     return keep
 
 
-def _reference(reference_speed: ReferenceSpeed) -> Callable[[np.ndarray], np.ndarray] | float:
-    if callable(reference_speed):
-        return reference_speed
+def _reference(reference_speed: ReferenceSpeed) -> tuple[np.ndarray, np.ndarray] | float:
     if isinstance(reference_speed, tuple | list) or np.ndim(reference_speed) == 2:
         knots_s, knots_v = (np.asarray(x, float) for x in reference_speed)
-        return lambda s: np.interp(s, knots_s, knots_v)
+        return knots_s, knots_v
     return float(reference_speed)
