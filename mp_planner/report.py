@@ -382,12 +382,19 @@ DOCUMENTS = ("README.md", "docs/closed_loop.md", "docs/results.md", "docs/benchm
 """The files with generated blocks (those that exist)."""
 
 
-def write_study(store: Path, evaluation: Path, root: Path = ROOT, add: bool = False) -> Path:
+def write_study(
+    store: Path,
+    evaluation: Path,
+    root: Path = ROOT,
+    add: bool = False,
+    carry: tuple[Path, ...] = (),
+) -> Path:
     """Summarizes the results store ``store`` against the open-loop ``evaluation`` JSON into
     ``docs/results.json`` with its two figures (``docs/results_tradeoff.png``,
     ``docs/results_correlation.png``); returns the JSON's path. With ``add``, the groups of the
     existing ``docs/results.json`` that the store does not hold are kept (:func:`study.study`'s
-    ``keep``)."""
+    ``keep``); ``carry``: rollout JSON files (``python -m mp_planner.rollout --json``, e.g.
+    ``docs/closed_loop.json``) whose groups are kept so as well, before ``add``'s."""
     from mp_planner import study
     from mp_planner.io import atomic_path, write_json_atomic
     from mp_planner.rollout.store import ResultStore
@@ -401,6 +408,10 @@ def write_study(store: Path, evaluation: Path, root: Path = ROOT, add: bool = Fa
         if not (docs / "results.json").is_file():
             raise ValueError(f"--add: there is no {docs / 'results.json'} to add the store to")
         keep = json.loads((docs / "results.json").read_text())["groups"]
+    for path in carry:
+        carried = study.rollout_groups(json.loads(Path(path).read_text()))
+        held = {(g["policy"], g["scenario"]) for g in carried}
+        keep = carried + [g for g in keep if (g["policy"], g["scenario"]) not in held]
     methods = json.loads(evaluation.read_text())["methods"]
     summary = study.study(results.records(), methods, keep=keep)
     summary["evaluation"] = os.path.relpath(evaluation.resolve(), root.resolve())
@@ -464,10 +475,23 @@ def main(argv: list[str] | None = None) -> int:
         "store does not hold (a study run in pieces, one store a piece; the store's groups "
         "replace those of the same policy and scenario)",
     )
+    parser.add_argument(
+        "--carry",
+        type=Path,
+        nargs="+",
+        default=(),
+        metavar="JSON",
+        help="with --results: also keep the groups of these rollout JSON files (python -m "
+        "mp_planner.rollout --json, e.g. docs/closed_loop.json) that the store does not hold: "
+        "a study that shares the closed-loop table's runs",
+    )
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args(argv)
-    if args.add and args.results is None:
-        parser.error("--add adds a results store to docs/results.json: give --results DIR")
+    if (args.add or args.carry) and args.results is None:
+        parser.error("--add and --carry add to a results store's study: give --results DIR")
+    for path in args.carry:
+        if not path.is_file():
+            parser.error(f"--carry {path}: no such file")
     root = args.root
     if args.results is not None:
         if args.check:
@@ -478,7 +502,8 @@ def main(argv: list[str] | None = None) -> int:
         if not evaluation.is_file():
             parser.error(f"--eval {evaluation}: no such file")
         try:
-            print(f"wrote {write_study(args.results, evaluation, root, args.add)}")
+            wrote = write_study(args.results, evaluation, root, args.add, tuple(args.carry))
+            print(f"wrote {wrote}")
         except ValueError as err:
             parser.error(str(err))
     stale = 0

@@ -132,6 +132,37 @@ def summarize_store(records: Iterable[dict]) -> list[dict]:
     return groups
 
 
+def rollout_groups(groups: Iterable[dict]) -> list[dict]:
+    """The groups of a rollout's JSON (``python -m mp_planner.rollout --json``: one per policy
+    and scenario, with its episodes) as :func:`summarize_store`'s, to carry into a study
+    (:func:`study`'s ``keep``): the seeds from its first seed and episode count, its ``code``
+    the commit of its provenance (a rollout JSON keeps no source digest). A group that
+    interrupted, failed an episode or holds none is refused: the study counts whole runs."""
+    out = []
+    for g in groups:
+        name = f"{g.get('policy')} on {g.get('scenario')}"
+        if g.get("interrupted") or g.get("failed") or not g.get("episodes"):
+            raise ValueError(
+                f"the rollout group {name} is not a whole run (interrupted, failed episodes or "
+                "none): carry only complete groups"
+            )
+        seeds = sorted(e["seed"] for e in g["per_episode"])
+        if seeds != list(range(g["seed"], g["seed"] + g["episodes"])):
+            raise ValueError(f"the rollout group {name}'s episodes are not seeds {g['seed']} on")
+        out.append(
+            {
+                "policy": g["policy"],
+                "scenario": g["scenario"],
+                "episodes": g["episodes"],
+                "seeds": [seeds[0], seeds[-1]],
+                "summary": g["summary"],
+                "code": [f"commit-{g['provenance']['commit'][:12]}"],
+                "provenance": g["provenance"],
+            }
+        )
+    return out
+
+
 def join(groups: list[dict], methods: dict) -> list[dict]:
     """Rows (policy, predictor, scenario, episodes, the closed-loop outcomes, the open-loop
     metrics) for every group whose policy has a predictor and drives the default planner: a

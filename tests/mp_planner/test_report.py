@@ -386,6 +386,64 @@ def test_a_study_run_in_pieces_adds_up_to_the_study_of_one_store(tmp_path, capsy
     assert "results.json to add the store to" in capsys.readouterr().err
 
 
+def test_a_study_carries_a_rollout_jsons_groups_as_the_store_would_give_them(tmp_path, capsys):
+    """The closed-loop table's runs (a rollout JSON) and a store of the other rows add up to
+    the study of one store; only ``code`` differs (the JSON's commit, not a source digest)."""
+    from mp_planner.rollout.episode import EpisodeResult
+    from mp_planner.rollout.store import EpisodeKey, ResultStore
+    from mp_planner.rollout.summary import groups_of
+
+    def per(ade: float) -> dict:
+        return {"min_ade_5": ade, "ade": 2 * ade, "ll": -ade, "in_2sigma": 0.9, "miss_5": None}
+
+    methods = {
+        name: {"per_scenario": {"merge": per(ade), "highway": per(ade / 2)}}
+        for name, ade in (("multipath", 0.5), ("min-of-k", 0.7), ("cvae", 1.1), ("cv", 2.0))
+    }
+    whole = _plant_store(tmp_path / "whole", methods)
+    rest, table = ResultStore(tmp_path / "rest"), []
+    for record in whole.records():
+        if record["key"]["policy"] in ("mpc-cv", "mpc-multipath"):
+            table.append(EpisodeResult(**record["result"]))
+        else:
+            rest.put(EpisodeKey(**record["key"]), EpisodeResult(**record["result"]))
+    table = groups_of(["merge", "highway"], ["mpc-cv", "mpc-multipath"], 0, table, [], False)
+    for group in table:
+        group["provenance"]["commit"] = "5ff1bf64780bf411191a60d3600b967b03809a8b"
+    (tmp_path / "table.json").write_text(json.dumps(table))
+    summaries = {}
+    for name, flags in (("whole", ["--results", "whole"]),
+                        ("carried", ["--results", "rest", "--carry", "table.json"])):  # fmt: skip
+        root = tmp_path / name / "root"
+        (root / "docs").mkdir(parents=True)
+        (root / "docs" / "eval_all.json").write_text(json.dumps({"methods": methods}))
+        args = [str(tmp_path / f) if not f.startswith("--") else f for f in flags]
+        assert report.main(["--root", str(root), *args]) == 0
+        summaries[name] = json.loads((root / "docs" / "results.json").read_text())
+    carried = {(g["policy"], g["scenario"]): g for g in summaries["carried"]["groups"]}
+    assert carried[("mpc-cv", "merge")]["code"] == ["commit-5ff1bf64780b"]
+    assert carried[("mpc-cv", "merge")]["seeds"] == [0, 5]
+    for part in ("join", "correlations"):
+        assert summaries["carried"][part] == summaries["whole"][part]
+    for group, want in zip(
+        summaries["carried"]["groups"], summaries["whole"]["groups"], strict=True
+    ):
+        assert {**group, "code": None, "provenance": None} == {
+            **want,
+            "code": None,
+            "provenance": None,
+        }
+    table[0]["interrupted"] = True  # a run that stopped is no group of a study
+    (tmp_path / "table.json").write_text(json.dumps(table))
+    with pytest.raises(SystemExit):
+        report.main(["--root", str(tmp_path / "carried" / "root"), "--results",
+                     str(tmp_path / "rest"), "--carry", str(tmp_path / "table.json")])  # fmt: skip
+    assert "not a whole run" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        report.main(["--root", str(tmp_path), "--carry", str(tmp_path / "table.json")])
+    assert "give --results DIR" in capsys.readouterr().err
+
+
 def test_the_summary_names_two_policies_of_one_predictor_by_policy():
     from mp_planner import study
 
