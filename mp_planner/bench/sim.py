@@ -128,12 +128,14 @@ def _random_policy(td):
 
 
 def bench_collector(scenario: str, frames: int, make=None, policy=None) -> dict[str, float]:
-    """Frames/s of Collector (1 worker) and MultiSyncCollector (2 workers): of ``make`` (an env
-    factory; default: the scenario's TorchRL env) driven by ``policy`` (default: uniform
-    random actions)."""
+    """Frames/s of Collector (1 worker) and MultiSyncCollector (2 workers): of the envs that
+    ``make(worker, workers)`` builds (default: the scenario's TorchRL env) driven by ``policy``
+    (default: uniform random actions). A maker that seeds its episodes gives the two workers
+    the one worker's seeds between them (as PPO training does), so both configurations drive
+    the same episodes: a step's cost varies several fold between episodes."""
     from torchrl.collectors import Collector, MultiSyncCollector
 
-    make = make or functools.partial(envs.make_torchrl, scenario)
+    make = make or (lambda worker, workers: functools.partial(envs.make_torchrl, scenario))
     policy = policy or _random_policy
     per_batch = max(frames // 5, 10)
     results = {}
@@ -141,13 +143,13 @@ def bench_collector(scenario: str, frames: int, make=None, policy=None) -> dict[
         (
             "collector_1_worker",
             lambda: Collector(
-                make, policy, frames_per_batch=per_batch, total_frames=frames + per_batch
+                make(0, 1), policy, frames_per_batch=per_batch, total_frames=frames + per_batch
             ),
         ),
         (
             "multisync_2_workers",
             lambda: MultiSyncCollector(
-                [make, make],
+                [make(0, 2), make(1, 2)],
                 policy,
                 frames_per_batch=per_batch,
                 total_frames=frames + per_batch,
@@ -176,6 +178,10 @@ def bench_rl_collector(scenario: str, frames: int) -> dict[str, float]:
     from mp_planner.rl.env import RewardConfig
     from mp_planner.rl.train import make_env, worker_seeds
 
-    seeds = worker_seeds(100_000, 0, 1, 0)[:1000]
-    make = functools.partial(make_env, scenario, seeds, "acceleration", asdict(RewardConfig()))
+    reward = asdict(RewardConfig())
+
+    def make(worker: int, workers: int):
+        seeds = worker_seeds(100_000, worker, workers, 0)[:1000]
+        return functools.partial(make_env, scenario, seeds, "acceleration", reward)
+
     return bench_collector(scenario, frames, make=make, policy=make_actor("acceleration"))
