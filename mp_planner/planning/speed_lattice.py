@@ -59,14 +59,24 @@ def acceleration_ramps(
     acc: tuple[float, ...], start: float, step: float, length: int
 ) -> np.ndarray:
     """[K, length] accelerations from ``start`` (m/s²) towards each member j: each step the
-    member nearest j among those within ``step`` of the last."""
-    members = np.asarray(acc)
-    out = np.empty((members.size, length))
-    cur = np.full(members.size, float(start))
-    for n in range(length):
-        far = np.abs(members[None, :] - cur[:, None]) > step  # [K targets, K members]
-        cur = members[np.argmin(np.where(far, np.inf, np.abs(members - members[:, None])), 1)]
-        out[:, n] = cur
+    member nearest j among those within ``step`` of the last (ties to the first; none within
+    it: the first member)."""
+    return _ramps(np.asarray(acc, dtype=float), float(start), float(step), int(length))
+
+
+@njit(cache=True, error_model="numpy")
+def _ramps(members, start, step, length):
+    k = members.size
+    out = np.empty((k, length))
+    for j in range(k):
+        cur = start
+        for n in range(length):
+            pick, best = 0, np.inf
+            for m in range(k):
+                if abs(members[m] - cur) <= step and abs(members[m] - members[j]) < best:
+                    pick, best = m, abs(members[m] - members[j])
+            cur = members[pick]
+            out[j, n] = cur
     return out
 
 
@@ -141,7 +151,7 @@ def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     first = acceleration_ramps(acc, a0, jerk_step, n_first)[None]  # [1, K, n]
     stage_first = (first, _comfort(first, np.array([a0]), dt, cfg), _shared_prefix(first))
     reference = _knots(vref)
-    limit = (np.zeros(1), np.full(1, np.inf), np.empty(0), 0.0) if vmax is None else _knots(vmax)
+    limit = _knots(np.inf) if vmax is None else _knots(vmax)
     shared = np.array_equal(limit[0], reference[0])  # one knot search a step for both
     s, v, cost, a_now, parents, s_paths, v_paths = _stages(
         steps,
@@ -178,9 +188,11 @@ def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     )
 
 
-def _knots(speed) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """(s [K], v [K], slopes [K−1], knots per metre) of a reference or limit given as knots
-    or a constant: :func:`numpy.interp`'s slopes, (v[j+1] − v[j]) / (s[j+1] − s[j])."""
+def _knots(speed) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, bool]:
+    """(s [K], v [K], slopes [K−1], knots per metre, min v, all v equal) of a reference or
+    limit given as knots or a constant: :func:`numpy.interp`'s slopes, (v[j+1] − v[j]) /
+    (s[j+1] − s[j]). Equal speeds interpolate to that speed exactly (a slope of 0), and no
+    interpolation falls below the least by more than a few ulps: the stages skip the search."""
     if isinstance(speed, tuple | list):
         knots_s, knots_v = (np.ascontiguousarray(x, dtype=float) for x in speed)
     else:
@@ -195,7 +207,8 @@ def _knots(speed) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         raise ValueError(f"speed knots' speeds must not be NaN, got {knots_v}")
     span = knots_s[-1] - knots_s[0]
     per_metre = (knots_s.size - 1) / span if span > 0 else 0.0
-    return knots_s, knots_v, _slopes(knots_s, knots_v), per_metre
+    flat = bool(np.all(knots_v == knots_v[0]))
+    return knots_s, knots_v, _slopes(knots_s, knots_v), per_metre, float(knots_v.min()), flat
 
 
 @njit(cache=True, error_model="numpy")
@@ -286,8 +299,8 @@ def _stages(steps, stage_steps, v0, dt, members, stage_first, stage_full, stage_
     speed, overspeed, ds, dv, hard, rule = weights
     w_lo, lo_start, w_hi, hi_start, last, res = tables
     on_line, hold, zone_end, stop_speed = rules
-    ref_s, ref_v, ref_slopes, ref_per = vref
-    lim_s, lim_v, lim_slopes, lim_per = vmax
+    ref_s, ref_v, ref_slopes, ref_per, _, ref_flat = vref
+    lim_s, lim_v, lim_slopes, lim_per, lim_low, lim_flat = vmax
     s, v, cost = np.zeros(1), np.full(1, v0), np.zeros(1)
     cls = np.zeros(1, np.int64)
     parents, s_paths, v_paths = List(), List(), List()
@@ -321,16 +334,25 @@ def _stages(steps, stage_steps, v0, dt, members, stage_first, stage_full, stage_
                         v_at[j] = max(v_from + seq[f, j, q] * dt, 0.0)
                         s_at[j] = s_from + (v_from + v_at[j]) * (0.5 * dt)
                         s_to, v_to, tq = s_at[j], v_at[j], t + q
-                        g = _knot_index(s_to, ref_s, ref_per)
-                        error = v_to - _interp_at(s_to, g, ref_s, ref_v, ref_slopes)
+                        g = -1
+                        if ref_flat:
+                            error = v_to - ref_v[0]
+                        else:
+                            g = _knot_index(s_to, ref_s, ref_per)
+                            error = v_to - _interp_at(s_to, g, ref_s, ref_v, ref_slopes)
                         t0[j] = speed * error * error
                         t1[j] = _region_sum(w_lo, lo_start[tq], last[tq], s_to, res)  # met
                         t2[j] = _region_sum(w_hi, hi_start[tq], last[tq], s_from, res)  # left
                         stand = on_line and v_to < stop_speed and hold < s_to < zone_end
                         t3[j] = rule if stand else 0.0
-                        if not shared:  # the limit's knots are not the reference's
-                            g = _knot_index(s_to, lim_s, lim_per)
-                        over = max(v_to - _interp_at(s_to, g, lim_s, lim_v, lim_slopes), 0.0)
+                        if lim_flat:
+                            over = max(v_to - lim_v[0], 0.0)
+                        elif v_to <= lim_low - 1e-9:  # below every interpolated limit
+                            over = 0.0
+                        else:
+                            if g < 0 or not shared:  # the reference's knot search is not it
+                                g = _knot_index(s_to, lim_s, lim_per)
+                            over = max(v_to - _interp_at(s_to, g, lim_s, lim_v, lim_slopes), 0.0)
                         t4[j] = hard if over > 0 and v_to > v_from else overspeed * over * over
                     c_at[j] = c_at[j] + t0[j] + t1[j] - t2[j] + t3[j] + t4[j]
             for j in range(targets):

@@ -33,15 +33,20 @@ def test_interpolation_is_numpys_to_the_bit(knots, values, points):
     """Any sorted knots (repeated ones too) and any point, on a knot or beyond the ends."""
     xs = np.sort(np.asarray(knots))
     ys = np.asarray(values[: xs.size])
-    xs_, ys_, slopes, per_metre = _knots((xs, ys))
+    xs_, ys_, slopes, per_metre, low, flat = _knots((xs, ys))
+    assert low == ys.min() and flat == bool(np.all(ys == ys[0]))
     for x in [*points, *xs, xs[0] - 1.0, xs[-1] + 1.0]:
         got = _interp_at(x, _knot_index(x, xs_, per_metre), xs_, ys_, slopes)
         want = np.interp(x, xs, ys)
         assert got == want or (np.isnan(got) and np.isnan(want)), (x, got, want)
+        # what the stages skip the search for: never below the least speed by 1e-9, and
+        # equal speeds give that speed exactly
+        assert want >= low - 1e-9 and (not flat or want == ys[0])
 
 
 def test_a_constant_is_one_knot():
-    xs, ys, slopes, per_metre = _knots(12.5)
+    xs, ys, slopes, per_metre, low, flat = _knots(12.5)
+    assert low == 12.5 and flat
     for x in (-3.0, 0.0, 40.0):
         assert _interp_at(x, _knot_index(x, xs, per_metre), xs, ys, slopes) == 12.5
 
