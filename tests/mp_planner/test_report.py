@@ -183,6 +183,21 @@ def _episode(policy: str, scenario: str, seed: int, outcome: str, progress: floa
     return asdict(result)
 
 
+def _methods(*ades: tuple[str, float]) -> dict:
+    """``eval_all.json``'s methods: each (name, minADE_5 on merge; half that on highway)."""
+
+    def per(ade: float) -> dict:
+        return {"min_ade_5": ade, "ade": 2 * ade, "ll": -ade, "in_2sigma": 0.9, "miss_5": None}
+
+    return {
+        name: {"per_scenario": {"merge": per(ade), "highway": per(ade / 2)}} for name, ade in ades
+    }
+
+
+def _four_methods() -> dict:
+    return _methods(("multipath", 0.5), ("min-of-k", 0.7), ("cvae", 1.1), ("cv", 2.0))
+
+
 def _plant_store(root, methods: dict, episodes: int = 6):
     """A results store where predictor i of ``methods`` (ordered by minADE_5, best first)
     collides in i of ``episodes`` episodes and progresses less with every rank."""
@@ -208,19 +223,9 @@ def _plant_store(root, methods: dict, episodes: int = 6):
 def test_the_study_joins_the_store_with_the_open_loop_metrics_and_ranks_them(tmp_path, capsys):
     from mp_planner import study
 
-    def per(ade: float) -> dict:
-        return {"min_ade_5": ade, "ade": 2 * ade, "ll": -ade, "in_2sigma": 0.9, "miss_5": None}
-
-    methods = {
-        name: {"per_scenario": {"merge": per(ade), "highway": per(ade / 2)}}
-        for name, ade in (
-            ("multipath", 0.5),
-            ("min-of-k", 0.7),
-            ("cvae", 1.1),
-            ("regression", 1.5),
-            ("cv", 2.0),
-        )
-    }
+    methods = _methods(
+        ("multipath", 0.5), ("min-of-k", 0.7), ("cvae", 1.1), ("regression", 1.5), ("cv", 2.0)
+    )
     store = _plant_store(tmp_path / "store", methods)
     (tmp_path / "docs").mkdir()
     evaluation = tmp_path / "docs" / "eval_all.json"
@@ -350,13 +355,7 @@ def test_a_study_run_in_pieces_adds_up_to_the_study_of_one_store(tmp_path, capsy
     from mp_planner.rollout.episode import EpisodeResult
     from mp_planner.rollout.store import EpisodeKey, ResultStore
 
-    def per(ade: float) -> dict:
-        return {"min_ade_5": ade, "ade": 2 * ade, "ll": -ade, "in_2sigma": 0.9, "miss_5": None}
-
-    methods = {
-        name: {"per_scenario": {"merge": per(ade), "highway": per(ade / 2)}}
-        for name, ade in (("multipath", 0.5), ("min-of-k", 0.7), ("cvae", 1.1), ("cv", 2.0))
-    }
+    methods = _four_methods()
     whole = _plant_store(tmp_path / "whole", methods)
     pieces = [ResultStore(tmp_path / "piece0"), ResultStore(tmp_path / "piece1")]
     for record in whole.records():  # two policies a piece, idm in the second
@@ -393,13 +392,7 @@ def test_a_study_carries_a_rollout_jsons_groups_as_the_store_would_give_them(tmp
     from mp_planner.rollout.store import EpisodeKey, ResultStore
     from mp_planner.rollout.summary import groups_of
 
-    def per(ade: float) -> dict:
-        return {"min_ade_5": ade, "ade": 2 * ade, "ll": -ade, "in_2sigma": 0.9, "miss_5": None}
-
-    methods = {
-        name: {"per_scenario": {"merge": per(ade), "highway": per(ade / 2)}}
-        for name, ade in (("multipath", 0.5), ("min-of-k", 0.7), ("cvae", 1.1), ("cv", 2.0))
-    }
+    methods = _four_methods()
     whole = _plant_store(tmp_path / "whole", methods)
     rest, table = ResultStore(tmp_path / "rest"), []
     for record in whole.records():
