@@ -8,6 +8,7 @@ x, y in metres, heading in radians measured from +x towards +y). A polyline is a
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
@@ -83,28 +84,64 @@ def project_to_polyline(
     if len(seg) == 0 or not (seg_len > 0).all():
         raise ValueError("polyline needs >= 2 vertices and no repeated consecutive vertex")
     unit = seg / seg_len[:, None]
-    # per coordinate on [Q, S] arrays: the same floats as the [Q, S, 2] expressions
-    # (a + clip(along)·unit, then the squared distance summed over x and y), without their
-    # 3-d temporaries (timings: docs/benchmarks.md)
-    rx = flat[:, 0:1] - a[:, 0]  # [Q, S]
-    ry = flat[:, 1:2] - a[:, 1]
-    along = rx * unit[:, 0] + ry * unit[:, 1]  # [Q, S]
-    along_c = np.clip(along, 0.0, seg_len)
-    dx = flat[:, 0:1] - (a[:, 0] + along_c * unit[:, 0])
-    dy = flat[:, 1:2] - (a[:, 1] + along_c * unit[:, 1])
-    best = np.argmin(dx * dx + dy * dy, axis=1)  # [Q]
-    q = np.arange(len(flat))
-    offset = along_c[q, best]
-    before = (best == 0) & (along[q, 0] < 0)  # nearest the start and behind it: extend back
-    past = (best == len(seg) - 1) & (along[q, -1] > seg_len[-1])  # past the end: extend on
-    offset = np.where(before | past, along[q, best], offset)
+    best, along_best, along_c_best, along_first, along_last, rx_best, ry_best = _nearest(
+        np.ascontiguousarray(flat), np.ascontiguousarray(a), np.ascontiguousarray(unit), seg_len
+    )
+    offset = along_c_best
+    before = (best == 0) & (along_first < 0)  # nearest the start and behind it: extend back
+    past = (best == len(seg) - 1) & (along_last > seg_len[-1])  # past the end: extend on
+    offset = np.where(before | past, along_best, offset)
     cum = arc_length(polyline)
     s = cum[best] + offset
     u = unit[best]
-    d = u[:, 0] * ry[q, best] - u[:, 1] * rx[q, best]
+    d = u[:, 0] * ry_best - u[:, 1] * rx_best
     heading = np.arctan2(u[:, 1], u[:, 0])
     shape = pts.shape[:-1]
     return s.reshape(shape), d.reshape(shape), heading.reshape(shape)
+
+
+@njit(cache=True, inline="always")
+def _clip(x, high):
+    """numpy.clip(x, 0, high) as its ufunc does it: NaN stays, −0 clips to +0."""
+    low = x if np.isnan(x) or x > 0.0 else 0.0
+    return low if np.isnan(low) or low < high else high
+
+
+@njit(cache=True, error_model="numpy")
+def _nearest(points, a, unit, seg_len):
+    """Per point of ``points`` [Q, 2], its nearest segment (start ``a`` [S, 2], direction
+    ``unit`` [S, 2], length ``seg_len`` [S]; the first of equals, a NaN distance wins as in
+    numpy's argmin) and at it: the point's coordinate along the segment, clipped to it, the
+    coordinate along the first and the last segment, and the offset from the segment's start
+    (x, y). Each value is the same float as numpy's [Q, S] expressions give: the point's
+    projection a + clip(along)·unit, its squared distance dx² + dy²."""
+    q_count, s_count = points.shape[0], a.shape[0]
+    best = np.zeros(q_count, np.int64)
+    along_best, along_c_best = np.empty(q_count), np.empty(q_count)
+    along_first, along_last = np.empty(q_count), np.empty(q_count)
+    rx_best, ry_best = np.empty(q_count), np.empty(q_count)
+    for q in range(q_count):
+        px, py = points[q, 0], points[q, 1]
+        low, pick = np.inf, 0
+        for j in range(s_count):
+            rx, ry = px - a[j, 0], py - a[j, 1]
+            along = rx * unit[j, 0] + ry * unit[j, 1]
+            clipped = _clip(along, seg_len[j])
+            dx = px - (a[j, 0] + clipped * unit[j, 0])
+            dy = py - (a[j, 1] + clipped * unit[j, 1])
+            dist = dx * dx + dy * dy
+            if np.isnan(dist):
+                pick = j
+                break
+            if dist < low:
+                low, pick = dist, j
+        for j, out in ((0, along_first), (s_count - 1, along_last)):
+            out[q] = (px - a[j, 0]) * unit[j, 0] + (py - a[j, 1]) * unit[j, 1]
+        rx, ry = px - a[pick, 0], py - a[pick, 1]
+        along = rx * unit[pick, 0] + ry * unit[pick, 1]
+        best[q], along_best[q], rx_best[q], ry_best[q] = pick, along, rx, ry
+        along_c_best[q] = _clip(along, seg_len[pick])
+    return best, along_best, along_c_best, along_first, along_last, rx_best, ry_best
 
 
 def interpolate_polyline(

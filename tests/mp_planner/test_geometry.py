@@ -192,10 +192,16 @@ def _project_on_boxes(polyline, points):
 @pytest.mark.parametrize("seed", range(20))
 def test_projection_gives_the_same_floats_as_the_box_arrays(seed):
     """Closed-loop episodes are committed to the last bit (docs/closed_loop.json), so the
-    per-coordinate projection must equal the [Q, S, 2] form exactly, not to a tolerance."""
+    compiled projection must equal the [Q, S, 2] form exactly, not to a tolerance: on odd
+    seeds the points and vertices lie on a metre grid (equal distances to two segments, a
+    point on a vertex, zeros)."""
     rng = np.random.default_rng(seed)
     polyline = np.cumsum(rng.normal(0.0, 5.0, (int(rng.integers(2, 60)), 2)), axis=0)
     points = rng.normal(0.0, 30.0, (int(rng.integers(1, 400)), 2)) + polyline.mean(axis=0)
+    if seed % 2:
+        polyline, points = np.round(polyline), np.round(points)
+        polyline = polyline[distinct_vertex_mask(polyline)]
+        points[0] = polyline[0]
     for got, want in zip(
         project_to_polyline(polyline, points), _project_on_boxes(polyline, points), strict=True
     ):
