@@ -145,13 +145,14 @@ def _nearest(points, a, unit, seg_len):
 
 
 def interpolate_polyline(
-    polyline: np.ndarray, s: np.ndarray | float
+    polyline: np.ndarray, s: np.ndarray | float, cum: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Position and direction at arc lengths ``s`` (clamped to the polyline).
 
     Args:
         polyline: [P, 2] vertices, metres.
         s: [...] arc lengths, metres.
+        cum: [P] the polyline's :func:`arc_length`, where the caller keeps it (a route's).
 
     Returns:
         xy: [..., 2] metres; heading: [...] radians.
@@ -162,7 +163,7 @@ def interpolate_polyline(
         ValueError: fewer than two distinct vertices.
     """
     polyline = np.asarray(polyline, dtype=float)
-    cum = arc_length(polyline)
+    cum = arc_length(polyline) if cum is None else cum
     moves = np.diff(cum) > 0
     if not moves.all():  # drop each vertex that repeats the one before it
         keep = np.concatenate([[True], moves])
@@ -197,15 +198,19 @@ def resample_polyline(polyline: np.ndarray, spacing: float) -> np.ndarray:
 
 
 def curvature_at(
-    polyline: np.ndarray, s: np.ndarray | float, ds: float = 5.0, signed: bool = False
+    polyline: np.ndarray,
+    s: np.ndarray | float,
+    ds: float = 5.0,
+    signed: bool = False,
+    cum: np.ndarray | None = None,
 ) -> np.ndarray:
     """Curvature [1/m] at arc lengths ``s``: the heading change over the next ``ds`` metres.
 
     Unsigned by default (speed caps); ``signed=True`` keeps the turn's sign (positive towards
-    increasing heading), as steering needs.
+    increasing heading), as steering needs. ``cum``: as :func:`interpolate_polyline`'s.
     """
-    _, h0 = interpolate_polyline(polyline, s)
-    _, h1 = interpolate_polyline(polyline, np.asarray(s) + ds)
+    _, h0 = interpolate_polyline(polyline, s, cum)
+    _, h1 = interpolate_polyline(polyline, np.asarray(s) + ds, cum)
     kappa = wrap_angle(h1 - h0) / ds
     return kappa if signed else np.abs(kappa)
 

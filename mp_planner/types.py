@@ -382,7 +382,7 @@ class Route(ArrayRecord):
             [count, 3] rows of (x, y, reference_speed) — :data:`ROUTE_FEATURES`.
         """
         s = s0 + spacing * np.arange(count)
-        xy, _ = interpolate_polyline(self.points, s)
+        xy, _ = interpolate_polyline(self.points, s, self.arc_length)
         speed = self.speed_at(s)
         return np.concatenate([xy, speed[:, None]], axis=1)
 

@@ -66,7 +66,9 @@ def decide(
     reach = float(x0[3]) * cfg.search_steps * model.dt
     reach += 0.5 * cfg.acceleration_range[1] * (cfg.search_steps * model.dt) ** 2
     knots = np.arange(0.0, reach + 2.0, 1.0)
-    curve = curve_speed(curvature_at(scene.route.points, s0 + knots), cfg.max_lateral_acceleration)
+    route = scene.route
+    kappa = curvature_at(route.points, s0 + knots, cum=route.arc_length)
+    curve = curve_speed(kappa, cfg.max_lateral_acceleration)
     decision = search(
         occupancy,
         float(x0[3]),

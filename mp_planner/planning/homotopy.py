@@ -69,7 +69,7 @@ def decision_rows(
         return DecisionRows(normals, bounds, 0, 0)
     behind = decision.yielded[region]
     target = np.where(behind, lo[region, node], hi[region, node])
-    q, heading = interpolate_polyline(route.points, s0 + target)
+    q, heading = interpolate_polyline(route.points, s0 + target, route.arc_length)
     tangent = np.column_stack([np.cos(heading), np.sin(heading)])
     normal = np.where(behind[:, None], -tangent, tangent)
     bound = np.einsum("pi,pi->p", normal, q - origin)

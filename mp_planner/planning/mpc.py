@@ -126,7 +126,7 @@ class MpcPlanner:
     def _speed_profile(self, route: Route, s: np.ndarray) -> np.ndarray:
         """Reference speed [m/s] at arc lengths ``s``: route speed capped in curves."""
         v_route = route.speed_at(s)
-        kappa = curvature_at(route.points, s)
+        kappa = curvature_at(route.points, s, cum=route.arc_length)
         return np.minimum(v_route, curve_speed(kappa, self.config.max_lateral_acceleration))
 
     def _nominals(
@@ -159,16 +159,17 @@ class MpcPlanner:
             ],
             axis=1,
         )
-        xy, heading = interpolate_polyline(route.points, s)
+        xy, heading = interpolate_polyline(route.points, s, route.arc_length)
         heading = x0[2] + np.unwrap(wrap_angle(heading - x0[2]), axis=1)
         states = np.concatenate([xy - x0[:2], heading[..., None], speeds[..., None]], axis=-1)
         states[:, 0] = [0.0, 0.0, x0[2], x0[3]]
-        kappa = curvature_at(route.points, s[:, :-1], signed=True)  # steer with the turn
+        # steer with the turn
+        kappa = curvature_at(route.points, s[:, :-1], signed=True, cum=route.arc_length)
         beta = np.arcsin(np.clip(kappa * model.length / 2.0, -1.0, 1.0))
         steer = np.clip(np.arctan(2.0 * np.tan(beta)), -model.max_steering, model.max_steering)
         controls = np.stack([np.diff(speeds, axis=1) / dt, steer], axis=-1)
         s_brake = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (brake[1:] + brake[:-1]) * dt)])
-        brake_xy, _ = interpolate_polyline(route.points, s_brake)
+        brake_xy, _ = interpolate_polyline(route.points, s_brake, route.arc_length)
         return _Nominals(states, controls, s, brake_xy - x0[:2])
 
     def _steering_limit(self, speeds: np.ndarray) -> np.ndarray:
@@ -274,7 +275,7 @@ class MpcPlanner:
         steering_limit = self._steering_limit(lin_state[:, 3])
         lim0 = float(steering_limit[0])
         # the linearization points are ego-centred already; x₀ = (0, 0, ψ, v)
-        p_ref, h_ref = interpolate_polyline(route.points, node_s)
+        p_ref, h_ref = interpolate_polyline(route.points, node_s, route.arc_length)
         lane_normal = np.column_stack([-np.sin(h_ref), np.cos(h_ref)])
         psi = node_state[:, 2]
         data = TreeData(

@@ -105,7 +105,8 @@ class Occupancy(ArrayRecord):
 @dataclass(frozen=True, eq=False)
 class _FrenetGrid:
     """Route arc length ``s`` and offset ``d`` [ny, nx] at grid vertices ``origin`` +
-    spacing · (ix, iy), projected onto the route's window ``points`` [P, 2] (from ``start``).
+    spacing · (ix, iy), projected onto the route's window ``points`` [P, 2] (from ``start``;
+    ``cum`` [P]: the window's own arc length at its vertices).
     A vertex is projected when a lookup first needs it (NaN until then): the boxes of one
     step touch a few hundred of the grid's thousands of vertices."""
 
@@ -115,6 +116,7 @@ class _FrenetGrid:
     origin: np.ndarray
     s: np.ndarray
     d: np.ndarray
+    cum: np.ndarray
 
     def _cells(self, xy: np.ndarray, nearest: bool):
         f = (xy - self.origin) / GRID_SPACING
@@ -167,13 +169,13 @@ def _grid(route: Route, lo: float, hi: float) -> _FrenetGrid:
         return grid
     lo, hi = max(lo - 10.0, 0.0), min(hi + GRID_AHEAD, route.length)
     inner = route.points[(route.arc_length > lo) & (route.arc_length < hi)]
-    ends, _ = interpolate_polyline(route.points, np.array([lo, hi]))
+    ends, _ = interpolate_polyline(route.points, np.array([lo, hi]), route.arc_length)
     points = np.concatenate([ends[:1], inner, ends[1:]])
     points = points[distinct_vertex_mask(points)]
     origin = points.min(axis=0) - GRID_PAD
     nx, ny = np.ceil((points.max(axis=0) + GRID_PAD - origin) / GRID_SPACING).astype(int) + 1
     unknown = np.full((ny, nx), np.nan)
-    grid = _FrenetGrid(points, lo, hi, origin, unknown, unknown.copy())
+    grid = _FrenetGrid(points, lo, hi, origin, unknown, unknown.copy(), arc_length(points))
     _GRIDS[route] = grid
     return grid
 
@@ -184,7 +186,7 @@ def _overlap(grid, p, c, s, half, ego, lo, hi) -> tuple[np.ndarray, np.ndarray]:
     [C, 2], heading cosine and sine c, s [C], half extents ``half`` [C, 2]), exactly: along a
     segment of the route's polyline the ego translates at a fixed heading, so each of the four
     separating axes gives an interval of its position. (inf, −inf) where they never overlap."""
-    cum = grid.start + arc_length(grid.points)
+    cum = grid.start + grid.cum
     first = np.clip(np.searchsorted(cum, lo, side="right") - 1, 0, len(cum) - 2)
     last = np.clip(np.searchsorted(cum, hi, side="left") - 1, 0, len(cum) - 2)
     count = np.where(lo <= hi, last - first + 1, 0)
@@ -341,7 +343,7 @@ def route_occupancy(
     corners = np.stack([p[:, :1] + c[:, None] * lx - s[:, None] * ly,
                         p[:, 1:] + s[:, None] * lx + c[:, None] * ly], axis=-1)  # fmt: skip
     cs, s_a = grid.arc(corners), grid.arc(p)  # [C, 4], [C]
-    _, h_a = interpolate_polyline(grid.points, s_a - grid.start)
+    _, h_a = interpolate_polyline(grid.points, s_a - grid.start, grid.cum)
     tangent = np.stack([np.cos(h_a), np.sin(h_a)], axis=-1)
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=-1)
     ego = np.column_stack(
