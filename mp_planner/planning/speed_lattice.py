@@ -87,13 +87,6 @@ def _member_ramps(acc: tuple[float, ...], step: float, length: int) -> np.ndarra
     )  # [K from, K to, length]
 
 
-@lru_cache(maxsize=64)
-def _member_comfort(acc: tuple[float, ...], step: float, length: int, dt: float, cfg):
-    """(ramps [K from, K to, length], their comfort cost [K, K]) from each member."""
-    ramps = _member_ramps(acc, step, length)
-    return ramps, _comfort(ramps, np.asarray(acc), dt, cfg)
-
-
 def _comfort(seq: np.ndarray, start: np.ndarray, dt: float, cfg) -> np.ndarray:
     """[S, K] Σ w_a·a² + w_j·(Δa/dt)² of ramps ``seq`` [S, K, n] that start from ``start`` [S]."""
     jumps = np.diff(seq, axis=2, prepend=np.broadcast_to(start[:, None, None], (*seq.shape[:2], 1)))
@@ -242,8 +235,8 @@ def _shared_prefix(ramps):
 def _member_stage(acc: tuple[float, ...], step: float, length: int, dt: float, cfg):
     """(ramps [K from, K to, n], their comfort [K, K], :func:`_shared_prefix`) from each
     member."""
-    ramps, comfort = _member_comfort(acc, step, length, dt, cfg)
-    return ramps, comfort, _shared_prefix(ramps)
+    ramps = _member_ramps(acc, step, length)
+    return ramps, _comfort(ramps, np.asarray(acc), dt, cfg), _shared_prefix(ramps)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
