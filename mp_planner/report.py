@@ -383,13 +383,14 @@ DOCUMENTS = ("README.md", "docs/closed_loop.md", "docs/results.md", "docs/benchm
 
 
 def write_study(
-    store: Path,
+    store: Path | None,
     evaluation: Path,
     root: Path = ROOT,
     add: bool = False,
     carry: tuple[Path, ...] = (),
 ) -> Path:
-    """Summarizes the results store ``store`` against the open-loop ``evaluation`` JSON into
+    """Summarizes the results store ``store`` (None: none, the study is what ``carry`` gives)
+    against the open-loop ``evaluation`` JSON into
     ``docs/results.json`` with its two figures (``docs/results_tradeoff.png``,
     ``docs/results_correlation.png``); returns the JSON's path. With ``add``, the groups of the
     existing ``docs/results.json`` that the store does not hold are kept (:func:`study.study`'s
@@ -399,9 +400,13 @@ def write_study(
     from mp_planner.io import atomic_path, write_json_atomic
     from mp_planner.rollout.store import ResultStore
 
-    results = ResultStore(store)
-    if not len(results):
-        raise ValueError(f"results store {store} holds no episodes")
+    records = []
+    if store is not None:
+        records = list(ResultStore(store).records())
+        if not records:
+            raise ValueError(f"results store {store} holds no episodes")
+    elif not carry:
+        raise ValueError("a study needs a results store or rollout JSON files to carry")
     docs = root / "docs"
     keep = []
     if add:
@@ -413,7 +418,7 @@ def write_study(
         held = {(g["policy"], g["scenario"]) for g in carried}
         keep = carried + [g for g in keep if (g["policy"], g["scenario"]) not in held]
     methods = json.loads(evaluation.read_text())["methods"]
-    summary = study.study(results.records(), methods, keep=keep)
+    summary = study.study(records, methods, keep=keep)
     summary["evaluation"] = os.path.relpath(evaluation.resolve(), root.resolve())
     for name, plot, data in (
         ("results_tradeoff.png", study.plot_tradeoff, summary["groups"]),
@@ -456,9 +461,10 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m mp_planner.report",
         description="Rewrite the generated tables of README.md, docs/closed_loop.md and "
         "docs/results.md from "
-        "docs/*.json (--check: only say which are stale, exit 1 if any). With --results DIR, "
-        "first summarize that results store (python -m mp_planner.rollout --results DIR) "
-        "against the open-loop evaluation into docs/results.json and its figures.",
+        "docs/*.json (--check: only say which are stale, exit 1 if any). With --results DIR "
+        "and/or --carry JSON..., first summarize that results store (python -m "
+        "mp_planner.rollout --results DIR) and those rollout JSON files against the open-loop "
+        "evaluation into docs/results.json and its figures.",
     )
     parser.add_argument("--root", type=Path, default=ROOT, help="the project's root")
     parser.add_argument("--results", type=Path, default=None, metavar="DIR", help="results store")
@@ -481,23 +487,24 @@ def main(argv: list[str] | None = None) -> int:
         nargs="+",
         default=(),
         metavar="JSON",
-        help="with --results: also keep the groups of these rollout JSON files (python -m "
-        "mp_planner.rollout --json, e.g. docs/closed_loop.json) that the store does not hold: "
-        "a study that shares the closed-loop table's runs",
+        help="summarize the groups of these rollout JSON files (python -m mp_planner.rollout "
+        "--json, e.g. docs/closed_loop.json and docs/study_runs/*.json) into the study too, "
+        "where --results' store has none of the same policy and scenario (without --results: "
+        "the study of these files alone)",
     )
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args(argv)
-    if (args.add or args.carry) and args.results is None:
-        parser.error("--add and --carry add to a results store's study: give --results DIR")
+    if args.add and args.results is None:
+        parser.error("--add adds a results store to docs/results.json: give --results DIR")
     for path in args.carry:
         if not path.is_file():
             parser.error(f"--carry {path}: no such file")
     root = args.root
-    if args.results is not None:
+    if args.results is not None or args.carry:
         if args.check:
-            parser.error("--check reads the committed JSON; it takes no --results")
+            parser.error("--check reads the committed JSON; it takes no --results or --carry")
         evaluation = args.eval or root / "docs" / "eval_all.json"
-        if not args.results.is_dir():
+        if args.results is not None and not args.results.is_dir():
             parser.error(f"--results {args.results}: no such results store")
         if not evaluation.is_file():
             parser.error(f"--eval {evaluation}: no such file")

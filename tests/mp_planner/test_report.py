@@ -432,9 +432,17 @@ def test_a_study_carries_a_rollout_jsons_groups_as_the_store_would_give_them(tmp
         report.main(["--root", str(tmp_path / "carried" / "root"), "--results",
                      str(tmp_path / "rest"), "--carry", str(tmp_path / "table.json")])  # fmt: skip
     assert "not a whole run" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        report.main(["--root", str(tmp_path), "--carry", str(tmp_path / "table.json")])
-    assert "give --results DIR" in capsys.readouterr().err
+    # the carried files alone are a study too: the table's groups, nothing else
+    alone = tmp_path / "alone"
+    (alone / "docs").mkdir(parents=True)
+    (alone / "docs" / "eval_all.json").write_text(json.dumps({"methods": methods}))
+    table[0]["interrupted"] = False
+    (tmp_path / "table.json").write_text(json.dumps(table))
+    assert report.main(["--root", str(alone), "--carry", str(tmp_path / "table.json")]) == 0
+    groups = json.loads((alone / "docs" / "results.json").read_text())["groups"]
+    assert sorted((g["policy"], g["scenario"]) for g in groups) == sorted(
+        (p, s) for p in ("mpc-cv", "mpc-multipath") for s in ("merge", "highway")
+    )
 
 
 def test_the_summary_names_two_policies_of_one_predictor_by_policy():
