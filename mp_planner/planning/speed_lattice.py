@@ -246,7 +246,7 @@ def _knot_index(x, xs, per_metre):
     n = xs.size
     g = 0
     if x > xs[0]:
-        g = min(int(min((x - xs[0]) * per_metre, n - 1.0)), n - 1)
+        g = int(min((x - xs[0]) * per_metre, n - 1.0))
     if xs[g] <= x:
         while g + 1 < n and xs[g + 1] <= x:
             g += 1
@@ -271,6 +271,13 @@ def _interp_at(x, j, xs, ys, slopes):
         if np.isnan(out) and ys[j] == ys[j + 1]:
             out = ys[j]
     return out
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _advance(s, v, a, dt):
+    """One step at acceleration ``a``: (s', v'), v' = max(v + a·dt, 0), s' = s + (v + v')/2·dt."""
+    v_to = max(v + a * dt, 0.0)
+    return s + (v + v_to) * (0.5 * dt), v_to
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -324,9 +331,8 @@ def _stages(steps, stage_steps, v0, dt, members, stage_first, stage_full, stage_
                         t0[j], t1[j], t2[j], t3[j], t4[j] = t0[p], t1[p], t2[p], t3[p], t4[p]
                     else:
                         s_from, v_from = s_at[j], v_at[j]
-                        v_at[j] = max(v_from + seq[f, j, q] * dt, 0.0)
-                        s_at[j] = s_from + (v_from + v_at[j]) * (0.5 * dt)
-                        s_to, v_to, tq = s_at[j], v_at[j], t + q
+                        s_to, v_to = _advance(s_from, v_from, seq[f, j, q], dt)
+                        s_at[j], v_at[j], tq = s_to, v_to, t + q
                         g = -1
                         if ref_flat:
                             error = v_to - ref_v[0]
@@ -380,9 +386,7 @@ def _stages(steps, stage_steps, v0, dt, members, stage_first, stage_full, stage_
             f = cls_prev[i]
             sj, vj = s_prev[i], v_prev[i]
             for q in range(n):  # the kept path, stepped again: the same floats
-                s_from, v_from = sj, vj
-                vj = max(vj + seq[f, j, q] * dt, 0.0)
-                sj = s_from + (v_from + vj) * (0.5 * dt)
+                sj, vj = _advance(sj, vj, seq[f, j, q], dt)
                 s_path[r, q], v_path[r, q] = sj, vj
             parent[r] = i
             s[r], v[r], cost[r] = s2[m], v2[m], c2[m]
