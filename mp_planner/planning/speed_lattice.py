@@ -35,6 +35,7 @@ search imports this module).
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -122,8 +123,8 @@ def stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.nd
 def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     """The cheapest profile and the one that brakes at once, each (s [T+1], v [T+1], cost).
 
-    ``vref``, ``vmax``: knots (s [K], v [K]) that :func:`numpy.interp` reads (held beyond the
-    ends), a constant, or (``vmax``) None. The braking profile is one more state, the last,
+    ``vref``, ``vmax``: :class:`SpeedKnots` (:func:`speed_knots`; the search parses them once
+    for all its calls). The braking profile is one more state, the last,
     outside the merge: each stage it takes the hardest deceleration as its target (its other
     candidates are not kept), so the merge cannot lose it and the states it merges are those
     of the search without it."""
@@ -143,8 +144,7 @@ def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     n_first, n_last = min(cfg.stage_steps, steps), (steps - 1) % cfg.stage_steps + 1
     first = acceleration_ramps(acc, a0, jerk_step, n_first)[None]  # [1, K, n]
     stage_first = (first, _comfort(first, np.array([a0]), dt, cfg), _shared_prefix(first))
-    reference = _knots(vref)
-    limit = _knots(np.inf) if vmax is None else _knots(vmax)
+    reference, limit = tuple(vref), tuple(vmax)  # the compiled stages take plain tuples
     shared = np.array_equal(limit[0], reference[0])  # one knot search a step for both
     s, v, cost, a_now, parents, s_paths, v_paths = _stages(
         steps,
@@ -181,15 +181,36 @@ def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     )
 
 
-def _knots(speed) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, bool]:
-    """(s [K], v [K], slopes [K−1], knots per metre, min v, all v equal) of a reference or
-    limit given as knots or a constant: :func:`numpy.interp`'s slopes, (v[j+1] − v[j]) /
-    (s[j+1] − s[j]). Equal speeds interpolate to that speed exactly (a slope of 0), and no
+class SpeedKnots(NamedTuple):
+    """A reference or limit speed along the route, parsed for the stages' interpolation."""
+
+    s: np.ndarray
+    """[K] relative arc length, m, sorted."""
+    v: np.ndarray
+    """[K] speed, m/s (held beyond the ends)."""
+    slopes: np.ndarray
+    """[K−1] :func:`numpy.interp`'s slopes, (v[j+1] − v[j]) / (s[j+1] − s[j])."""
+    per_metre: float
+    """(K − 1) / span: where the knot search starts its guess."""
+    least: float
+    """min v."""
+    flat: bool
+    """All v equal: every interpolation is that speed exactly."""
+
+
+def speed_knots(speed) -> SpeedKnots:
+    """The knots of a speed given as a constant or as knots (s [K], v [K]), a pair or a [2, K]
+    array. Equal speeds interpolate to that speed exactly (a slope of 0), and no
     interpolation falls below the least by more than a few ulps: the stages skip the search."""
-    if isinstance(speed, tuple | list):
+    if isinstance(speed, tuple | list) or np.ndim(speed) == 2:
         knots_s, knots_v = (np.ascontiguousarray(x, dtype=float) for x in speed)
-    else:
+    elif np.ndim(speed) == 0:
         knots_s, knots_v = np.zeros(1), np.full(1, float(speed))
+    else:
+        raise ValueError(
+            f"a speed is a constant or knots (s [K], v [K]), got an array of shape "
+            f"{np.shape(speed)}"
+        )
     if not (knots_s.ndim == 1 and knots_s.shape == knots_v.shape and knots_s.size >= 1):
         raise ValueError(
             f"speed knots need s [K] and v [K] with K >= 1, got {knots_s.shape} and {knots_v.shape}"
@@ -201,7 +222,8 @@ def _knots(speed) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, boo
     span = knots_s[-1] - knots_s[0]
     per_metre = (knots_s.size - 1) / span if span > 0 else 0.0
     flat = bool(np.all(knots_v == knots_v[0]))
-    return knots_s, knots_v, _slopes(knots_s, knots_v), per_metre, float(knots_v.min()), flat
+    slopes = _slopes(knots_s, knots_v)
+    return SpeedKnots(knots_s, knots_v, slopes, per_metre, float(knots_v.min()), flat)
 
 
 @njit(cache=True, error_model="numpy")

@@ -56,6 +56,7 @@ from mp_planner.planning.speed_lattice import (
     RULE,
     acceleration_ramps,
     profiles,
+    speed_knots,
     start_acceleration,
     stop_distance,
 )
@@ -242,8 +243,8 @@ def search(
     s_stop, s_go = _reach(v0, float(a0), cfg, dt, lo.shape[1])
     unavoidable = crossing & np.any((lo <= s_stop) & (hi >= s_go), axis=1)
     hard &= ~unavoidable
-    vref = _reference(reference_speed)
-    vmax = None if speed_limit is None else _reference(speed_limit)
+    vref = speed_knots(reference_speed)
+    vmax = speed_knots(np.inf if speed_limit is None else speed_limit)
     for done in range(1, cfg.rounds + 1):
         weight = np.where(unavoidable, 0.0, np.where(hard, HARD, cfg.risk * prob))
         binding = zoned & hard & ~unavoidable  # a soft mode's zone: risk accepted
@@ -354,10 +355,3 @@ def _within_budget(prob: np.ndarray, agent: np.ndarray, soft: np.ndarray, budget
         rows = rows[np.argsort(prob[rows], kind="stable")]
         keep[rows[np.cumsum(prob[rows]) <= budget + 1e-12]] = True
     return keep
-
-
-def _reference(reference_speed: ReferenceSpeed) -> tuple[np.ndarray, np.ndarray] | float:
-    if isinstance(reference_speed, tuple | list) or np.ndim(reference_speed) == 2:
-        knots_s, knots_v = (np.asarray(x, float) for x in reference_speed)
-        return knots_s, knots_v
-    return float(reference_speed)
