@@ -77,27 +77,23 @@ def project_to_polyline(
         heading: [...] direction of the segment projected onto, radians.
     """
     pts = np.asarray(points, dtype=float)
-    flat = pts.reshape(-1, 2)
-    a = polyline[:-1]  # [S, 2]
+    a, unit, seg_len, cum = polyline_segments(polyline)
+    s, d, best = _project_points(np.ascontiguousarray(pts.reshape(-1, 2)), a, unit, seg_len, cum)
+    heading = np.arctan2(unit[best, 1], unit[best, 0])
+    shape = pts.shape[:-1]
+    return s.reshape(shape), d.reshape(shape), heading.reshape(shape)
+
+
+def polyline_segments(polyline: np.ndarray):
+    """(start [S, 2], unit direction [S, 2], length [S], arc length at the vertices [S + 1])
+    of a polyline's S segments, contiguous: what the compiled projection reads."""
+    polyline = np.asarray(polyline, dtype=float)
     seg = np.diff(polyline, axis=0)  # [S, 2]
     seg_len = np.linalg.norm(seg, axis=-1)  # [S]
     if len(seg) == 0 or not (seg_len > 0).all():
         raise ValueError("polyline needs >= 2 vertices and no repeated consecutive vertex")
     unit = seg / seg_len[:, None]
-    best, along_best, along_c_best, along_first, along_last, rx_best, ry_best = _nearest(
-        np.ascontiguousarray(flat), np.ascontiguousarray(a), np.ascontiguousarray(unit), seg_len
-    )
-    offset = along_c_best
-    before = (best == 0) & (along_first < 0)  # nearest the start and behind it: extend back
-    past = (best == len(seg) - 1) & (along_last > seg_len[-1])  # past the end: extend on
-    offset = np.where(before | past, along_best, offset)
-    cum = arc_length(polyline)
-    s = cum[best] + offset
-    u = unit[best]
-    d = u[:, 0] * ry_best - u[:, 1] * rx_best
-    heading = np.arctan2(u[:, 1], u[:, 0])
-    shape = pts.shape[:-1]
-    return s.reshape(shape), d.reshape(shape), heading.reshape(shape)
+    return np.ascontiguousarray(polyline[:-1]), unit, seg_len, arc_length(polyline)
 
 
 @njit(cache=True, inline="always")
@@ -108,40 +104,49 @@ def _clip(x, high):
 
 
 @njit(cache=True, error_model="numpy")
-def _nearest(points, a, unit, seg_len):
-    """Per point of ``points`` [Q, 2], its nearest segment (start ``a`` [S, 2], direction
-    ``unit`` [S, 2], length ``seg_len`` [S]; the first of equals, a NaN distance wins as in
-    numpy's argmin) and at it: the point's coordinate along the segment, clipped to it, the
-    coordinate along the first and the last segment, and the offset from the segment's start
-    (x, y). Each value is the same float as numpy's [Q, S] expressions give: the point's
-    projection a + clip(along)·unit, its squared distance dx² + dy²."""
-    q_count, s_count = points.shape[0], a.shape[0]
-    best = np.zeros(q_count, np.int64)
-    along_best, along_c_best = np.empty(q_count), np.empty(q_count)
-    along_first, along_last = np.empty(q_count), np.empty(q_count)
-    rx_best, ry_best = np.empty(q_count), np.empty(q_count)
-    for q in range(q_count):
-        px, py = points[q, 0], points[q, 1]
-        low, pick = np.inf, 0
-        for j in range(s_count):
-            rx, ry = px - a[j, 0], py - a[j, 1]
-            along = rx * unit[j, 0] + ry * unit[j, 1]
-            clipped = _clip(along, seg_len[j])
-            dx = px - (a[j, 0] + clipped * unit[j, 0])
-            dy = py - (a[j, 1] + clipped * unit[j, 1])
-            dist = dx * dx + dy * dy
-            if np.isnan(dist):
-                pick = j
-                break
-            if dist < low:
-                low, pick = dist, j
-        for j, out in ((0, along_first), (s_count - 1, along_last)):
-            out[q] = (px - a[j, 0]) * unit[j, 0] + (py - a[j, 1]) * unit[j, 1]
-        rx, ry = px - a[pick, 0], py - a[pick, 1]
-        along = rx * unit[pick, 0] + ry * unit[pick, 1]
-        best[q], along_best[q], rx_best[q], ry_best[q] = pick, along, rx, ry
-        along_c_best[q] = _clip(along, seg_len[pick])
-    return best, along_best, along_c_best, along_first, along_last, rx_best, ry_best
+def project_point(px, py, a, unit, seg_len, cum):
+    """(s, d, segment) of point (px, py) on the polyline of :func:`polyline_segments`, as
+    :func:`project_to_polyline` defines them: the nearest segment (the first of equals, a NaN
+    distance wins as in numpy's argmin), the point's coordinate along it clipped to it except
+    on the extensions before the first and past the last. Each value is the same float as
+    the vectorized numpy expressions this replaced: the projection a + clip(along)·unit, the
+    squared distance dx² + dy², s = cum[j] + offset, d = u_x·r_y − u_y·r_x."""
+    s_count = a.shape[0]
+    low, pick = np.inf, 0
+    for j in range(s_count):
+        rx, ry = px - a[j, 0], py - a[j, 1]
+        along = rx * unit[j, 0] + ry * unit[j, 1]
+        clipped = _clip(along, seg_len[j])
+        dx = px - (a[j, 0] + clipped * unit[j, 0])
+        dy = py - (a[j, 1] + clipped * unit[j, 1])
+        dist = dx * dx + dy * dy
+        if np.isnan(dist):
+            pick = j
+            break
+        if dist < low:
+            low, pick = dist, j
+    rx, ry = px - a[pick, 0], py - a[pick, 1]
+    along = rx * unit[pick, 0] + ry * unit[pick, 1]
+    offset = _clip(along, seg_len[pick])
+    if pick == 0 and (px - a[0, 0]) * unit[0, 0] + (py - a[0, 1]) * unit[0, 1] < 0:
+        offset = along  # nearest the start and behind it: extend back
+    last = s_count - 1
+    if pick == last:
+        beyond = (px - a[last, 0]) * unit[last, 0] + (py - a[last, 1]) * unit[last, 1]
+        if beyond > seg_len[last]:
+            offset = along  # past the end: extend on
+    d = unit[pick, 0] * ry - unit[pick, 1] * rx
+    return cum[pick] + offset, d, pick
+
+
+@njit(cache=True, error_model="numpy")
+def _project_points(points, a, unit, seg_len, cum):
+    """:func:`project_point` of each of ``points`` [Q, 2]: s [Q], d [Q], segment [Q]."""
+    count = points.shape[0]
+    s, d, best = np.empty(count), np.empty(count), np.zeros(count, np.int64)
+    for q in range(count):
+        s[q], d[q], best[q] = project_point(points[q, 0], points[q, 1], a, unit, seg_len, cum)
+    return s, d, best
 
 
 def interpolate_polyline(

@@ -41,12 +41,13 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from mp_planner.geometry import (
-    arc_length,
     distinct_vertex_mask,
     interpolate_polyline,
-    project_to_polyline,
+    polyline_segments,
+    project_point,
     wrap_angle,
 )
 from mp_planner.planning.chance import normal_quantile, tightening
@@ -106,9 +107,11 @@ class Occupancy(ArrayRecord):
 class _FrenetGrid:
     """Route arc length ``s`` and offset ``d`` [ny, nx] at grid vertices ``origin`` +
     spacing · (ix, iy), projected onto the route's window ``points`` [P, 2] (from ``start``;
-    ``cum`` [P]: the window's own arc length at its vertices).
+    ``cum`` [P]: the window's own arc length at its vertices; ``segments``: its
+    :func:`~mp_planner.geometry.polyline_segments`).
     A vertex is projected when a lookup first needs it (NaN until then): the boxes of one
-    step touch a few hundred of the grid's thousands of vertices."""
+    step touch a few hundred of the grid's thousands of vertices. The lookups run compiled,
+    the same floats as their vectorized numpy form (docs/experiments/compiled_search.md)."""
 
     points: np.ndarray
     start: float
@@ -117,45 +120,69 @@ class _FrenetGrid:
     s: np.ndarray
     d: np.ndarray
     cum: np.ndarray
-
-    def _cells(self, xy: np.ndarray, nearest: bool):
-        f = (xy - self.origin) / GRID_SPACING
-        i = np.rint(f).astype(int) if nearest else np.floor(f).astype(int)
-        ny, nx = self.s.shape[0] - (not nearest), self.s.shape[1] - (not nearest)
-        inside = (i[..., 0] >= 0) & (i[..., 0] < nx) & (i[..., 1] >= 0) & (i[..., 1] < ny)
-        return f - i, np.clip(i[..., 0], 0, nx - 1), np.clip(i[..., 1], 0, ny - 1), inside
-
-    def _project(self, iy: np.ndarray, ix: np.ndarray) -> None:
-        """Projects the vertices (iy, ix) [...] not projected yet."""
-        todo = np.isnan(self.s[iy, ix])
-        if not todo.any():
-            return
-        nx = self.s.shape[1]
-        jy, jx = np.divmod(np.unique(iy[todo] * nx + ix[todo]), nx)
-        xy = np.column_stack([self.origin[0] + GRID_SPACING * jx,
-                              self.origin[1] + GRID_SPACING * jy])  # fmt: skip
-        s, d, _ = project_to_polyline(self.points, xy)
-        self.s[jy, jx], self.d[jy, jx] = s + self.start, d
+    segments: tuple
 
     def nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(s, |d|) [...] of the nearest vertex to each point [..., 2]; |d| = inf off the grid."""
-        _, ix, iy, inside = self._cells(xy, nearest=True)
-        self._project(iy, ix)
-        return self.s[iy, ix], np.where(inside, np.abs(self.d[iy, ix]), np.inf)
+        flat = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
+        s, d = _grid_nearest(flat, self.origin, self.s, self.d, *self.segments, self.start)
+        return s.reshape(xy.shape[:-1]), d.reshape(xy.shape[:-1])
 
     def arc(self, xy: np.ndarray) -> np.ndarray:
         """Route arc length s [...] of points [..., 2]: bilinear inside the grid, exact off it
         (and across the medial axis of a curve, where s jumps)."""
-        t, ix, iy, ok = self._cells(xy, nearest=False)
-        corner_y, corner_x = np.stack([iy, iy, iy + 1, iy + 1]), np.stack([ix, ix + 1, ix, ix + 1])
-        self._project(corner_y, corner_x)
-        s4 = self.s[corner_y, corner_x]
-        ok &= s4.max(axis=0) - s4.min(axis=0) < 4.0 * GRID_SPACING
-        tx, ty = t[..., 0], t[..., 1]
-        s = (1 - tx) * (s4[0] * (1 - ty) + s4[2] * ty) + tx * (s4[1] * (1 - ty) + s4[3] * ty)
-        if not ok.all():
-            s[~ok] = project_to_polyline(self.points, xy[~ok])[0] + self.start
-        return s
+        flat = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
+        s = _grid_arc(flat, self.origin, self.s, self.d, *self.segments, self.start)
+        return s.reshape(xy.shape[:-1])
+
+
+@njit(cache=True, inline="always")
+def _vertex(iy, ix, origin, s_grid, d_grid, a, unit, seg_len, cum, start):
+    """s at vertex (iy, ix), projecting it first if it is not yet."""
+    if np.isnan(s_grid[iy, ix]):
+        x, y = origin[0] + GRID_SPACING * ix, origin[1] + GRID_SPACING * iy
+        s, d, _ = project_point(x, y, a, unit, seg_len, cum)
+        s_grid[iy, ix], d_grid[iy, ix] = s + start, d
+    return s_grid[iy, ix]
+
+
+@njit(cache=True, error_model="numpy")
+def _grid_nearest(xy, origin, s_grid, d_grid, a, unit, seg_len, cum, start):
+    """:meth:`_FrenetGrid.nearest` of points [Q, 2]: s [Q], |d| [Q]."""
+    ny, nx = s_grid.shape
+    s, d = np.empty(xy.shape[0]), np.empty(xy.shape[0])
+    for q in range(xy.shape[0]):
+        ix = int(np.rint((xy[q, 0] - origin[0]) / GRID_SPACING))
+        iy = int(np.rint((xy[q, 1] - origin[1]) / GRID_SPACING))
+        inside = 0 <= ix < nx and 0 <= iy < ny
+        ix, iy = min(max(ix, 0), nx - 1), min(max(iy, 0), ny - 1)
+        s[q] = _vertex(iy, ix, origin, s_grid, d_grid, a, unit, seg_len, cum, start)
+        d[q] = abs(d_grid[iy, ix]) if inside else np.inf
+    return s, d
+
+
+@njit(cache=True, error_model="numpy")
+def _grid_arc(xy, origin, s_grid, d_grid, a, unit, seg_len, cum, start):
+    """:meth:`_FrenetGrid.arc` of points [Q, 2]: s [Q]."""
+    ny, nx = s_grid.shape[0] - 1, s_grid.shape[1] - 1
+    out = np.empty(xy.shape[0])
+    for q in range(xy.shape[0]):
+        fx = (xy[q, 0] - origin[0]) / GRID_SPACING
+        fy = (xy[q, 1] - origin[1]) / GRID_SPACING
+        ix, iy = int(np.floor(fx)), int(np.floor(fy))
+        tx, ty = fx - ix, fy - iy
+        ok = 0 <= ix < nx and 0 <= iy < ny
+        ix, iy = min(max(ix, 0), nx - 1), min(max(iy, 0), ny - 1)
+        s00 = _vertex(iy, ix, origin, s_grid, d_grid, a, unit, seg_len, cum, start)
+        s01 = _vertex(iy, ix + 1, origin, s_grid, d_grid, a, unit, seg_len, cum, start)
+        s10 = _vertex(iy + 1, ix, origin, s_grid, d_grid, a, unit, seg_len, cum, start)
+        s11 = _vertex(iy + 1, ix + 1, origin, s_grid, d_grid, a, unit, seg_len, cum, start)
+        span = max(max(s00, s01), max(s10, s11)) - min(min(s00, s01), min(s10, s11))
+        if ok and span < 4.0 * GRID_SPACING:
+            out[q] = (1 - tx) * (s00 * (1 - ty) + s10 * ty) + tx * (s01 * (1 - ty) + s11 * ty)
+        else:  # off the grid, or across the medial axis of a curve: exact
+            out[q] = project_point(xy[q, 0], xy[q, 1], a, unit, seg_len, cum)[0] + start
+    return out
 
 
 _GRIDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -175,7 +202,8 @@ def _grid(route: Route, lo: float, hi: float) -> _FrenetGrid:
     origin = points.min(axis=0) - GRID_PAD
     nx, ny = np.ceil((points.max(axis=0) + GRID_PAD - origin) / GRID_SPACING).astype(int) + 1
     unknown = np.full((ny, nx), np.nan)
-    grid = _FrenetGrid(points, lo, hi, origin, unknown, unknown.copy(), arc_length(points))
+    segments = polyline_segments(points)
+    grid = _FrenetGrid(points, lo, hi, origin, unknown, unknown.copy(), segments[3], segments)
     _GRIDS[route] = grid
     return grid
 
@@ -189,37 +217,46 @@ def _overlap(grid, p, c, s, half, ego, lo, hi) -> tuple[np.ndarray, np.ndarray]:
     cum = grid.start + grid.cum
     first = np.clip(np.searchsorted(cum, lo, side="right") - 1, 0, len(cum) - 2)
     last = np.clip(np.searchsorted(cum, hi, side="left") - 1, 0, len(cum) - 2)
-    count = np.where(lo <= hi, last - first + 1, 0)
-    box = np.repeat(np.arange(len(lo)), count)  # [Q] pairs of (box, segment)
-    j = first[box] + np.arange(len(box)) - np.repeat(np.cumsum(count) - count, count)
+    last = np.where(lo <= hi, last, first - 1)  # no segment
     seg = np.diff(grid.points, axis=0)
     length = np.hypot(seg[:, 0], seg[:, 1])
-    ux, uy = (seg / length[:, None])[j].T
-    ca, sa, (la, wa), (le, we) = c[box], s[box], half[box].T, ego[box].T
-    rx, ry = grid.points[j, 0] - p[box, 0], grid.points[j, 1] - p[box, 1]
-    cos, sin = np.abs(ca * ux + sa * uy), np.abs(sa * ux - ca * uy)  # relative heading
-    r = ux * rx + uy * ry
-    reach = le + la * cos + wa * sin
-    start, end = np.maximum(-reach - r, 0.0), np.minimum(reach - r, length[j])
-    ok = np.abs(uy * rx - ux * ry) <= we + la * sin + wa * cos  # across the segment
-    for along, off, rad in (  # the agent's own axes: off + σ · along within ± rad
-        (ca * ux + sa * uy, ca * rx + sa * ry, la + le * cos + we * sin),
-        (ca * uy - sa * ux, ca * ry - sa * rx, wa + le * sin + we * cos),
-    ):
-        slope = np.abs(along) > 1e-9
-        with np.errstate(divide="ignore", invalid="ignore"):
-            mid, width = -off / along, rad / np.abs(along)
-            start = np.where(slope, np.maximum(start, mid - width), start)
-            end = np.where(slope, np.minimum(end, mid + width), end)
-        ok &= slope | (np.abs(off) <= rad)
-    ok &= start <= end
-    pair_lo = np.where(ok, cum[j] + start, np.inf)
-    pair_hi = np.where(ok, cum[j] + end, -np.inf)
-    q_lo, q_hi = np.full(len(lo), np.inf), np.full(len(lo), -np.inf)
-    has = count > 0
-    if has.any():
-        at = (np.cumsum(count) - count)[has]
-        q_lo[has], q_hi[has] = np.minimum.reduceat(pair_lo, at), np.maximum.reduceat(pair_hi, at)
+    unit = seg / length[:, None]
+    return _overlap_hull(grid.points, unit, length, cum, p, c, s, half, ego, first, last)
+
+
+@njit(cache=True, error_model="numpy")
+def _overlap_hull(points, unit, length, cum, p, c, s, half, ego, first, last):
+    """:func:`_overlap`'s pairs of (box, segment j in first..last): per box the least and the
+    most arc length at which the ego's box on segment j overlaps it. The float operations are
+    those of the vectorized form it replaced, in the same order (the same hull to the bit)."""
+    count = p.shape[0]
+    q_lo, q_hi = np.full(count, np.inf), np.full(count, -np.inf)
+    for b in range(count):
+        ca, sa, la, wa, le, we = c[b], s[b], half[b, 0], half[b, 1], ego[b, 0], ego[b, 1]
+        for j in range(first[b], last[b] + 1):
+            ux, uy = unit[j, 0], unit[j, 1]
+            rx, ry = points[j, 0] - p[b, 0], points[j, 1] - p[b, 1]
+            cos, sin = abs(ca * ux + sa * uy), abs(sa * ux - ca * uy)  # relative heading
+            r = ux * rx + uy * ry
+            reach = le + la * cos + wa * sin
+            start, end = max(-reach - r, 0.0), min(reach - r, length[j])
+            ok = abs(uy * rx - ux * ry) <= we + la * sin + wa * cos  # across the segment
+            # the agent's own axes: off + σ · along within ± rad
+            for axis in range(2):
+                if axis == 0:
+                    along, off = ca * ux + sa * uy, ca * rx + sa * ry
+                    rad = la + le * cos + we * sin
+                else:
+                    along, off = ca * uy - sa * ux, ca * ry - sa * rx
+                    rad = wa + le * sin + we * cos
+                if abs(along) > 1e-9:
+                    mid, width = -off / along, rad / abs(along)
+                    start, end = max(start, mid - width), min(end, mid + width)
+                else:
+                    ok = ok and abs(off) <= rad
+            if ok and start <= end:
+                q_lo[b] = min(q_lo[b], cum[j] + start)
+                q_hi[b] = max(q_hi[b], cum[j] + end)
     return q_lo, q_hi
 
 
