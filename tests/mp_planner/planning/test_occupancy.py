@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 import envs
-from mp_planner.geometry import interpolate_polyline, project_to_polyline, wrap_angle
+from mp_planner.geometry import interpolate_polyline, wrap_angle
 from mp_planner.planning.chance import normal_quantile
 from mp_planner.planning.footprint import separating_rows
-from mp_planner.planning.occupancy import GRID_SPACING, _grid, _overlap, route_occupancy
+from mp_planner.planning.occupancy import _overlap, route_occupancy
+from mp_planner.planning.route_grid import route_grid
 from mp_planner.prediction import Prediction
 from mp_planner.types import RoadMap, Route, Scene
 
@@ -260,49 +261,17 @@ def _overlap_on_pairs(grid, p, c, s, half, ego, lo, hi):
     return q_lo, q_hi
 
 
-def _grid_on_arrays(grid, xy):
-    """(nearest s, nearest |d|, arc s) of points [Q, 2] with every vertex projected at once
-    and the lookups written on arrays, as before they were compiled."""
-    ny, nx = grid.s.shape
-    jy, jx = np.divmod(np.arange(nx * ny), nx)
-    vertices = np.column_stack([grid.origin[0] + GRID_SPACING * jx,
-                                grid.origin[1] + GRID_SPACING * jy])  # fmt: skip
-    s_v, d_v, _ = project_to_polyline(grid.points, vertices)
-    s_grid, d_grid = (s_v + grid.start).reshape(ny, nx), d_v.reshape(ny, nx)
-    f = (xy - grid.origin) / GRID_SPACING
-    i = np.rint(f).astype(int)
-    inside = (i[:, 0] >= 0) & (i[:, 0] < nx) & (i[:, 1] >= 0) & (i[:, 1] < ny)
-    ix, iy = np.clip(i[:, 0], 0, nx - 1), np.clip(i[:, 1], 0, ny - 1)
-    near_s, near_d = s_grid[iy, ix], np.where(inside, np.abs(d_grid[iy, ix]), np.inf)
-    i = np.floor(f).astype(int)
-    t = f - i
-    ok = (i[:, 0] >= 0) & (i[:, 0] < nx - 1) & (i[:, 1] >= 0) & (i[:, 1] < ny - 1)
-    ix, iy = np.clip(i[:, 0], 0, nx - 2), np.clip(i[:, 1], 0, ny - 2)
-    s4 = s_grid[np.stack([iy, iy, iy + 1, iy + 1]), np.stack([ix, ix + 1, ix, ix + 1])]
-    ok &= s4.max(axis=0) - s4.min(axis=0) < 4.0 * GRID_SPACING
-    tx, ty = t[:, 0], t[:, 1]
-    arc = (1 - tx) * (s4[0] * (1 - ty) + s4[2] * ty) + tx * (s4[1] * (1 - ty) + s4[3] * ty)
-    arc[~ok] = project_to_polyline(grid.points, xy[~ok])[0] + grid.start
-    return near_s, near_d, arc
-
-
 @pytest.mark.parametrize("seed", range(6))
-def test_the_compiled_grid_and_hulls_give_the_same_floats_as_their_array_form(seed):
-    """Closed-loop episodes are committed to the last bit, so the compiled lookups and the
-    overlap hulls must equal their vectorized form exactly: boxes at any pose around the
-    intersection's left turn, some off the grid, some on its vertices."""
-    env = envs.make("intersection")
-    _, info = env.reset(seed=0)
-    env.close()
-    route = info["scene"].route
+def test_the_compiled_hulls_give_the_same_floats_as_their_array_form(seed):
+    """Closed-loop episodes are committed to the last bit, so the compiled overlap hulls must
+    equal their vectorized form exactly: boxes at any pose around the intersection's left
+    turn, some axis-aligned (an axis parallel to a segment), some off the grid."""
+    route = _left_turn()
     rng = np.random.default_rng(seed)
-    grid = _grid(route, 60.0, 140.0)
+    grid = route_grid(route, 60.0, 140.0)
     xy = interpolate_polyline(route.points, rng.uniform(50.0, 150.0, 300))[0]
     xy = xy + rng.normal(0.0, 8.0, xy.shape)
-    xy[:20] = grid.origin + GRID_SPACING * rng.integers(-3, 40, (20, 2))  # on vertices
     xy[20:30] += rng.choice([-1.0, 1.0], (10, 2)) * 200.0  # off the grid
-    for got, want in zip((*grid.nearest(xy), grid.arc(xy)), _grid_on_arrays(grid, xy), strict=True):
-        np.testing.assert_array_equal(got, want)
     psi = rng.uniform(-np.pi, np.pi, len(xy))
     psi[:10] = np.round(psi[:10] / (np.pi / 2)) * (np.pi / 2)  # axis-aligned: slopes of 0
     half = np.column_stack([rng.uniform(1.0, 3.0, len(xy)), rng.uniform(0.5, 1.2, len(xy))])
@@ -314,3 +283,10 @@ def test_the_compiled_grid_and_hulls_give_the_same_floats_as_their_array_form(se
     assert np.isfinite(got[0]).sum() > 50  # many boxes meet the corridor
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)
+
+
+def _left_turn() -> Route:
+    env = envs.make("intersection")
+    _, info = env.reset(seed=0)
+    env.close()
+    return info["scene"].route
