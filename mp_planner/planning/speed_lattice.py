@@ -24,9 +24,10 @@ The stages run compiled (numba, :func:`_stages`): the vectorized numpy loop it r
 its time in a stage's elementwise arrays, ``numpy.interp`` and the tables' lookups, and at a
 junction's few states in numpy's per-call overhead (docs/experiments/search_grid_speed.md).
 The loop does every float operation of the numpy version in the same order — interpolation
-from numpy's own slopes, each step's terms added one by one, the merge's cell keys and its
-ties to the first — so its profiles are the same to the bit (458 recorded searches of the four
-scenarios, commit dd2e054); targets whose ramps agree so far share a step's state and terms.
+from numpy's own slopes (:mod:`.speed_knots`), each step's terms added one by one, the
+merge's cell keys and its ties to the first — so its profiles are the same to the bit (458
+recorded searches of the four scenarios, commit dd2e054); targets whose ramps agree so far
+share a step's state and terms.
 
 Every ``cfg`` here is the search's :class:`~.speed_search.SearchConfig` (not imported: the
 search imports this module).
@@ -35,11 +36,12 @@ search imports this module).
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 from numba.typed import List
+
+from mp_planner.planning.speed_knots import interp_at, knot_index
 
 HARD = 1e9
 """Cost of one step touching a hard region (or ending unable to stop short of one)."""
@@ -123,8 +125,8 @@ def stop_distance(v, a, acc: tuple[float, ...], step: float, dt: float) -> np.nd
 def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     """The cheapest profile and the one that brakes at once, each (s [T+1], v [T+1], cost).
 
-    ``vref``, ``vmax``: :class:`SpeedKnots` (:func:`speed_knots`; the search parses them once
-    for all its calls). The braking profile is one more state, the last,
+    ``vref``, ``vmax``: :class:`~.speed_knots.SpeedKnots` (the search parses them once for
+    all its calls). The braking profile is one more state, the last,
     outside the merge: each stage it takes the hardest deceleration as its target (its other
     candidates are not kept), so the merge cannot lose it and the states it merges are those
     of the search without it."""
@@ -181,61 +183,6 @@ def profiles(lo, hi, weight, zones, v0, a0, vref, vmax, dt, cfg, line):
     )
 
 
-class SpeedKnots(NamedTuple):
-    """A reference or limit speed along the route, parsed for the stages' interpolation."""
-
-    s: np.ndarray
-    """[K] relative arc length, m, sorted."""
-    v: np.ndarray
-    """[K] speed, m/s (held beyond the ends)."""
-    slopes: np.ndarray
-    """[K−1] :func:`numpy.interp`'s slopes, (v[j+1] − v[j]) / (s[j+1] − s[j])."""
-    per_metre: float
-    """(K − 1) / span: where the knot search starts its guess."""
-    least: float
-    """min v."""
-    flat: bool
-    """All v equal: every interpolation is that speed exactly."""
-
-
-def speed_knots(speed) -> SpeedKnots:
-    """The knots of a speed given as a constant or as knots (s [K], v [K]), a pair or a [2, K]
-    array. Equal speeds interpolate to that speed exactly (a slope of 0), and no
-    interpolation falls below the least by more than a few ulps: the stages skip the search."""
-    if isinstance(speed, tuple | list) or np.ndim(speed) == 2:
-        knots_s, knots_v = (np.ascontiguousarray(x, dtype=float) for x in speed)
-    elif np.ndim(speed) == 0:
-        knots_s, knots_v = np.zeros(1), np.full(1, float(speed))
-    else:
-        raise ValueError(
-            f"a speed is a constant or knots (s [K], v [K]), got an array of shape "
-            f"{np.shape(speed)}"
-        )
-    if not (knots_s.ndim == 1 and knots_s.shape == knots_v.shape and knots_s.size >= 1):
-        raise ValueError(
-            f"speed knots need s [K] and v [K] with K >= 1, got {knots_s.shape} and {knots_v.shape}"
-        )
-    if not (np.all(np.isfinite(knots_s)) and np.all(np.diff(knots_s) >= 0)):
-        raise ValueError(f"speed knots' arc lengths must be finite and sorted, got {knots_s}")
-    if np.any(np.isnan(knots_v)):
-        raise ValueError(f"speed knots' speeds must not be NaN, got {knots_v}")
-    span = knots_s[-1] - knots_s[0]
-    per_metre = (knots_s.size - 1) / span if span > 0 else 0.0
-    flat = bool(np.all(knots_v == knots_v[0]))
-    slopes = _slopes(knots_s, knots_v)
-    return SpeedKnots(knots_s, knots_v, slopes, per_metre, float(knots_v.min()), flat)
-
-
-@njit(cache=True, error_model="numpy")
-def _slopes(xs, ys):
-    """[K−1] :func:`numpy.interp`'s slopes, (y[j+1] − y[j]) / (x[j+1] − x[j]) (inf or NaN
-    where knots repeat, as its own)."""
-    out = np.empty(max(xs.size - 1, 0))
-    for j in range(out.size):
-        out[j] = (ys[j + 1] - ys[j]) / (xs[j + 1] - xs[j])
-    return out
-
-
 @njit(cache=True, error_model="numpy")
 def _shared_prefix(ramps):
     """[F, K, n] int64 of ramps [F, K, n]: for target j at step q, the first target j' < j
@@ -259,40 +206,6 @@ def _member_stage(acc: tuple[float, ...], step: float, length: int, dt: float, c
     member."""
     ramps = _member_ramps(acc, step, length)
     return ramps, _comfort(ramps, np.asarray(acc), dt, cfg), _shared_prefix(ramps)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _knot_index(x, xs, per_metre):
-    """The last knot at or below ``x`` (−1: none), as :func:`numpy.interp` finds it: guessed
-    from the knots' mean spacing and walked to."""
-    n = xs.size
-    g = 0
-    if x > xs[0]:
-        g = int(min((x - xs[0]) * per_metre, n - 1.0))
-    if xs[g] <= x:
-        while g + 1 < n and xs[g + 1] <= x:
-            g += 1
-        return g
-    while g > 0 and xs[g] > x:
-        g -= 1
-    return g if xs[g] <= x else -1
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _interp_at(x, j, xs, ys, slopes):
-    """:func:`numpy.interp` at ``x`` from its knot ``j``, in numpy's own operations (the
-    same floats)."""
-    if j < 0:
-        return ys[0]
-    if j == xs.size - 1 or xs[j] == x:
-        return ys[j]
-    slope = slopes[j]
-    out = slope * (x - xs[j]) + ys[j]
-    if np.isnan(out):
-        out = slope * (x - xs[j + 1]) + ys[j + 1]
-        if np.isnan(out) and ys[j] == ys[j + 1]:
-            out = ys[j]
-    return out
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -359,8 +272,8 @@ def _stages(steps, stage_steps, v0, dt, members, stage_first, stage_full, stage_
                         if ref_flat:
                             error = v_to - ref_v[0]
                         else:
-                            g = _knot_index(s_to, ref_s, ref_per)
-                            error = v_to - _interp_at(s_to, g, ref_s, ref_v, ref_slopes)
+                            g = knot_index(s_to, ref_s, ref_per)
+                            error = v_to - interp_at(s_to, g, ref_s, ref_v, ref_slopes)
                         t0[j] = speed * error * error
                         t1[j] = _region_sum(w_lo, lo_start[tq], last[tq], s_to, res)  # met
                         t2[j] = _region_sum(w_hi, hi_start[tq], last[tq], s_from, res)  # left
@@ -372,8 +285,8 @@ def _stages(steps, stage_steps, v0, dt, members, stage_first, stage_full, stage_
                             over = 0.0
                         else:
                             if g < 0 or not shared:  # the reference's knot search is not it
-                                g = _knot_index(s_to, lim_s, lim_per)
-                            over = max(v_to - _interp_at(s_to, g, lim_s, lim_v, lim_slopes), 0.0)
+                                g = knot_index(s_to, lim_s, lim_per)
+                            over = max(v_to - interp_at(s_to, g, lim_s, lim_v, lim_slopes), 0.0)
                         t4[j] = hard if over > 0 and v_to > v_from else overspeed * over * over
                     c_at[j] = c_at[j] + t0[j] + t1[j] - t2[j] + t3[j] + t4[j]
             for j in range(targets):

@@ -51,12 +51,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mp_planner.planning.speed_knots import speed_knots
 from mp_planner.planning.speed_lattice import (
     HARD,
     RULE,
     acceleration_ramps,
     profiles,
-    speed_knots,
     start_acceleration,
     stop_distance,
 )
