@@ -1,9 +1,17 @@
-"""The QP solvers the planner runs: their names and PIQP's settings (its portable build, the
-planner's tolerances and KKT factorization)."""
+"""The QP solvers the planner runs: their names, PIQP's settings (its portable build, the
+planner's tolerances and KKT factorization), and each solver kept set up on one QP's pattern.
+
+Both take the QP as ½ zᵀPz + qᵀz subject to A_eq z = b_eq, lower ≤ G z ≤ upper and
+x_lo ≤ z ≤ x_hi (P, A_eq, G sparse CSC with a pattern that never changes), are set up at the
+first solve and updated in place after, and answer (z or None, status, objective).
+"""
 
 from __future__ import annotations
 
 import importlib
+
+import numpy as np
+import scipy.sparse as sp
 
 SOLVERS = ("OSQP", "PIQP")
 
@@ -54,3 +62,81 @@ def piqp_settings(overrides: dict) -> dict:
             raise ValueError(f"unknown PIQP kkt_solver {kkt!r}; choose from {sorted(members)}")
         settings["kkt_solver"] = members[kkt]
     return settings
+
+
+class PiqpSolver:
+    """PIQP's portable build, set up at the first solve, updated in place after.
+
+    Args:
+        settings: :func:`piqp_settings`' resolved settings.
+    """
+
+    def __init__(self, settings: dict) -> None:
+        self.settings = settings
+        self.reset()
+
+    def reset(self) -> None:
+        """Drops the set-up problem: the next solve starts from scratch."""
+        self.solver = None
+
+    def solve(self, p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi):
+        piqp = portable_piqp()
+        if self.solver is None:
+            self.solver = piqp.SparseSolver()
+            for key, value in self.settings.items():
+                setattr(self.solver.settings, key, value)
+            self.solver.setup(p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
+        else:
+            self.solver.update(p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
+        status = self.solver.solve()
+        if status != piqp.PIQP_SOLVED:
+            return None, f"piqp: {status.name if hasattr(status, 'name') else status}", float("inf")
+        return np.array(self.solver.result.x), "solved", float(self.solver.result.info.primal_obj)
+
+
+OSQP_DEFAULTS = {
+    "verbose": False,
+    "polishing": False,
+    "warm_starting": True,
+    "eps_abs": 1e-4,
+    "eps_rel": 1e-4,
+    "max_iter": 4000,
+}
+"""The planner's OSQP settings (docs/experiments/osqp_settings.md)."""
+
+
+class OsqpSolver:
+    """OSQP, its constraints stacked as one [A_eq; G; I] matrix, set up at the first solve and
+    updated in place (warm-started from its last solution) after.
+
+    Args:
+        settings: over :data:`OSQP_DEFAULTS`.
+    """
+
+    def __init__(self, settings: dict) -> None:
+        self.settings = {**OSQP_DEFAULTS, **settings}
+        self.reset()
+
+    def reset(self) -> None:
+        """Drops the set-up problem and its warm start."""
+        self.solver = None
+
+    def solve(self, p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi):
+        import osqp
+
+        eye = sp.identity(p_mat.shape[0], format="csc")
+        a_all = sp.vstack([a_eq, g_mat, eye], format="csc")
+        a_all.indices = a_all.indices.astype(np.int32)
+        a_all.indptr = a_all.indptr.astype(np.int32)
+        l_all = np.concatenate([b_eq, lower, x_lo])
+        u_all = np.concatenate([b_eq, upper, x_hi])
+        if self.solver is None:
+            self.solver = osqp.OSQP()
+            self.solver.setup(p_mat, q, a_all, l_all, u_all, **self.settings)
+        else:
+            self.solver.update(q=q, l=l_all, u=u_all, Px=p_mat.data, Ax=a_all.data)
+        result = self.solver.solve(raise_error=False)
+        status = result.info.status
+        solved = status in ("solved", "solved inaccurate")
+        cost = float(result.info.obj_val) if solved else float("inf")
+        return (result.x if solved else None), ("solved" if status == "solved" else status), cost

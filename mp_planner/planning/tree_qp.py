@@ -48,7 +48,7 @@ from dataclasses import replace
 import numpy as np
 import scipy.sparse as sp
 
-from mp_planner.planning.solvers import SOLVERS, piqp_settings, portable_piqp
+from mp_planner.planning.solvers import SOLVERS, OsqpSolver, PiqpSolver, piqp_settings
 from mp_planner.planning.tree_records import (
     TreeData,
     TreeLimits,
@@ -117,8 +117,10 @@ class TreeQp:
             raise ValueError(f"unknown QP solver {solver!r}; choose from {SOLVERS}")
         self.shape, self.weights, self.limits, self.solver_name = shape, weights, limits, solver
         self.settings = dict(settings or {})
-        # resolved once (an unknown kkt_solver is refused here, before any solve)
-        self._piqp_settings = piqp_settings(self.settings) if solver == "PIQP" else None
+        # PIQP's settings resolved here (an unknown kkt_solver is refused before any solve);
+        # OSQP takes the settings only as the solver, not as PIQP's second chance
+        self._piqp = PiqpSolver(piqp_settings(self.settings) if solver == "PIQP" else {})
+        self._osqp = OsqpSolver(self.settings if solver == "OSQP" else {})
         self.compact = compact
         self._smaller: dict[int, TreeQp] = {}  # rows a node -> the copy solved on (compact)
         v, r = shape.nodes, shape.rows
@@ -136,8 +138,8 @@ class TreeQp:
         """Drops the solvers' state (PIQP's set-up problem, OSQP's warm start): the next solve
         starts from scratch, as in a new process. Their last bits depend on that state, and a
         closed-loop episode on its last bits."""
-        self._solver = None  # PIQP's instance
-        self._osqp = None  # OSQP's: the solver, or PIQP's second chance
+        self._piqp.reset()
+        self._osqp.reset()  # the solver, or PIQP's second chance
         self.last: TreeSolution | None = None
         for smaller in self._smaller.values():
             smaller.reset()
@@ -345,11 +347,11 @@ class TreeQp:
         g_mat = self.ineq_pattern.fill(ineq_vals)
         args = (p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
         if self.solver_name == "OSQP":
-            z, status, cost = self._solve_osqp(*args)
+            z, status, cost = self._osqp.solve(*args)
         else:
-            z, status, cost = self._solve_piqp(*args)
+            z, status, cost = self._piqp.solve(*args)
             if status != "solved":  # PIQP's iteration cap: OSQP on the same data, not a brake
-                z, second, cost = self._solve_osqp(*args)
+                z, second, cost = self._osqp.solve(*args)
                 status = f"solved by OSQP after {status}" if second == "solved" else status
         seconds = time.perf_counter() - start
         v = self.shape.nodes
@@ -400,48 +402,3 @@ class TreeQp:
                 self.settings,
             )
         return self._smaller[rows]
-
-    def _solve_osqp(self, p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi):
-        import osqp
-
-        eye = sp.identity(self.n_var, format="csc")
-        a_all = sp.vstack([a_eq, g_mat, eye], format="csc")
-        a_all.indices = a_all.indices.astype(np.int32)
-        a_all.indptr = a_all.indptr.astype(np.int32)
-        l_all = np.concatenate([b_eq, lower, x_lo])
-        u_all = np.concatenate([b_eq, upper, x_hi])
-        if self._osqp is None:
-            self._osqp = osqp.OSQP()
-            settings = {
-                "verbose": False,
-                "polishing": False,
-                "warm_starting": True,
-                "eps_abs": 1e-4,
-                "eps_rel": 1e-4,
-                "max_iter": 4000,
-                **(self.settings if self.solver_name == "OSQP" else {}),
-            }
-            self._osqp.setup(p_mat, q, a_all, l_all, u_all, **settings)
-        else:
-            self._osqp.update(q=q, l=l_all, u=u_all, Px=p_mat.data, Ax=a_all.data)
-        result = self._osqp.solve(raise_error=False)
-        self._iters = result.info.iter
-        status = result.info.status
-        solved = status in ("solved", "solved inaccurate")
-        cost = float(result.info.obj_val) if solved else float("inf")
-        return (result.x if solved else None), ("solved" if status == "solved" else status), cost
-
-    def _solve_piqp(self, p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi):
-        piqp = portable_piqp()
-        if self._solver is None:
-            self._solver = piqp.SparseSolver()
-            for key, value in self._piqp_settings.items():
-                setattr(self._solver.settings, key, value)
-            self._solver.setup(p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
-        else:
-            self._solver.update(p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi)
-        status = self._solver.solve()
-        self._iters = self._solver.result.info.iter
-        if status != piqp.PIQP_SOLVED:
-            return None, f"piqp: {status.name if hasattr(status, 'name') else status}", float("inf")
-        return np.array(self._solver.result.x), "solved", float(self._solver.result.info.primal_obj)

@@ -182,7 +182,7 @@ def test_piqp_runs_its_portable_build_whatever_the_cpu(recorded):
     planner, problems = recorded
     qp = TreeQp(planner.shape, planner.qp.weights, planner.qp.limits, "PIQP")
     assert qp.solve(problems[0]).status == "solved"
-    assert type(qp._solver) is portable_piqp().SparseSolver
+    assert type(qp._piqp.solver) is portable_piqp().SparseSolver
 
 
 def test_piqp_factors_as_configured_and_refuses_an_unknown_kkt_solver(recorded):
@@ -190,9 +190,9 @@ def test_piqp_factors_as_configured_and_refuses_an_unknown_kkt_solver(recorded):
     shape, weights, limits = planner.shape, planner.qp.weights, planner.qp.limits
     qp = TreeQp(shape, weights, limits, "PIQP", {"kkt_solver": "sparse_ldlt"})
     assert qp.solve(problems[0]).status == "solved"
-    assert qp._solver.settings.kkt_solver == portable_piqp().KKTSolver.sparse_ldlt
+    assert qp._piqp.solver.settings.kkt_solver == portable_piqp().KKTSolver.sparse_ldlt
     default = TreeQp(shape, weights, limits, "PIQP")
     default.solve(problems[0])
-    assert default._solver.settings.kkt_solver == portable_piqp().KKTSolver.sparse_ldlt_cond
+    assert default._piqp.solver.settings.kkt_solver == portable_piqp().KKTSolver.sparse_ldlt_cond
     with pytest.raises(ValueError, match=r"'sparse_lu'.*sparse_ldlt_cond"):
         TreeQp(shape, weights, limits, "PIQP", {"kkt_solver": "sparse_lu"})
