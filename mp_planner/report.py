@@ -350,6 +350,9 @@ def results_blocks() -> dict:
         "results-correlation": lambda root: study.correlation_markdown(
             _results(root)["correlations"]
         ),
+        "results-correlation-discriminating": lambda root: study.correlation_markdown(
+            _results(root)["discriminating"]
+        ),
         "results-correlation-scenarios": lambda root: study.scenario_correlation_markdown(
             _results(root)["correlations"]
         ),

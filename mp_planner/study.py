@@ -41,6 +41,13 @@ lag, the shares of scenes held back and pushed on, the share whose plan met a re
 OPEN_LOOP_METRICS = PAPER_METRICS + PLANNING_METRICS
 CLOSED_LOOP_OUTCOMES = ("collision_rate", "success_rate", "progress_m", "chance_violation_rate")
 """Per (policy, scenario) outcomes of the closed loop."""
+DISCRIMINATING = ("intersection", "roundabout")
+"""The scenarios that rank the predictors, over which issue 44's targets average ρ: named by
+the study's first run (the tree planner, commit e0ff6f9: every predictor but one drove highway
+and merge at 0–1 % collisions and 99–100 % success), fixed before the rerun. In the rerun on
+the deciding planner highway's rates stay within binomial noise of each other (χ² test of
+homogeneity p = 0.62 for both outcomes); merge separates success (63–100 %) but not
+collisions (0–5 %)."""
 
 
 def predictor_of(policy: str) -> str | None:
@@ -200,12 +207,17 @@ def _spearman_rows(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def rank_correlations(
-    rows: list[dict], boot: int = 1000, seed: int = 0, min_predictors: int = 4
+    rows: list[dict],
+    boot: int = 1000,
+    seed: int = 0,
+    min_predictors: int = 4,
+    scenarios: Iterable[str] | None = None,
 ) -> dict[str, dict[str, dict]]:
     """Spearman's ρ between each open-loop metric and each closed-loop outcome.
 
-    Per scenario, ρ across the predictors that have both figures there (at least
-    ``min_predictors`` of them); the estimate is the mean over those scenarios. The 95 %
+    Over the rows' scenarios, or those of ``scenarios`` among them. Per scenario, ρ across
+    the predictors that have both figures there (at least ``min_predictors`` of them); the
+    estimate is the mean over those scenarios. The 95 %
     interval comes from ``boot`` bootstrap draws, each resampling every scenario's predictors
     with replacement (a draw's scenario with fewer than 3 distinct predictors, or a constant
     side, is left out of that draw's mean).
@@ -216,7 +228,8 @@ def rank_correlations(
         ``per_scenario``: each used scenario's own ρ).
     """
     rng = np.random.default_rng(seed)
-    scenarios = sorted({r["scenario"] for r in rows})
+    wanted = None if scenarios is None else set(scenarios)
+    scenarios = sorted({r["scenario"] for r in rows if wanted is None or r["scenario"] in wanted})
     out: dict[str, dict[str, dict]] = {}
     for metric in OPEN_LOOP_METRICS:
         out[metric] = {}
@@ -275,8 +288,9 @@ def rank_correlations(
 def study(
     records: Iterable[dict], methods: dict, boot: int = 1000, keep: Iterable[dict] = ()
 ) -> dict:
-    """The committed summary of a store: ``groups`` (:func:`summarize_store`), ``join`` and
-    ``correlations`` (:func:`rank_correlations`).
+    """The committed summary of a store: ``groups`` (:func:`summarize_store`), ``join``,
+    ``correlations`` (:func:`rank_correlations` over every scenario) and ``discriminating``
+    (over :data:`DISCRIMINATING`).
 
     ``keep``: groups of an earlier summary (its ``groups``) to carry over where the store has
     no group of the same (policy, scenario) — a study run in pieces, one store a piece (a
@@ -288,7 +302,12 @@ def study(
     carried = [g for g in keep if (g["policy"], g["scenario"]) not in held]
     groups = sorted(carried + fresh, key=lambda g: (g["policy"], g["scenario"]))
     rows = join(groups, methods)
-    return {"groups": groups, "join": rows, "correlations": rank_correlations(rows, boot)}
+    return {
+        "groups": groups,
+        "join": rows,
+        "correlations": rank_correlations(rows, boot),
+        "discriminating": rank_correlations(rows, boot, scenarios=DISCRIMINATING),
+    }
 
 
 # -- markdown ---------------------------------------------------------------------------------

@@ -322,6 +322,26 @@ def test_the_join_ranks_predictors_on_the_default_planner_only():
     assert [r["policy"] for r in rows] == ["mpc-multipath"]
 
 
+def test_the_discriminating_mean_is_over_the_scenarios_named_alone():
+    """Minade ranks collisions exactly at the intersection and against them on the highway:
+    the mean over every scenario is 0, over the intersection alone +1 (its interval too)."""
+    from mp_planner import study
+
+    rows = []
+    for scenario, sign in (("intersection", 1.0), ("highway", -1.0)):
+        for i in range(6):
+            row = {m: None for m in study.OPEN_LOOP_METRICS}
+            row |= {o: 0.5 for o in study.CLOSED_LOOP_OUTCOMES}
+            row |= {"scenario": scenario, "predictor": f"p{i}", "min_ade_5": float(i)}
+            rows.append(row | {"collision_rate": sign * i / 10})
+    every = study.rank_correlations(rows, boot=200)["min_ade_5"]["collision_rate"]
+    named = study.rank_correlations(rows, boot=200, scenarios=("intersection", "roundabout"))
+    named = named["min_ade_5"]["collision_rate"]
+    assert every["rho"] == pytest.approx(0.0) and every["scenarios"] == ["highway", "intersection"]
+    assert named["rho"] == pytest.approx(1.0) and named["scenarios"] == ["intersection"]
+    assert named["lo"] == pytest.approx(1.0) and named["per_scenario"] == {"intersection": 1.0}
+
+
 def test_spearman_is_scipys_and_a_store_with_one_episode_twice_is_refused(tmp_path):
     import numpy as np
     from scipy.stats import spearmanr
@@ -372,7 +392,7 @@ def test_a_study_run_in_pieces_adds_up_to_the_study_of_one_store(tmp_path, capsy
             )
         summaries[name] = json.loads((root / "docs" / "results.json").read_text())
     assert len(summaries["pieces"]["groups"]) == 4 * 2 + 1
-    for part in ("groups", "join", "correlations"):
+    for part in ("groups", "join", "correlations", "discriminating"):
         assert summaries["pieces"][part] == summaries["whole"][part]
     with pytest.raises(SystemExit):  # --add without a store to add
         report.main(["--root", str(tmp_path / "whole" / "root"), "--add"])
@@ -416,7 +436,7 @@ def test_a_study_carries_a_rollout_jsons_groups_as_the_store_would_give_them(tmp
     carried = {(g["policy"], g["scenario"]): g for g in summaries["carried"]["groups"]}
     assert carried[("mpc-cv", "merge")]["code"] == ["commit-5ff1bf64780b"]
     assert carried[("mpc-cv", "merge")]["seeds"] == [0, 5]
-    for part in ("join", "correlations"):
+    for part in ("join", "correlations", "discriminating"):
         assert summaries["carried"][part] == summaries["whole"][part]
     for group, want in zip(
         summaries["carried"]["groups"], summaries["whole"]["groups"], strict=True
