@@ -1,4 +1,4 @@
-"""The shipped learned planner on merge: a committed closed-loop reference."""
+"""The shipped learned planners: committed closed-loop references."""
 
 from __future__ import annotations
 
@@ -16,3 +16,13 @@ def test_the_shipped_merge_policy_drives_its_reference_episodes(seed, steps):
     """As in its 100-episode evaluation (docs/learned_planner.md): success at the same step."""
     result = run_episode(envs.make("merge"), make_policy(SHIPPED), seed)
     assert (result.outcome, result.steps) == ("success", steps)
+
+
+@pytest.mark.parametrize(
+    ("seed", "outcome", "steps"), [(10006, "collision", 18), (10074, "success", 39)]
+)
+def test_the_shipped_roundabout_policy_drives_its_reference_episodes(seed, outcome, steps):
+    """As in the table's row (docs/closed_loop.json): its shortest collision and success."""
+    policy = make_policy("rl-ppo@mp_planner/checkpoints/ppo_roundabout.pt")
+    result = run_episode(envs.make("roundabout"), policy, seed)
+    assert (result.outcome, result.steps) == (outcome, steps)
