@@ -26,3 +26,14 @@ def test_the_shipped_roundabout_policy_drives_its_reference_episodes(seed, outco
     policy = make_policy("rl-ppo@mp_planner/checkpoints/ppo_roundabout.pt")
     result = run_episode(envs.make("roundabout"), policy, seed)
     assert (result.outcome, result.steps) == (outcome, steps)
+
+
+@pytest.mark.parametrize(
+    ("seed", "outcome", "steps"), [(10080, "collision", 11), (10000, "success", 200)]
+)
+def test_the_shipped_highway_policy_drives_its_reference_episodes(seed, outcome, steps):
+    """As in the table's row (docs/closed_loop.json): its shortest collision, and a success
+    (the episode's whole 200 steps)."""
+    policy = make_policy("rl-ppo@mp_planner/checkpoints/ppo_highway.pt")
+    result = run_episode(envs.make("highway"), policy, seed)
+    assert (result.outcome, result.steps) == (outcome, steps)
