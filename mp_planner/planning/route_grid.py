@@ -33,9 +33,9 @@ GRID_AHEAD = 150.0  # m a rebuilt grid covers beyond the arc lengths asked for
 class RouteGrid:
     """Route arc length ``s`` and offset ``d`` [ny, nx] at grid vertices ``origin`` +
     spacing · (ix, iy), projected onto the route's window ``points`` [P, 2] (from ``start``;
-    ``cum`` [P]: the window's own arc length at its vertices; ``segments``: its
-    :func:`~mp_planner.geometry.polyline_segments`). NaN at a vertex not projected yet: the
-    boxes of one step touch a few hundred of the grid's thousands of vertices."""
+    ``segments``: its :func:`~mp_planner.geometry.polyline_segments`). NaN at a vertex not
+    projected yet: the boxes of one step touch a few hundred of the grid's thousands of
+    vertices."""
 
     points: np.ndarray
     start: float
@@ -43,8 +43,12 @@ class RouteGrid:
     origin: np.ndarray
     s: np.ndarray
     d: np.ndarray
-    cum: np.ndarray
     segments: tuple
+
+    @property
+    def cum(self) -> np.ndarray:
+        """[P] the window's own arc length at its vertices, m."""
+        return self.segments[3]
 
     def nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(s, |d|) [...] of the nearest vertex to each point [..., 2]; |d| = inf off the grid."""
@@ -127,6 +131,6 @@ def route_grid(route: Route, lo: float, hi: float) -> RouteGrid:
     nx, ny = np.ceil((points.max(axis=0) + GRID_PAD - origin) / GRID_SPACING).astype(int) + 1
     unknown = np.full((ny, nx), np.nan)
     segments = polyline_segments(points)
-    grid = RouteGrid(points, lo, hi, origin, unknown, unknown.copy(), segments[3], segments)
+    grid = RouteGrid(points, lo, hi, origin, unknown, unknown.copy(), segments)
     _CACHE[route] = grid
     return grid
