@@ -38,6 +38,13 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--out", required=True, help="checkpoint to write (.pt); the log: .csv")
     train.add_argument("--log", default=None, help="CSV log (default: the checkpoint's .csv)")
     train.add_argument("--resume", action="store_true", help="continue the checkpoint at --out")
+    train.add_argument(
+        "--init",
+        default=None,
+        metavar="RUN.pt",
+        help="start a new run from another training checkpoint's actor and critic (same "
+        "action), for example one trained under a lighter collision penalty",
+    )
     train.add_argument("--workers", type=positive_int, default=1, help="collector processes")
     train.add_argument(
         "--seed",
@@ -156,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
             action=args.action,
             reward=reward,
             resume=args.resume,
+            init=args.init,
             log=args.log,
             progress=not args.no_progress,
             eval_every=args.eval_every,

@@ -11,7 +11,10 @@ Episodes are seeded: worker w runs seeds ``seed + w + W·k`` for k = 0, 1, …, 
 resumed one) never meets the table's seeds 10000–10099 when ``seed`` is above them. After every
 iteration the checkpoint is rewritten (:mod:`mp_planner.rl.agent`) and a row is appended to
 the CSV log; ``resume=True`` continues from the checkpoint's iteration with its weights,
-optimizer, seed schedule and RNG.
+optimizer, seed schedule and RNG. ``init=RUN`` starts a new run (its own reward, seeds, log and
+budget) from the actor's and critic's weights of another training checkpoint with the same
+action — a curriculum: a policy that already drives through, trained on under a heavier
+collision penalty, has the states in which going pays to learn from.
 """
 
 from __future__ import annotations
@@ -165,6 +168,7 @@ def train(
     action: str = "acceleration",
     reward: RewardConfig | None = None,
     resume: bool = False,
+    init: str | Path | None = None,
     log: str | Path | None = None,
     progress: bool = True,
     eval_every: int = 10,
@@ -176,7 +180,8 @@ def train(
 
     Raises:
         ValueError: bad settings, or a resume whose checkpoint was trained with others
-            (scenario, action, reward, workers, seed).
+            (scenario, action, reward, workers, seed), or an ``init`` checkpoint that is
+            exported or has another action, or ``init`` with ``resume``.
         FileExistsError: ``out`` or the log exists and ``resume`` is False.
     """
     from torchrl.collectors import Collector, MultiSyncCollector
@@ -200,6 +205,8 @@ def train(
         raise ValueError(
             f"frames_per_batch {config.frames_per_batch} must divide among {workers} workers"
         )
+    if init is not None and resume:
+        raise ValueError("init starts a new run from another's weights; resume continues this one")
     out = Path(out)
     log = Path(log) if log is not None else out.with_suffix(".csv")
     if out.exists() and not resume:
@@ -241,6 +248,7 @@ def train(
     else:
         state = {
             **settings,
+            "init": _warm_start(init, action, actor, critic) if init is not None else None,
             "ppo": asdict(config),
             "iteration": 0,
             "frames": 0,
@@ -356,6 +364,30 @@ def train(
         bar.close()
         collector.shutdown()
     return state
+
+
+def _warm_start(init: str | Path, action: str, actor, critic) -> dict:
+    """Loads ``init``'s actor and critic weights into ``actor`` and ``critic``; returns what
+    the new checkpoint records of where they came from (path, scenario, reward, frames)."""
+    state = load_checkpoint(init)
+    if state.get("exported"):
+        raise ValueError(
+            f"--init {init}: an exported checkpoint holds no critic; pass the training "
+            "checkpoint it came from"
+        )
+    if state["action"] != action:
+        raise ValueError(
+            f"--init {init}: it was trained with action {state['action']!r}, this "
+            f"run has {action!r}"
+        )
+    actor.load_state_dict(state["actor"])
+    critic.load_state_dict(state["critic"])
+    return {
+        "path": str(init),
+        "scenario": state["scenario"],
+        "reward": state["reward"],
+        "frames": state["frames"],
+    }
 
 
 def _append_log(path: Path, row: dict) -> None:

@@ -13,6 +13,7 @@ import envs
 from mp_planner.models.checkpoint import CheckpointError
 from mp_planner.rl.agent import TRAINING_ONLY, load_checkpoint
 from mp_planner.rl.cli import main
+from mp_planner.rl.env import RewardConfig
 from mp_planner.rl.features import observation_vector
 from mp_planner.rl.train import PpoConfig, episode_ends, train, worker_seeds
 from mp_planner.rollout.episode import run_episode
@@ -91,6 +92,35 @@ def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
     assert shipped.stat().st_size < out.stat().st_size / 3
     with pytest.raises(ValueError, match="an exported checkpoint drives but holds no optimizer"):
         train("merge", shipped, PpoConfig(frames=512, **TINY), seed=30000, resume=True)
+    # a new run warm-started from the training checkpoint: its own reward and seeds, the
+    # weights it began from (a learning rate of 1e-12 leaves them where they were), its origin
+    with pytest.raises(ValueError, match="an exported checkpoint holds no critic"):
+        train("merge", tmp_path / "w.pt", PpoConfig(**TINY), init=shipped)
+    with pytest.raises(ValueError, match="trained with action 'acceleration', this run has 'raw'"):
+        train("merge", tmp_path / "w.pt", PpoConfig(**TINY), action="raw", init=out)
+    with pytest.raises(ValueError, match="init starts a new run"):
+        train("merge", out, PpoConfig(**TINY), seed=30000, resume=True, init=out)
+    warm = train(
+        "merge",
+        tmp_path / "warm.pt",
+        PpoConfig(frames=128, lr=1e-12, **TINY),
+        seed=40000,
+        reward=RewardConfig(collision=100.0),
+        init=out,
+        progress=False,
+        eval_episodes=0,
+    )
+    assert warm["init"] == {
+        "path": str(out),
+        "scenario": "merge",
+        "reward": state["reward"],
+        "frames": 256,
+    }
+    assert warm["frames"] == 128 and warm["reward"]["collision"] == 100.0
+    for name, weights in state["actor"].items():
+        torch.testing.assert_close(warm["actor"][name], weights, atol=1e-6, rtol=0)
+    for name, weights in state["critic"].items():
+        torch.testing.assert_close(warm["critic"][name], weights, atol=1e-6, rtol=0)
     half = make_policy(f"rl-ppo@{shipped}")
     # deterministically: the squashed mean of the actor's Gaussian
     env = envs.make("merge")
