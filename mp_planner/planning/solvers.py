@@ -109,12 +109,41 @@ class OsqpSolver:
     """OSQP, its constraints stacked as one [A_eq; G; I] matrix, set up at the first solve and
     updated in place (warm-started from its last solution) after.
 
+    Two parts of the planner's QP cost OSQP's ADMM iterations that they do not cost PIQP, and
+    it gets them in the form it needs (docs/experiments/osqp_formulation.md):
+
+    - Unused rows. An inequality whose lower bound is at or below ``unused_below`` (the fixed
+      pattern's placeholder rows, bound −1e3 m) goes to OSQP as free (−∞), and OSQP gives a
+      free row the smallest step size instead of adapting one to a row that never binds.
+    - Exact penalties. OSQP scales the whole cost by its largest linear coefficient, so slack
+      penalties of 300 and 1,000 beside tracking terms of order ten flatten the curvature it
+      iterates on. It first solves with the ``penalty`` variables' costs scaled down to the
+      largest other linear coefficient. Where every penalty variable then stays within
+      ``penalty_tolerance`` of 0 that is the solution with the true costs too (the two
+      objectives agree where the penalty variables are 0 and the true one is no lower
+      anywhere, so a lighter penalty the solution does not use is not needed); otherwise it
+      solves again with the true costs, warm-started from the first. The objective returned is
+      the true one.
+
     Args:
         settings: over :data:`OSQP_DEFAULTS`.
+        penalty: indices of the variables that carry an exact penalty (non-negative slacks
+            with a linear cost); none: one solve with the costs as given.
+        unused_below: lower bounds at or below it mark unused rows (None: none).
+        penalty_tolerance: the largest penalty variable a first solve may keep.
     """
 
-    def __init__(self, settings: dict) -> None:
+    def __init__(
+        self,
+        settings: dict,
+        penalty: np.ndarray | None = None,
+        unused_below: float | None = None,
+        penalty_tolerance: float = 1e-2,
+    ) -> None:
         self.settings = {**OSQP_DEFAULTS, **settings}
+        self.penalty = np.asarray(penalty if penalty is not None else [], dtype=np.int64)
+        self.unused_below = unused_below
+        self.penalty_tolerance = penalty_tolerance
         self.reset()
 
     def reset(self) -> None:
@@ -124,19 +153,43 @@ class OsqpSolver:
     def solve(self, p_mat, q, a_eq, b_eq, g_mat, lower, upper, x_lo, x_hi):
         import osqp
 
+        if self.unused_below is not None:
+            lower = np.where(lower <= self.unused_below, -np.inf, lower)
         eye = sp.identity(p_mat.shape[0], format="csc")
         a_all = sp.vstack([a_eq, g_mat, eye], format="csc")
         a_all.indices = a_all.indices.astype(np.int32)
         a_all.indptr = a_all.indptr.astype(np.int32)
         l_all = np.concatenate([b_eq, lower, x_lo])
         u_all = np.concatenate([b_eq, upper, x_hi])
+        q_first = self._lighter(q)
         if self.solver is None:
             self.solver = osqp.OSQP()
-            self.solver.setup(p_mat, q, a_all, l_all, u_all, **self.settings)
+            self.solver.setup(p_mat, q_first, a_all, l_all, u_all, **self.settings)
         else:
-            self.solver.update(q=q, l=l_all, u=u_all, Px=p_mat.data, Ax=a_all.data)
+            self.solver.update(q=q_first, l=l_all, u=u_all, Px=p_mat.data, Ax=a_all.data)
         result = self.solver.solve(raise_error=False)
+        if q_first is not q and not (
+            result.info.status == "solved"
+            and np.all(result.x[self.penalty] <= self.penalty_tolerance)
+        ):
+            self.solver.update(q=q)
+            q_first = q
+            result = self.solver.solve(raise_error=False)
         status = result.info.status
         solved = status in ("solved", "solved inaccurate")
-        cost = float(result.info.obj_val) if solved else float("inf")
+        cost = float(result.info.obj_val + (q - q_first) @ result.x) if solved else float("inf")
         return (result.x if solved else None), ("solved" if status == "solved" else status), cost
+
+    def _lighter(self, q: np.ndarray) -> np.ndarray:
+        """``q`` with the penalty costs scaled down to the largest other |coefficient| (at
+        least 1), or ``q`` itself where they are no larger."""
+        if not len(self.penalty):
+            return q
+        rest = np.delete(np.abs(q), self.penalty)
+        ceiling = max(float(rest.max()) if len(rest) else 0.0, 1.0)
+        largest = float(np.abs(q[self.penalty]).max())
+        if largest <= ceiling:
+            return q
+        lighter = q.copy()
+        lighter[self.penalty] *= ceiling / largest
+        return lighter

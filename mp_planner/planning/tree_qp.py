@@ -120,7 +120,6 @@ class TreeQp:
         # PIQP's settings resolved here (an unknown kkt_solver is refused before any solve);
         # OSQP takes the settings only as the solver, not as PIQP's second chance
         self._piqp = PiqpSolver(piqp_settings(self.settings) if solver == "PIQP" else {})
-        self._osqp = OsqpSolver(self.settings if solver == "OSQP" else {})
         self.compact = compact
         self._smaller: dict[int, TreeQp] = {}  # rows a node -> the copy solved on (compact)
         v, r = shape.nodes, shape.rows
@@ -130,6 +129,11 @@ class TreeQp:
         self.iu = 4 * v + np.arange(2 * v).reshape(v, 2)  # control of edge v
         self.isc = 6 * v + np.arange(v)  # collision slack of node v
         self.isl = 7 * v + np.arange(v)  # lane slack of node v
+        self._osqp = OsqpSolver(
+            self.settings if solver == "OSQP" else {},
+            penalty=np.concatenate([self.isc, self.isl]),
+            unused_below=INACTIVE_BOUND,
+        )
         self._build_cost_pattern()
         self._build_constraint_pattern(v, r)
         self.reset()
