@@ -169,19 +169,58 @@ def interpolate_polyline(
     """
     polyline = np.asarray(polyline, dtype=float)
     cum = arc_length(polyline) if cum is None else cum
-    moves = np.diff(cum) > 0
-    if not moves.all():  # drop each vertex that repeats the one before it
-        keep = np.concatenate([[True], moves])
+    cum = np.ascontiguousarray(cum, dtype=float)
+    if not _increasing(cum):  # drop each vertex that repeats the one before it
+        keep = np.concatenate([[True], np.diff(cum) > 0])
         polyline, cum = polyline[keep], cum[keep]
     if len(polyline) < 2:
         raise ValueError(f"a polyline needs two distinct vertices to interpolate, got {polyline}")
-    s_arr = np.clip(np.asarray(s, dtype=float), 0.0, cum[-1])
-    idx = np.clip(np.searchsorted(cum, s_arr, side="right") - 1, 0, len(polyline) - 2)
-    seg = polyline[idx + 1] - polyline[idx]
-    seg_len = cum[idx + 1] - cum[idx]
-    frac = (s_arr - cum[idx]) / seg_len
-    xy = polyline[idx] + frac[..., None] * seg
-    return xy, np.arctan2(seg[..., 1], seg[..., 0])
+    s_arr = np.asarray(s, dtype=float)
+    xy, heading = _interpolate(
+        np.ascontiguousarray(polyline),
+        cum,
+        np.ascontiguousarray(s_arr).reshape(-1),
+    )
+    return xy.reshape(*s_arr.shape, 2), heading.reshape(s_arr.shape)[()]
+
+
+@njit(cache=True)
+def _increasing(cum):
+    """Does every vertex's arc length exceed the one before it (no repeated vertex)?"""
+    for i in range(cum.shape[0] - 1):  # noqa: SIM110 (a loop numba compiles; it stops early)
+        if not cum[i + 1] > cum[i]:
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _interpolate(polyline, cum, s):
+    """:func:`interpolate_polyline` on distinct vertices, s [Q] -> xy [Q, 2], heading [Q]: each
+    value the same float as the vectorized numpy it replaced (clip to [0, cum[-1]], the
+    segment searchsorted(side="right") − 1 clipped to the last, a NaN arc length on the last
+    segment as numpy's sort puts it, xy = a + frac·(b − a), heading = arctan2 of b − a)."""
+    count, last = s.shape[0], polyline.shape[0] - 2
+    xy, heading = np.empty((count, 2)), np.empty(count)
+    for q in range(count):
+        sq = _clip(s[q], cum[-1])
+        if np.isnan(sq):
+            i = last
+        else:
+            lo, hi = 0, cum.shape[0]  # the first index whose cum exceeds sq
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if cum[mid] <= sq:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            i = min(max(lo - 1, 0), last)
+        seg_x = polyline[i + 1, 0] - polyline[i, 0]
+        seg_y = polyline[i + 1, 1] - polyline[i, 1]
+        frac = (sq - cum[i]) / (cum[i + 1] - cum[i])
+        xy[q, 0] = polyline[i, 0] + frac * seg_x
+        xy[q, 1] = polyline[i, 1] + frac * seg_y
+        heading[q] = np.arctan2(seg_y, seg_x)
+    return xy, heading
 
 
 def resample_polyline(polyline: np.ndarray, spacing: float) -> np.ndarray:
