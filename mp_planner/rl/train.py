@@ -245,6 +245,7 @@ def train(
         critic.load_state_dict(state["critic"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["rng"])
+        _catch_up_log(log, state["log"])
     else:
         state = {
             **settings,
@@ -388,6 +389,21 @@ def _warm_start(init: str | Path, action: str, actor, critic) -> dict:
         "reward": state["reward"],
         "frames": state["frames"],
     }
+
+
+def _catch_up_log(path: Path, rows: list[dict]) -> None:
+    """Appends to the CSV log the checkpoint's rows past its last one. The checkpoint is
+    written before the CSV row of its iteration (and before that iteration's evaluation), so a
+    run stopped in between resumes with a log one row short, which this restores (without
+    the evaluation that did not finish)."""
+    written = set()
+    if path.exists():
+        with path.open(newline="") as f:
+            written = {int(row["iteration"]) for row in csv.DictReader(f)}
+    last = max(written, default=0)
+    for row in rows:
+        if row["iteration"] > last:
+            _append_log(path, row)
 
 
 def _append_log(path: Path, row: dict) -> None:

@@ -57,6 +57,10 @@ def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
         train("merge", out, PpoConfig(**TINY), seed=30000, resume=True, log=tmp_path / "other.csv")
     with pytest.raises(ValueError, match="trained with seed 30000"):
         train("merge", out, PpoConfig(frames=256, **TINY), seed=1, resume=True, progress=False)
+    # a run stopped after its checkpoint was written and before its CSV row: the resume
+    # restores the row from the checkpoint
+    log_text = (tmp_path / "ppo.csv").read_text().splitlines(keepends=True)
+    (tmp_path / "ppo.csv").write_text(log_text[0])
     resumed = train(
         "merge",
         out,
