@@ -19,7 +19,7 @@ def test_the_shipped_merge_policy_drives_its_reference_episodes(seed, steps):
 
 
 @pytest.mark.parametrize(
-    ("seed", "outcome", "steps"), [(10006, "collision", 18), (10074, "success", 39)]
+    ("seed", "outcome", "steps"), [(10077, "collision", 45), (10066, "success", 47)]
 )
 def test_the_shipped_roundabout_policy_drives_its_reference_episodes(seed, outcome, steps):
     """As in the table's row (docs/closed_loop.json): its shortest collision and success."""
