@@ -282,8 +282,9 @@ def benchmarks_block(root: Path = ROOT) -> str:
             f"{c['multisync_2_workers_frames_per_s']:.0f} (× {c['ratio']:.2f}) |"
         )
     for name, c in bench.get("rl", {}).items():
+        batch = f", {c['frames_per_batch']:,}-frame batches" if "frames_per_batch" in c else ""
         lines.append(
-            f"| PPO collection on {name} (the learned planner's env and actor), frames/s: "
+            f"| PPO collection on {name} (the learned planner's env and actor{batch}), frames/s: "
             f"`Collector` / `MultiSyncCollector` (2) | "
             f"{c['collector_1_worker_frames_per_s']:.0f} / "
             f"{c['multisync_2_workers_frames_per_s']:.0f} (× {c['ratio']:.2f}) |"

@@ -23,7 +23,8 @@ Every speed and scale claim of the product, measured in one run on the machine a
 - ``collector`` (:mod:`.sim`): TorchRL ``Collector`` frames/s with 1 worker against
   ``MultiSyncCollector`` with 2;
 - ``rl`` (:mod:`.sim`): the same for what PPO training collects (the learned planner's env and
-  actor, :mod:`mp_planner.rl`), on the ``--collector-scenario``;
+  actor, :mod:`mp_planner.rl`), on the ``--collector-scenario``, in training's 2,048-frame
+  batches (three timed);
 - ``rollouts`` (:mod:`.rollouts`): episodes per second of the same seeded episodes in one
   process, on 2 local workers and as Ray tasks on a local 2-CPU head;
 - ``training`` (:mod:`.training`): training steps in process, and with ``--data`` one
@@ -456,8 +457,11 @@ def main(argv: list[str] | None = None) -> int:
             args.collector_scenario, 100 if quick else 2000
         )
     if "rl" in sections:
+        from mp_planner.rl.train import PpoConfig
+
+        batch = 50 if quick else PpoConfig().frames_per_batch  # training's batch
         report["rl"][args.collector_scenario] = bench_rl_collector(
-            args.collector_scenario, 100 if quick else 2000
+            args.collector_scenario, 2 * batch if quick else 3 * batch, batch
         )
     if "rollouts" in sections and (missing := missing_extra("ray", "distributed")):
         report["rollouts"] = {"skipped": f"Ray: {missing}"}

@@ -127,17 +127,21 @@ def _random_policy(td):
     return td
 
 
-def bench_collector(scenario: str, frames: int, make=None, policy=None) -> dict[str, float]:
-    """Frames/s of Collector (1 worker) and MultiSyncCollector (2 workers): of the envs that
-    ``make(worker, workers)`` builds (default: the scenario's TorchRL env) driven by ``policy``
-    (default: uniform random actions). A maker that seeds its episodes gives the two workers
-    the one worker's seeds between them (as PPO training does), so both configurations drive
-    the same episodes: a step's cost varies several fold between episodes."""
+def bench_collector(
+    scenario: str, frames: int, make=None, policy=None, per_batch: int | None = None
+) -> dict[str, float]:
+    """Frames/s of Collector (1 worker) and MultiSyncCollector (2 workers) over ``frames``
+    timed frames in batches of ``per_batch`` (default: a fifth of them), after one untimed
+    batch: of the envs that ``make(worker, workers)`` builds (default: the scenario's TorchRL
+    env) driven by ``policy`` (default: uniform random actions). A maker that seeds its
+    episodes gives the two workers the one worker's seeds between them (as PPO training does),
+    so both configurations drive the same episodes: a step's cost varies several fold between
+    episodes."""
     from torchrl.collectors import Collector, MultiSyncCollector
 
     make = make or (lambda worker, workers: functools.partial(envs.make_torchrl, scenario))
     policy = policy or _random_policy
-    per_batch = max(frames // 5, 10)
+    per_batch = per_batch or max(frames // 5, 10)
     results = {}
     for label, build in (
         (
@@ -166,12 +170,16 @@ def bench_collector(scenario: str, frames: int, make=None, policy=None) -> dict[
     results["ratio"] = (
         results["multisync_2_workers_frames_per_s"] / results["collector_1_worker_frames_per_s"]
     )
+    results["frames_per_batch"] = per_batch
     return results
 
 
-def bench_rl_collector(scenario: str, frames: int) -> dict[str, float]:
+def bench_rl_collector(scenario: str, frames: int, per_batch: int) -> dict[str, float]:
     """:func:`bench_collector` of what PPO training collects: the learned planner's env
-    (:func:`mp_planner.rl.train.make_env`, default action and reward) driven by a fresh actor."""
+    (:func:`mp_planner.rl.train.make_env`, default action and reward) driven by a fresh actor,
+    in batches of ``per_batch`` frames (training's: ``PpoConfig.frames_per_batch``; two
+    workers wait for each other at the end of every batch, so shorter batches measure the
+    wait more than the collection)."""
     from dataclasses import asdict
 
     from mp_planner.rl.agent import make_actor
@@ -184,4 +192,6 @@ def bench_rl_collector(scenario: str, frames: int) -> dict[str, float]:
         seeds = worker_seeds(100_000, worker, workers, 0)[:1000]
         return functools.partial(make_env, scenario, seeds, "acceleration", reward)
 
-    return bench_collector(scenario, frames, make=make, policy=make_actor("acceleration"))
+    return bench_collector(
+        scenario, frames, make=make, policy=make_actor("acceleration"), per_batch=per_batch
+    )
