@@ -4,6 +4,7 @@ a whole policy step against the bare step of the same traffic, and TorchRL colle
 from __future__ import annotations
 
 import functools
+import gc
 import statistics
 import time
 
@@ -167,6 +168,12 @@ def bench_collector(
         count = sum(batch.numel() for batch in it)
         results[f"{label}_frames_per_s"] = count / (time.perf_counter() - start)
         collector.shutdown()
+        # torchrl 0.14's multi-process collector leaves its weight-sync scheme to the scheme's
+        # __del__, which puts a stop message on a multiprocessing queue: run at interpreter
+        # exit, that starts a feeder thread, which never starts then, and the process hangs
+        # after writing its report (``--only rl``); collected here, it runs now
+        del it, collector
+        gc.collect()
     results["ratio"] = (
         results["multisync_2_workers_frames_per_s"] / results["collector_1_worker_frames_per_s"]
     )

@@ -226,3 +226,20 @@ def test_the_deciding_bench_times_its_stages_beside_the_tree():
     assert rows["tree (+decide=false)"]["plan_over_tree"] == 1.0
     # the same decision solved by OSQP: the gap to PIQP's plan is measured on every step
     assert rows["deciding, OSQP"]["position_gap_m_median"] >= 0.0
+
+
+@pytest.mark.slow  # about 50 s: two collectors of the learned planner's env
+def test_the_rl_section_alone_exits_after_writing_its_report(tmp_path):
+    """A process whose last work was a multi-process collector exits: torchrl 0.14's
+    weight-sync scheme, left to its ``__del__`` at interpreter exit, hung it (the report
+    written, the process alive until killed)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "rl.json"
+    args = ["--quick", "--only", "rl", "--json", str(out), "--no-progress"]
+    done = subprocess.run(
+        [sys.executable, "-m", "mp_planner.bench", *args], timeout=300, capture_output=True
+    )
+    assert done.returncode == 0, done.stderr.decode()[-2000:]
+    assert json.loads(out.read_text())["rl"]["intersection"]["ratio"] > 0
