@@ -369,7 +369,8 @@ def train(
 
 def _warm_start(init: str | Path, action: str, actor, critic) -> dict:
     """Loads ``init``'s actor and critic weights into ``actor`` and ``critic``; returns what
-    the new checkpoint records of where they came from (path, scenario, reward, frames)."""
+    the new checkpoint records of where they came from (its path as
+    :func:`~mp_planner.io.recorded_path` names it, scenario, reward, frames)."""
     state = load_checkpoint(init)
     if state.get("exported"):
         raise ValueError(
@@ -383,8 +384,10 @@ def _warm_start(init: str | Path, action: str, actor, critic) -> dict:
         )
     actor.load_state_dict(state["actor"])
     critic.load_state_dict(state["critic"])
+    from mp_planner.io import recorded_path
+
     return {
-        "path": str(init),
+        "path": recorded_path(init),  # no machine's path in a shipped checkpoint
         "scenario": state["scenario"],
         "reward": state["reward"],
         "frames": state["frames"],

@@ -10,6 +10,7 @@ import torch
 from tensordict import TensorDict
 
 import envs
+from mp_planner.io import recorded_path
 from mp_planner.models.checkpoint import CheckpointError
 from mp_planner.rl.agent import TRAINING_ONLY, load_checkpoint
 from mp_planner.rl.cli import main
@@ -115,11 +116,12 @@ def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
         eval_episodes=0,
     )
     assert warm["init"] == {
-        "path": str(out),
+        "path": recorded_path(out),  # tmp_path: outside the repository, a name and a hash
         "scenario": "merge",
         "reward": state["reward"],
         "frames": 256,
     }
+    assert str(tmp_path) not in warm["init"]["path"]
     assert warm["frames"] == 128 and warm["reward"]["collision"] == 100.0
     for name, weights in state["actor"].items():
         torch.testing.assert_close(warm["actor"][name], weights, atol=1e-6, rtol=0)
