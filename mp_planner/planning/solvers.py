@@ -117,8 +117,9 @@ class OsqpSolver:
       free row the smallest step size instead of adapting one to a row that never binds.
     - Exact penalties. OSQP divides the whole cost by the larger of its mean curvature and
       its largest linear coefficient, so slack penalties of 300 and 1,000 beside tracking
-      terms of order ten flatten the curvature it iterates on. It first solves with the ``penalty`` variables' costs scaled down to the
-      largest other linear coefficient. Where every penalty variable then stays within
+      terms of order ten flatten the curvature it iterates on. It first solves with the
+      ``penalty`` variables' costs scaled down to the largest other linear coefficient.
+      Where every penalty variable then stays within
       ``penalty_tolerance`` of 0 that is the solution with the true costs too (the two
       objectives agree where the penalty variables are 0 and the true one is no lower
       anywhere, so a lighter penalty the solution does not use is not needed); otherwise it
