@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from mp_planner.io import recorded_path
 from mp_planner.rl.agent import load_checkpoint, make_actor, make_critic, save_checkpoint
 from mp_planner.rl.env import ACTIONS, RewardConfig
 
@@ -384,8 +385,6 @@ def _warm_start(init: str | Path, action: str, actor, critic) -> dict:
         )
     actor.load_state_dict(state["actor"])
     critic.load_state_dict(state["critic"])
-    from mp_planner.io import recorded_path
-
     return {
         "path": recorded_path(init),  # no machine's path in a shipped checkpoint
         "scenario": state["scenario"],
@@ -399,11 +398,10 @@ def _catch_up_log(path: Path, rows: list[dict]) -> None:
     written before the CSV row of its iteration (and before that iteration's evaluation), so a
     run stopped in between resumes with a log one row short, which this restores (without
     the evaluation that did not finish)."""
-    written = set()
+    last = 0
     if path.exists():
         with path.open(newline="") as f:
-            written = {int(row["iteration"]) for row in csv.DictReader(f)}
-    last = max(written, default=0)
+            last = max((int(row["iteration"]) for row in csv.DictReader(f)), default=0)
     for row in rows:
         if row["iteration"] > last:
             _append_log(path, row)
