@@ -185,8 +185,8 @@ def bench_rl_collector(scenario: str, frames: int, per_batch: int) -> dict[str, 
     """:func:`bench_collector` of what PPO training collects: the learned planner's env
     (:func:`mp_planner.rl.train.make_env`, default action and reward) driven by a fresh actor,
     in batches of ``per_batch`` frames (training's: ``PpoConfig.frames_per_batch``; two
-    workers wait for each other at the end of every batch, so shorter batches measure the
-    wait more than the collection)."""
+    workers wait for each other at the end of every batch, so the batch is part of what is
+    measured)."""
     from dataclasses import asdict
 
     from mp_planner.rl.agent import make_actor
