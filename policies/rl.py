@@ -17,8 +17,8 @@ TRAIN_COMMAND = "python -m mp_planner.rl train --scenario NAME --out PATH"
 @register_policy("rl-ppo")
 class RlPpoPolicy(Policy):
     """Drives a trained PPO actor deterministically (its squashed mean: TorchRL's
-    ``DETERMINISTIC`` exploration), with the action mapping it was trained with
-    (:func:`mp_planner.rl.env.env_action`).
+    ``DETERMINISTIC`` exploration), with the observation and the action mapping it was trained
+    with (:func:`mp_planner.rl.features.observation_vector`, :func:`mp_planner.rl.env.env_action`).
 
     Args:
         checkpoint: the file ``python -m mp_planner.rl train`` (or ``export``) wrote.
@@ -38,17 +38,24 @@ class RlPpoPolicy(Policy):
             )
         import torch
 
-        from mp_planner.rl.agent import actor_weights, load_checkpoint, make_actor
+        from mp_planner.rl.agent import (
+            actor_weights,
+            load_checkpoint,
+            make_actor,
+            observation_kind,
+        )
 
         state = load_checkpoint(checkpoint)
         self.checkpoint = checkpoint
         self.trained_on: str = state["scenario"]
         self.action_kind: str = state["action"]
-        self.actor = make_actor(self.action_kind)
+        self.observation_kind: str = observation_kind(state)
+        self.actor = make_actor(self.action_kind, self.observation_kind)
         self.actor.load_state_dict(actor_weights(state))
         self.actor.eval()
         self._torch = torch
         self.dynamics = None
+        self.road_map: RoadMap | None = None
 
     @classmethod
     def checkpoint_file(cls, checkpoint: str | None) -> Path | None:
@@ -56,13 +63,16 @@ class RlPpoPolicy(Policy):
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:
         self.dynamics = required_dynamics(road_map, "rl-ppo")
+        self.road_map = road_map
 
     def command(self, observation: Observation) -> np.ndarray:
         """The actor's deterministic action in [-1, 1] (1 or 2 values) for ``observation``."""
         from tensordict import TensorDict
         from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-        vector = self._torch.from_numpy(observation_vector(observation))
+        vector = self._torch.from_numpy(
+            observation_vector(observation, self.observation_kind, self.road_map)
+        )
         with (
             self._torch.inference_mode(),
             set_exploration_type(ExplorationType.DETERMINISTIC),

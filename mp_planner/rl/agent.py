@@ -6,8 +6,10 @@ action — what the ``rl-ppo`` policy drives with — is the squashed mean. Crit
 state value (``ValueOperator``). Both are :data:`HIDDEN` wide, tanh activations.
 
 The checkpoint (``torch.save``, read back with ``weights_only=True``) holds both networks, the
-optimizer, what shaped them (scenario, action kind, reward weights, sizes), the training state
-a resume needs (frames, episodes used of each worker's seed schedule, RNG) and the log rows.
+optimizer, what shaped them (scenario, action and observation kinds, reward weights, sizes;
+one without an observation kind was trained on ``"nearest"``: :func:`observation_kind`), the
+training state a resume needs (frames, episodes used of each worker's seed schedule, RNG) and
+the log rows.
 :func:`export_checkpoint` keeps what driving needs (the actor, optionally float16, what shaped
 it and the log): the file that ships.
 """
@@ -24,7 +26,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from mp_planner.io import atomic_path
 from mp_planner.models.checkpoint import load_tagged
 from mp_planner.rl.env import action_size
-from mp_planner.rl.features import FEATURES
+from mp_planner.rl.features import feature_count
 
 HIDDEN = (128, 128)
 """Hidden layer widths of the actor and the critic."""
@@ -32,12 +34,15 @@ FORMAT = "mp_planner-rl-ppo"
 VERSION = 1
 
 
-def make_actor(action: str, hidden: tuple[int, ...] = HIDDEN) -> ProbabilisticActor:
-    """The policy network for an action of kind ``action`` (:data:`~mp_planner.rl.env.ACTIONS`)."""
+def make_actor(
+    action: str, observation: str = "nearest", hidden: tuple[int, ...] = HIDDEN
+) -> ProbabilisticActor:
+    """The policy network for an action of kind ``action`` (:data:`~mp_planner.rl.env.ACTIONS`)
+    from an observation of kind ``observation`` (:data:`~mp_planner.rl.features.OBSERVATIONS`)."""
     n = action_size(action)
     body = nn.Sequential(
         MLP(
-            in_features=FEATURES,
+            in_features=feature_count(observation),
             out_features=2 * n,
             num_cells=list(hidden),
             activation_class=nn.Tanh,
@@ -54,10 +59,13 @@ def make_actor(action: str, hidden: tuple[int, ...] = HIDDEN) -> ProbabilisticAc
     )
 
 
-def make_critic(hidden: tuple[int, ...] = HIDDEN) -> ValueOperator:
-    """The state-value network."""
+def make_critic(observation: str = "nearest", hidden: tuple[int, ...] = HIDDEN) -> ValueOperator:
+    """The state-value network from an observation of kind ``observation``."""
     mlp = MLP(
-        in_features=FEATURES, out_features=1, num_cells=list(hidden), activation_class=nn.Tanh
+        in_features=feature_count(observation),
+        out_features=1,
+        num_cells=list(hidden),
+        activation_class=nn.Tanh,
     )
     return ValueOperator(mlp, in_keys=["observation"])
 
@@ -108,3 +116,9 @@ def export_checkpoint(source: str | Path, out: str | Path, half: bool = False) -
 def actor_weights(state: dict) -> dict:
     """The actor's state dict of a checkpoint, float32 (an exported half one upcast)."""
     return {k: v.float() if v.is_floating_point() else v for k, v in state["actor"].items()}
+
+
+def observation_kind(state: dict) -> str:
+    """The observation kind a checkpoint was trained on (files written before there was a
+    choice hold none: ``"nearest"``)."""
+    return state.get("observation", "nearest")

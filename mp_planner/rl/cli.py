@@ -20,6 +20,7 @@ from mp_planner.cli import non_negative_float, non_negative_int, positive_float,
 def build_parser() -> argparse.ArgumentParser:
     from envs import SCENARIOS
     from mp_planner.rl.env import ACTIONS, RewardConfig
+    from mp_planner.rl.features import OBSERVATIONS
     from mp_planner.rl.train import PpoConfig
 
     parser = argparse.ArgumentParser(
@@ -57,6 +58,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=ACTIONS,
         default="acceleration",
         help="acceleration: steering follows the route; raw: [acceleration, steering]",
+    )
+    train.add_argument(
+        "--observation",
+        choices=OBSERVATIONS,
+        default="nearest",
+        help="nearest: the ego, the route, the yield line and the 8 nearest cars; crossing: "
+        "that and the route's s-t occupancy under constant velocity (6 s)",
     )
     defaults = PpoConfig()
     train.add_argument(
@@ -162,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             action=args.action,
             reward=reward,
+            observation=args.observation,
             resume=args.resume,
             init=args.init,
             log=args.log,

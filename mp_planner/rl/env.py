@@ -26,7 +26,7 @@ from gymnasium import spaces
 
 from mp_planner.observation import route_from_observation
 from mp_planner.planning.tracking import pure_pursuit_steering
-from mp_planner.rl.features import FEATURES, observation_vector
+from mp_planner.rl.features import feature_count, observation_vector
 from mp_planner.types import POSITION, Dynamics, Feature
 
 ACTIONS = ("acceleration", "raw")
@@ -103,7 +103,7 @@ def step_reward(
 
 class RlEnv(gym.Wrapper):
     """A DrivingEnv (or a wrapper of one, e.g. :class:`envs.seeded.SeededEpisodes`) as the
-    learned planner sees it: Box observation [:data:`~mp_planner.rl.features.FEATURES`],
+    learned planner sees it: Box observation [:func:`~mp_planner.rl.features.feature_count`],
     Box action [1] or [2] in [-1, 1], :func:`step_reward`; ``info`` keeps ``success``,
     ``crashed`` (a collision or off the road) and ``route_progress``.
 
@@ -111,24 +111,32 @@ class RlEnv(gym.Wrapper):
         env: the DrivingEnv (``ego_driver="policy"``).
         action: one of :data:`ACTIONS`.
         reward: :class:`RewardConfig`.
+        observation: one of :data:`~mp_planner.rl.features.OBSERVATIONS`.
     """
 
     def __init__(
-        self, env: gym.Env, action: str = "acceleration", reward: RewardConfig | None = None
+        self,
+        env: gym.Env,
+        action: str = "acceleration",
+        reward: RewardConfig | None = None,
+        observation: str = "nearest",
     ):
         super().__init__(env)
         self.action_kind = action
+        self.observation_kind = observation
         self.reward_config = reward or RewardConfig()
         self.dynamics: Dynamics = env.unwrapped.dynamics
         self.action_space = spaces.Box(-1.0, 1.0, shape=(action_size(action),), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(FEATURES,), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -np.inf, np.inf, shape=(feature_count(observation),), dtype=np.float32
+        )
         self._observation: dict | None = None
         self._progress = 0.0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._observation, self._progress = obs, float(info["route_progress"])
-        return observation_vector(obs), self._info(info)
+        return self._vector(obs), self._info(info)
 
     def step(self, action):
         if self._observation is None:
@@ -142,7 +150,10 @@ class RlEnv(gym.Wrapper):
         value = step_reward(
             self.reward_config, progress, reference, acceleration, self.dynamics, info["outcome"]
         )
-        return observation_vector(obs), value, terminated, truncated, self._info(info)
+        return self._vector(obs), value, terminated, truncated, self._info(info)
+
+    def _vector(self, obs: dict) -> np.ndarray:
+        return observation_vector(obs, self.observation_kind, self.env.unwrapped.road_map)
 
     @staticmethod
     def _info(info: dict) -> dict:

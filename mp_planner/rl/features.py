@@ -12,7 +12,17 @@ every entry is of order one:
   :data:`DISTANCE_SCALE`, velocity (vx, vy) / :data:`SPEED_SCALE`, heading relative to the
   ego (cos, sin), length / 5 m; absent slots are zero.
 
-Shapes: :func:`observation_vector` maps one observation to [:data:`FEATURES`] float32.
+With ``kind="crossing"`` the vector goes on with the crossing as the deciding planner sees
+it (:func:`crossing_grid`): the s–t occupancy of the ego's route
+(:mod:`mp_planner.planning.occupancy`) under constant velocity over :data:`CROSSING_STEPS`
+steps, as a grid of :data:`CROSSING_S_BINS` arc-length bins ahead × :data:`CROSSING_T_BINS`
+time bins, 1 where some car's box overlaps the ego's box on the route there and then.
+Positions and velocities of the eight nearest cars give a left turn's 4–5 s of clear crossing
+lanes only through arrival times that an MLP must learn to compute; the grid gives them
+(``docs/learned_planner.md``).
+
+Shapes: :func:`observation_vector` maps one observation to [:func:`feature_count`] float32
+(:data:`FEATURES` for ``"nearest"``).
 """
 
 from __future__ import annotations
@@ -20,7 +30,10 @@ from __future__ import annotations
 import numpy as np
 
 from mp_planner.geometry import to_agent_frame
-from mp_planner.types import NO_YIELD_LINE, POSITION, Feature
+from mp_planner.types import NO_YIELD_LINE, POSITION, Feature, RoadMap
+
+OBSERVATIONS = ("nearest", "crossing")
+"""The observation kinds (module docstring)."""
 
 SPEED_SCALE = 20.0
 """[m/s] speeds are divided by this."""
@@ -37,11 +50,79 @@ YIELD_CLIP = 2.0
 AGENT_COLUMNS = 8
 """present, x, y, vx, vy, cos Δψ, sin Δψ, length."""
 FEATURES = 2 + 2 * ROUTE_POINTS + 2 + NEAREST * AGENT_COLUMNS
-"""Length of the vector."""
+"""Length of the ``"nearest"`` vector."""
+CROSSING_STEPS = 30
+"""Steps of the constant-velocity look-ahead (6 s at the env's 0.2-s step)."""
+CROSSING_STEPS_PER_BIN = 3
+"""Steps a time bin of the grid spans (0.6 s)."""
+CROSSING_T_BINS = CROSSING_STEPS // CROSSING_STEPS_PER_BIN
+CROSSING_S_EDGES = np.arange(-5.0, 56.0, 5.0)
+"""[m] edges of the grid's arc-length bins, ego-centre positions from the ego's present one."""
+CROSSING_S_BINS = len(CROSSING_S_EDGES) - 1
+CROSSING_RADIUS = 100.0
+"""[m] cars farther from the ego than this are left out of the grid."""
 
 
-def observation_vector(observation: dict[str, np.ndarray]) -> np.ndarray:
-    """[:data:`FEATURES`] float32 of one DrivingEnv observation (module docstring)."""
+def feature_count(kind: str) -> int:
+    """Length of the vector of observation ``kind``; ValueError naming the known kinds."""
+    if kind not in OBSERVATIONS:
+        raise ValueError(f"unknown observation {kind!r}; choose one of {', '.join(OBSERVATIONS)}")
+    return FEATURES + (CROSSING_S_BINS * CROSSING_T_BINS if kind == "crossing" else 0)
+
+
+def observation_vector(
+    observation: dict[str, np.ndarray], kind: str = "nearest", road_map: RoadMap | None = None
+) -> np.ndarray:
+    """[:func:`feature_count`] float32 of one DrivingEnv observation (module docstring);
+    ``"crossing"`` needs the episode's ``road_map`` (its dynamics give the step)."""
+    nearest = _nearest_vector(observation)
+    if feature_count(kind) == FEATURES:
+        return nearest
+    if road_map is None:
+        raise ValueError("the 'crossing' observation needs the episode's road map")
+    return np.concatenate([nearest, crossing_grid(observation, road_map).ravel()])
+
+
+def crossing_grid(observation: dict[str, np.ndarray], road_map: RoadMap) -> np.ndarray:
+    """[:data:`CROSSING_S_BINS`, :data:`CROSSING_T_BINS`] float32: 1 where, under constant
+    velocity, some car occupies the ego's route
+    (:func:`~mp_planner.planning.occupancy.route_occupancy`: the boxes of the means, no Σ) at
+    ego-centre arc lengths within the arc-length bin (:data:`CROSSING_S_EDGES`, from the ego's
+    present position) at some step of the time bin."""
+    from mp_planner.observation import scene_from_observation
+    from mp_planner.planning.occupancy import route_occupancy
+    from mp_planner.predictors.constant_velocity import ConstantVelocityPredictor
+
+    scene = scene_from_observation(observation, road_map)
+    prediction = ConstantVelocityPredictor(CROSSING_STEPS, sigma_scale=0.0).predict(scene)
+    grid = np.zeros((CROSSING_S_BINS, CROSSING_T_BINS), np.float32)
+    if not prediction.num_agents:
+        return grid
+    s0 = float(scene.route.project(scene.current_xy[scene.ego_index])[0])
+    occupancy = route_occupancy(
+        scene,
+        prediction,
+        scene.route,
+        s0,
+        epsilon_mode=0.5,  # the mean's box
+        steps=CROSSING_STEPS,
+        agent_radius=CROSSING_RADIUS,
+        max_acceleration=road_map.dynamics.max_acceleration,
+    )
+    if not occupancy.num_regions:
+        return grid
+    shape = (occupancy.num_regions, CROSSING_T_BINS, CROSSING_STEPS_PER_BIN)
+    seen = np.isfinite(occupancy.s_in).reshape(shape)
+    low = np.where(seen, occupancy.s_in.reshape(shape), np.inf).min(axis=2)  # [M, T_bins]
+    high = np.where(seen, occupancy.s_out.reshape(shape), -np.inf).max(axis=2)
+    edges = CROSSING_S_EDGES
+    overlap = (low[:, None, :] < edges[1:, None]) & (high[:, None, :] > edges[:-1, None])
+    grid[overlap.any(axis=0)] = 1.0
+    return grid
+
+
+def _nearest_vector(observation: dict[str, np.ndarray]) -> np.ndarray:
+    """[:data:`FEATURES`] float32: the ego, the route, the yield line, the nearest agents."""
     ego = observation["ego"].astype(np.float64)
     origin, heading = ego[POSITION], float(ego[Feature.HEADING])
     route = observation["route"].astype(np.float64)

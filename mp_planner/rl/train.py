@@ -32,8 +32,15 @@ import torch
 from tqdm import tqdm
 
 from mp_planner.io import recorded_path
-from mp_planner.rl.agent import load_checkpoint, make_actor, make_critic, save_checkpoint
+from mp_planner.rl.agent import (
+    load_checkpoint,
+    make_actor,
+    make_critic,
+    observation_kind,
+    save_checkpoint,
+)
 from mp_planner.rl.env import ACTIONS, RewardConfig
+from mp_planner.rl.features import feature_count
 
 SCHEDULE = 100_000
 """Seeds in each worker's schedule: at 20 or more steps an episode, 2 M frames a worker."""
@@ -112,7 +119,7 @@ def worker_seeds(seed: int, worker: int, workers: int, start: int) -> list[int]:
     return [seed + worker + workers * k for k in range(start, start + SCHEDULE)]
 
 
-def make_env(scenario: str, seeds: list[int], action: str, reward: dict):
+def make_env(scenario: str, seeds: list[int], action: str, reward: dict, observation: str):
     """One collector worker's TorchRL env (run in the worker: one torch thread)."""
     from torchrl.envs.libs.gym import default_info_dict_reader
 
@@ -123,7 +130,9 @@ def make_env(scenario: str, seeds: list[int], action: str, reward: dict):
     env = envs.make_torchrl(
         scenario,
         episode_seeds=seeds,
-        wrapper=functools.partial(RlEnv, action=action, reward=RewardConfig(**reward)),
+        wrapper=functools.partial(
+            RlEnv, action=action, reward=RewardConfig(**reward), observation=observation
+        ),
     )
     env.base_env.set_info_dict_reader(default_info_dict_reader(["success", "crashed"]))
     return env
@@ -168,6 +177,7 @@ def train(
     seed: int = 100_000,
     action: str = "acceleration",
     reward: RewardConfig | None = None,
+    observation: str = "nearest",
     resume: bool = False,
     init: str | Path | None = None,
     log: str | Path | None = None,
@@ -181,8 +191,9 @@ def train(
 
     Raises:
         ValueError: bad settings, or a resume whose checkpoint was trained with others
-            (scenario, action, reward, workers, seed), or an ``init`` checkpoint that is
-            exported or has another action, or ``init`` with ``resume``.
+            (scenario, action, observation, reward, workers, seed), or an ``init``
+            checkpoint that is exported or has another action or observation, or ``init``
+            with ``resume``.
         FileExistsError: ``out`` or the log exists and ``resume`` is False.
     """
     from torchrl.collectors import Collector, MultiSyncCollector
@@ -197,6 +208,7 @@ def train(
     reward = reward or RewardConfig()
     if action not in ACTIONS:
         raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ACTIONS)}")
+    feature_count(observation)  # ValueError naming the kinds
     if int(workers) != workers or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     for name, value in (("eval_every", eval_every), ("eval_episodes", eval_episodes)):
@@ -220,11 +232,12 @@ def train(
         if tuple(header) != LOG_COLUMNS:
             raise ValueError(f"{log} is a log with other columns ({header}); pass another --log")
     torch.manual_seed(seed)
-    actor, critic = make_actor(action), make_critic()
+    actor, critic = make_actor(action, observation), make_critic(observation)
     optimizer = torch.optim.Adam([*actor.parameters(), *critic.parameters()], lr=config.lr)
     settings = {
         "scenario": scenario,
         "action": action,
+        "observation": observation,
         "reward": asdict(reward),
         "workers": workers,
         "seed": seed,
@@ -236,10 +249,11 @@ def train(
                 f"--resume {out}: an exported checkpoint drives but holds no optimizer; "
                 "resume the training checkpoint it came from"
             )
+        trained = {**state, "observation": observation_kind(state)}
         for key, value in settings.items():
-            if state[key] != value:
+            if trained[key] != value:
                 raise ValueError(
-                    f"--resume {out}: it was trained with {key} {state[key]!r}, this run has "
+                    f"--resume {out}: it was trained with {key} {trained[key]!r}, this run has "
                     f"{value!r}"
                 )
         actor.load_state_dict(state["actor"])
@@ -250,7 +264,9 @@ def train(
     else:
         state = {
             **settings,
-            "init": _warm_start(init, action, actor, critic) if init is not None else None,
+            "init": (
+                _warm_start(init, action, observation, actor, critic) if init is not None else None
+            ),
             "ppo": asdict(config),
             "iteration": 0,
             "frames": 0,
@@ -274,6 +290,7 @@ def train(
             worker_seeds(seed, w, workers, state["episodes"][w]),
             action,
             asdict(reward),
+            observation,
         )
         for w in range(workers)
     ]
@@ -368,7 +385,7 @@ def train(
     return state
 
 
-def _warm_start(init: str | Path, action: str, actor, critic) -> dict:
+def _warm_start(init: str | Path, action: str, observation: str, actor, critic) -> dict:
     """Loads ``init``'s actor and critic weights into ``actor`` and ``critic``; returns what
     the new checkpoint records of where they came from (its path as
     :func:`~mp_planner.io.recorded_path` names it, scenario, reward, frames)."""
@@ -382,6 +399,11 @@ def _warm_start(init: str | Path, action: str, actor, critic) -> dict:
         raise ValueError(
             f"--init {init}: it was trained with action {state['action']!r}, this "
             f"run has {action!r}"
+        )
+    if observation_kind(state) != observation:
+        raise ValueError(
+            f"--init {init}: it was trained on the observation {observation_kind(state)!r}, "
+            f"this run has {observation!r}"
         )
     actor.load_state_dict(state["actor"])
     critic.load_state_dict(state["critic"])

@@ -9,15 +9,20 @@ from hypothesis import strategies as st
 
 from mp_planner.rl.features import (
     AGENT_COLUMNS,
+    CROSSING_S_BINS,
+    CROSSING_S_EDGES,
+    CROSSING_T_BINS,
     DISTANCE_SCALE,
     FEATURES,
     NEAREST,
     ROUTE_POINTS,
     SPEED_SCALE,
     YIELD_CLIP,
+    crossing_grid,
+    feature_count,
     observation_vector,
 )
-from mp_planner.types import NO_YIELD_LINE
+from mp_planner.types import NO_YIELD_LINE, Dynamics, RoadMap
 
 HEAD = 2 + 2 * ROUTE_POINTS + 2  # entries before the agents
 
@@ -34,10 +39,13 @@ def observation(ego, others=(), yield_distance=NO_YIELD_LINE, route_heading=None
     for i, a in enumerate([ego, *others]):
         agents[i, :] = [*a, 5.0, 2.0]
         valid[i] = 1
+    track_ids = np.full(32, -1, np.int64)
+    track_ids[: 1 + len(others)] = np.arange(1 + len(others))
     return {
         "ego": agents[0, -1].copy(),
         "agents": agents,
         "agents_valid": valid,
+        "track_ids": track_ids,
         "route": route.astype(np.float32),
         "yield_distance": np.array([yield_distance], np.float32),
     }
@@ -98,3 +106,48 @@ def test_the_vector_is_invariant_to_moving_the_whole_scene(dx, dy, turn, car_hea
     np.testing.assert_allclose(
         observation_vector(scene(dx, dy, turn)), observation_vector(scene(0, 0, 0)), atol=1e-4
     )
+
+
+ROAD = RoadMap("test", (), dynamics=Dynamics(0.2, 3, 5.0, np.pi / 4))
+
+
+def test_a_crossing_car_occupies_the_cells_of_its_pass_in_closed_form():
+    # the ego stands at the origin, its route along +x; a 5 x 2 m car crosses it at x = 20 from
+    # y = -30 at 10 m/s: the boxes overlap for ego-centre s in 20 +- (2.5 + 1) m = [16.5, 23.5]
+    # (s bins [15, 20) and [20, 25): 4 and 5) while |y| <= 2.5 + 1, t in [2.65, 3.35] s (steps
+    # 14-16 at 0.2 s, 1-based: time bins 4 and 5 of 0.6 s)
+    grid = crossing_grid(observation((0, 0, 0, 0), [(20, -30, np.pi / 2, 10)]), ROAD)
+    assert grid.shape == (CROSSING_S_BINS, CROSSING_T_BINS) and grid.dtype == np.float32
+    expected = np.zeros_like(grid)
+    expected[4:6, 4:6] = 1.0
+    np.testing.assert_array_equal(grid, expected)
+
+
+def test_the_crossing_grid_is_empty_without_a_car_on_the_route():
+    far_side = [(20, -30, 0.0, 10)]  # drives parallel to the route, 30 m to its right
+    assert not crossing_grid(observation((0, 0, 0, 5), far_side), ROAD).any()
+    assert not crossing_grid(observation((0, 0, 0, 5)), ROAD).any()
+
+
+def test_a_leader_occupies_the_arc_lengths_it_drives_through():
+    # a car 30 m ahead at 8 m/s: the boxes overlap for ego-centre s in 30 + 8 t +- 5 (the two
+    # half lengths), so time bin b (steps 3b + 1 .. 3b + 3) spans [25 + 8 t_first, 35 + 8 t_last]
+    grid = crossing_grid(observation((0, 0, 0, 8), [(30, 0, 0.0, 8)]), ROAD)
+    bins = np.arange(CROSSING_T_BINS)
+    low, high = 25 + 8 * 0.2 * (3 * bins + 1), 35 + 8 * 0.2 * (3 * bins + 3)
+    edges = CROSSING_S_EDGES
+    expected = (low[None] < edges[1:, None]) & (high[None] > edges[:-1, None])
+    np.testing.assert_array_equal(grid, expected.astype(np.float32))
+    assert grid[:, 0].tolist()[5:8] == [0, 1, 1] and not grid[:, -1].any()  # past 55 m at 6 s
+
+
+def test_the_crossing_vector_is_the_nearest_vector_and_the_grid():
+    obs = observation((0, 0, 0, 0), [(20, -30, np.pi / 2, 10)])
+    vec = observation_vector(obs, "crossing", ROAD)
+    assert vec.shape == (feature_count("crossing"),) and vec.dtype == np.float32
+    np.testing.assert_array_equal(vec[:FEATURES], observation_vector(obs))
+    np.testing.assert_array_equal(vec[FEATURES:], crossing_grid(obs, ROAD).ravel())
+    with pytest.raises(ValueError, match="road map"):
+        observation_vector(obs, "crossing")
+    with pytest.raises(ValueError, match="nearest, crossing"):
+        feature_count("grid")

@@ -15,7 +15,7 @@ from mp_planner.models.checkpoint import CheckpointError
 from mp_planner.rl.agent import TRAINING_ONLY, load_checkpoint
 from mp_planner.rl.cli import main
 from mp_planner.rl.env import RewardConfig
-from mp_planner.rl.features import observation_vector
+from mp_planner.rl.features import feature_count, observation_vector
 from mp_planner.rl.train import PpoConfig, episode_ends, train, worker_seeds
 from mp_planner.rollout.episode import run_episode
 from policies import make_policy
@@ -135,6 +135,24 @@ def test_a_tiny_run_resumes_logs_and_drives(tmp_path):
     loc = policy.actor.module[0](TensorDict({"observation": vector}))["loc"].detach().numpy()
     np.testing.assert_allclose(policy.command(obs), np.tanh(loc), atol=1e-6)
     np.testing.assert_allclose(half.command(obs), policy.command(obs), atol=2e-2)
+
+
+def test_a_crossing_run_records_its_observation_and_drives_with_it(tmp_path):
+    out = tmp_path / "crossing.pt"
+    kwargs = {"seed": 30000, "progress": False, "eval_episodes": 0}
+    state = train(
+        "intersection", out, PpoConfig(frames=128, **TINY), observation="crossing", **kwargs
+    )
+    assert state["observation"] == "crossing"
+    assert state["actor"]["module.0.module.0.0.weight"].shape[1] == feature_count("crossing")
+    with pytest.raises(ValueError, match="trained with observation 'crossing', this run has"):
+        train("intersection", out, PpoConfig(frames=256, **TINY), resume=True, **kwargs)
+    with pytest.raises(ValueError, match="trained on the observation 'crossing', this run has"):
+        train("intersection", tmp_path / "w.pt", PpoConfig(**TINY), init=out)
+    policy = make_policy(f"rl-ppo@{out}")
+    assert policy.observation_kind == "crossing"
+    result = run_episode(envs.make("intersection", duration=1.0), policy, seed=20000)
+    assert result.steps == 5
 
 
 def test_the_policy_needs_a_learned_planner_checkpoint(tmp_path):
