@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from mp_planner.rl.env import env_action
-from mp_planner.rl.features import observation_vector
+from mp_planner.rl.features import ObservationEncoder
 from mp_planner.types import RoadMap
 from policies.base import Observation, Policy, register_policy, required_dynamics
 
@@ -50,12 +50,12 @@ class RlPpoPolicy(Policy):
         self.trained_on: str = state["scenario"]
         self.action_kind: str = state["action"]
         self.observation_kind: str = observation_kind(state)
+        self.encoder = ObservationEncoder(self.observation_kind)
         self.actor = make_actor(self.action_kind, self.observation_kind)
         self.actor.load_state_dict(actor_weights(state))
         self.actor.eval()
         self._torch = torch
         self.dynamics = None
-        self.road_map: RoadMap | None = None
 
     @classmethod
     def checkpoint_file(cls, checkpoint: str | None) -> Path | None:
@@ -63,16 +63,14 @@ class RlPpoPolicy(Policy):
 
     def reset(self, observation: Observation, road_map: RoadMap) -> None:
         self.dynamics = required_dynamics(road_map, "rl-ppo")
-        self.road_map = road_map
+        self.encoder.reset(observation, road_map)
 
     def command(self, observation: Observation) -> np.ndarray:
         """The actor's deterministic action in [-1, 1] (1 or 2 values) for ``observation``."""
         from tensordict import TensorDict
         from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-        vector = self._torch.from_numpy(
-            observation_vector(observation, self.observation_kind, self.road_map)
-        )
+        vector = self._torch.from_numpy(self.encoder(observation))
         with (
             self._torch.inference_mode(),
             set_exploration_type(ExplorationType.DETERMINISTIC),

@@ -30,7 +30,7 @@ from gymnasium import spaces
 
 from mp_planner.observation import route_from_observation
 from mp_planner.planning.tracking import pure_pursuit_steering
-from mp_planner.rl.features import feature_count, observation_vector
+from mp_planner.rl.features import ObservationEncoder, feature_count
 from mp_planner.types import POSITION, Dynamics, Feature
 
 ACTIONS = ("acceleration", "speed", "raw")
@@ -137,6 +137,7 @@ class RlEnv(gym.Wrapper):
         super().__init__(env)
         self.action_kind = action
         self.observation_kind = observation
+        self.encoder = ObservationEncoder(observation)
         self.reward_config = reward or RewardConfig()
         self.dynamics: Dynamics = env.unwrapped.dynamics
         self.action_space = spaces.Box(-1.0, 1.0, shape=(action_size(action),), dtype=np.float32)
@@ -149,7 +150,8 @@ class RlEnv(gym.Wrapper):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._observation, self._progress = obs, float(info["route_progress"])
-        return self._vector(obs), self._info(info)
+        self.encoder.reset(obs, self.env.unwrapped.road_map)
+        return self.encoder(obs), self._info(info)
 
     def step(self, action):
         if self._observation is None:
@@ -163,10 +165,7 @@ class RlEnv(gym.Wrapper):
         value = step_reward(
             self.reward_config, progress, reference, acceleration, self.dynamics, info["outcome"]
         )
-        return self._vector(obs), value, terminated, truncated, self._info(info)
-
-    def _vector(self, obs: dict) -> np.ndarray:
-        return observation_vector(obs, self.observation_kind, self.env.unwrapped.road_map)
+        return self.encoder(obs), value, terminated, truncated, self._info(info)
 
     @staticmethod
     def _info(info: dict) -> dict:

@@ -21,8 +21,11 @@ Positions and velocities of the eight nearest cars give a left turn's 4–5 s of
 lanes only through arrival times that an MLP must learn to compute; the grid gives them
 (``docs/learned_planner.md``).
 
-Shapes: :func:`observation_vector` maps one observation to [:func:`feature_count`] float32
-(:data:`FEATURES` for ``"nearest"``).
+``"crossing-multipath"``: the same grid under the shipped MultiPath network's modes, each
+cell the probability that some car occupies it.
+
+Shapes: :class:`ObservationEncoder` maps an episode's observations to [:func:`feature_count`]
+float32 (:func:`observation_vector`: the [:data:`FEATURES`] of ``"nearest"``).
 """
 
 from __future__ import annotations
@@ -30,9 +33,10 @@ from __future__ import annotations
 import numpy as np
 
 from mp_planner.geometry import to_agent_frame
-from mp_planner.types import NO_YIELD_LINE, POSITION, Feature, RoadMap
+from mp_planner.prediction import Prediction
+from mp_planner.types import NO_YIELD_LINE, POSITION, Feature, RoadMap, Scene
 
-OBSERVATIONS = ("nearest", "crossing")
+OBSERVATIONS = ("nearest", "crossing", "crossing-multipath")
 """The observation kinds (module docstring)."""
 
 SPEED_SCALE = 20.0
@@ -63,38 +67,76 @@ CROSSING_RADIUS = 100.0
 """[m] cars farther from the ego than this are left out of the grid."""
 
 
+CROSSING_PREDICTORS = {"crossing": "cv", "crossing-multipath": "multipath"}
+"""The predictor each crossing observation projects the cars with (module docstring)."""
+
+
 def feature_count(kind: str) -> int:
     """Length of the vector of observation ``kind``; ValueError naming the known kinds."""
     if kind not in OBSERVATIONS:
         raise ValueError(f"unknown observation {kind!r}; choose one of {', '.join(OBSERVATIONS)}")
-    return FEATURES + (CROSSING_S_BINS * CROSSING_T_BINS if kind == "crossing" else 0)
+    return FEATURES + (CROSSING_S_BINS * CROSSING_T_BINS if kind in CROSSING_PREDICTORS else 0)
 
 
-def observation_vector(
-    observation: dict[str, np.ndarray], kind: str = "nearest", road_map: RoadMap | None = None
-) -> np.ndarray:
-    """[:func:`feature_count`] float32 of one DrivingEnv observation (module docstring);
-    ``"crossing"`` needs the episode's ``road_map`` (its dynamics give the step)."""
-    nearest = _nearest_vector(observation)
-    if feature_count(kind) == FEATURES:
-        return nearest
-    if road_map is None:
-        raise ValueError("the 'crossing' observation needs the episode's road map")
-    return np.concatenate([nearest, crossing_grid(observation, road_map).ravel()])
+class ObservationEncoder:
+    """Maps an episode's DrivingEnv observations to vectors of observation ``kind``
+    (:data:`OBSERVATIONS`): :meth:`reset` at the episode's first, then call it on each; a
+    crossing kind holds its predictor (a learned one may keep state over the episode)."""
+
+    def __init__(self, kind: str = "nearest") -> None:
+        feature_count(kind)  # ValueError naming the kinds
+        self.kind = kind
+        self.road_map: RoadMap | None = None
+        self.predictor = None
+        name = CROSSING_PREDICTORS.get(kind)
+        if name == "cv":
+            from mp_planner.predictors.constant_velocity import ConstantVelocityPredictor
+
+            self.predictor = ConstantVelocityPredictor(CROSSING_STEPS, sigma_scale=0.0)
+        elif name is not None:
+            from mp_planner.predictors import make_predictor
+
+            self.predictor = make_predictor(name, horizon=CROSSING_STEPS)
+            self.predictor.radius = CROSSING_RADIUS
+
+    def reset(self, observation: dict[str, np.ndarray], road_map: RoadMap) -> None:
+        """Starts an episode at its first ``observation`` on ``road_map`` (its dynamics give
+        the step)."""
+        self.road_map = road_map
+        if self.predictor is not None:
+            self.predictor.reset(self._scene(observation))
+
+    def __call__(self, observation: dict[str, np.ndarray]) -> np.ndarray:
+        """[:func:`feature_count`] float32 (module docstring)."""
+        nearest = observation_vector(observation)
+        if self.predictor is None:
+            return nearest
+        return np.concatenate([nearest, self.grid(observation).ravel()])
+
+    def grid(self, observation: dict[str, np.ndarray]) -> np.ndarray:
+        """The crossing grid of ``observation`` (:func:`crossing_grid`) under the kind's
+        predictor."""
+        if self.road_map is None:
+            raise RuntimeError("ObservationEncoder called before reset()")
+        scene = self._scene(observation)
+        prediction = self.predictor.predict(scene)
+        return crossing_grid(scene, prediction, self.road_map.dynamics.max_acceleration)
+
+    def _scene(self, observation):
+        from mp_planner.observation import scene_from_observation
+
+        return scene_from_observation(observation, self.road_map)
 
 
-def crossing_grid(observation: dict[str, np.ndarray], road_map: RoadMap) -> np.ndarray:
-    """[:data:`CROSSING_S_BINS`, :data:`CROSSING_T_BINS`] float32: 1 where, under constant
-    velocity, some car occupies the ego's route
-    (:func:`~mp_planner.planning.occupancy.route_occupancy`: the boxes of the means, no Σ) at
-    ego-centre arc lengths within the arc-length bin (:data:`CROSSING_S_EDGES`, from the ego's
-    present position) at some step of the time bin."""
-    from mp_planner.observation import scene_from_observation
+def crossing_grid(scene: Scene, prediction: Prediction, max_acceleration: float) -> np.ndarray:
+    """[:data:`CROSSING_S_BINS`, :data:`CROSSING_T_BINS`] float32: the probability that some
+    car occupies the ego's route (:func:`~mp_planner.planning.occupancy.route_occupancy`: the
+    boxes of the modes' means, no Σ) at ego-centre arc lengths within the arc-length bin
+    (:data:`CROSSING_S_EDGES`, from the ego's present position) at some step of the time bin:
+    1 − Π_a (1 − p_a), p_a the probability of car a's modes that do (1 or 0 under constant
+    velocity). ``max_acceleration``: the ego's, m/s² (how far its reach goes)."""
     from mp_planner.planning.occupancy import route_occupancy
-    from mp_planner.predictors.constant_velocity import ConstantVelocityPredictor
 
-    scene = scene_from_observation(observation, road_map)
-    prediction = ConstantVelocityPredictor(CROSSING_STEPS, sigma_scale=0.0).predict(scene)
     grid = np.zeros((CROSSING_S_BINS, CROSSING_T_BINS), np.float32)
     if not prediction.num_agents:
         return grid
@@ -107,7 +149,7 @@ def crossing_grid(observation: dict[str, np.ndarray], road_map: RoadMap) -> np.n
         epsilon_mode=0.5,  # the mean's box
         steps=CROSSING_STEPS,
         agent_radius=CROSSING_RADIUS,
-        max_acceleration=road_map.dynamics.max_acceleration,
+        max_acceleration=max_acceleration,
     )
     if not occupancy.num_regions:
         return grid
@@ -117,12 +159,18 @@ def crossing_grid(observation: dict[str, np.ndarray], road_map: RoadMap) -> np.n
     high = np.where(seen, occupancy.s_out.reshape(shape), -np.inf).max(axis=2)
     edges = CROSSING_S_EDGES
     overlap = (low[:, None, :] < edges[1:, None]) & (high[:, None, :] > edges[:-1, None])
-    grid[overlap.any(axis=0)] = 1.0
+    free = np.ones_like(grid, dtype=np.float64)
+    for agent in np.unique(occupancy.agent):
+        mine = occupancy.agent == agent
+        p = np.einsum("m,mst->st", occupancy.prob[mine], overlap[mine].astype(np.float64))
+        free *= 1.0 - np.minimum(p, 1.0)
+    grid[:] = 1.0 - free
     return grid
 
 
-def _nearest_vector(observation: dict[str, np.ndarray]) -> np.ndarray:
-    """[:data:`FEATURES`] float32: the ego, the route, the yield line, the nearest agents."""
+def observation_vector(observation: dict[str, np.ndarray]) -> np.ndarray:
+    """[:data:`FEATURES`] float32, the ``"nearest"`` vector: the ego, the route, the yield
+    line, the nearest agents (module docstring)."""
     ego = observation["ego"].astype(np.float64)
     origin, heading = ego[POSITION], float(ego[Feature.HEADING])
     route = observation["route"].astype(np.float64)

@@ -7,6 +7,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+import envs
+from mp_planner.observation import scene_from_observation
+from mp_planner.prediction import Prediction
 from mp_planner.rl.features import (
     AGENT_COLUMNS,
     CROSSING_S_BINS,
@@ -18,10 +21,11 @@ from mp_planner.rl.features import (
     ROUTE_POINTS,
     SPEED_SCALE,
     YIELD_CLIP,
-    crossing_grid,
+    ObservationEncoder,
     feature_count,
     observation_vector,
 )
+from mp_planner.rl.features import crossing_grid as features_grid
 from mp_planner.types import NO_YIELD_LINE, Dynamics, RoadMap
 
 HEAD = 2 + 2 * ROUTE_POINTS + 2  # entries before the agents
@@ -111,12 +115,18 @@ def test_the_vector_is_invariant_to_moving_the_whole_scene(dx, dy, turn, car_hea
 ROAD = RoadMap("test", (), dynamics=Dynamics(0.2, 3, 5.0, np.pi / 4))
 
 
+def crossing_grid(obs, kind="crossing"):
+    encoder = ObservationEncoder(kind)
+    encoder.reset(obs, ROAD)
+    return encoder.grid(obs)
+
+
 def test_a_crossing_car_occupies_the_cells_of_its_pass_in_closed_form():
     # the ego stands at the origin, its route along +x; a 5 x 2 m car crosses it at x = 20 from
     # y = -30 at 10 m/s: the boxes overlap for ego-centre s in 20 +- (2.5 + 1) m = [16.5, 23.5]
     # (s bins [15, 20) and [20, 25): 4 and 5) while |y| <= 2.5 + 1, t in [2.65, 3.35] s (steps
     # 14-16 at 0.2 s, 1-based: time bins 4 and 5 of 0.6 s)
-    grid = crossing_grid(observation((0, 0, 0, 0), [(20, -30, np.pi / 2, 10)]), ROAD)
+    grid = crossing_grid(observation((0, 0, 0, 0), [(20, -30, np.pi / 2, 10)]))
     assert grid.shape == (CROSSING_S_BINS, CROSSING_T_BINS) and grid.dtype == np.float32
     expected = np.zeros_like(grid)
     expected[4:6, 4:6] = 1.0
@@ -125,14 +135,14 @@ def test_a_crossing_car_occupies_the_cells_of_its_pass_in_closed_form():
 
 def test_the_crossing_grid_is_empty_without_a_car_on_the_route():
     far_side = [(20, -30, 0.0, 10)]  # drives parallel to the route, 30 m to its right
-    assert not crossing_grid(observation((0, 0, 0, 5), far_side), ROAD).any()
-    assert not crossing_grid(observation((0, 0, 0, 5)), ROAD).any()
+    assert not crossing_grid(observation((0, 0, 0, 5), far_side)).any()
+    assert not crossing_grid(observation((0, 0, 0, 5))).any()
 
 
 def test_a_leader_occupies_the_arc_lengths_it_drives_through():
     # a car 30 m ahead at 8 m/s: the boxes overlap for ego-centre s in 30 + 8 t +- 5 (the two
     # half lengths), so time bin b (steps 3b + 1 .. 3b + 3) spans [25 + 8 t_first, 35 + 8 t_last]
-    grid = crossing_grid(observation((0, 0, 0, 8), [(30, 0, 0.0, 8)]), ROAD)
+    grid = crossing_grid(observation((0, 0, 0, 8), [(30, 0, 0.0, 8)]))
     bins = np.arange(CROSSING_T_BINS)
     low, high = 25 + 8 * 0.2 * (3 * bins + 1), 35 + 8 * 0.2 * (3 * bins + 3)
     edges = CROSSING_S_EDGES
@@ -143,11 +153,63 @@ def test_a_leader_occupies_the_arc_lengths_it_drives_through():
 
 def test_the_crossing_vector_is_the_nearest_vector_and_the_grid():
     obs = observation((0, 0, 0, 0), [(20, -30, np.pi / 2, 10)])
-    vec = observation_vector(obs, "crossing", ROAD)
+    encoder = ObservationEncoder("crossing")
+    with pytest.raises(RuntimeError, match="before reset"):
+        encoder(obs)
+    encoder.reset(obs, ROAD)
+    vec = encoder(obs)
     assert vec.shape == (feature_count("crossing"),) and vec.dtype == np.float32
     np.testing.assert_array_equal(vec[:FEATURES], observation_vector(obs))
-    np.testing.assert_array_equal(vec[FEATURES:], crossing_grid(obs, ROAD).ravel())
-    with pytest.raises(ValueError, match="road map"):
-        observation_vector(obs, "crossing")
-    with pytest.raises(ValueError, match="nearest, crossing"):
+    np.testing.assert_array_equal(vec[FEATURES:], crossing_grid(obs).ravel())
+    plain = ObservationEncoder("nearest")
+    plain.reset(obs, ROAD)
+    np.testing.assert_array_equal(plain(obs), observation_vector(obs))
+    with pytest.raises(ValueError, match="nearest, crossing, crossing-multipath"):
         feature_count("grid")
+
+
+def test_several_modes_and_cars_combine_as_probabilities():
+    """crossing_grid on a hand-made two-mode prediction: a cell one mode of probability 0.3
+    occupies holds 0.3; where two cars' modes of 0.3 and 0.5 overlap, 1 - 0.7 * 0.5."""
+    obs = observation((0, 0, 0, 0), [(20, -30, np.pi / 2, 10), (23, -30, np.pi / 2, 10)])
+    scene = scene_from_observation(obs, ROAD)
+    base = ObservationEncoder("crossing").predictor.predict(scene)
+    away = base.means.copy()
+    away[:, 0, :, 1] -= 100.0  # the other mode: 100 m off, never on the route
+    prediction = Prediction(
+        track_ids=base.track_ids,
+        probs=np.array([[0.3, 0.7], [0.5, 0.5]]),
+        means=np.concatenate([base.means, away], axis=1),
+        covariances=np.concatenate([base.covariances] * 2, axis=1),
+        dt=base.dt,
+    )
+
+    def only(a):
+        return Prediction(
+            track_ids=prediction.track_ids[a : a + 1],
+            probs=prediction.probs[a : a + 1],
+            means=prediction.means[a : a + 1],
+            covariances=prediction.covariances[a : a + 1],
+            dt=prediction.dt,
+        )
+
+    grid = features_grid(scene, prediction, 5.0)
+    one = {a: features_grid(scene, only(a), 5.0) for a in (0, 1)}
+    both = (one[0] > 0) & (one[1] > 0)
+    assert set(np.unique(one[0])) == {0.0, np.float32(0.3)}
+    assert set(np.unique(one[1])) == {0.0, np.float32(0.5)}
+    np.testing.assert_allclose(grid, 1 - (1 - one[0]) * (1 - one[1]), atol=1e-6)
+    assert both.any() and np.allclose(grid[both], 1 - 0.7 * 0.5)
+
+
+def test_the_multipath_grid_holds_probabilities_of_the_shipped_network():
+    env = envs.make("intersection")
+    obs, _ = env.reset(seed=20000)
+    encoder = ObservationEncoder("crossing-multipath")
+    encoder.reset(obs, env.unwrapped.road_map)
+    for _ in range(10):
+        obs, *_ = env.step(np.array([0.0, 0.0]))
+    grid = encoder.grid(obs)
+    assert grid.shape == (CROSSING_S_BINS, CROSSING_T_BINS)
+    assert ((grid >= 0) & (grid <= 1)).all() and grid.any()
+    assert encoder(obs).shape == (feature_count("crossing-multipath"),)
