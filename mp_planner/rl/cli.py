@@ -57,8 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--action",
         choices=ACTIONS,
         default="acceleration",
-        help="acceleration: steering follows the route; speed: a target speed, the same "
-        "steering; raw: [acceleration, steering]",
+        help="acceleration: steering follows the route; raw: [acceleration, steering]",
     )
     train.add_argument(
         "--observation",

@@ -6,12 +6,8 @@ acceleration as a share of the simulator's ±5 m/s²; the steering follows the r
 pure-pursuit controller the ``idm`` ego uses, as highway-env's own intersection agents follow
 their routes. What a crossing needs decided is when to go and how fast, not where the lane
 is; a policy that must also learn to keep its lane spends its samples on that first.
-``"speed"``: one number in [-1, 1], a target speed from standstill (−1) to the route's
-reference speed (+1), tracked at :data:`SPEED_GAIN` within ±5 m/s², the same route-following
-steering: "go from the line" is then one region of the action to explore, not a run of
-accelerations. ``"raw"``: the simulator's own [acceleration, steering] in [-1, 1]², measured
-against it. In all, braking stops at standstill (the command never reverses the ego, as
-``idm``'s).
+``"raw"``: the simulator's own [acceleration, steering] in [-1, 1]², measured against it. In
+both, braking stops at standstill (the command never reverses the ego, as ``idm``'s).
 
 **Reward** per policy step (:class:`RewardConfig`): progress along the route the episode
 started with, ``progress`` per step at the route's reference speed (so about 1 a step when
@@ -33,10 +29,8 @@ from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.rl.features import ObservationEncoder, feature_count
 from mp_planner.types import POSITION, Dynamics, Feature
 
-ACTIONS = ("acceleration", "speed", "raw")
+ACTIONS = ("acceleration", "raw")
 """The action spaces :class:`RlEnv` offers (module docstring)."""
-SPEED_GAIN = 1.0
-"""[1/s] the ``"speed"`` action's acceleration per m/s of speed below (above) its target."""
 
 
 @dataclass(frozen=True)
@@ -58,28 +52,21 @@ def action_size(action: str) -> int:
     """Entries of an action of kind ``action``; ValueError naming the known kinds."""
     if action not in ACTIONS:
         raise ValueError(f"unknown action {action!r}; choose one of {', '.join(ACTIONS)}")
-    return 2 if action == "raw" else 1
+    return 1 if action == "acceleration" else 2
 
 
 def env_action(
     action: str, command: np.ndarray, observation: dict, dynamics: Dynamics
 ) -> np.ndarray:
     """The DrivingEnv action [2] of a learned policy's ``command`` (1 or 2 values in [-1, 1],
-    clipped) at ``observation``: route-following steering for ``"acceleration"`` and
-    ``"speed"`` (whose target is a share of the route's reference speed at the ego); in all, no
+    clipped) at ``observation``: route-following steering for ``"acceleration"``; in both, no
     braking past standstill within the step."""
     command = np.clip(np.asarray(command, dtype=np.float64).reshape(-1), -1.0, 1.0)
     if len(command) != action_size(action):
         raise ValueError(f"a {action!r} action has {action_size(action)} values, got {command}")
     ego = observation["ego"].astype(np.float64)
     speed = float(ego[Feature.SPEED])
-    if action == "speed":
-        target = 0.5 * (command[0] + 1.0) * float(observation["route"][0, 2])
-        limit = dynamics.max_acceleration
-        acc = float(np.clip(SPEED_GAIN * (target - speed), -limit, limit))
-    else:
-        acc = command[0] * dynamics.max_acceleration
-    acc = max(acc, -speed / dynamics.dt)
+    acc = max(command[0] * dynamics.max_acceleration, -speed / dynamics.dt)
     if action == "raw":
         steer = command[1] * dynamics.max_steering
     else:

@@ -8,7 +8,6 @@ import pytest
 import envs
 from mp_planner.planning.tracking import pure_pursuit_steering
 from mp_planner.rl.env import (
-    SPEED_GAIN,
     RewardConfig,
     RlEnv,
     env_action,
@@ -45,20 +44,6 @@ def test_braking_stops_at_standstill_and_raw_passes_through():
     fast = observation((0, 0, 0, 10.0))
     np.testing.assert_allclose(env_action("raw", [0.3, -0.4], fast, DYN), [0.3, -0.4], atol=1e-6)
     np.testing.assert_allclose(env_action("raw", [3.0, -9.0], fast, DYN), [1.0, -1.0])  # clipped
-
-
-def test_a_target_speed_is_tracked_within_the_acceleration_range():
-    obs = observation((0, 0, 0.0, 4.0))  # the helper's route: reference speed 10 m/s
-    reference = float(obs["route"][0, 2])
-    # target 0.75 of the reference (7.5 m/s): 3.5 m/s below it, SPEED_GAIN 1/s
-    act = env_action("speed", [0.5], obs, DYN)
-    assert act[0] * DYN.max_acceleration == pytest.approx(SPEED_GAIN * (0.75 * reference - 4.0))
-    assert act[1] == pytest.approx(env_action("acceleration", [0.0], obs, DYN)[1])  # the route
-    assert env_action("speed", [1.0], observation((0, 0, 0, 0.0)), DYN)[0] == pytest.approx(1.0)
-    # -1 holds a standing ego; from 0.5 m/s it brakes at the gain's -0.5 m/s²
-    assert env_action("speed", [-1.0], observation((0, 0, 0, 0.0)), DYN)[0] == 0.0
-    slow = env_action("speed", [-1.0], observation((0, 0, 0, 0.5)), DYN)[0]
-    assert slow * DYN.max_acceleration == pytest.approx(-0.5 * SPEED_GAIN)
 
 
 def test_an_action_of_the_wrong_size_or_kind_is_refused():
