@@ -123,7 +123,6 @@ class RlEnv(gym.Wrapper):
     ):
         super().__init__(env)
         self.action_kind = action
-        self.observation_kind = observation
         self.encoder = ObservationEncoder(observation)
         self.reward_config = reward or RewardConfig()
         self.dynamics: Dynamics = env.unwrapped.dynamics

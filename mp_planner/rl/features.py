@@ -21,9 +21,6 @@ Positions and velocities of the eight nearest cars give a left turn's 4–5 s of
 lanes only through arrival times that an MLP must learn to compute; the grid gives them
 (``docs/learned_planner.md``).
 
-``"crossing-multipath"``: the same grid under the shipped MultiPath network's modes, each
-cell the probability that some car occupies it.
-
 Shapes: :class:`ObservationEncoder` maps an episode's observations to [:func:`feature_count`]
 float32 (:func:`observation_vector`: the [:data:`FEATURES`] of ``"nearest"``).
 """
@@ -36,7 +33,7 @@ from mp_planner.geometry import to_agent_frame
 from mp_planner.prediction import Prediction
 from mp_planner.types import NO_YIELD_LINE, POSITION, Feature, RoadMap, Scene
 
-OBSERVATIONS = ("nearest", "crossing", "crossing-multipath")
+OBSERVATIONS = ("nearest", "crossing")
 """The observation kinds (module docstring)."""
 
 SPEED_SCALE = 20.0
@@ -56,7 +53,7 @@ AGENT_COLUMNS = 8
 FEATURES = 2 + 2 * ROUTE_POINTS + 2 + NEAREST * AGENT_COLUMNS
 """Length of the ``"nearest"`` vector."""
 CROSSING_STEPS = 30
-"""Steps of the constant-velocity look-ahead (6 s at the env's 0.2-s step)."""
+"""Steps of the crossing's look-ahead (6 s at the env's 0.2-s step)."""
 CROSSING_STEPS_PER_BIN = 3
 """Steps a time bin of the grid spans (0.6 s)."""
 CROSSING_T_BINS = CROSSING_STEPS // CROSSING_STEPS_PER_BIN
@@ -67,37 +64,28 @@ CROSSING_RADIUS = 100.0
 """[m] cars farther from the ego than this are left out of the grid."""
 
 
-CROSSING_PREDICTORS = {"crossing": "cv", "crossing-multipath": "multipath"}
-"""The predictor each crossing observation projects the cars with (module docstring)."""
-
-
 def feature_count(kind: str) -> int:
     """Length of the vector of observation ``kind``; ValueError naming the known kinds."""
     if kind not in OBSERVATIONS:
         raise ValueError(f"unknown observation {kind!r}; choose one of {', '.join(OBSERVATIONS)}")
-    return FEATURES + (CROSSING_S_BINS * CROSSING_T_BINS if kind in CROSSING_PREDICTORS else 0)
+    return FEATURES + (CROSSING_S_BINS * CROSSING_T_BINS if kind == "crossing" else 0)
 
 
 class ObservationEncoder:
     """Maps an episode's DrivingEnv observations to vectors of observation ``kind``
-    (:data:`OBSERVATIONS`): :meth:`reset` at the episode's first, then call it on each; a
-    crossing kind holds its predictor (a learned one may keep state over the episode)."""
+    (:data:`OBSERVATIONS`): :meth:`reset` at the episode's first, then call it on each;
+    ``"crossing"`` holds the predictor its grid projects the cars with (constant velocity,
+    Σ = 0; a predictor may keep state over the episode, which :meth:`reset` starts)."""
 
     def __init__(self, kind: str = "nearest") -> None:
         feature_count(kind)  # ValueError naming the kinds
         self.kind = kind
         self.road_map: RoadMap | None = None
         self.predictor = None
-        name = CROSSING_PREDICTORS.get(kind)
-        if name == "cv":
+        if kind == "crossing":
             from mp_planner.predictors.constant_velocity import ConstantVelocityPredictor
 
             self.predictor = ConstantVelocityPredictor(CROSSING_STEPS, sigma_scale=0.0)
-        elif name is not None:
-            from mp_planner.predictors import make_predictor
-
-            self.predictor = make_predictor(name, horizon=CROSSING_STEPS)
-            self.predictor.radius = CROSSING_RADIUS
 
     def reset(self, observation: dict[str, np.ndarray], road_map: RoadMap) -> None:
         """Starts an episode at its first ``observation`` on ``road_map`` (its dynamics give
@@ -114,8 +102,7 @@ class ObservationEncoder:
         return np.concatenate([nearest, self.grid(observation).ravel()])
 
     def grid(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        """The crossing grid of ``observation`` (:func:`crossing_grid`) under the kind's
-        predictor."""
+        """The crossing grid of ``observation`` (:func:`crossing_grid`)."""
         if self.road_map is None:
             raise RuntimeError("ObservationEncoder called before reset()")
         scene = self._scene(observation)

@@ -7,7 +7,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-import envs
 from mp_planner.observation import scene_from_observation
 from mp_planner.prediction import Prediction
 from mp_planner.rl.features import (
@@ -164,7 +163,7 @@ def test_the_crossing_vector_is_the_nearest_vector_and_the_grid():
     plain = ObservationEncoder("nearest")
     plain.reset(obs, ROAD)
     np.testing.assert_array_equal(plain(obs), observation_vector(obs))
-    with pytest.raises(ValueError, match="nearest, crossing, crossing-multipath"):
+    with pytest.raises(ValueError, match="nearest, crossing"):
         feature_count("grid")
 
 
@@ -200,16 +199,3 @@ def test_several_modes_and_cars_combine_as_probabilities():
     assert set(np.unique(one[1])) == {0.0, np.float32(0.5)}
     np.testing.assert_allclose(grid, 1 - (1 - one[0]) * (1 - one[1]), atol=1e-6)
     assert both.any() and np.allclose(grid[both], 1 - 0.7 * 0.5)
-
-
-def test_the_multipath_grid_holds_probabilities_of_the_shipped_network():
-    env = envs.make("intersection")
-    obs, _ = env.reset(seed=20000)
-    encoder = ObservationEncoder("crossing-multipath")
-    encoder.reset(obs, env.unwrapped.road_map)
-    for _ in range(10):
-        obs, *_ = env.step(np.array([0.0, 0.0]))
-    grid = encoder.grid(obs)
-    assert grid.shape == (CROSSING_S_BINS, CROSSING_T_BINS)
-    assert ((grid >= 0) & (grid <= 1)).all() and grid.any()
-    assert encoder(obs).shape == (feature_count("crossing-multipath"),)
