@@ -37,3 +37,14 @@ def test_the_shipped_highway_policy_drives_its_reference_episodes(seed, outcome,
     policy = make_policy("rl-ppo@mp_planner/checkpoints/ppo_highway.pt")
     result = run_episode(envs.make("highway"), policy, seed)
     assert (result.outcome, result.steps) == (outcome, steps)
+
+
+@pytest.mark.parametrize(
+    ("seed", "outcome", "steps"), [(10088, "collision", 21), (10039, "success", 31)]
+)
+def test_the_shipped_intersection_policy_drives_its_reference_episodes(seed, outcome, steps):
+    """As in the table's row (docs/closed_loop.json): its shortest collision and success, with
+    the crossing in its observation."""
+    policy = make_policy("rl-ppo@mp_planner/checkpoints/ppo_intersection.pt")
+    result = run_episode(envs.make("intersection"), policy, seed)
+    assert (result.outcome, result.steps) == (outcome, steps)
