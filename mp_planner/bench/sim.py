@@ -183,9 +183,9 @@ def bench_collector(
 
 def bench_rl_collector(scenario: str, frames: int, per_batch: int) -> dict[str, float]:
     """:func:`bench_collector` of what PPO training collects: the learned planner's env
-    (:func:`mp_planner.rl.train.make_env`, default action and reward) driven by a fresh actor,
-    in batches of ``per_batch`` frames (training's: ``PpoConfig.frames_per_batch``; two
-    workers wait for each other at the end of every batch, so the batch is part of what is
+    (:func:`mp_planner.rl.train.make_env`, default action, observation and reward) driven by a
+    fresh actor, in batches of ``per_batch`` frames (training's: ``PpoConfig.frames_per_batch``;
+    two workers wait for each other at the end of every batch, so the batch is part of what is
     measured)."""
     from dataclasses import asdict
 
@@ -197,7 +197,7 @@ def bench_rl_collector(scenario: str, frames: int, per_batch: int) -> dict[str, 
 
     def make(worker: int, workers: int):
         seeds = worker_seeds(100_000, worker, workers, 0)[:1000]
-        return functools.partial(make_env, scenario, seeds, "acceleration", reward)
+        return functools.partial(make_env, scenario, seeds, "acceleration", reward, "nearest")
 
     return bench_collector(
         scenario, frames, make=make, policy=make_actor("acceleration"), per_batch=per_batch
