@@ -18,7 +18,8 @@ TRAIN_COMMAND = "python -m mp_planner.rl train --scenario NAME --out PATH"
 class RlPpoPolicy(Policy):
     """Drives a trained PPO actor deterministically (its squashed mean: TorchRL's
     ``DETERMINISTIC`` exploration), with the observation and the action mapping it was trained
-    with (:func:`mp_planner.rl.features.observation_vector`, :func:`mp_planner.rl.env.env_action`).
+    with (:class:`mp_planner.rl.features.ObservationEncoder`,
+    :func:`mp_planner.rl.env.env_action`).
 
     Args:
         checkpoint: the file ``python -m mp_planner.rl train`` (or ``export``) wrote.
@@ -49,9 +50,8 @@ class RlPpoPolicy(Policy):
         self.checkpoint = checkpoint
         self.trained_on: str = state["scenario"]
         self.action_kind: str = state["action"]
-        self.observation_kind: str = observation_kind(state)
-        self.encoder = ObservationEncoder(self.observation_kind)
-        self.actor = make_actor(self.action_kind, self.observation_kind)
+        self.encoder = ObservationEncoder(observation_kind(state))
+        self.actor = make_actor(self.action_kind, self.encoder.kind)
         self.actor.load_state_dict(actor_weights(state))
         self.actor.eval()
         self._torch = torch

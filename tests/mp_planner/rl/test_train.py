@@ -150,7 +150,7 @@ def test_a_crossing_run_records_its_observation_and_drives_with_it(tmp_path):
     with pytest.raises(ValueError, match="trained on the observation 'crossing', this run has"):
         train("intersection", tmp_path / "w.pt", PpoConfig(**TINY), init=out)
     policy = make_policy(f"rl-ppo@{out}")
-    assert policy.observation_kind == "crossing"
+    assert policy.encoder.kind == "crossing"
     result = run_episode(envs.make("intersection", duration=1.0), policy, seed=20000)
     assert result.steps == 5
 
